@@ -1,0 +1,1 @@
+"""Calibration: stationary bias capture, cuff gravity identification, sensor checks, the file."""

@@ -1,0 +1,1 @@
+"""Acquisition: device codecs and drivers, body model, sync, processing, recording, daemon."""

@@ -1,0 +1,1 @@
+"""Learners: the plugin contract, registry, GMM numerics, dataset, evaluation, statistics."""
