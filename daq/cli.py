@@ -3,11 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 
 from daq.errors import DaqError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (DaqError,)
 
+# Each module has register(subparsers) and keeps heavy imports inside its handlers.
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "daq.commands.model",
+    "daq.commands.recover",
+    "daq.commands.daemon",
+)
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    del subparsers  # filled in by the body-model and daemon work
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # not written yet
+        module.register(subparsers)

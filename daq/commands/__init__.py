@@ -1,0 +1,1 @@
+"""Subcommand modules of `daq`, each with `register(subparsers)`; daq/cli.py lists them."""
