@@ -12,6 +12,7 @@ USER_ERRORS: tuple[type[BaseException], ...] = (DaqError,)
 # Each module has register(subparsers) and keeps heavy imports inside its handlers.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "daq.commands.model",
+    "daq.commands.config",
     "daq.commands.recover",
     "daq.commands.daemon",
 )
