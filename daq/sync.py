@@ -1,0 +1,290 @@
+"""One host clock: map device clocks onto host monotonic time and resample every stream onto the 100 Hz grid.
+
+Two jobs, kept apart:
+
+* ``ClockMapper`` estimates ``host_ns ≈ offset + rate · device_s`` from pairs
+  (device time, host reception time). Reception is the device time plus a
+  transport delay that is never negative and jitters upward (USB polling, OS
+  scheduling, CAN arbitration), so the estimate follows the *lower envelope*
+  of the pairs: a line through the minima of time bins, which the jitter
+  cannot pull up. Drift (``rate`` ≠ 1) comes from the slope of that line.
+* ``GridResampler`` holds recent samples per stream and emits grid ticks
+  (Δt = 1 / rate_hz) once every stream has data past the tick, or once a
+  bounded wait has expired (the late streams are then named in ``missing``
+  and their last known value is held). Vectors are interpolated linearly,
+  quaternions by slerp.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from daq.errors import DaqError
+
+
+class CounterUnwrapper:
+    """Turn a wrapping unsigned counter (uint16 PacketCounter, uint32 SampleTimeFine) into a monotone int.
+
+    A step backwards of more than half the range is taken as a wrap; a small
+    step backwards (a reordered or repeated value) is returned as is.
+    """
+
+    def __init__(self, bits: int) -> None:
+        self.modulus = 1 << bits
+        self._last: int | None = None
+        self._epoch = 0
+
+    def unwrap(self, value: int) -> int:
+        value = int(value) % self.modulus
+        if self._last is not None:
+            step = value - self._last
+            if step < -self.modulus // 2:
+                self._epoch += self.modulus
+            elif step > self.modulus // 2:
+                # a late sample from before the last wrap
+                return value + self._epoch - self.modulus
+        self._last = value
+        return value + self._epoch
+
+    def reset(self) -> None:
+        self._last = None
+        self._epoch = 0
+
+
+class ClockMapper:
+    """Estimate host monotonic ns from a device clock (seconds), robust to transport jitter.
+
+    ``add(device_s, host_ns)`` feeds one observation; ``to_host_ns(device_s)``
+    maps. Until ``min_pairs`` observations exist the offset alone is used.
+    The fit is over the last ``window`` observations, split into ``bins``
+    bins whose minima of (host − device) form the lower envelope.
+    """
+
+    def __init__(self, window: int = 4000, bins: int = 16, min_pairs: int = 32, refit_every: int = 50) -> None:
+        if bins < 2 or window < bins or min_pairs < 2:
+            raise DaqError("ClockMapper: expected window >= bins >= 2 and min_pairs >= 2")
+        self._device = deque(maxlen=window)
+        self._host = deque(maxlen=window)
+        self._bins = bins
+        self._min_pairs = min_pairs
+        self._refit_every = refit_every
+        self._since_fit = 0
+        self._origin_device: float | None = None
+        self._origin_host: int | None = None
+        self.offset_ns = 0.0  # host_ns − origin_host at device − origin_device == 0
+        self.rate = 1.0  # host seconds per device second
+
+    def add(self, device_s: float, host_ns: int) -> None:
+        if self._origin_device is None:
+            self._origin_device = float(device_s)
+            self._origin_host = int(host_ns)
+        self._device.append(float(device_s) - self._origin_device)
+        self._host.append(float(int(host_ns) - self._origin_host))
+        self._since_fit += 1
+        n = len(self._device)
+        if n < self._min_pairs:
+            # offset only: the smallest delay seen so far
+            self.offset_ns = min(h - d * 1e9 for d, h in zip(self._device, self._host, strict=True))
+            self.rate = 1.0
+        elif self._since_fit >= self._refit_every or n == self._min_pairs:
+            self._fit()
+
+    def _fit(self) -> None:
+        self._since_fit = 0
+        d = np.fromiter(self._device, dtype=np.float64)
+        h = np.fromiter(self._host, dtype=np.float64)
+        resid = h - d * 1e9
+        edges = np.linspace(d[0], d[-1], self._bins + 1)
+        idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, self._bins - 1)
+        xs, ys = [], []
+        for b in range(self._bins):
+            sel = np.flatnonzero(idx == b)
+            if sel.size:
+                k = sel[np.argmin(resid[sel])]
+                xs.append(d[k])
+                ys.append(resid[k])
+        if len(xs) >= 2 and xs[-1] - xs[0] > 0:
+            slope, intercept = np.polyfit(np.asarray(xs), np.asarray(ys), 1)
+            # the envelope line must stay below every observation
+            intercept = float(np.min(resid - slope * d))
+            self.rate = 1.0 + slope / 1e9
+            self.offset_ns = intercept
+        else:
+            self.offset_ns = float(np.min(resid))
+
+    @property
+    def ready(self) -> bool:
+        return self._origin_device is not None
+
+    def to_host_ns(self, device_s: float) -> int:
+        if self._origin_device is None or self._origin_host is None:
+            raise DaqError("ClockMapper: no observation yet; call add() first")
+        d = float(device_s) - self._origin_device
+        return int(round(self._origin_host + self.offset_ns + d * self.rate * 1e9))
+
+
+def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions q0, q1 (4,) [w, x, y, z] at u ∈ [0, 1]."""
+    dot = float(np.dot(q0, q1))
+    if dot < 0.0:  # the shorter arc
+        q1 = -q1
+        dot = -dot
+    if dot > 0.9995:
+        out = q0 + u * (q1 - q0)
+        return out / np.linalg.norm(out)
+    theta = math.acos(min(dot, 1.0))
+    s = math.sin(theta)
+    return (math.sin((1.0 - u) * theta) / s) * q0 + (math.sin(u * theta) / s) * q1
+
+
+@dataclass(frozen=True)
+class StreamSpec:
+    """A stream the resampler waits for. kind: "vector" (linear) or "quaternion" (slerp)."""
+
+    name: str
+    kind: str = "vector"
+
+
+@dataclass
+class Tick:
+    """One grid tick: t_ns, the value of every stream at t_ns, and the streams that were late."""
+
+    t_ns: int
+    values: dict[str, np.ndarray]
+    missing: tuple[str, ...] = ()
+    last_arrival_ns: int = 0  # host time the last input this tick needed arrived (latency accounting)
+
+
+@dataclass
+class _Stream:
+    spec: StreamSpec
+    times: deque = field(default_factory=lambda: deque(maxlen=4096))
+    values: deque = field(default_factory=lambda: deque(maxlen=4096))
+    arrivals: deque = field(default_factory=lambda: deque(maxlen=4096))
+
+    def value_at(self, t_ns: int) -> np.ndarray | None:
+        """Interpolated value at t_ns, or the held last value past the end; None if no data at all."""
+        times = self.times
+        if not times:
+            return None
+        if t_ns <= times[0]:
+            return self.values[0]
+        if t_ns >= times[-1]:
+            return self.values[-1]
+        # binary search over a deque is O(log n) via bisect on a list view; the deque is short
+        lo, hi = 0, len(times) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if times[mid] <= t_ns:
+                lo = mid
+            else:
+                hi = mid
+        t0, t1 = times[lo], times[hi]
+        u = (t_ns - t0) / (t1 - t0) if t1 > t0 else 0.0
+        v0, v1 = self.values[lo], self.values[hi]
+        if self.spec.kind == "quaternion":
+            return quaternion_slerp(v0, v1, u)
+        return v0 + u * (v1 - v0)
+
+    def arrival_for(self, t_ns: int) -> int:
+        """Arrival time of the first sample at or after t_ns (the input that made the tick ready)."""
+        for t, a in zip(self.times, self.arrivals, strict=True):
+            if t >= t_ns:
+                return a
+        return self.arrivals[-1] if self.arrivals else 0
+
+    def prune(self, before_ns: int) -> None:
+        # keep one sample at or before `before_ns` for interpolation
+        while len(self.times) > 2 and self.times[1] <= before_ns:
+            self.times.popleft()
+            self.values.popleft()
+            self.arrivals.popleft()
+
+
+class GridResampler:
+    """Resample several streams onto one grid of period 1/rate_hz (host monotonic ns).
+
+    ``push(name, t_ns, value)`` adds a sample (t_ns already on the host
+    clock); ``poll(now_ns)`` returns the ticks that are ready. The grid starts
+    at the first multiple of the period after the first sample of any stream.
+    Thread-safe: drivers push from their threads, the processing loop polls.
+    """
+
+    def __init__(self, streams: Iterable[StreamSpec], rate_hz: float = 100.0, max_wait_s: float = 0.05) -> None:
+        specs = list(streams)
+        if not specs:
+            raise DaqError("GridResampler: expected at least one stream")
+        if rate_hz <= 0 or max_wait_s < 0:
+            raise DaqError("GridResampler: expected rate_hz > 0 and max_wait_s >= 0")
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.max_wait_ns = int(max_wait_s * 1e9)
+        self._streams = {s.name: _Stream(s) for s in specs}
+        self._next_tick: int | None = None
+        self._lock = threading.Lock()
+        self.ticks_emitted = 0
+        self.ticks_with_missing = 0
+        self.late_samples = 0
+
+    @property
+    def stream_names(self) -> tuple[str, ...]:
+        return tuple(self._streams)
+
+    def push(self, name: str, t_ns: int, value: np.ndarray, arrival_ns: int | None = None) -> None:
+        stream = self._streams.get(name)
+        if stream is None:
+            raise DaqError(f"GridResampler: unknown stream {name!r}; expected one of {sorted(self._streams)}")
+        with self._lock:
+            if stream.times and t_ns <= stream.times[-1]:
+                self.late_samples += 1  # out of order or repeated: interpolation needs monotone time
+                return
+            stream.times.append(int(t_ns))
+            stream.values.append(np.asarray(value, dtype=np.float64))
+            stream.arrivals.append(int(t_ns if arrival_ns is None else arrival_ns))
+            if self._next_tick is None:
+                self._next_tick = (int(t_ns) // self.period_ns + 1) * self.period_ns
+
+    def next_tick_ns(self) -> int | None:
+        return self._next_tick
+
+    def poll(self, now_ns: int) -> list[Tick]:
+        ticks: list[Tick] = []
+        with self._lock:
+            while self._next_tick is not None:
+                t = self._next_tick
+                late = tuple(n for n, s in self._streams.items() if not s.times or s.times[-1] < t)
+                if late and now_ns - t < self.max_wait_ns:
+                    break
+                values: dict[str, np.ndarray] = {}
+                missing = list(late)
+                for name, s in self._streams.items():
+                    v = s.value_at(t)
+                    if v is None:  # never seen: absent from values, named in missing
+                        if name not in missing:
+                            missing.append(name)
+                        continue
+                    values[name] = v
+                arrival = max(
+                    (s.arrival_for(t) for n, s in self._streams.items() if n not in late and s.times),
+                    default=now_ns,
+                )
+                ticks.append(Tick(t_ns=t, values=values, missing=tuple(missing), last_arrival_ns=arrival))
+                self.ticks_emitted += 1
+                if missing:
+                    self.ticks_with_missing += 1
+                for s in self._streams.values():
+                    s.prune(t)
+                self._next_tick = t + self.period_ns
+        return ticks
+
+    def counters(self) -> Mapping[str, int]:
+        return {
+            "ticks_emitted": self.ticks_emitted,
+            "ticks_with_missing": self.ticks_with_missing,
+            "late_samples": self.late_samples,
+        }

@@ -1,0 +1,102 @@
+"""daq.sync: clock mapping robust to jitter, grid resampling (linear, slerp), bounded wait."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from daq.errors import DaqError
+from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec, quaternion_slerp
+
+
+def test_counter_unwrapper_crosses_the_uint16_wrap():
+    u = CounterUnwrapper(16)
+    values = [65533, 65534, 65535, 0, 1, 2]
+    assert [u.unwrap(v) for v in values] == [65533, 65534, 65535, 65536, 65537, 65538]
+
+
+def test_counter_unwrapper_keeps_a_late_value_before_the_wrap():
+    u = CounterUnwrapper(16)
+    assert u.unwrap(65535) == 65535
+    assert u.unwrap(1) == 65537
+    assert u.unwrap(65534) == 65534  # reordered sample from before the wrap
+
+
+@pytest.mark.parametrize("drift_ppm", [0.0, 80.0, -120.0])
+def test_clock_mapper_follows_offset_and_drift_under_one_sided_jitter(drift_ppm):
+    rng = np.random.default_rng(1)
+    n = 6000
+    device_s = np.arange(n) * 0.01  # a 100 Hz device clock
+    true_host_ns = 5e12 + device_s * (1 + drift_ppm * 1e-6) * 1e9
+    latency_ns = 200_000 + rng.exponential(1.5e6, n)  # >= 0.2 ms, jitter up to several ms
+    mapper = ClockMapper()
+    for d, h in zip(device_s, true_host_ns + latency_ns, strict=True):
+        mapper.add(d, int(h))
+    tail = zip(device_s[-500:], true_host_ns[-500:], strict=True)
+    errors = [abs(mapper.to_host_ns(d) - (t + 200_000)) for d, t in tail]
+    # the estimate sits on the lower envelope: within a fraction of a millisecond of true + min latency
+    assert max(errors) < 300_000
+    assert mapper.rate == pytest.approx(1 + drift_ppm * 1e-6, abs=5e-6)
+
+
+def test_clock_mapper_needs_an_observation():
+    with pytest.raises(DaqError, match="no observation"):
+        ClockMapper().to_host_ns(0.0)
+
+
+def test_slerp_halfway_between_identity_and_90_degrees_about_z():
+    q0 = np.array([1.0, 0, 0, 0])
+    q1 = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+    mid = quaternion_slerp(q0, q1, 0.5)
+    np.testing.assert_allclose(mid, [np.cos(np.pi / 8), 0, 0, np.sin(np.pi / 8)], atol=1e-12)
+    # takes the short arc when given the antipodal representation
+    np.testing.assert_allclose(quaternion_slerp(q0, -q1, 0.5), mid, atol=1e-12)
+
+
+def test_grid_resampler_interpolates_each_stream_onto_the_grid():
+    rs = GridResampler([StreamSpec("fast"), StreamSpec("slow"), StreamSpec("rot", "quaternion")], rate_hz=100)
+    ticks = []
+    t_fast = np.arange(0, 2_000_000_000, 1_000_000)  # 1 kHz, offset 0.3 ms
+    t_slow = np.arange(0, 2_000_000_000, 16_666_667)  # 60 Hz
+    events = [(t + 300_000, "fast") for t in t_fast] + [(t + 700_000, "slow") for t in t_slow]
+    events += [(t + 500_000, "rot") for t in np.arange(0, 2_000_000_000, 10_000_000)]
+    for t, name in sorted(events):
+        if name == "rot":
+            angle = t * 1e-9
+            value = np.array([np.cos(angle / 2), 0, 0, np.sin(angle / 2)])
+        else:
+            value = np.array([t * 1e-9, 2.0 * t * 1e-9])
+        rs.push(name, int(t), value)
+        ticks.extend(rs.poll(int(t)))
+    assert len(ticks) > 150
+    times = np.array([tk.t_ns for tk in ticks])
+    assert np.all(np.diff(times) == 10_000_000)  # no tick skipped
+    for tk in ticks:
+        assert tk.missing == ()
+        np.testing.assert_allclose(tk.values["fast"], [tk.t_ns * 1e-9, 2 * tk.t_ns * 1e-9], atol=1e-12)
+        np.testing.assert_allclose(tk.values["slow"], [tk.t_ns * 1e-9, 2 * tk.t_ns * 1e-9], atol=1e-12)
+        angle = tk.t_ns * 1e-9
+        np.testing.assert_allclose(tk.values["rot"], [np.cos(angle / 2), 0, 0, np.sin(angle / 2)], atol=1e-9)
+
+
+def test_grid_resampler_emits_after_the_bounded_wait_and_names_the_silent_stream():
+    rs = GridResampler([StreamSpec("a"), StreamSpec("b")], rate_hz=100, max_wait_s=0.05)
+    rs.push("a", 1_000_000, np.array([1.0]))
+    rs.push("b", 1_000_000, np.array([2.0]))
+    for k in range(2, 40):  # b goes silent after its first sample
+        rs.push("a", k * 5_000_000, np.array([float(k)]))
+    assert rs.poll(55_000_000) == []  # the first tick (10 ms) has waited only 45 ms
+    ticks = rs.poll(200_000_000)
+    assert ticks, "ticks past the bounded wait are emitted"
+    assert all(tk.missing == ("b",) for tk in ticks)
+    np.testing.assert_allclose(ticks[0].values["b"], [2.0])  # last value held
+    assert rs.counters()["ticks_with_missing"] == len(ticks)
+
+
+def test_grid_resampler_counts_out_of_order_samples_and_rejects_unknown_streams():
+    rs = GridResampler([StreamSpec("a")])
+    rs.push("a", 10, np.array([0.0]))
+    rs.push("a", 5, np.array([0.0]))
+    assert rs.counters()["late_samples"] == 1
+    with pytest.raises(DaqError, match="unknown stream"):
+        rs.push("zzz", 20, np.array([0.0]))
