@@ -478,7 +478,10 @@ def _read_processing(t: Table) -> ProcessingConfig:
 
 
 def _read_path(t: Table, key: str, default: Path, what: str) -> Path:
-    return Path(t.string(key, str(default), what=what))
+    value = t.string(key, str(default), what=what)
+    if "\0" in value:
+        t.fail(key, f"{what} without NUL characters", value)
+    return Path(value)
 
 
 def _read_recording(t: Table) -> RecordingConfig:
@@ -497,7 +500,7 @@ def _read_control(t: Table) -> ControlConfig:
         max_len=_MAX_SOCKET_PATH_BYTES,
     )
     if "\0" in value:
-        t.fail("socket_path", "a Unix socket path without NUL", value)
+        t.fail("socket_path", "a Unix socket path without NUL characters", value)
     t.finish()
     return ControlConfig(socket_path=Path(value))
 

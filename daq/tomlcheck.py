@@ -192,7 +192,10 @@ def check_float(
     expected = " ".join(parts[:2]) + ("".join(f" and {p}" for p in parts[2:]))
     if isinstance(value, bool) or not isinstance(value, int | float):
         chk.fail(key, expected, value)
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        chk.fail(key, expected, value)
     if not math.isfinite(number):
         chk.fail(key, expected, value)
     if min is not None and (number < min or (min_exclusive and number == min)):
@@ -238,7 +241,10 @@ def check_vector(
     for i, item in enumerate(value):
         if isinstance(item, bool) or not isinstance(item, int | float):
             chk.fail(f"{key}[{i}]", "a number", item)
-        number = float(item)
+        try:
+            number = float(item)
+        except OverflowError:
+            chk.fail(f"{key}[{i}]", "a finite number", item)
         if not math.isfinite(number):
             chk.fail(f"{key}[{i}]", "a finite number", item)
         out.append(number)

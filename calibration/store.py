@@ -1,0 +1,452 @@
+"""The calibration file: cuff masses, centres of mass, offsets, mount poses and per-variation biases.
+
+A TOML file, read by the daemon and recorded in every session::
+
+    schema_version = 1
+
+    [cuffs.forearm.gravity]          # identified by `rhhi calibrate gravity`
+    mass_kg = 0.41
+    com_m = [0.0, 0.004, 0.031]      # centre of mass in the sensor frame (m)
+    offset = [0.2, -0.1, 0.4, 0.001, 0.0, -0.002]   # F/T offsets, N and N·m
+    measured_at = 2026-12-13T19:40:00Z
+    method = "static poses, linear least squares, 12 poses"
+    residual = 0.08                  # optional: RMS residual (N / N·m)
+    condition_number = 9.3           # optional
+
+    [cuffs.forearm.mount]            # pose of the sensor on its body segment
+    segment = "forearm"
+    translation_m = [0.0, 0.15, 0.04]        # segment origin -> sensor origin, segment frame
+    rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    measured_at = 2026-12-13T19:00:00Z
+    method = "tape measure"
+
+    [variations.V1.forearm]          # captured by `rhhi calibrate bias` before variation V1
+    bias = [1.2, -0.4, 3.1, 0.02, 0.0, 0.01]     # N and N·m, sensor frame
+    measured_at = 2026-12-13T19:45:00Z
+    method = "stationary mean, 5.0 s"
+    residual = 0.05                  # optional: the largest per-axis standard deviation
+
+Cuffs are keyed by sensor name (as in the lab configuration). The mount
+rotation is a 3×3 rotation matrix segment←sensor (its columns are the
+sensor axes in segment coordinates) — a matrix rather than a quaternion, so
+that it reads the same as `daq.body.SensorMount.rotation`; it must be
+orthonormal with determinant +1 (to 1e-6). Each measured value carries when
+(UTC) and how (method, optional residual and condition number) it was
+measured. A file of another schema_version, or any malformed field, is a
+`CalibrationFileError` naming the field.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from calibration.errors import CalibrationError, CalibrationFileError
+from daq.samples import SENSOR_NAMES
+from daq.tomlcheck import Checker, Table, dumps, parse_toml, read_toml
+
+SCHEMA_VERSION = 1
+_NAME_PATTERN = r"[A-Za-z0-9_-]+"
+_ROTATION_TOLERANCE = 1e-6
+_MAX_CUFF_MASS_KG = 20.0
+_MAX_COM_M = 1.0
+
+
+def _file_error(source: str, key: str, expected: str, got: object = None) -> CalibrationFileError:
+    got_text = "" if got is None else f", got {got!r}"
+    return CalibrationFileError(f"{source}: {key}: expected {expected}{got_text}")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """When (UTC) and how a value was measured: method, RMS residual, condition number."""
+
+    when: datetime
+    method: str
+    residual: float | None = None
+    condition_number: float | None = None
+
+
+@dataclass(frozen=True)
+class CuffGravity:
+    """A cuff's weight model: mass (kg), centre of mass (3,) m and F/T offsets (6,) N, N·m, sensor frame."""
+
+    mass_kg: float
+    com_m: tuple[float, float, float]
+    offset: tuple[float, float, float, float, float, float]
+    measured: Measurement
+
+
+@dataclass(frozen=True)
+class MountPose:
+    """Pose of a sensor on its segment: translation (3,) m and rotation (3, 3) segment←sensor."""
+
+    segment: str
+    translation_m: tuple[float, float, float]
+    rotation: tuple[tuple[float, float, float], ...]
+    measured: Measurement
+
+
+@dataclass(frozen=True)
+class CuffCalibration:
+    """What is known of one cuff; None = not measured (zero weight / the body model's default mount)."""
+
+    gravity: CuffGravity | None = None
+    mount: MountPose | None = None
+
+
+@dataclass(frozen=True)
+class SensorBias:
+    """One sensor's stationary bias (6,) N, N·m (sensor frame) for one variation."""
+
+    bias: tuple[float, float, float, float, float, float]
+    measured: Measurement
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The whole calibration file. `Calibration()` is "no calibration": zero mass, zero bias.
+
+    cuffs: {sensor name: CuffCalibration}. variations: {variation: {sensor name: SensorBias}}.
+    """
+
+    cuffs: Mapping[str, CuffCalibration] = field(default_factory=dict)
+    variations: Mapping[str, Mapping[str, SensorBias]] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        # Read-only views, so a loaded calibration cannot be changed behind the file's back.
+        object.__setattr__(self, "cuffs", MappingProxyType(dict(self.cuffs)))
+        variations = {str(k): MappingProxyType(dict(v)) for k, v in self.variations.items()}
+        object.__setattr__(self, "variations", MappingProxyType(variations))
+
+    # ---- reading values the way processing needs them
+
+    def cuff(self, sensor: str) -> CuffCalibration:
+        return self.cuffs.get(sensor, CuffCalibration())
+
+    def cuff_mass_kg(self, sensor: str) -> float:
+        gravity = self.cuff(sensor).gravity
+        return 0.0 if gravity is None else gravity.mass_kg
+
+    def cuff_com_m(self, sensor: str) -> np.ndarray:
+        """(3,) m, sensor frame; zeros when not measured."""
+        gravity = self.cuff(sensor).gravity
+        return np.zeros(3) if gravity is None else np.array(gravity.com_m)
+
+    def offset(self, sensor: str) -> np.ndarray:
+        """(6,) F/T offset N, N·m; zeros when not measured."""
+        gravity = self.cuff(sensor).gravity
+        return np.zeros(6) if gravity is None else np.array(gravity.offset)
+
+    def has_bias(self, variation: str | int) -> bool:
+        return str(variation) in self.variations
+
+    def bias_for(self, variation: str | int, sensors: Sequence[str] = SENSOR_NAMES) -> np.ndarray:
+        """(len(sensors), 6) N, N·m: the bias of each sensor for `variation`, zeros where none."""
+        entries = self.variations.get(str(variation), {})
+        out = np.zeros((len(sensors), 6))
+        for i, sensor in enumerate(sensors):
+            if sensor in entries:
+                out[i] = entries[sensor].bias
+        return out
+
+    # ---- new calibrations with one more measurement
+
+    def with_bias(
+        self,
+        variation: str | int,
+        sensor_biases: Mapping[str, Sequence[float] | np.ndarray],
+        *,
+        when: datetime | None = None,
+        method: str = "stationary mean",
+        residual: float | None = None,
+    ) -> Calibration:
+        """A copy with `variation`'s bias set for each sensor in `sensor_biases` ((6,) N, N·m)."""
+        variation = _check_name(str(variation), "variation", pattern=False)
+        measured = _measurement(when, method, residual, None)
+        entries = dict(self.variations.get(variation, {}))
+        for sensor, bias in sensor_biases.items():
+            entries[_check_name(sensor, "sensor")] = SensorBias(_vector(bias, 6, "bias"), measured)
+        variations = dict(self.variations)
+        variations[variation] = entries
+        return replace(self, variations=variations)
+
+    def with_gravity(
+        self,
+        sensor: str,
+        mass_kg: float,
+        com_m: Sequence[float] | np.ndarray,
+        offset: Sequence[float] | np.ndarray,
+        *,
+        when: datetime | None = None,
+        method: str = "static poses, linear least squares",
+        residual: float | None = None,
+        condition_number: float | None = None,
+    ) -> Calibration:
+        """A copy with `sensor`'s cuff mass (kg), centre of mass (3,) m and offsets (6,) set."""
+        mass = float(mass_kg)
+        if not (0.0 <= mass <= _MAX_CUFF_MASS_KG):
+            raise CalibrationError(f"mass_kg: expected 0-{_MAX_CUFF_MASS_KG:g} kg, got {mass!r}")
+        gravity = CuffGravity(
+            mass,
+            _vector(com_m, 3, "com_m"),
+            _vector(offset, 6, "offset"),
+            _measurement(when, method, residual, condition_number),
+        )
+        return self._with_cuff(sensor, gravity=gravity)
+
+    def with_mount(
+        self,
+        sensor: str,
+        segment: str,
+        translation_m: Sequence[float] | np.ndarray,
+        rotation: Sequence[Sequence[float]] | np.ndarray,
+        *,
+        when: datetime | None = None,
+        method: str = "measured by hand",
+        residual: float | None = None,
+    ) -> Calibration:
+        """A copy with `sensor`'s mount pose: translation (3,) m, rotation (3, 3) segment←sensor."""
+        if segment not in SENSOR_NAMES:
+            raise CalibrationError(f"segment: expected one of {SENSOR_NAMES}, got {segment!r}")
+        rot = np.asarray(rotation, dtype=float)
+        if rot.shape != (3, 3) or not _is_rotation(rot):
+            raise CalibrationError("rotation: expected a (3, 3) rotation matrix (orthonormal, det +1)")
+        mount = MountPose(
+            segment,
+            _vector(translation_m, 3, "translation_m"),
+            tuple(tuple(float(x) for x in row) for row in rot),
+            _measurement(when, method, residual, None),
+        )
+        return self._with_cuff(sensor, mount=mount)
+
+    def _with_cuff(self, sensor: str, **changes: Any) -> Calibration:
+        sensor = _check_name(sensor, "sensor")
+        cuffs = dict(self.cuffs)
+        cuffs[sensor] = replace(self.cuff(sensor), **changes)
+        return replace(self, cuffs=cuffs)
+
+    # ---- file form
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str) -> Calibration:
+        """Build from parsed TOML; any malformed or out-of-date field raises `CalibrationFileError`."""
+        return _read_calibration(Table.root(data, Checker(source, _file_error)))
+
+    def to_mapping(self) -> dict[str, Any]:
+        cuffs: dict[str, Any] = {}
+        for sensor, cuff in self.cuffs.items():
+            entry: dict[str, Any] = {}
+            if cuff.gravity is not None:
+                g = cuff.gravity
+                entry["gravity"] = {
+                    "mass_kg": g.mass_kg,
+                    "com_m": list(g.com_m),
+                    "offset": list(g.offset),
+                    **_measurement_mapping(g.measured),
+                }
+            if cuff.mount is not None:
+                m = cuff.mount
+                entry["mount"] = {
+                    "segment": m.segment,
+                    "translation_m": list(m.translation_m),
+                    "rotation": [list(row) for row in m.rotation],
+                    **_measurement_mapping(m.measured),
+                }
+            cuffs[sensor] = entry
+        variations = {
+            variation: {
+                sensor: {"bias": list(b.bias), **_measurement_mapping(b.measured)}
+                for sensor, b in entries.items()
+            }
+            for variation, entries in self.variations.items()
+        }
+        return {"schema_version": self.schema_version, "cuffs": cuffs, "variations": variations}
+
+    def to_toml(self) -> str:
+        return dumps(
+            self.to_mapping(),
+            header=("rhhi calibration file; written by rhhi calibrate (see calibration/store.py)",),
+        )
+
+
+NO_CALIBRATION = Calibration()
+"""No calibration: zero cuff mass, zero offsets, zero bias, the body model's default mounts."""
+
+
+def load_calibration(path: str | Path, *, missing_ok: bool = False) -> Calibration:
+    """Read a calibration file; with `missing_ok`, a file that does not exist is NO_CALIBRATION."""
+    if missing_ok and not Path(path).exists():
+        return NO_CALIBRATION
+    data, checker = read_toml(path, _file_error)
+    return _read_calibration(Table.root(data, checker))
+
+
+def loads_calibration(raw: bytes, source: str) -> Calibration:
+    """Read a calibration from bytes (e.g. an MCAP attachment); `source` names it in errors."""
+    checker = Checker(source, _file_error)
+    return _read_calibration(Table.root(parse_toml(raw, checker), checker))
+
+
+def save_calibration(cal: Calibration, path: str | Path) -> None:
+    """Write atomically: a temporary file in the same directory, fsync'd, then renamed over `path`."""
+    path = Path(path)
+    text = cal.to_toml()
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise _file_error(str(path), "<file>", "a writable directory", exc.strerror) from exc
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp_name)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, OSError):
+            raise _file_error(str(path), "<file>", "a writable file", exc.strerror) from exc
+        raise
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _read_calibration(root: Table) -> Calibration:
+    version = root.take("schema_version")
+    if isinstance(version, bool) or not isinstance(version, int):
+        root.fail("schema_version", f"the integer {SCHEMA_VERSION}", version)
+    if version != SCHEMA_VERSION:
+        age = "an older" if version < SCHEMA_VERSION else "a newer"
+        root.fail(
+            "schema_version",
+            f"{SCHEMA_VERSION} (the file is from {age} rhhi; re-run rhhi calibrate or convert it)",
+            version,
+        )
+    cuffs: dict[str, CuffCalibration] = {}
+    cuffs_t = root.table("cuffs")
+    for sensor, t in cuffs_t.subtables():
+        _name_key(t, sensor)
+        cuffs[sensor] = _read_cuff(t)
+    cuffs_t.finish()
+    variations: dict[str, dict[str, SensorBias]] = {}
+    variations_t = root.table("variations")
+    for variation, vt in variations_t.subtables():
+        if not variation.strip() or not variation.isprintable():
+            vt.checker.fail(vt.path, "a variation name of printable characters", variation)
+        entries = {}
+        for sensor, st in vt.subtables():
+            _name_key(st, sensor)
+            entries[sensor] = SensorBias(st.vector("bias", 6), _read_measurement(st))
+            st.finish()
+        vt.finish()
+        variations[variation] = entries
+    variations_t.finish()
+    root.finish()
+    return Calibration(cuffs=cuffs, variations=variations, schema_version=version)
+
+
+def _name_key(t: Table, name: str) -> None:
+    if not re.fullmatch(_NAME_PATTERN, name):
+        t.checker.fail(t.path, "a sensor name of letters, digits, '_' or '-'", name)
+
+
+def _read_cuff(t: Table) -> CuffCalibration:
+    gravity = mount = None
+    if t.has("gravity"):
+        g = t.table("gravity")
+        mass = g.number("mass_kg", min=0.0, max=_MAX_CUFF_MASS_KG, what="a mass in kg")
+        com = g.vector("com_m", 3)
+        if float(np.linalg.norm(com)) > _MAX_COM_M:
+            g.fail("com_m", f"a centre of mass within {_MAX_COM_M:g} m of the sensor origin", com)
+        offset = g.vector("offset", 6)
+        gravity = CuffGravity(mass, com, offset, _read_measurement(g))  # type: ignore[arg-type]
+        g.finish()
+    if t.has("mount"):
+        m = t.table("mount")
+        segment = m.string("segment", choices=SENSOR_NAMES)
+        translation = m.vector("translation_m", 3)
+        rotation = m.matrix("rotation", 3, 3)
+        if not _is_rotation(np.array(rotation)):
+            m.fail("rotation", "a rotation matrix (orthonormal to 1e-6, determinant +1)", rotation)
+        mount = MountPose(segment, translation, rotation, _read_measurement(m))  # type: ignore[arg-type]
+        m.finish()
+    t.finish()
+    return CuffCalibration(gravity=gravity, mount=mount)
+
+
+def _read_measurement(t: Table) -> Measurement:
+    when = t.datetime_utc("measured_at")
+    method = t.string("method", what="a non-empty description of how it was measured")
+    residual = t.number("residual", None, min=0.0)
+    condition = t.number("condition_number", None, min=1.0)
+    return Measurement(when, method, residual, condition)
+
+
+def _measurement_mapping(m: Measurement) -> dict[str, Any]:
+    out: dict[str, Any] = {"measured_at": m.when, "method": m.method}
+    if m.residual is not None:
+        out["residual"] = m.residual
+    if m.condition_number is not None:
+        out["condition_number"] = m.condition_number
+    return out
+
+
+# ---------------------------------------------------------------- checks of Python-side inputs
+
+
+def _is_rotation(rot: np.ndarray) -> bool:
+    if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
+        return False
+    orthonormal = np.allclose(rot.T @ rot, np.eye(3), atol=_ROTATION_TOLERANCE, rtol=0.0)
+    return bool(orthonormal and np.linalg.det(rot) > 0.0)
+
+
+def _vector(values: Sequence[float] | np.ndarray, n: int, what: str) -> tuple[float, ...]:
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise CalibrationError(f"{what}: expected ({n},) finite values, got shape {arr.shape}")
+    return tuple(float(x) for x in arr)
+
+
+def _check_name(name: str, what: str, *, pattern: bool = True) -> str:
+    if not isinstance(name, str) or not name.strip() or not name.isprintable():
+        raise CalibrationError(f"{what}: expected a name of printable characters, got {name!r}")
+    if pattern and not re.fullmatch(_NAME_PATTERN, name):
+        raise CalibrationError(f"{what}: expected a name of letters, digits, '_' or '-', got {name!r}")
+    return name
+
+
+def _measurement(
+    when: datetime | None, method: str, residual: float | None, condition: float | None
+) -> Measurement:
+    if when is None:
+        when = datetime.now(UTC)
+    elif when.tzinfo is None or when.utcoffset() is None:
+        raise CalibrationError(f"when: expected a timezone-aware datetime, got {when!r}")
+    if not isinstance(method, str) or not method:
+        raise CalibrationError(f"method: expected a non-empty string, got {method!r}")
+    if residual is not None and not (np.isfinite(residual) and residual >= 0):
+        raise CalibrationError(f"residual: expected a finite number >= 0, got {residual!r}")
+    if condition is not None and not (np.isfinite(condition) and condition >= 1):
+        raise CalibrationError(f"condition_number: expected a finite number >= 1, got {condition!r}")
+    return Measurement(
+        when.astimezone(UTC),
+        method,
+        None if residual is None else float(residual),
+        None if condition is None else float(condition),
+    )
