@@ -1,0 +1,191 @@
+"""The built-in TP-GMM learner: frames at the task points, one joint EM, BIC over K, GMR to τ.
+
+Parameters (constructor keywords, all JSON values):
+    n_components: int or None — None chooses K by BIC over `k_range`;
+    k_range: [k_min, k_max] inclusive (default [1, 12]);
+    reg_covar: added to every covariance diagonal (default 1e-6);
+    tol: EM convergence on the mean log-likelihood per sample (default 1e-4);
+    max_iter: EM iterations per K (default 300);
+    init: "kmeans++" or "time" (default "kmeans++");
+    random_state: int seed (default 0, so fits are reproducible).
+
+Progress: set the attribute ``progress`` (not a parameter) to a callable
+``progress(k, bic)``; `fit` calls it after each K of the BIC search (the CLI's
+progress bar uses it).
+
+State (model file arrays): priors (K,), means (K, P, 30), covariances
+(K, P, 30, 30), all in the frame coordinates γ − b^(p), γ = [q, q̇, τ].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from learners.base import (
+    N_DOF,
+    Demonstration,
+    Learner,
+    Reproducer,
+    TaskFrames,
+    check_demonstrations,
+    check_kinematics,
+    check_sample,
+    expect_shape,
+)
+from learners.errors import DemonstrationError, ModelFileError
+from learners.gmm import GMR, TPGMM, GMMError, ShiftedData, select_tpgmm
+from learners.hookspecs import hookimpl
+
+N_FEATURES = 3 * N_DOF
+IN_IDX = tuple(range(2 * N_DOF))
+OUT_IDX = tuple(range(2 * N_DOF, 3 * N_DOF))
+
+
+def frame_offsets(q_tp: np.ndarray, qdot_tp: np.ndarray) -> np.ndarray:
+    """b^(p) = [q_tp, q̇_tp, 0] (P, 30) for task-point kinematics q_tp, qdot_tp (P, 10)."""
+    return np.concatenate([q_tp, qdot_tp, np.zeros_like(q_tp)], axis=1)
+
+
+def demonstrations_as_frames(demos: Sequence[Demonstration]) -> ShiftedData:
+    """The demonstrations as frame data: γ (N, 30) stacked, offsets (n_demos, P, 30)."""
+    data = np.concatenate([np.hstack([d.q, d.qdot, d.tau]) for d in demos])
+    offsets = np.stack([frame_offsets(d.q[d.task_points], d.qdot[d.task_points]) for d in demos])
+    lengths = np.array([d.n_samples for d in demos])
+    return ShiftedData(data, offsets, lengths)
+
+
+class TpGmmReproducer(Reproducer):
+    """The GMM conditioned on one variation's frames, with its precomputed GMR (q, q̇) → τ."""
+
+    def __init__(self, gmr: GMR) -> None:
+        self._gmr = gmr
+        self._x = np.empty(2 * N_DOF)
+
+    def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        q, qdot = check_kinematics(q, qdot)
+        return self._gmr.predict(np.hstack([q, qdot]))
+
+    def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        x = self._x
+        try:
+            x[:N_DOF] = q
+            x[N_DOF:] = qdot
+        except (ValueError, TypeError):
+            check_sample(q, qdot)  # raises the contract's one-line error
+            raise
+        # x·x is finite iff every entry is (barring |x| > 1e154): one check instead of two
+        if not np.isfinite(x.dot(x)):
+            check_sample(q, qdot)
+        if np.ndim(q) != 1 or np.ndim(qdot) != 1:
+            check_sample(q, qdot)
+        return self._gmr.predict_one(x)
+
+    def reset(self) -> None:
+        """GMR keeps no on-line state."""
+
+
+class TpGmm(Learner):
+    """Task-parameterised GMM in joint space (A = I, b = [q_tp, q̇_tp, 0]) with GMR to τ."""
+
+    name = "tpgmm"
+    version = "1"
+
+    def __init__(
+        self,
+        n_components: int | None = None,
+        k_range: Sequence[int] = (1, 12),
+        reg_covar: float = 1e-6,
+        tol: float = 1e-4,
+        max_iter: int = 300,
+        init: str = "kmeans++",
+        random_state: int = 0,
+    ) -> None:
+        super().__init__(
+            n_components=n_components, k_range=list(k_range), reg_covar=reg_covar, tol=tol,
+            max_iter=max_iter, init=init, random_state=random_state,
+        )
+        self._model: TPGMM | None = None
+        self._bics: dict[int, float] | None = None
+
+    progress: Callable[[int, float], None] | None = None
+
+    @property
+    def is_fitted(self) -> bool:
+        return self._model is not None
+
+    @property
+    def model(self) -> TPGMM:
+        """The fitted TP-GMM."""
+        self._require_fitted()
+        assert self._model is not None
+        return self._model
+
+    @property
+    def bic_scores(self) -> dict[int, float]:
+        """BIC per K of the last fit's search (empty when n_components was given)."""
+        return dict(self._bics or {})
+
+    def _k_values(self) -> list[int]:
+        n = self.params["n_components"]
+        if n is not None:
+            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                raise DemonstrationError(f"tpgmm: n_components: expected a positive int or None, got {n!r}")
+            return [n]
+        kr = self.params["k_range"]
+        if len(kr) != 2 or not all(isinstance(k, int) for k in kr) or not 1 <= kr[0] <= kr[1]:
+            raise DemonstrationError(f"tpgmm: k_range: expected [k_min, k_max] with 1 <= k_min <= k_max, got {kr!r}")
+        return list(range(kr[0], kr[1] + 1))
+
+    def fit(self, demos: Sequence[Demonstration]) -> TpGmm:
+        demos = check_demonstrations(demos)
+        data = demonstrations_as_frames(demos)
+        p = self.params
+        try:
+            model, bics = select_tpgmm(
+                data, self._k_values(), tol=p["tol"], max_iter=p["max_iter"], reg_covar=p["reg_covar"],
+                init=p["init"], random_state=p["random_state"], progress=self.progress,
+            )
+        except GMMError as exc:
+            raise DemonstrationError(f"tpgmm: fit: {exc}") from exc
+        self._model = model
+        self._bics = bics if p["n_components"] is None else {}
+        return self
+
+    def reproduce(self, frames: TaskFrames) -> TpGmmReproducer:
+        model = self.model
+        if frames.n_frames != model.n_frames:
+            raise DemonstrationError(
+                f"tpgmm: reproduce: expected {model.n_frames} task frames (as trained), got {frames.n_frames}"
+            )
+        gmm = model.condition(frame_offsets(frames.q, frames.qdot))
+        return TpGmmReproducer(gmm.gmr(IN_IDX, OUT_IDX))
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        model = self.model
+        return {"priors": model.priors, "means": model.means, "covariances": model.covariances}
+
+    def set_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        priors = expect_shape(self.name, "priors", arrays, (None,))
+        k = priors.shape[0]
+        means = expect_shape(self.name, "means", arrays, (k, None, N_FEATURES))
+        p = means.shape[1]
+        covs = expect_shape(self.name, "covariances", arrays, (k, p, N_FEATURES, N_FEATURES))
+        if k < 1 or p < 1:
+            raise ModelFileError(f"{self.name}: priors/means: expected at least one component and frame")
+        if np.any(priors < 0) or not np.isclose(priors.sum(), 1.0, atol=1e-6):
+            raise ModelFileError(f"{self.name}: priors: expected non-negative weights summing to 1")
+        if not np.allclose(covs, np.swapaxes(covs, -1, -2), atol=1e-9):
+            raise ModelFileError(f"{self.name}: covariances: expected symmetric matrices")
+        try:
+            np.linalg.cholesky(covs)
+        except np.linalg.LinAlgError as exc:
+            raise ModelFileError(f"{self.name}: covariances: expected positive definite matrices") from exc
+        self._model = TPGMM(priors.astype(np.float64), means.astype(np.float64), covs.astype(np.float64))
+        self._bics = {}
+
+
+@hookimpl
+def rhhi_learners() -> list[type[Learner]]:
+    return [TpGmm]
