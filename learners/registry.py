@@ -339,7 +339,10 @@ def create_learner(name: str, **params: Any) -> Learner:
 
 def _version_tuple(version: str) -> tuple[int, ...] | None:
     if re.fullmatch(r"\d+(\.\d+)*", version):
-        return tuple(int(part) for part in version.split("."))
+        parts = [int(part) for part in version.split(".")]
+        while len(parts) > 1 and parts[-1] == 0:  # "1.0" is "1"
+            parts.pop()
+        return tuple(parts)
     return None
 
 

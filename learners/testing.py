@@ -493,7 +493,7 @@ def _factory_id(factory: Any) -> str:
     if isinstance(factory, Learner):
         return type(factory).__name__
     if isinstance(factory, functools.partial):
-        args = ",".join(str(a) for a in factory.args)
+        args = ",".join([str(a) for a in factory.args] + [f"{k}={v}" for k, v in factory.keywords.items()])
         return f"{getattr(factory.func, '__name__', 'factory')}({args})"
     name = getattr(factory, "__name__", None)
     return name if name and name != "<lambda>" else repr(factory)
