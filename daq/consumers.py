@@ -1,0 +1,102 @@
+"""Consumers of the daemon's stream (recorder, predictor, diagnostics, ...): one interface, isolated from each other.
+
+Like python-can's listeners: the daemon hands every raw sample, every 100 Hz
+InteractionSample and every event to each consumer; none is special. A
+consumer that raises is counted and reported, and the others still get the
+sample; after ``max_failures`` consecutive failures it is disabled (with a
+diagnostics entry) so a broken consumer cannot slow every tick down.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections.abc import Iterable
+from typing import Any
+
+from daq.samples import InteractionSample
+
+
+class Consumer:
+    """Base of a consumer: override what you need; every method is called from the daemon's threads."""
+
+    name = "consumer"
+
+    def on_raw(self, sample: Any) -> None:
+        """A WrenchSample, ImuSample or PoseSample as it arrived (driver threads)."""
+
+    def on_interaction(self, sample: InteractionSample) -> None:
+        """One grid tick of the interaction profile (processing thread)."""
+
+    def on_event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
+        """A session event: session/trial start and stop, marks, bias captures, model loads, ..."""
+
+    def on_diagnostics(self, host_ns: int, diagnostics: dict[str, Any]) -> None:
+        """Once a second: the daemon's counters."""
+
+    def close(self) -> None:
+        """The session ends: flush and release."""
+
+
+class ConsumerSet:
+    """Fan-out to several consumers with per-consumer fault isolation."""
+
+    def __init__(self, consumers: Iterable[Consumer] = (), max_failures: int = 100) -> None:
+        self._consumers: list[Consumer] = list(consumers)
+        self.max_failures = max_failures
+        self.failures: dict[str, int] = {}
+        self.consecutive: dict[str, int] = {}
+        self.disabled: dict[str, str] = {}
+        self.last_error: dict[str, str] = {}
+        self._lock = threading.Lock()
+
+    def add(self, consumer: Consumer) -> None:
+        with self._lock:
+            self._consumers = [*self._consumers, consumer]
+
+    def remove(self, consumer: Consumer) -> None:
+        with self._lock:
+            self._consumers = [c for c in self._consumers if c is not consumer]
+
+    @property
+    def consumers(self) -> tuple[Consumer, ...]:
+        return tuple(self._consumers)
+
+    def _call(self, method: str, *args: Any) -> None:
+        for consumer in self._consumers:  # a snapshot: add/remove swap the list
+            name = consumer.name
+            if name in self.disabled:
+                continue
+            try:
+                getattr(consumer, method)(*args)
+            except Exception as exc:
+                self.failures[name] = self.failures.get(name, 0) + 1
+                self.consecutive[name] = self.consecutive.get(name, 0) + 1
+                self.last_error[name] = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                if self.consecutive[name] >= self.max_failures:
+                    self.disabled[name] = self.last_error[name]
+            else:
+                if self.consecutive.get(name):
+                    self.consecutive[name] = 0
+
+    def raw(self, sample: Any) -> None:
+        self._call("on_raw", sample)
+
+    def interaction(self, sample: InteractionSample) -> None:
+        self._call("on_interaction", sample)
+
+    def event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
+        self._call("on_event", kind, host_ns, fields)
+
+    def diagnostics(self, host_ns: int, diagnostics: dict[str, Any]) -> None:
+        self._call("on_diagnostics", host_ns, diagnostics)
+
+    def close(self) -> None:
+        self._call("close")
+
+    def counters(self) -> dict[str, Any]:
+        return {
+            "failures": dict(self.failures),
+            "disabled": dict(self.disabled),
+            "last_error": dict(self.last_error),
+        }
