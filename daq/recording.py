@@ -659,7 +659,7 @@ class SessionWriter:
         values = np.asarray(tau, dtype=float).reshape(N_JOINTS).tolist()
         self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", t_ns, _finish(_FMT_GROUND_TRUTH % (t_ns, *values)))
 
-    def write_event(self, kind: str, host_ns: int, **fields: Any) -> None:
+    def write_event(self, kind: str, host_ns: int, /, **fields: Any) -> None:
         """An event on /events: kind (EVENT_* constants) at host monotonic ns, with JSON-able fields.
 
         trial.start takes variation=, repetition=; mark takes index= (the task point).
