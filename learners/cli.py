@@ -1,13 +1,351 @@
-"""`rhhi learners`, `rhhi train`, `rhhi evaluate` subcommands."""
+"""`rhhi learners list|check` and `rhhi train`: inspect learner plugins and fit a model from session files."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-from learners.errors import LearnerError
+from learners.errors import DatasetError, LearnerError, PluginError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (LearnerError,)
 
 
+# --------------------------------------------------------------------------- parsing helpers
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """`key=value` -> (key, value); value is a JSON literal when it parses as one, else the string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key.isidentifier():
+        raise PluginError(f"--param {text!r}: expected key=value with a parameter name as key")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw  # bare words such as kmeans++ stay strings
+    return key, value
+
+
+def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
+    params: dict[str, Any] = {}
+    for item in items or ():
+        key, value = parse_param(item)
+        if key in params:
+            raise PluginError(f"--param {key}: given twice")
+        params[key] = value
+    return params
+
+
+def parse_variations(text: str) -> list[str]:
+    variations = [v.strip() for v in text.split(",") if v.strip()]
+    if not variations:
+        raise DatasetError(f"--variations {text!r}: expected a comma-separated list of variation labels")
+    return variations
+
+
+def _quiet_registry() -> None:
+    """Load the plugins with their warnings silenced; the commands report failures in one line each."""
+    import warnings
+
+    from learners import registry
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        registry.failed_plugins()
+
+
+def _report_failed(stream: Any = None) -> None:
+    from learners import registry
+
+    for failed in registry.failed_plugins():
+        print(f"rhhi: skipped learner plugin {failed.name!r} ({failed.source}): {failed.reason}",
+              file=stream or sys.stderr)
+
+
+# --------------------------------------------------------------------------- rhhi learners
+
+
+def cmd_learners_list(args: argparse.Namespace) -> int:
+    from learners import registry
+
+    _quiet_registry()
+    infos = registry.learner_infos()
+    rows = [(name, f"{i.plugin.package} {i.plugin.version}", i.summary) for name, i in sorted(infos.items())]
+    if not rows:
+        print("no learners installed")
+    width = [max((len(r[c]) for r in rows), default=0) for c in range(2)]
+    for name, package, summary in rows:
+        print(f"{name:<{width[0]}}  {package:<{width[1]}}  {summary}".rstrip())
+        if args.verbose:
+            info = infos[name]
+            print(f"{'':<{width[0]}}  plugin {info.plugin.name!r}, class {info.cls.__module__}."
+                  f"{info.cls.__qualname__}, version {info.cls.version}")
+            for pname, default in _parameter_defaults(info.cls):
+                print(f"{'':<{width[0]}}  --param {pname}={default}")
+    _report_failed()
+    return 0
+
+
+def _parameter_defaults(cls: type) -> list[tuple[str, str]]:
+    import inspect
+
+    out = []
+    for p in inspect.signature(cls).parameters.values():
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY):
+            default = "(required)" if p.default is p.empty else json.dumps(p.default, default=str)
+            out.append((p.name, default))
+    return out
+
+
+def cmd_learners_check(args: argparse.Namespace) -> int:
+    from learners import registry
+    from learners.testing import CHECKS
+
+    _quiet_registry()
+    params = parse_params(args.param)
+    registry.create_learner(args.name, **params)  # unknown name or parameter: one line, status 2
+    failures = 0
+    for check in CHECKS:
+        try:
+            check(lambda: registry.create_learner(args.name, **params))
+        except AssertionError as exc:
+            failures += 1
+            print(f"FAIL {check.__name__}: {' '.join(str(exc).split())}")
+        else:
+            print(f"ok   {check.__name__}")
+    print(f"{args.name}: {len(CHECKS) - failures}/{len(CHECKS)} conformance checks passed")
+    return 1 if failures else 0
+
+
+# --------------------------------------------------------------------------- rhhi train
+
+
+def demonstrations_from_sessions(
+    paths: Sequence[str | Path],
+    variations: Sequence[str],
+    pair: str | None = None,
+    task: str | None = None,
+) -> tuple[list[Any], dict[str, Any]]:
+    """Demonstrations (learners.base.Demonstration) of `variations` from session files, and provenance.
+
+    NOTE: this uses the recorded trials as they are (the on-line processed
+    q, q̇, τ on the 100 Hz grid, time in s from the trial's start). The paper's
+    off-line processing (zero-phase filtering, DTW alignment, [0, 1] time) is
+    learners.dataset's job; `rhhi train` will switch to it once it exists.
+    Raises DatasetError (or daq's RecordingError for unreadable files).
+    """
+    import numpy as np
+
+    from daq.recording import read_session
+    from learners.base import Demonstration
+    from learners.errors import DemonstrationError
+
+    wanted = list(variations)
+    demos: list[Demonstration] = []
+    used: list[dict[str, Any]] = []
+    pairs: set[str] = set()
+    tasks: set[str] = set()
+    seen_variations: set[str] = set()
+    for path in paths:
+        session = read_session(path, raw=False)
+        meta = session.metadata
+        s_pair, s_task = str(meta.get("pair", "")), str(meta.get("task", ""))
+        if (pair is not None and s_pair != pair) or (task is not None and s_task != task):
+            continue
+        for trial in session.trials:
+            label = str(trial.variation)
+            seen_variations.add(label)
+            if label not in wanted:
+                continue
+            where = f"{path}: trial {trial.index} (variation {label!r}, repetition {trial.repetition})"
+            if trial.task_points.size == 0:
+                raise DatasetError(f"{where}: task_points: no task-point marks in this trial")
+            order = np.argsort(trial.task_point_ids, kind="stable")
+            try:
+                demo = Demonstration(
+                    t=trial.t, q=trial.q, qdot=trial.qdot, tau=trial.tau,
+                    task_points=trial.task_points[order], variation=label,
+                    repetition=int(trial.repetition) if trial.repetition is not None else 0,
+                    meta={"session": str(path), "trial": trial.index},
+                )
+            except (DemonstrationError, TypeError, ValueError) as exc:
+                raise DatasetError(f"{where}: {exc}") from exc
+            demos.append(demo)
+            pairs.add(s_pair)
+            tasks.add(s_task)
+            used.append({"session": str(path), "trial": trial.index, "variation": label,
+                         "repetition": demo.repetition})
+    if not demos:
+        filters = "".join(f" {k} {v!r}" for k, v in (("pair", pair), ("task", task)) if v is not None)
+        present = ", ".join(sorted(seen_variations)) or "none"
+        raise DatasetError(
+            f"--variations {','.join(wanted)}: no trials of these variations{filters} in "
+            f"{len(paths)} session file(s) (variations present: {present})"
+        )
+    missing = [v for v in wanted if v not in {d.variation for d in demos}]
+    if missing:
+        raise DatasetError(f"--variations: no trials of {', '.join(missing)} in the given sessions")
+    for what, values, flag in (("pairs", pairs, "--pair"), ("tasks", tasks, "--task")):
+        if len(values) > 1:
+            raise DatasetError(
+                f"--sessions: the trials come from several {what} ({', '.join(sorted(values))}); "
+                f"a model is of one therapist-patient-task: choose one with {flag}"
+            )
+    provenance = {
+        "sessions": [str(p) for p in paths],
+        "pair": next(iter(pairs)),
+        "task": next(iter(tasks)),
+        "variations": wanted,
+        "trials": used,
+        "processing": "recorded trials as read by daq.recording.read_session (no off-line filtering)",
+    }
+    return demos, provenance
+
+
+def _progress_total(learner: Any) -> int | None:
+    """How many progress calls a fit will make, when the learner says or its BIC range tells."""
+    total = getattr(learner, "progress_total", None)
+    if callable(total):
+        total = total()
+    if isinstance(total, int):
+        return total
+    params = learner.get_params()
+    k_range = params.get("k_range")
+    if params.get("n_components", None) is None and isinstance(k_range, list | tuple) and len(k_range) == 2:
+        return int(k_range[1]) - int(k_range[0]) + 1
+    return None
+
+
+def fit_with_progress(learner: Any, demos: Sequence[Any], show: bool = True) -> Any:
+    """learner.fit(demos) with a tqdm bar over its progress reports.
+
+    A learner reports progress by either convention (neither is in the
+    contract yet): an attribute ``progress`` that `fit` calls as
+    ``progress(k, score)`` after each step of its search (plugins/tpgmm.py), or
+    a keyword argument ``fit(demos, progress=callable)``. A learner with
+    neither gets a one-step bar.
+    """
+    import inspect
+
+    from tqdm import tqdm
+
+    takes_keyword = "progress" in inspect.signature(learner.fit).parameters
+    has_attribute = hasattr(learner, "progress") and not takes_keyword
+    reports = takes_keyword or has_attribute
+    total = _progress_total(learner) if reports else 1
+    unit = "K" if reports and "k_range" in learner.get_params() else "step"
+    with tqdm(total=total, desc=f"fitting {learner.name}", unit=unit, disable=not show,
+              file=sys.stderr, dynamic_ncols=True) as bar:
+
+        def progress(step: Any, score: Any = None, *_: Any) -> None:
+            bar.update(1)
+            postfix = {unit: step}
+            if isinstance(score, int | float):
+                postfix["score" if unit != "K" else "BIC"] = f"{score:.6g}"
+            bar.set_postfix(postfix, refresh=False)
+
+        if takes_keyword:
+            learner.fit(demos, progress=progress)
+        elif has_attribute:
+            learner.progress = progress
+            try:
+                learner.fit(demos)
+            finally:
+                learner.progress = None
+        else:
+            learner.fit(demos)
+            bar.update(1)
+    return learner
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import datetime
+    import importlib.metadata
+
+    from learners import registry
+
+    _quiet_registry()
+    params = parse_params(args.param)
+    learner = registry.create_learner(args.learner, **params)  # fail fast on names and parameters
+    variations = parse_variations(args.variations)
+    demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task)
+    print(f"{len(demos)} demonstrations of {', '.join(variations)} from {len(args.sessions)} "
+          f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r})", file=sys.stderr)
+    fit_with_progress(learner, demos, show=not args.no_progress)
+    try:
+        rhhi_version = importlib.metadata.version("rhhi")
+    except importlib.metadata.PackageNotFoundError:
+        rhhi_version = "?"
+    learner.provenance = {
+        **provenance,
+        "trained_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "rhhi_version": rhhi_version,
+    }
+    out = learner.save(args.out)
+    print(f"wrote {out} ({learner.name}, {len(demos)} demonstrations)")
+    return 0
+
+
+# --------------------------------------------------------------------------- registration
+
+
+def _add_param_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--param", action="append", metavar="KEY=VALUE", default=[],
+        help="a learner constructor parameter; VALUE is a JSON literal when it parses as one "
+             "(3, 1e-6, null, [1,12], \"text\"), else a string; repeat for several",
+    )
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
-    del subparsers  # filled in by the learners work
+    learners = subparsers.add_parser(
+        "learners", help="list and check the installed learner plugins",
+        description="Learner plugins: the built-ins (tpgmm, lut) and every package declaring an entry "
+                    "point in group 'rhhi.learners' (filtered by RHHI_LOAD_PLUGINS=name,name,...).",
+    )
+    sub = learners.add_subparsers(dest="learners_command", metavar="SUBCOMMAND")
+    listing = sub.add_parser("list", help="each learner: name, providing package and version, summary",
+                             description="List the available learners; skipped plugins are reported "
+                                         "on stderr, one line each.")
+    listing.add_argument("-v", "--verbose", action="store_true",
+                         help="also show the plugin, class, version and constructor parameters")
+    listing.set_defaults(func=cmd_learners_list)
+    check = sub.add_parser("check", help="run the conformance suite (learners.testing) on a learner",
+                           description="Run every conformance check of learners.testing on learner NAME "
+                                       "with synthetic demonstrations; exit 1 if any fails.")
+    check.add_argument("name", metavar="NAME", help="the learner's registry name")
+    _add_param_flag(check)
+    check.set_defaults(func=cmd_learners_check)
+    learners.set_defaults(func=lambda _args: (learners.print_help(), 2)[1])
+
+    train = subparsers.add_parser(
+        "train", help="fit a learner on session files and write a model file",
+        description="Fit learner NAME on the trials of the given variations in the session files "
+                    "(one therapist-patient-task) and write the model (.npz + JSON metadata, "
+                    "loadable by the daemon and by learners.registry.load_model).",
+    )
+    train.add_argument("--learner", required=True, metavar="NAME",
+                       help="registry name, see `rhhi learners list`")
+    train.add_argument("--sessions", required=True, nargs="+", metavar="FILE", help="session .mcap files")
+    train.add_argument("--variations", required=True, metavar="V1,V2,...",
+                       help="the variations to train on (labels as recorded in trial.start events)")
+    train.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (.npz)")
+    _add_param_flag(train)
+    train.add_argument("--pair", default=None, help="use only sessions of this therapist-patient pair")
+    train.add_argument("--task", default=None, help="use only sessions of this task")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    train.set_defaults(func=cmd_train)
+
+
+__all__ = [
+    "USER_ERRORS",
+    "demonstrations_from_sessions",
+    "fit_with_progress",
+    "parse_param",
+    "parse_params",
+    "register",
+]

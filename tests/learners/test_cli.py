@@ -1,0 +1,170 @@
+"""`rhhi learners list|check` and `rhhi train` end to end, on session files written by daq.recording."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daq.recording import SessionWriter
+from learners import registry
+from learners.base import Demonstration
+from learners.cli import demonstrations_from_sessions, parse_param
+from learners.errors import PluginError
+from learners.testing import synthetic_demonstrations
+from rhhi.cli import main
+
+TICK_NS = 10_000_000  # 100 Hz
+
+
+def write_session(path: Path, demos: Sequence[Demonstration], pair: str = "P01", task: str = "cup") -> Path:
+    """One session file holding `demos` as trials, with trial.start/stop and task-point marks."""
+    with SessionWriter(path, {"pair": pair, "task": task}, wall_minus_monotonic_ns=0) as writer:
+        t0 = 1_000_000_000
+        for demo in demos:
+            t_ns = t0 + np.arange(demo.n_samples, dtype=np.int64) * TICK_NS
+            writer.write_event("trial.start", int(t_ns[0]), variation=demo.variation, repetition=demo.repetition)
+            writer.write_interaction_batch(t_ns, demo.q, demo.qdot, demo.tau, np.zeros((demo.n_samples, 3, 6)))
+            for index, k in enumerate(demo.task_points):
+                writer.write_event("mark", int(t_ns[k]), index=index)
+            writer.write_event("trial.stop", int(t_ns[-1]))
+            t0 = int(t_ns[-1]) + 5 * 10**9
+    return path
+
+
+@pytest.fixture(scope="module")
+def demos() -> list[Demonstration]:
+    return synthetic_demonstrations(variations=("near", "far", "mid"), n_repetitions=2, n_samples=80)
+
+
+@pytest.fixture
+def sessions(tmp_path: Path, demos) -> list[Path]:
+    return [write_session(tmp_path / "s1.mcap", demos[:3]), write_session(tmp_path / "s2.mcap", demos[3:])]
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_parse_param() -> None:
+    assert parse_param("k_range=[1, 4]") == ("k_range", [1, 4])
+    assert parse_param("n_components=null") == ("n_components", None)
+    assert parse_param("reg_covar=1e-6") == ("reg_covar", 1e-6)
+    assert parse_param("init=kmeans++") == ("init", "kmeans++")
+    assert parse_param('label="3"') == ("label", "3")
+    with pytest.raises(PluginError, match="expected key=value"):
+        parse_param("no_equals_sign")
+
+
+def test_demonstrations_from_sessions(sessions, demos) -> None:
+    got, provenance = demonstrations_from_sessions(sessions, ["near", "mid"])
+    expected = [d for d in demos if d.variation in ("near", "mid")]
+    assert [(d.variation, d.repetition) for d in got] == [(d.variation, d.repetition) for d in expected]
+    for g, e in zip(got, expected, strict=True):
+        assert g.task_points.tolist() == e.task_points.tolist()
+        np.testing.assert_allclose(g.q, e.q, atol=1e-6)
+        np.testing.assert_allclose(g.tau, e.tau, atol=5.1e-5)  # recorded to 0.1 mN·m
+        np.testing.assert_allclose(g.t, e.t, atol=1e-9)
+    assert provenance["pair"] == "P01" and provenance["task"] == "cup"
+    assert provenance["variations"] == ["near", "mid"]
+    assert len(provenance["trials"]) == 4
+
+
+def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys) -> None:
+    out = tmp_path / "ridge.npz"
+    code, stdout, err = run(["train", "--learner", "ridge", "--sessions", *map(str, sessions),
+                             "--variations", "near,far", "--out", str(out), "--param", "alpha=0.5"], capsys)
+    assert code == 0, err
+    assert str(out) in stdout
+    model = registry.load_model(out)
+    assert model.get_params() == {"alpha": 0.5}
+    assert model.provenance["sessions"] == [str(s) for s in sessions]
+    assert model.provenance["variations"] == ["near", "far"]
+    assert {t["variation"] for t in model.provenance["trials"]} == {"near", "far"}
+    assert "4 demonstrations" in err
+
+
+def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_path, capsys) -> None:
+    out = tmp_path / "tpgmm.npz"
+    code, _, err = run(["train", "--learner", "tpgmm", "--sessions", *map(str, sessions), "--variations",
+                        "near,far,mid", "--out", str(out), "--param", "k_range=[1,3]"], capsys)
+    assert code == 0, err
+    assert "fitting tpgmm" in err and "3/3" in err and "BIC" in err
+    assert registry.load_model(out).name == "tpgmm"
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--learner", "nope"], "unknown learner 'nope'"),
+        (["--learner", "ridge", "--param", "beta=1"], "unknown parameter(s) beta (accepted: alpha)"),
+        (["--learner", "ridge", "--param", "alpha"], "expected key=value"),
+        (["--learner", "ridge", "--variations", "moon"], "variations present: far, mid, near"),
+        (["--learner", "ridge", "--pair", "P99"], "pair 'P99'"),
+    ],
+)
+def test_train_bad_input_is_one_line_and_status_2(ridge_plugin, sessions, tmp_path, capsys, extra, says) -> None:
+    argv = ["train", "--sessions", *map(str, sessions), "--out", str(tmp_path / "m.npz")]
+    if "--variations" not in extra:
+        argv += ["--variations", "near"]
+    code, _, err = run(argv + extra, capsys)
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.startswith("rhhi: error:")]
+    assert len(lines) == 1 and says in lines[0], err
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_train_refuses_mixed_pairs(ridge_plugin, demos, tmp_path, capsys) -> None:
+    a = write_session(tmp_path / "a.mcap", demos[:2], pair="P01")
+    b = write_session(tmp_path / "b.mcap", demos[2:4], pair="P02")
+    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(a), str(b), "--variations",
+                        "near,far", "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 2 and "several pairs (P01, P02)" in err and "--pair" in err
+    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(a), str(b), "--variations",
+                        "far", "--pair", "P02", "--out", str(tmp_path / "m.npz"), "--no-progress"], capsys)
+    assert code == 0, err
+
+
+def test_train_unreadable_session(ridge_plugin, tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n garbage")
+    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(bad), "--variations", "near",
+                        "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
+
+
+def test_learners_list(ridge_plugin, make_plugin, capsys) -> None:
+    make_plugin("broken-dist", {"broken_plugin": "raise ImportError('needs libfoo')\n"}, {"broken": "broken_plugin"})
+    code, out, err = run(["learners", "list"], capsys)
+    assert code == 0
+    rows = {line.split()[0]: line for line in out.splitlines()}
+    assert "rhhi-ridge-example 0.1.0" in rows["ridge"] and "Ridge regression" in rows["ridge"]
+    assert "rhhi 0.1.0" in rows["tpgmm"] and "rhhi" in rows["lut"]
+    assert err.strip() == (
+        "rhhi: skipped learner plugin 'broken' (entry point 'broken_plugin' of broken-dist 1.0): "
+        "ImportError: needs libfoo"
+    )
+    code, out, _ = run(["learners", "list", "--verbose"], capsys)
+    assert "--param alpha=0.001" in out
+
+
+def test_learners_list_duplicate_names(make_plugin, capsys) -> None:
+    source = (
+        "from learners.hookspecs import hookimpl\n"
+        "import plugins.lut\n"
+        "class Lut2(plugins.lut.Lut):\n    pass\n"
+        "@hookimpl\ndef rhhi_learners():\n    return [Lut2]\n"
+    )
+    make_plugin("copycat", {"copycat_plugin": source}, {"copycat": "copycat_plugin"})
+    code, _, err = run(["learners", "list"], capsys)
+    assert code == 2 and "'lut' is provided twice" in err and "copycat" in err and "plugins.lut" in err
+
+
+def test_learners_check(ridge_plugin, capsys) -> None:
+    code, out, _ = run(["learners", "check", "ridge", "--param", "alpha=0.01"], capsys)
+    assert code == 0
+    assert out.strip().splitlines()[-1] == "ridge: 9/9 conformance checks passed"
