@@ -29,6 +29,7 @@ from learners.errors import LearnerError
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 _TINY = 10.0 * np.finfo(np.float64).eps
+_MAX_ABS = 1e100  # second moments of larger values overflow float64
 
 
 class GMMError(LearnerError):
@@ -277,6 +278,8 @@ class ShiftedData:
         if self.lengths.sum() != n or np.any(self.lengths < 1):
             raise GMMError(f"ShiftedData: segment lengths must be positive and sum to {n}")
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+        _check_data(self.data, "ShiftedData: data")
+        _check_data(self.offsets.reshape(-1, f), "ShiftedData: offsets")
         if self.time is None:
             self.time = np.concatenate([np.linspace(0.0, 1.0, m) for m in self.lengths])
         else:
@@ -316,6 +319,8 @@ def _check_data(X: Any, what: str, n_features: int | None = None) -> np.ndarray:
         raise GMMError(f"{what}: expected shape (N, {want}), got {X.shape}")
     if not np.all(np.isfinite(X)):
         raise GMMError(f"{what}: contains NaN or infinite values")
+    if X.size and np.abs(X).max() > _MAX_ABS:
+        raise GMMError(f"{what}: values beyond ±{_MAX_ABS:g} (their squares overflow)")
     return X
 
 

@@ -51,6 +51,9 @@ def estimate_sample_rate(demos: Sequence[Demonstration]) -> float:
     return float(1.0 / np.median(dt))
 
 
+_SHAPE = (N_DOF,)
+
+
 class LutReproducer(Reproducer):
     """Nearest-neighbour torque through a causal Butterworth low-pass."""
 
@@ -66,7 +69,15 @@ class LutReproducer(Reproducer):
 
     def _lookup(self, X: np.ndarray) -> np.ndarray:
         _, idx = self._tree.query(X, k=1)
+        lost = idx == self._torques.shape[0]
+        if np.any(lost):
+            idx[lost] = [self._far_nearest(x) for x in X[lost]]
         return self._torques[idx]
+
+    def _far_nearest(self, x: np.ndarray) -> int:
+        """Nearest stored sample to a query so far away that squared distances overflow (a scan, rare)."""
+        scale = float(np.abs(x).max())
+        return int(np.argmin(((self._tree.data / scale - x / scale) ** 2).sum(axis=1)))
 
     def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         q, qdot = check_kinematics(q, qdot)
@@ -77,15 +88,19 @@ class LutReproducer(Reproducer):
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         x = self._x
-        try:
+        # fast path for the usual float64 (10,) arrays; anything else goes through check_sample
+        if type(q) is np.ndarray and type(qdot) is np.ndarray and q.shape == _SHAPE and qdot.shape == _SHAPE:
             x[:N_DOF] = q
             x[N_DOF:] = qdot
-        except (ValueError, TypeError):
-            check_sample(q, qdot)
-            raise
-        if not np.isfinite(x.dot(x)) or np.ndim(q) != 1 or np.ndim(qdot) != 1:
-            check_sample(q, qdot)
+            if not np.isfinite(x).all():
+                check_sample(q, qdot)  # raises the contract's one-line error
+        else:
+            q, qdot = check_sample(q, qdot)
+            x[:N_DOF] = q
+            x[N_DOF:] = qdot
         _, i = self._tree.query(x, k=1)
+        if i == self._torques.shape[0]:
+            i = self._far_nearest(x)
         y = self._torques[i]
         if self._state is None:
             self._state = [[self._zi[s, 0] * y, self._zi[s, 1] * y] for s in range(len(self._b))]

@@ -56,6 +56,9 @@ def demonstrations_as_frames(demos: Sequence[Demonstration]) -> ShiftedData:
     return ShiftedData(data, offsets, lengths)
 
 
+_SHAPE = (N_DOF,)
+
+
 class TpGmmReproducer(Reproducer):
     """The GMM conditioned on one variation's frames, with its precomputed GMR (q, q̇) → τ."""
 
@@ -69,17 +72,16 @@ class TpGmmReproducer(Reproducer):
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         x = self._x
-        try:
+        # fast path for the usual float64 (10,) arrays; anything else goes through check_sample
+        if type(q) is np.ndarray and type(qdot) is np.ndarray and q.shape == _SHAPE and qdot.shape == _SHAPE:
             x[:N_DOF] = q
             x[N_DOF:] = qdot
-        except (ValueError, TypeError):
-            check_sample(q, qdot)  # raises the contract's one-line error
-            raise
-        # x·x is finite iff every entry is (barring |x| > 1e154): one check instead of two
-        if not np.isfinite(x.dot(x)):
-            check_sample(q, qdot)
-        if np.ndim(q) != 1 or np.ndim(qdot) != 1:
-            check_sample(q, qdot)
+            if not np.isfinite(x).all():
+                check_sample(q, qdot)  # raises the contract's one-line error
+        else:
+            q, qdot = check_sample(q, qdot)
+            x[:N_DOF] = q
+            x[N_DOF:] = qdot
         return self._gmr.predict_one(x)
 
     def reset(self) -> None:

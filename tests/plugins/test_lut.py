@@ -1,0 +1,83 @@
+"""plugins.lut: nearest stored sample over (q, q̇), its τ, a causal low-pass shared by step and predict."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from scipy.signal import butter, sosfilt, sosfilt_zi
+
+from learners.base import Demonstration, TaskFrames
+from learners.errors import DemonstrationError
+from learners.testing import synthetic_demonstrations
+from plugins.lut import Lut, estimate_sample_rate
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return synthetic_demonstrations(n_samples=100, seed=5)
+
+
+def test_lookup_is_the_nearest_stored_sample_then_the_filter(demos):
+    learner = Lut().fit(demos)
+    rep = learner.reproduce(TaskFrames.from_demonstration(demos[0]))
+    rng = np.random.default_rng(0)
+    q = demos[1].q + rng.normal(0, 0.05, size=demos[1].q.shape)
+    qdot = demos[1].qdot
+    stored = np.concatenate([np.hstack([d.q, d.qdot]) for d in demos])
+    torques = np.concatenate([d.tau for d in demos])
+    X = np.hstack([q, qdot])
+    nearest = np.argmin(((X[:, None, :] - stored[None]) ** 2).sum(axis=2), axis=1)  # a plain scan
+    raw = torques[nearest]
+    sos = butter(4, 3.0, fs=100.0, output="sos")
+    want, _ = sosfilt(sos, raw, axis=0, zi=sosfilt_zi(sos)[:, :, None] * raw[0])
+    assert np.allclose(rep.predict(q, qdot), want, rtol=0, atol=1e-12)
+    rep.reset()
+    online = np.stack([rep.step(a, b) for a, b in zip(q, qdot, strict=True)])
+    assert np.allclose(online, want, rtol=0, atol=1e-12)
+
+
+def test_filter_passes_a_constant_and_damps_fast_switching(demos):
+    learner = Lut(sample_rate_hz=100.0).fit(demos[:1])
+    rep = learner.reproduce(TaskFrames.from_demonstration(demos[0]))
+    d = demos[0]
+    still = rep.predict(np.repeat(d.q[:1], 50, axis=0), np.repeat(d.qdot[:1], 50, axis=0))
+    assert np.allclose(still, d.tau[0], atol=1e-9)
+    alternate = np.where(np.arange(200)[:, None] % 2 == 0, d.q[:1], d.q[-1:])
+    out = rep.predict(alternate, np.where(np.arange(200)[:, None] % 2 == 0, d.qdot[:1], d.qdot[-1:]))
+    swing = np.abs(d.tau[0] - d.tau[-1]).max()
+    assert np.abs(np.diff(out[100:], axis=0)).max() < 0.05 * swing
+
+
+def test_sample_rate_from_t_or_100_hz_for_normalised_time(demos):
+    assert estimate_sample_rate(demos) == pytest.approx(100.0)
+    d = demos[0]
+    slow = Demonstration(t=d.t * 2.0 + 5.0, q=d.q, qdot=d.qdot, tau=d.tau, task_points=d.task_points)
+    assert estimate_sample_rate([slow]) == pytest.approx(50.0)
+    norm = Demonstration(t=np.linspace(0, 1, d.n_samples), q=d.q, qdot=d.qdot, tau=d.tau,
+                         task_points=d.task_points)
+    assert estimate_sample_rate([norm]) == 100.0
+    assert Lut().fit([slow]).sample_rate_hz == pytest.approx(50.0)
+
+
+def test_bad_filter_parameters_are_demonstration_errors(demos):
+    with pytest.raises(DemonstrationError, match="cutoff_hz"):
+        Lut(cutoff_hz=80.0).fit(demos)
+    with pytest.raises(DemonstrationError, match="filter_order"):
+        Lut(filter_order=0).fit(demos)
+    with pytest.raises(DemonstrationError, match="sample_rate_hz"):
+        Lut(sample_rate_hz=-1).fit(demos)
+
+
+@given(q=hnp.arrays(np.float64, st.sampled_from([(10,), (9,), (2, 10), ()]),
+                    elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
+def test_step_accepts_valid_samples_and_rejects_others(demos, q):
+    rep = Lut().fit(demos[:1]).reproduce(TaskFrames.from_demonstration(demos[0]))
+    try:
+        tau = rep.step(q, np.zeros(10))
+    except DemonstrationError:
+        assert q.shape != (10,) or not np.all(np.isfinite(q))
+    else:
+        assert q.shape == (10,) and np.all(np.isfinite(q)) and np.all(np.isfinite(tau))
