@@ -452,7 +452,8 @@ class SimulatedRft80:
             self._next_tick_t += missed * self._tick_period
             self.stats.missed_ticks += missed
         while self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
-            frames.extend(self._ft_sample(CMD_START_FT, self._next_tick_t))
+            if interval_index(self._next_tick_t, self.faults.silences) is None:
+                frames.extend(self._ft_sample(CMD_START_FT, self._next_tick_t))
             self._next_tick_t += self._tick_period
         return frames
 
