@@ -472,14 +472,17 @@ class XbusTrackerDriver(Device):
         self._serial.flush()
 
     # -- configuration ---------------------------------------------------------------------------
-    def _request(self, mid: int, data: bytes, ack_mid: int) -> XbusMessage:
-        """Send one request and wait for its acknowledgement (retried once on silence)."""
+    def _request(self, mid: int, data: bytes, ack_mid: int, also_ack: int | None = None) -> XbusMessage:
+        """Send one request and wait for its acknowledgement (retried once on silence).
+
+        also_ack: a MID that proves the request took effect when its ack was lost on the line
+        (MTData2 after GoToMeasurement: resending it would be refused in measurement mode)."""
         for _attempt in range(2):
             self._write(build_message(mid, data))
             deadline = time.monotonic() + self.reply_timeout_s
             while time.monotonic() < deadline and not self._stop_event.is_set():
                 for msg in self.parser.feed(self._read()):
-                    if msg.mid == ack_mid:
+                    if msg.mid == ack_mid or msg.mid == also_ack:
                         return msg
                     if msg.mid == MID_WAKEUP:
                         self._write(build_message(MID_WAKEUP_ACK))
@@ -510,7 +513,7 @@ class XbusTrackerDriver(Device):
                 f"tracker {self.name}: device acknowledged output configuration "
                 f"{decode_output_configuration(ack.data)}, expected {self.output_configuration()}"
             )
-        self._request(MID_GOTO_MEASUREMENT, b"", MID_GOTO_MEASUREMENT_ACK)
+        self._request(MID_GOTO_MEASUREMENT, b"", MID_GOTO_MEASUREMENT_ACK, also_ack=MID_MTDATA2)
         self._last_counter = None
         self.configured += 1
 
