@@ -45,10 +45,3 @@ def test_hookspec_is_called_by_a_test(name: str) -> None:
     ]
     assert callers, f"no test calls pm.hook.{name}(...)"
 
-
-def test_hook_results_from_every_plugin(ridge_plugin: str) -> None:
-    from learners.registry import get_plugin_manager
-
-    results = get_plugin_manager().hook.rhhi_learners()
-    names = {cls.name for classes in results for cls in classes}
-    assert {"ridge", "tpgmm", "lut"} <= names

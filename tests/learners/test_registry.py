@@ -185,3 +185,9 @@ def test_same_module_under_two_entry_point_names_is_reported(make_plugin) -> Non
         learners = registry.available_learners()
     assert "twice" in learners
     assert "twice_b" in failed_names()
+
+
+def test_hook_results_from_every_plugin(ridge_plugin: str) -> None:
+    results = registry.get_plugin_manager().hook.rhhi_learners()
+    names = {cls.name for classes in results for cls in classes}
+    assert {"ridge", "tpgmm", "lut"} <= names
