@@ -253,6 +253,13 @@ class LabConfig:
                 return sensor
         raise KeyError(name)
 
+    def tracker_segment(self, tracker: str) -> str:
+        """The body segment of the cuff tracker `tracker` (through the sensor it belongs to)."""
+        for t in self.xsens.trackers:
+            if t.name == tracker:
+                return self.sensor(t.sensor).segment
+        raise KeyError(tracker)
+
     def sensors_by_segment(self) -> tuple[SensorConfig, ...]:
         """The sensors in body-model sensor-frame order (clavicle, upper_arm, forearm)."""
         by_segment = {s.segment: s for s in self.sensors}

@@ -80,6 +80,7 @@ def _type_name(value: object) -> str:
 
 def key_part(name: str) -> str:
     """A key as written in a dotted path: bare if it can be, else quoted."""
+    name = str(name)
     if _BARE_KEY.match(name):
         return name
     return _basic_string(name)
@@ -98,7 +99,13 @@ class Checker:
     error: ErrorFactory
 
     def fail(self, key: str, expected: str, got: object = MISSING) -> NoReturn:
-        shown = None if got is MISSING else Shown(got)
+        """Raise the error; `got` is passed as is when its repr is short, else as a `Shown`."""
+        if got is MISSING:
+            shown = None
+        else:
+            shown = Shown(got)
+            if shown.value is not None and repr(shown) == repr(got):
+                shown = got
         raise self.error(self.source, key or "<document>", expected, shown)
 
 

@@ -197,6 +197,26 @@ def test_every_key_is_in_the_commented_default_and_the_docs():
         assert f"`{key}`" in doc, f"{key} is not described in docs/lab-config.md"
 
 
+def test_interface_names_are_python_cans():
+    import can.interfaces
+
+    assert set(cfgmod.CAN_INTERFACES) <= set(can.interfaces.VALID_INTERFACES)
+
+
+def test_tracker_segment_follows_its_sensor():
+    cfg = LabConfig.from_mapping(tomllib.loads(EVERY_KEY), "every.toml")
+    assert [cfg.tracker_segment(n) for n in ("t1", "t2", "t3")] == ["clavicle", "upper_arm", "forearm"]
+    with pytest.raises(KeyError):
+        cfg.tracker_segment("t4")
+
+
+def test_error_carries_the_bad_value():
+    err = _error(lambda d: d["sensors"][1].update(tx1_id=300))
+    assert (err.source, err.key, err.got) == ("lab.toml", "sensors[1].tx1_id", 300)
+    err = _error(lambda d: d["can"].update(interface="x" * 500))
+    assert len(repr(err.got)) <= 60 and str(err).endswith("...")
+
+
 def test_tables_agree_with_the_driver_when_it_exists():
     rft80 = pytest.importorskip("daq.devices.rft80")
     if hasattr(rft80, "OUTPUT_RATES_HZ"):
@@ -362,8 +382,11 @@ def test_any_value_at_any_key_is_valid_or_one_line_error(path, value):
     _set(data, path, value)
     err = _assert_one_line_or_valid(data)
     if err is not None:
-        # The error is about the changed key (or, for duplicates, the entry it collides with).
-        assert err.key.startswith(_dotted(path[:-1]).split("[")[0]) or err.key.startswith("sensors")
+        # The error is about the changed key, or about what refers to it or collides with it:
+        # sensor names are referred to by trackers, rates bound the cut-offs of the same table.
+        top = path[0]
+        related = {"sensors": ("sensors", "xsens.trackers"), "xsens": ("xsens",)}.get(top, (top,))
+        assert err.key.startswith(related), (path, err.key)
 
 
 @settings(max_examples=200)
