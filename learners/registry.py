@@ -378,10 +378,12 @@ def load_model(path: str | Path) -> Learner:
     """
     model = read_model_file(path)
     path = model.path
-    try:
-        learners = available_learners()
-    except PluginError as exc:
-        raise ModelFileError(f"{path}: cannot choose a learner: {exc}") from exc
+    registry = _registry()
+    learners = {name: entry.cls for name, entry in registry.learners().items()}
+    # A name clash elsewhere does not stop loading a file of an unambiguous learner.
+    clashes = [c for c in registry.conflicts() if f"learner name {model.learner!r} " in c]
+    if clashes:
+        raise ModelFileError(f"{path}: learner: cannot choose a class: {clashes[0]}")
     cls = learners.get(model.learner)
     if cls is None:
         available = ", ".join(sorted(learners)) or "none installed"

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from daq.recording import SessionWriter
 from learners import registry
@@ -168,3 +170,13 @@ def test_learners_check(ridge_plugin, capsys) -> None:
     code, out, _ = run(["learners", "check", "ridge", "--param", "alpha=0.01"], capsys)
     assert code == 0
     assert out.strip().splitlines()[-1] == "ridge: 9/9 conformance checks passed"
+
+
+@given(text=st.text(max_size=40))
+def test_cli_param_parser_accepts_or_rejects_cleanly(text: str) -> None:
+    try:
+        key, value = parse_param(text)
+    except PluginError as exc:
+        assert "--param" in str(exc) and "\n" not in str(exc)
+    else:
+        assert key.isidentifier() and text.partition("=")[0].strip() == key

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from learners import registry
 from learners.base import META_KEY, MODEL_FORMAT, MODEL_FORMAT_VERSION
-from learners.errors import ModelFileError
+from learners.errors import ModelFileError, PluginError
 from learners.testing import synthetic_demonstrations
 
 FIXTURE_SETTINGS = settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=60)
@@ -226,3 +226,19 @@ def test_pickled_member_is_refused(ridge_plugin: str, tmp_path: Path, model_file
         np.savez(fh, **{META_KEY: np.array(json.dumps(meta))}, weights=np.array([object()], dtype=object))
     assert zipfile.is_zipfile(path)
     load_error(path)
+
+
+def test_name_clash_refuses_only_that_learner(model_file: Path, make_plugin, tmp_path: Path) -> None:
+    source = (
+        "from learners.hookspecs import hookimpl\nimport plugins.lut\n"
+        "class Lut2(plugins.lut.Lut):\n    pass\n"
+        "@hookimpl\ndef rhhi_learners():\n    return [Lut2]\n"
+    )
+    make_plugin("copycat", {"copycat_plugin": source}, {"copycat": "copycat_plugin"})
+    assert registry.load_model(model_file).name == "ridge"
+    with pytest.raises(PluginError, match="'lut' is provided twice"):
+        registry.learner_infos()  # the listing functions still report the clash
+    meta, members = read_members(model_file)
+    meta["learner"] = "lut"
+    assert "provided twice" in load_error(write_members(tmp_path / "m.npz", meta, members))
+
