@@ -335,7 +335,10 @@ _MVN_FROM_ISB = _rot("X", np.pi / 2)
 # ---------------------------------------------------------------------------------------------
 # Input checking
 def _as_q(q: Any, name: str = "q") -> np.ndarray:
-    arr = np.asarray(q, dtype=float) if not isinstance(q, np.ndarray) or q.dtype != float else q
+    if isinstance(q, np.ndarray) and q.dtype == np.float64:
+        arr = q  # the hot path: no copy, no conversion
+    else:
+        arr = _as_float_array(q, name)
     if arr.ndim not in (1, 2) or arr.shape[-1] != N_JOINTS:
         raise BodyModelError(f"{name}: expected shape (10,) or (N, 10) radians, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -424,8 +427,9 @@ def _segment_quaternion(value: Any, seg_id: int) -> np.ndarray:
         raise BodyModelError(
             f"MVN segment {seg_id}: expected a (4,) or (N, 4) w-x-y-z quaternion, got shape {quat.shape}"
         )
-    norm = np.linalg.norm(quat, axis=-1, keepdims=True)
-    if np.any(norm < 1e-6):
+    with np.errstate(over="ignore"):  # a huge component is rejected just below
+        norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+    if np.any(norm < 1e-6) or not np.all(np.isfinite(norm)):
         raise BodyModelError(f"MVN segment {seg_id}: expected a unit quaternion, got norm {float(norm.min()):.3g}")
     return quat / norm
 

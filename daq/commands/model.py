@@ -15,7 +15,8 @@ _N_JOINTS = 10
 _EPILOG = """\
 q and wrench values:
   --q takes 10 comma-separated joint angles in the model's order (radians; degrees with --deg).
-  Write a list that starts with a minus sign as --q=-0.1,0.2,... so it is not taken for an option.
+  Write a list that starts with a minus sign as --q=-0.1,0.2,... (or --wrench=-5,...) so that it is
+  not taken for an option.
   --wrench takes either all 18 numbers (clavicle, upper_arm, forearm, each Fx,Fy,Fz,Tx,Ty,Tz in N and
   N*m, in that sensor's frame, applied to the patient), or SENSOR=Fx,Fy,Fz,Tx,Ty,Tz, repeatable, the
   other sensors then being zero. Torques are tau = sum_i J_i^T w_i with LOCAL frame Jacobians.
