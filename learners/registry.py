@@ -128,8 +128,8 @@ class _Registry:
             if allowed is not None and ep.name not in allowed:
                 continue
             dist = getattr(ep, "dist", None)
-            package = dist.metadata["Name"] if dist is not None else "?"
-            version = dist.version if dist is not None else "?"
+            package = (dist.metadata["Name"] if dist is not None else None) or "?"
+            version = (dist.version if dist is not None else None) or "?"
             source = f"entry point {ep.value!r} of {package} {version}"
             if ep.name in seen or ep.name in self.infos:
                 self.fail(ep.name, source, "another plugin is already registered under this name")

@@ -216,15 +216,15 @@ def check_constructor_stores_params(factory: Factory, demos: Sequence[Demonstrat
     for attr, value in vars(learner).items():
         if attr in ("params", "provenance"):
             continue
-        if attr.startswith("_"):
-            assert value is None, (
-                f"{label}: the constructor set {attr} = {type(value).__name__}; learned state "
-                f"belongs to fit (private attributes must start as None)"
-            )
-        else:
-            assert attr in params, (
-                f"{label}: the constructor set attribute {attr!r}, which is not a parameter"
-            )
+        if value is None:
+            continue  # a slot for learned state (or a hook such as `progress`), still empty
+        assert not attr.startswith("_"), (
+            f"{label}: the constructor set {attr} = {type(value).__name__}; learned state "
+            f"belongs to fit (private attributes must start as None)"
+        )
+        assert attr in params, (
+            f"{label}: the constructor set attribute {attr!r}, which is not a parameter"
+        )
 
 
 def check_fit_returns_self(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:

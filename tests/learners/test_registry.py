@@ -72,12 +72,9 @@ def test_entry_point_can_name_an_object_in_a_module(make_plugin) -> None:
 
 def test_builtins_are_registered_as_plugins(clean_registry) -> None:
     infos = registry.plugin_infos()
-    failed = {f.name: f for f in registry.failed_plugins()}
+    assert registry.failed_plugins() == []
     for module in registry.BUILTIN_PLUGINS:
-        # Until plugins/ has the module, it must be reported, never fatal.
-        assert module in infos or module in failed
-        if module in infos:
-            assert infos[module].builtin and infos[module].package == "rhhi"
+        assert infos[module].builtin and infos[module].package == "rhhi"
 
 
 def test_allow_list_filters_entry_points(make_plugin, monkeypatch) -> None:
@@ -95,8 +92,7 @@ def test_allow_list_filters_entry_points(make_plugin, monkeypatch) -> None:
     names = set(registry.available_learners())
     assert not names & {"one", "two"}
     # The allow-list never removes the built-ins.
-    for module in registry.BUILTIN_PLUGINS:
-        assert module in registry.plugin_infos() or module in failed_names()
+    assert {"tpgmm", "lut"} <= names
 
 
 def test_allow_list_warns_about_names_not_installed(make_plugin, monkeypatch) -> None:

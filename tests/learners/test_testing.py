@@ -82,6 +82,14 @@ class WorkInConstructor(MeanTorque):
         self._rng = np.random.default_rng()
 
 
+class PublicNonParameter(MeanTorque):
+    name = "public_non_parameter"
+
+    def __init__(self, gain: float = 0.5) -> None:
+        super().__init__(gain=gain)
+        self.cache: dict = {}
+
+
 class DriftingStep(MeanTorque):
     name = "drifting_step"
 
@@ -181,7 +189,8 @@ def test_a_correct_learner_passes(registered) -> None:
     ("learner", "check", "says"),
     [
         (FitReturnsNone, testing.check_fit_returns_self, "not self"),
-        (WorkInConstructor, testing.check_constructor_stores_params, "_rng"),
+        (WorkInConstructor, testing.check_constructor_stores_params, "_rng = Generator"),
+        (PublicNonParameter, testing.check_constructor_stores_params, "'cache', which is not a parameter"),
         (DriftingStep, testing.check_predict_step_agree, "differs from predict"),
         (Unseeded, testing.check_determinism, "seed"),
         (Float32Output, testing.check_output_shapes, "float64"),
