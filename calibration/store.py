@@ -14,7 +14,7 @@ A TOML file, read by the daemon and recorded in every session::
     condition_number = 9.3           # optional
 
     [cuffs.forearm.mount]            # pose of the sensor on its body segment
-    segment = "forearm"
+    segment = "forearm"              # a daq.body segment: trunk, shoulder, upper_arm, forearm, hand
     translation_m = [0.0, 0.15, 0.04]        # segment origin -> sensor origin, segment frame
     rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     measured_at = 2026-12-13T19:00:00Z
@@ -30,7 +30,8 @@ Cuffs are keyed by sensor name (as in the lab configuration). The mount
 rotation is a 3×3 rotation matrix segment←sensor (its columns are the
 sensor axes in segment coordinates) — a matrix rather than a quaternion, so
 that it reads the same as `daq.body.SensorMount.rotation`; it must be
-orthonormal with determinant +1 (to 1e-6). Each measured value carries when
+orthonormal with determinant +1 (to 1e-6). `MountPose.to_sensor_mount()` gives the
+`daq.body.SensorMount`. Each measured value carries when
 (UTC) and how (method, optional residual and condition number) it was
 measured. A file of another schema_version, or any malformed field, is a
 `CalibrationFileError` naming the field.
@@ -51,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from calibration.errors import CalibrationError, CalibrationFileError
+from daq.body import SEGMENT_NAMES
 from daq.samples import SENSOR_NAMES
 from daq.tomlcheck import Checker, Table, dumps, parse_toml, read_toml
 
@@ -59,6 +61,7 @@ _NAME_PATTERN = r"[A-Za-z0-9_-]+"
 _ROTATION_TOLERANCE = 1e-6
 _MAX_CUFF_MASS_KG = 20.0
 _MAX_COM_M = 1.0
+CUFF_SEGMENTS: tuple[str, ...] = SEGMENT_NAMES[1:]  # as daq.body.SensorMount accepts
 
 
 def _file_error(source: str, key: str, expected: str, got: object = None) -> CalibrationFileError:
@@ -94,6 +97,13 @@ class MountPose:
     translation_m: tuple[float, float, float]
     rotation: tuple[tuple[float, float, float], ...]
     measured: Measurement
+
+
+    def to_sensor_mount(self) -> Any:
+        """This pose as the body model's `daq.body.SensorMount`."""
+        from daq.body import SensorMount
+
+        return SensorMount(self.segment, np.array(self.translation_m), np.array(self.rotation))
 
 
 @dataclass(frozen=True)
@@ -147,6 +157,19 @@ class Calibration:
         """(6,) F/T offset N, N·m; zeros when not measured."""
         gravity = self.cuff(sensor).gravity
         return np.zeros(6) if gravity is None else np.array(gravity.offset)
+
+    def sensor_mounts(self, frame_of: Mapping[str, str] | None = None) -> dict[str, Any]:
+        """{sensor frame: daq.body.SensorMount} of every measured mount, for the body model.
+
+        frame_of: {sensor name: sensor frame} from the lab configuration; None when the
+        sensors are named after their frames (as in the simulated lab).
+        """
+        mounts = {}
+        for sensor, cuff in self.cuffs.items():
+            if cuff.mount is not None:
+                frame = sensor if frame_of is None else frame_of.get(sensor, sensor)
+                mounts[frame] = cuff.mount.to_sensor_mount()
+        return mounts
 
     def has_bias(self, variation: str | int) -> bool:
         return str(variation) in self.variations
@@ -217,8 +240,8 @@ class Calibration:
         residual: float | None = None,
     ) -> Calibration:
         """A copy with `sensor`'s mount pose: translation (3,) m, rotation (3, 3) segment←sensor."""
-        if segment not in SENSOR_NAMES:
-            raise CalibrationError(f"segment: expected one of {SENSOR_NAMES}, got {segment!r}")
+        if segment not in CUFF_SEGMENTS:
+            raise CalibrationError(f"segment: expected one of {CUFF_SEGMENTS}, got {segment!r}")
         rot = np.asarray(rotation, dtype=float)
         if rot.shape != (3, 3) or not _is_rotation(rot):
             raise CalibrationError("rotation: expected a (3, 3) rotation matrix (orthonormal, det +1)")
@@ -378,7 +401,7 @@ def _read_cuff(t: Table) -> CuffCalibration:
         g.finish()
     if t.has("mount"):
         m = t.table("mount")
-        segment = m.string("segment", choices=SENSOR_NAMES)
+        segment = m.string("segment", choices=CUFF_SEGMENTS)
         translation = m.vector("translation_m", 3)
         rotation = m.matrix("rotation", 3, 3)
         if not _is_rotation(np.array(rotation)):

@@ -15,8 +15,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from daq.body import JOINT_NAMES, SEGMENT_NAMES
 from daq.errors import ConfigError
-from daq.samples import N_JOINTS, SENSOR_NAMES
+from daq.samples import SENSOR_NAMES
 from daq.tomlcheck import Checker, HexInt, Table, dumps, parse_toml, read_toml
 
 DEFAULT_CONFIG_NAME = "default_lab.toml"
@@ -60,20 +61,14 @@ XBUS_BAUD_RATES: tuple[int, ...] = (
     9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 2000000, 4000000,
 )
 
-# Joint order of q everywhere (DESIGN.md, "The body model").
-JOINT_NAMES: tuple[str, ...] = (
-    "trunk_flexion",
-    "trunk_lateral",
-    "trunk_rotation",
-    "clavicle_protraction",
-    "clavicle_elevation",
-    "shoulder_flexion",
-    "shoulder_abduction",
-    "shoulder_rotation",
-    "elbow_flexion",
-    "forearm_pronation",
-)
-assert len(JOINT_NAMES) == N_JOINTS
+# Body segments a cuff can sit on (the pelvis is fixed: a cuff there would carry nothing), and
+# the segment each sensor frame sits on unless the file says otherwise (as daq.body.default_mounts).
+CUFF_SEGMENTS: tuple[str, ...] = SEGMENT_NAMES[1:]
+DEFAULT_SEGMENT_OF_FRAME: dict[str, str] = {
+    "clavicle": "shoulder",
+    "upper_arm": "upper_arm",
+    "forearm": "forearm",
+}
 
 QDOT_METHODS: tuple[str, ...] = ("butterworth", "kalman")
 _NAME_PATTERN = r"[A-Za-z0-9_-]+"
@@ -101,7 +96,9 @@ class CanConfig:
 class SensorConfig:
     """One RFT80-6A01 cuff sensor.
 
-    segment: the body-model sensor frame it sits on ("clavicle", "upper_arm", "forearm").
+    frame: the body-model sensor frame it is ("clavicle", "upper_arm", "forearm"); fixes its row
+    in the (3, 6) wrench array. segment: the body segment its cuff is strapped to (default: the
+    frame's usual segment, DEFAULT_SEGMENT_OF_FRAME).
     command_id / tx1_id / tx2_id: its three 11-bit CAN identifiers (1-255, distinct bus-wide).
     output_rate_hz: one of RFT80_OUTPUT_RATES_HZ. filter_hz: its built-in first-order
     low-pass cut-off (one of RFT80_FILTER_CUTOFFS_HZ) or None for off.
@@ -109,7 +106,7 @@ class SensorConfig:
     """
 
     name: str
-    segment: str
+    frame: str
     command_id: int
     tx1_id: int
     tx2_id: int
@@ -117,6 +114,11 @@ class SensorConfig:
     filter_hz: int | None = DEFAULT_FILTER_HZ
     force_divider: float = DEFAULT_FORCE_DIVIDER
     torque_divider: float = DEFAULT_TORQUE_DIVIDER
+    segment: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.segment:
+            object.__setattr__(self, "segment", DEFAULT_SEGMENT_OF_FRAME.get(self.frame, ""))
 
     @property
     def can_ids(self) -> tuple[int, int, int]:
@@ -254,16 +256,16 @@ class LabConfig:
         raise KeyError(name)
 
     def tracker_segment(self, tracker: str) -> str:
-        """The body segment of the cuff tracker `tracker` (through the sensor it belongs to)."""
+        """The body segment the cuff tracker `tracker` is on (that of the sensor it belongs to)."""
         for t in self.xsens.trackers:
             if t.name == tracker:
                 return self.sensor(t.sensor).segment
         raise KeyError(tracker)
 
-    def sensors_by_segment(self) -> tuple[SensorConfig, ...]:
+    def sensors_by_frame(self) -> tuple[SensorConfig, ...]:
         """The sensors in body-model sensor-frame order (clavicle, upper_arm, forearm)."""
-        by_segment = {s.segment: s for s in self.sensors}
-        return tuple(by_segment[seg] for seg in SENSOR_NAMES)
+        by_frame = {s.frame: s for s in self.sensors}
+        return tuple(by_frame[frame] for frame in SENSOR_NAMES)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str) -> LabConfig:
@@ -332,16 +334,16 @@ def _read_sensors(root: Table) -> tuple[SensorConfig, ...]:
         root.fail("sensors", f"exactly {len(SENSOR_NAMES)} [[sensors]] tables", len(tables))
     sensors = []
     seen_names: dict[str, str] = {}
-    seen_segments: dict[str, str] = {}
+    seen_frames: dict[str, str] = {}
     seen_ids: dict[int, str] = {}
     for t in tables:
         s = _read_sensor(t)
         if s.name in seen_names:
             t.fail("name", f"a name not already used by {seen_names[s.name]}", s.name)
         seen_names[s.name] = t.path
-        if s.segment in seen_segments:
-            t.fail("segment", f"a segment not already used by {seen_segments[s.segment]}", s.segment)
-        seen_segments[s.segment] = t.path
+        if s.frame in seen_frames:
+            t.fail("frame", f"a frame not already used by {seen_frames[s.frame]}", s.frame)
+        seen_frames[s.frame] = t.path
         for key, can_id in zip(("command_id", "tx1_id", "tx2_id"), s.can_ids, strict=True):
             if can_id in seen_ids:
                 t.fail(key, f"a CAN ID not already used by {seen_ids[can_id]}", HexShown(can_id))
@@ -359,7 +361,8 @@ class HexShown(int):
 
 def _read_sensor(t: Table) -> SensorConfig:
     name = t.string("name", pattern=_NAME_PATTERN, what=_NAME_WHAT)
-    segment = t.string("segment", choices=SENSOR_NAMES)
+    frame = t.string("frame", choices=SENSOR_NAMES)
+    segment = t.string("segment", DEFAULT_SEGMENT_OF_FRAME[frame], choices=CUFF_SEGMENTS)
     ids = [t.integer(k, min=1, max=255, what="a CAN ID") for k in ("command_id", "tx1_id", "tx2_id")]
     rate = t.integer(
         "output_rate_hz", DEFAULT_OUTPUT_RATE_HZ, choices=RFT80_OUTPUT_RATES_HZ, what="an RFT80 output rate (Hz)"
@@ -374,6 +377,7 @@ def _read_sensor(t: Table) -> SensorConfig:
     t.finish()
     return SensorConfig(
         name=name,
+        frame=frame,
         segment=segment,
         command_id=ids[0],
         tx1_id=ids[1],
@@ -547,6 +551,7 @@ def config_to_mapping(cfg: LabConfig) -> dict[str, Any]:
         "sensors": [
             {
                 "name": s.name,
+                "frame": s.frame,
                 "segment": s.segment,
                 "command_id": HexInt(s.command_id),
                 "tx1_id": HexInt(s.tx1_id),

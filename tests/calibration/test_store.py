@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from calibration.errors import CalibrationError, CalibrationFileError
 from calibration.store import (
+    CUFF_SEGMENTS,
     NO_CALIBRATION,
     SCHEMA_VERSION,
     Calibration,
@@ -44,7 +45,8 @@ def full_calibration() -> Calibration:
             residual=0.05,
             condition_number=8.5,
         )
-        cal = cal.with_mount(sensor, sensor, [0.0, 0.1 * i, 0.04], _rot_z(0.3 * i), when=T0, method="tape")
+        segment = "shoulder" if sensor == "clavicle" else sensor
+        cal = cal.with_mount(sensor, segment, [0.0, 0.1 * i, 0.04], _rot_z(0.3 * i), when=T0, method="tape")
     cal = cal.with_bias("V1", {s: np.arange(6.0) + i for i, s in enumerate(SENSOR_NAMES)}, when=T0, residual=0.02)
     cal = cal.with_bias(2, {"forearm": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]}, when=T0 + timedelta(minutes=9))
     return cal
@@ -93,6 +95,25 @@ def test_gravity_and_mount_values():
     assert gravity is not None and gravity.measured.condition_number == 8.5
 
 
+def test_mounts_are_the_body_models():
+    from daq.body import SEGMENT_NAMES, SensorMount, UpperBodyModel
+
+    assert set(CUFF_SEGMENTS) == set(SEGMENT_NAMES) - {"pelvis"}
+    cal = full_calibration()
+    mounts = cal.sensor_mounts()
+    assert set(mounts) == set(SENSOR_NAMES)
+    assert all(isinstance(m, SensorMount) for m in mounts.values())
+    assert mounts["clavicle"].segment == "shoulder"
+    assert np.allclose(mounts["forearm"].rotation, _rot_z(0.6))
+    assert np.allclose(mounts["upper_arm"].translation, [0.0, 0.1, 0.04])
+    # Sensors named otherwise are mapped onto their frames by the lab configuration.
+    renamed = NO_CALIBRATION.with_mount("cuff_b", "forearm", np.zeros(3), np.eye(3), when=T0)
+    assert set(renamed.sensor_mounts({"cuff_b": "forearm"})) == {"forearm"}
+    # The body model takes them as they are.
+    model = UpperBodyModel.from_anthropometrics(1.70, 65.0, mounts=mounts)
+    assert model.sensor_frames == SENSOR_NAMES
+
+
 def test_with_now_timestamps_are_utc():
     cal = NO_CALIBRATION.with_bias("V1", {"forearm": np.zeros(6)})
     when = cal.variations["V1"]["forearm"].measured.when
@@ -117,7 +138,7 @@ def test_with_now_timestamps_are_utc():
         lambda c: c.with_gravity("forearm", 0.1, np.zeros(3), np.zeros(6), condition_number=0.5),
         lambda c: c.with_mount("forearm", "forearm", np.zeros(3), 2 * np.eye(3)),
         lambda c: c.with_mount("forearm", "forearm", np.zeros(3), np.diag([1.0, 1.0, -1.0])),
-        lambda c: c.with_mount("forearm", "hand", np.zeros(3), np.eye(3)),
+        lambda c: c.with_mount("forearm", "wrist", np.zeros(3), np.eye(3)),
     ],
 )
 def test_bad_python_inputs_are_calibration_errors(call):
@@ -190,7 +211,7 @@ def calibrations(draw) -> Calibration:
             )
             cal = cal.with_mount(
                 sensor,
-                draw(st.sampled_from(SENSOR_NAMES)),
+                draw(st.sampled_from(CUFF_SEGMENTS)),
                 draw(st.lists(st.floats(-2, 2), min_size=3, max_size=3)),
                 rot,
                 when=draw(whens),
@@ -268,7 +289,8 @@ FW = ("cuffs", "forearm")
         ((*FW, "gravity", "residual"), -1.0, "cuffs.forearm.gravity.residual"),
         ((*FW, "gravity", "condition_number"), 0.5, "cuffs.forearm.gravity.condition_number"),
         ((*FW, "gravity", "mass"), 0.5, "cuffs.forearm.gravity.mass"),
-        ((*FW, "mount", "segment"), "hand", "cuffs.forearm.mount.segment"),
+        ((*FW, "mount", "segment"), "clavicle", "cuffs.forearm.mount.segment"),
+        ((*FW, "mount", "segment"), "pelvis", "cuffs.forearm.mount.segment"),
         ((*FW, "mount", "rotation"), [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "cuffs.forearm.mount.rotation"),
         ((*FW, "mount", "rotation"), [[1, 0, 0], [0, 1, 0]], "cuffs.forearm.mount.rotation"),
         ((*FW, "mount", "rotation"), [[1, 0, 0], [0, 1, 0], [0, 0]], "cuffs.forearm.mount.rotation[2]"),

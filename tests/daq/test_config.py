@@ -55,7 +55,8 @@ channel = "can1"
 bitrate = 500000
 [[sensors]]
 name = "s_fore"
-segment = "forearm"
+frame = "forearm"
+segment = "hand"
 command_id = 0x10
 tx1_id = 0x11
 tx2_id = 0x12
@@ -65,6 +66,7 @@ force_divider = 25.0
 torque_divider = 2000.0
 [[sensors]]
 name = "s_up"
+frame = "upper_arm"
 segment = "upper_arm"
 command_id = 0x20
 tx1_id = 0x21
@@ -75,7 +77,7 @@ force_divider = 50
 torque_divider = 1000
 [[sensors]]
 name = "s_clav"
-segment = "clavicle"
+frame = "clavicle"
 command_id = 0x30
 tx1_id = 0x31
 tx2_id = 0x32
@@ -128,13 +130,12 @@ def test_every_key_is_parsed():
     cfg = LabConfig.from_mapping(tomllib.loads(EVERY_KEY), "every.toml")
     assert cfg.name == "lab B"
     assert cfg.can == CanConfig("socketcan", "can1", 500000)
-    assert cfg.sensors[0] == SensorConfig(
-        "s_fore", "forearm", 0x10, 0x11, 0x12, 1000, None, 25.0, 2000.0
-    )
+    assert cfg.sensors[0] == SensorConfig("s_fore", "forearm", 0x10, 0x11, 0x12, 1000, None, 25.0, 2000.0, "hand")
     assert cfg.sensors[1] == SensorConfig("s_up", "upper_arm", 0x20, 0x21, 0x22, 333, 20, 50.0, 1000.0)
     # Keys left out take the documented defaults.
     assert cfg.sensors[2] == SensorConfig("s_clav", "clavicle", 0x30, 0x31, 0x32, 500, 100, 50.0, 1000.0)
-    assert [s.name for s in cfg.sensors_by_segment()] == ["s_clav", "s_up", "s_fore"]
+    assert cfg.sensors[2].segment == "shoulder"  # the clavicle frame's default segment
+    assert [s.name for s in cfg.sensors_by_frame()] == ["s_clav", "s_up", "s_fore"]
     assert cfg.xsens.trackers == (
         TrackerConfig("t1", "s_clav", "/dev/ttyACM0", 115200, 400),
         TrackerConfig("t2", "s_up", "/dev/ttyACM1", 921600, 100),
@@ -160,7 +161,8 @@ def test_embedded_default_is_the_simulated_lab():
     assert cfg.source == cfgmod.EMBEDDED_SOURCE
     assert cfg.can.interface == "virtual" and cfg.can.bitrate == 1_000_000
     assert [s.can_ids for s in cfg.sensors] == [(0xF0, 0xF1, 0xF2), (0xF8, 0xF9, 0xFA), (0xE6, 0xE7, 0xE8)]
-    assert [s.segment for s in cfg.sensors] == list(SENSOR_NAMES)
+    assert [s.frame for s in cfg.sensors] == list(SENSOR_NAMES)
+    assert [s.segment for s in cfg.sensors] == ["shoulder", "upper_arm", "forearm"]
     assert all(s.force_divider == 50.0 and s.torque_divider == 1000.0 for s in cfg.sensors)
     assert (cfg.xsens.mvn.host, cfg.xsens.mvn.port) == ("127.0.0.1", 9763)
     assert cfg.processing == ProcessingConfig(100.0, 10.0, 10.0, 1.5, 4, "butterworth", 50.0)
@@ -205,7 +207,7 @@ def test_interface_names_are_python_cans():
 
 def test_tracker_segment_follows_its_sensor():
     cfg = LabConfig.from_mapping(tomllib.loads(EVERY_KEY), "every.toml")
-    assert [cfg.tracker_segment(n) for n in ("t1", "t2", "t3")] == ["clavicle", "upper_arm", "forearm"]
+    assert [cfg.tracker_segment(n) for n in ("t1", "t2", "t3")] == ["shoulder", "upper_arm", "hand"]
     with pytest.raises(KeyError):
         cfg.tracker_segment("t4")
 
@@ -215,6 +217,14 @@ def test_error_carries_the_bad_value():
     assert (err.source, err.key, err.got) == ("lab.toml", "sensors[1].tx1_id", 300)
     err = _error(lambda d: d["can"].update(interface="x" * 500))
     assert len(repr(err.got)) <= 60 and str(err).endswith("...")
+
+
+def test_default_segments_are_the_body_models():
+    from daq.body import SEGMENT_NAMES, default_mounts
+
+    mounts = default_mounts(1.70)
+    assert cfgmod.DEFAULT_SEGMENT_OF_FRAME == {frame: m.segment for frame, m in mounts.items()}
+    assert set(cfgmod.CUFF_SEGMENTS) == set(SEGMENT_NAMES) - {"pelvis"}
 
 
 def test_tables_agree_with_the_driver_when_it_exists():
@@ -259,8 +269,10 @@ def _error(mutate) -> ConfigError:
         (lambda d: d["sensors"][0].update(filter_hz=7), "sensors[0].filter_hz", '"off"'),
         (lambda d: d["sensors"][0].update(filter_hz="on"), "sensors[0].filter_hz", '"off"'),
         (lambda d: d["sensors"][0].update(force_divider=0), "sensors[0].force_divider", "> 0"),
-        (lambda d: d["sensors"][0].update(segment="hand"), "sensors[0].segment", "'forearm'"),
-        (lambda d: d["sensors"][1].update(segment="clavicle"), "sensors[1].segment", "sensors[0]"),
+        (lambda d: d["sensors"][0].update(frame="hand"), "sensors[0].frame", "'forearm'"),
+        (lambda d: d["sensors"][1].update(frame="clavicle"), "sensors[1].frame", "sensors[0]"),
+        (lambda d: d["sensors"][0].update(segment="clavicle"), "sensors[0].segment", "'shoulder'"),
+        (lambda d: d["sensors"][0].update(segment="pelvis"), "sensors[0].segment", "'trunk'"),
         (lambda d: d["sensors"][1].update(name="clavicle"), "sensors[1].name", "sensors[0]"),
         (lambda d: d["sensors"][1].update(name="upper arm"), "sensors[1].name", "letters"),
         (lambda d: d["sensors"][0].pop("tx1_id"), "sensors[0].tx1_id", "required"),
@@ -447,11 +459,12 @@ positive = st.floats(min_value=1e-6, max_value=1e6, allow_nan=False)
 def lab_configs(draw) -> LabConfig:
     ids = draw(st.lists(st.integers(1, 255), min_size=9, max_size=9, unique=True))
     sensor_names = draw(st.lists(names, min_size=3, max_size=3, unique=True))
-    segments = draw(st.permutations(SENSOR_NAMES))
+    frames = draw(st.permutations(SENSOR_NAMES))
     sensors = tuple(
         SensorConfig(
             name=sensor_names[i],
-            segment=segments[i],
+            frame=frames[i],
+            segment=draw(st.sampled_from(cfgmod.CUFF_SEGMENTS)),
             command_id=ids[3 * i],
             tx1_id=ids[3 * i + 1],
             tx2_id=ids[3 * i + 2],
