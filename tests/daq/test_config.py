@@ -8,6 +8,7 @@ import subprocess
 import sys
 import tomllib
 from dataclasses import replace
+from datetime import UTC
 from pathlib import Path
 
 import pytest
@@ -577,3 +578,34 @@ def test_cli_check_bad_file_subprocess_has_no_traceback(tmp_path):
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and "Traceback" not in result.stderr
     assert lines[0].startswith(f"rhhi: error: {path}: <file>: expected UTF-8 text")
+
+
+# ---------------------------------------------------------------- the TOML writer itself (daq.tomlcheck)
+
+toml_keys = st.one_of(st.from_regex(r"[A-Za-z0-9_-]{1,6}", fullmatch=True), st.text(max_size=6))
+writer_scalars = st.one_of(
+    st.booleans(),
+    st.integers(min_value=-(2**63), max_value=2**63 - 1),
+    st.floats(allow_nan=False),
+    st.text(max_size=12),
+    st.datetimes(timezones=st.just(UTC)),
+)
+writer_arrays = st.recursive(
+    st.lists(writer_scalars, max_size=3), lambda inner: st.lists(inner, max_size=3), max_leaves=6
+)
+
+
+def _documents(depth: int):
+    values = st.one_of(writer_scalars, writer_arrays)
+    if depth == 0:
+        return st.dictionaries(toml_keys, values, max_size=4)
+    sub = _documents(depth - 1)
+    return st.dictionaries(
+        toml_keys, st.one_of(values, sub, st.lists(sub, min_size=1, max_size=2)), max_size=4
+    )
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(_documents(2))
+def test_writer_round_trips_any_document_of_its_types(doc):
+    assert tomllib.loads(cfgmod.dumps(doc)) == doc
