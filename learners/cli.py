@@ -242,11 +242,11 @@ def fit_with_progress(learner: Any, demos: Sequence[Any], show: bool = True) -> 
               file=sys.stderr, dynamic_ncols=True) as bar:
 
         def progress(step: Any, score: Any = None, *_: Any) -> None:
-            bar.update(1)
             postfix = {unit: step}
             if isinstance(score, int | float):
                 postfix["score" if unit != "K" else "BIC"] = f"{score:.6g}"
-            bar.set_postfix(postfix, refresh=False)
+            bar.set_postfix(postfix, refresh=False)  # shown by the update that follows
+            bar.update(1)
 
         if takes_keyword:
             learner.fit(demos, progress=progress)
