@@ -45,7 +45,7 @@ from mcap.records import (
     Statistics,
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from daq.errors import RecordingError
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
@@ -102,9 +102,10 @@ DECIMALS_WRENCH = 4  # N, N·m
 DECIMALS_ANGLE = 6  # rad
 DECIMALS_RATE = 5  # rad/s
 DECIMALS_TORQUE = 4  # N·m
-DECIMALS_QUAT = 7
-DECIMALS_POSITION = 5  # m
-DECIMALS_DEG = 4  # MVN joint angles, degrees
+DECIMALS_QUAT = 7  # Xbus trackers (float32 quaternions)
+DECIMALS_MVN_QUAT = 6  # MVN segments: 1e-6 is ~1e-4 degree, far below MVN's accuracy
+DECIMALS_POSITION = 4  # m (0.1 mm)
+DECIMALS_DEG = 3  # MVN joint angles, degrees
 
 # A chunk this writer makes is a second of data (a few MB at most); a claim of
 # more is corruption, and trusting it would allocate whatever it says.
@@ -143,10 +144,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "mono_ns": _MONO,
             "bus_time_s": {"type": ["number", "null"], "description": "CAN interface timestamp of TX2, s"},
             "raw": {"type": ["array", "null"], "items": {"type": "integer"}, "description": "int16 counts"},
-            "wrench": _num_array(6, "[Fx, Fy, Fz] N, [Tx, Ty, Tz] N·m, sensor frame"),
+            "wrench": _num_array(
+                6,
+                "[Fx, Fy, Fz] N, [Tx, Ty, Tz] N·m, sensor frame; absent when raw is given and the "
+                "channel metadata holds force_divider/torque_divider (wrench = raw / divider)",
+            ),
             "overload": {"type": "integer", "description": "OVL bits: bit5 Fx ... bit0 Tz"},
         },
-        ("mono_ns", "wrench", "overload"),
+        ("mono_ns", "overload"),
     ),
     "rhhi.XsensImu": _obj(
         "Xsens tracker orientation",
@@ -270,6 +275,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 _FMT_WRENCH = '{"mono_ns":%d,"bus_time_s":%s,"raw":%s,"wrench":[' + _vec(6, DECIMALS_WRENCH) + '],"overload":%d}'
+_FMT_WRENCH_RAW = '{"mono_ns":%d,"bus_time_s":%s,"raw":%s,"overload":%d}'
 _FMT_IMU = '{"mono_ns":%d,"quaternion":[' + _vec(4, DECIMALS_QUAT) + '],"packet_counter":%s,"sample_time_fine":%s}'
 _FMT_INTERACTION = (
     '{"mono_ns":%d,"q":['
@@ -284,7 +290,9 @@ _FMT_INTERACTION = (
 )
 _FMT_PREDICTION = '{"mono_ns":%d,"tau_hat":[' + _vec(N_JOINTS, DECIMALS_TORQUE) + '],"flags":%s}'
 _FMT_GROUND_TRUTH = '{"mono_ns":%d,"tau":[' + _vec(N_JOINTS, DECIMALS_TORQUE) + "]}"
-_FMT_SEGMENT = '{"id":%d,"position":[' + _vec(3, DECIMALS_POSITION) + '],"quaternion":[' + _vec(4, DECIMALS_QUAT) + "]}"
+_FMT_SEGMENT = (
+    '{"id":%d,"position":[' + _vec(3, DECIMALS_POSITION) + '],"quaternion":[' + _vec(4, DECIMALS_MVN_QUAT) + "]}"
+)
 _FMT_JOINT = '{"parent":%d,"child":%d,"angles_deg":[' + _vec(3, DECIMALS_DEG) + "]}"
 
 _json_compact = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=lambda o: _jsonable(o)).encode
@@ -325,23 +333,25 @@ def _opt_int(value: int | None) -> str:
     return "null" if value is None else str(int(value))
 
 
-def _opt_float(value: float | None) -> str:
+def _opt_seconds(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return "null"
-    return repr(float(value))
+    return "%.6f" % value  # noqa: UP031 - µs: CAN interface timestamps carry no more
 
 
 # --------------------------------------------------------------------------- codecs (pure)
 
 
-def encode_wrench(sample: WrenchSample) -> bytes:
-    """The /rft/<sensor>/wrench payload of one sample."""
+def encode_wrench(sample: WrenchSample, decoded: bool = True) -> bytes:
+    """The /rft/<sensor>/wrench payload of one sample; decoded=False leaves out the N/N·m values if raw is there."""
     raw = "null" if sample.raw is None else "[" + ",".join(map(str, np.asarray(sample.raw).astype(int).tolist())) + "]"
+    if not decoded and sample.raw is not None:
+        return (_FMT_WRENCH_RAW % (sample.host_ns, _opt_seconds(sample.bus_time_s), raw, int(sample.overload))).encode()
     return _finish(
         _FMT_WRENCH
         % (
             sample.host_ns,
-            _opt_float(sample.bus_time_s),
+            _opt_seconds(sample.bus_time_s),
             raw,
             *np.asarray(sample.wrench, dtype=float).reshape(6).tolist(),
             int(sample.overload),
@@ -473,6 +483,14 @@ class SessionWriter:
     default: measured now. Offline writers (hw_sim) pass their own so files are
     reproducible. chunk_interval_s: the longest span of a chunk, in log time
     and in real time (≤ 1 s keeps the loss of a killed writer under a second).
+    tf_max_rate_hz: /tf is derived from q (recorded in full on /interaction) and
+    only drives Foxglove's 3D panel, so write_tf drops calls closer together than
+    this (None: keep every one).
+    wrench_dividers: {sensor: (force_divider, torque_divider)} of sensors whose
+    WrenchSample.wrench is exactly raw / divider (the RFT80 decoding): their
+    samples with raw counts are written as counts only, the dividers go in the
+    channel metadata and the reader divides. Saves ~180 MB/hour at full rate;
+    without it both counts and N/N·m are written.
     """
 
     def __init__(
@@ -483,6 +501,8 @@ class SessionWriter:
         wall_minus_monotonic_ns: int | None = None,
         chunk_interval_s: float = 1.0,
         chunk_size_bytes: int = 8 << 20,
+        tf_max_rate_hz: float | None = 30.0,
+        wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
         self.path = os.fspath(path)
         if not chunk_interval_s > 0:
@@ -491,6 +511,9 @@ class SessionWriter:
             wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
         self.wall_minus_monotonic_ns = int(wall_minus_monotonic_ns)
         self._interval_ns = int(chunk_interval_s * 1e9)
+        self._tf_min_step_ns = 0 if not tf_max_rate_hz else int(1e9 / tf_max_rate_hz)
+        self._tf_due_ns: int | None = None
+        self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
         self._lock = threading.RLock()
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -502,7 +525,14 @@ class SessionWriter:
         self._closed = False
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-            self._writer = Writer(self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD)
+            # No message index records: they are optional in MCAP, uncompressed, and at 3700
+            # messages/s cost ~200 MB/hour; readers find messages through the chunk indexes.
+            self._writer = Writer(
+                self._file,
+                chunk_size=chunk_size_bytes,
+                compression=CompressionType.ZSTD,
+                index_types=IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA,
+            )
             self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{SESSION_FORMAT_VERSION}")
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
@@ -581,7 +611,7 @@ class SessionWriter:
 
     # -- channels
 
-    def _channel(self, topic: str, schema_name: str) -> int:
+    def _channel(self, topic: str, schema_name: str, metadata: Mapping[str, str] | None = None) -> int:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             schema_id = self._schemas.get(schema_name)
@@ -590,20 +620,24 @@ class SessionWriter:
                     name=schema_name, encoding="jsonschema", data=json.dumps(SCHEMAS[schema_name]).encode()
                 )
                 self._schemas[schema_name] = schema_id
-            channel_id = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+            channel_id = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id, metadata=dict(metadata or {})
+            )
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
             self.message_counts[topic] = 0
         return channel_id
 
-    def _add(self, topic: str, schema_name: str, mono_ns: int, payload: bytes) -> None:
+    def _add(
+        self, topic: str, schema_name: str, mono_ns: int, payload: bytes, channel_meta: Mapping[str, str] | None = None
+    ) -> None:
         log_ns = int(mono_ns) + self.wall_minus_monotonic_ns
         if log_ns < 0:
             raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono_ns}")
         with self._lock:
             self._check_open()
             try:
-                channel_id = self._channel(topic, schema_name)
+                channel_id = self._channel(topic, schema_name, channel_meta)
                 lo = self._chunk_min_ns
                 if lo is None:
                     self._chunk_min_ns = self._chunk_max_ns = log_ns
@@ -634,7 +668,14 @@ class SessionWriter:
 
     def write_wrench(self, sample: WrenchSample) -> None:
         """One RFT80 sample on /rft/<sensor>/wrench."""
-        self._add(WRENCH_TOPIC.format(sample.sensor), "rhhi.RftWrench", sample.host_ns, encode_wrench(sample))
+        dividers = self._dividers.get(sample.sensor)
+        self._add(
+            WRENCH_TOPIC.format(sample.sensor),
+            "rhhi.RftWrench",
+            sample.host_ns,
+            encode_wrench(sample, decoded=dividers is None),
+            _divider_meta(dividers),
+        )
 
     def write_imu(self, sample: ImuSample) -> None:
         """One tracker orientation on /xsens/imu/<tracker>."""
@@ -675,7 +716,15 @@ class SessionWriter:
         self._add(TOPIC_DIAGNOSTICS, "rhhi.Diagnostics", host_ns, _dumps(body).encode())
 
     def write_tf(self, host_ns: int, transforms: Iterable[Transform | tuple]) -> None:
-        """Frame transforms (see `tf_from_poses`) as foxglove.FrameTransforms on /tf."""
+        """Frame transforms (see `tf_from_poses`) as foxglove.FrameTransforms on /tf (rate-limited)."""
+        host_ns = int(host_ns)
+        step, due = self._tf_min_step_ns, self._tf_due_ns
+        if step:
+            if due is not None and due - step <= host_ns < due:
+                return
+            # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
+            due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
+            self._tf_due_ns = due
         payload = encode_tf(int(host_ns) + self.wall_minus_monotonic_ns, transforms)
         self._add(TOPIC_TF, "foxglove.FrameTransforms", host_ns, payload)
 
@@ -770,8 +819,14 @@ class SessionWriter:
             else ["[" + ",".join(map(str, r)) + "]" for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
         )
         ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
+        dividers = self._dividers.get(sensor) if raw is not None else None
+        meta = _divider_meta(dividers)
         for i, ti in enumerate(t.tolist()):
-            self._add(topic, "rhhi.RftWrench", ti, _finish(_FMT_WRENCH % (ti, "null", raws[i], *rows[i], ovl[i])))
+            if dividers is None:
+                payload = _finish(_FMT_WRENCH % (ti, "null", raws[i], *rows[i], ovl[i]))
+            else:
+                payload = (_FMT_WRENCH_RAW % (ti, "null", raws[i], ovl[i])).encode()
+            self._add(topic, "rhhi.RftWrench", ti, payload, meta)
 
     def write_imu_batch(
         self,
@@ -798,6 +853,12 @@ class SessionWriter:
         )
         for i, ti in enumerate(t.tolist()):
             self._add(topic, "rhhi.XsensImu", ti, _finish(_FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
+
+
+def _divider_meta(dividers: tuple[float, float] | None) -> dict[str, str] | None:
+    if dividers is None:
+        return None
+    return {"force_divider": repr(dividers[0]), "torque_divider": repr(dividers[1])}
 
 
 def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:
@@ -1149,16 +1210,26 @@ def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
     }
     interaction_missing = [tuple(b.get("missing") or ()) for b in inter]
 
+    topic_meta = {c.topic: c.metadata for c in channels.values()}
     wrench: dict[str, dict[str, np.ndarray]] = {}
     imu: dict[str, dict[str, np.ndarray]] = {}
     predictions: dict[str, dict[str, np.ndarray]] = {}
     for topic in sorted(per_topic):
         if topic.startswith("/rft/") and topic.endswith("/wrench"):
             bodies = sorted_bodies(topic)
+            raw_counts = _arr([b["raw"] if b.get("raw") is not None else [np.nan] * 6 for b in bodies]).reshape(-1, 6)
+            meta = topic_meta.get(topic, {})
+            if "force_divider" in meta:
+                fd, td = float(meta["force_divider"]), float(meta["torque_divider"])
+                scale = np.array([fd, fd, fd, td, td, td])
+                decoded = [b["wrench"] if "wrench" in b else list(r) for b, r in zip(bodies, raw_counts / scale,
+                                                                                    strict=True)]
+            else:
+                decoded = [b["wrench"] for b in bodies]
             wrench[topic[len("/rft/") : -len("/wrench")]] = {
                 "t_ns": _arr([b["mono_ns"] for b in bodies], np.int64),
-                "wrench": _arr([b["wrench"] for b in bodies]).reshape(-1, 6),
-                "raw": _arr([b["raw"] if b.get("raw") is not None else [np.nan] * 6 for b in bodies]).reshape(-1, 6),
+                "wrench": _arr(decoded).reshape(-1, 6),
+                "raw": raw_counts,
                 "overload": _arr([b.get("overload", 0) for b in bodies], np.int64),
                 "bus_time_s": _opt_arr([b.get("bus_time_s") for b in bodies]),
             }

@@ -403,3 +403,28 @@ def test_corrupted_bytes_only_raise_recording_error(pos, value, prefix):
     data[pos] = value
     _check_damaged(bytes(data), recovered_reads=False)
     _check_damaged(prefix + bytes(data[pos:]), recovered_reads=False)
+
+
+def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
+    path = tmp_path / "counts.mcap"
+    raw = np.array([[100, -50, 2500, 1000, -3, 0], [1, 2, 3, 4, 5, 6]])
+    scale = np.array([50.0, 50, 50, 1000, 1000, 1000])
+    with SessionWriter(path, {}, wall_minus_monotonic_ns=OFFSET_NS, wrench_dividers={"forearm": (50.0, 1000.0)},
+                       tf_max_rate_hz=30.0) as w:
+        w.write_wrench(WrenchSample("forearm", T0, raw[0] / scale, raw=raw[0]))
+        w.write_wrench(WrenchSample("forearm", T0 + 1, np.full(6, 0.5)))  # no counts: written decoded
+        w.write_wrench_batch("forearm", np.array([T0 + 2]), raw[1:] / scale, raw=raw[1:])
+        w.write_wrench(WrenchSample("clavicle", T0, raw[0] / scale, raw=raw[0]))  # no dividers: both
+        for i in range(100):  # 100 Hz for 1 s -> 30 Hz
+            w.write_tf(T0 + i * DT, [Transform("world", "pelvis", np.zeros(3), np.array([1.0, 0, 0, 0]))])
+    with open(path, "rb") as f:
+        bodies = {}
+        for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+            bodies.setdefault(channel.topic, []).append(json.loads(message.data))
+            if channel.topic == "/rft/forearm/wrench":
+                assert channel.metadata == {"force_divider": "50.0", "torque_divider": "1000.0"}
+    assert "wrench" not in bodies["/rft/forearm/wrench"][0] and "wrench" in bodies["/rft/clavicle/wrench"][0]
+    s = read_session(path)
+    np.testing.assert_allclose(s.wrench["forearm"]["wrench"], [raw[0] / scale, np.full(6, 0.5), raw[1] / scale])
+    np.testing.assert_allclose(s.wrench["clavicle"]["wrench"], [raw[0] / scale])
+    assert 30 <= s.tf_count <= 34
