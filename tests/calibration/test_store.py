@@ -407,3 +407,15 @@ def test_a_hand_written_file_with_iso_strings_loads(tmp_path):
 def test_missing_file_without_missing_ok(tmp_path):
     with pytest.raises(CalibrationFileError, match=r"absent\.toml: <file>: expected an existing file"):
         load_calibration(tmp_path / "absent.toml")
+
+
+def test_the_documented_example_loads():
+    import textwrap
+
+    import calibration.store as store
+
+    example = textwrap.dedent(store.__doc__.split("::", 1)[1].split("Cuffs are keyed", 1)[0])
+    cal = Calibration.from_mapping(tomllib.loads(example), "calibration/store.py docstring")
+    assert cal.cuff_mass_kg("forearm") == 0.41
+    assert cal.cuff("forearm").mount.segment == "forearm"
+    assert np.allclose(cal.bias_for("V1")[2], [1.2, -0.4, 3.1, 0.02, 0.0, 0.01])
