@@ -19,12 +19,12 @@ others from loading.
 
 from __future__ import annotations
 
-import functools
 import importlib
 import importlib.metadata
 import inspect
 import os
 import re
+import threading
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -240,13 +240,21 @@ def allow_list() -> frozenset[str] | None:
     return frozenset(part.strip() for part in raw.split(",") if part.strip())
 
 
-@functools.cache
+_LOCK = threading.Lock()
+_LOADED: _Registry | None = None
+
+
 def _registry() -> _Registry:
-    registry = _Registry()
-    registry.load_builtins()
-    registry.load_entry_points()
-    registry.check_pending()
-    return registry
+    global _LOADED
+    with _LOCK:  # the daemon may ask from several threads at once; load once
+        if _LOADED is None:
+            registry = _Registry()
+            registry.load_builtins()
+            registry.load_entry_points()
+            registry.check_pending()
+            registry.learners()  # calls each hook once, now, so failures are known at load time
+            _LOADED = registry
+        return _LOADED
 
 
 def get_plugin_manager() -> pluggy.PluginManager:
@@ -256,7 +264,9 @@ def get_plugin_manager() -> pluggy.PluginManager:
 
 def clear_cache() -> None:
     """Forget the loaded plugins, so the next call re-reads entry points and RHHI_LOAD_PLUGINS."""
-    _registry.cache_clear()
+    global _LOADED
+    with _LOCK:
+        _LOADED = None
     importlib.invalidate_caches()
 
 

@@ -111,9 +111,18 @@ def _default_demos() -> tuple[Demonstration, ...]:
     return tuple(synthetic_demonstrations())
 
 
+def _copy(demo: Demonstration) -> Demonstration:
+    return Demonstration(
+        t=demo.t.copy(), q=demo.q.copy(), qdot=demo.qdot.copy(), tau=demo.tau.copy(),
+        task_points=demo.task_points.copy(), variation=demo.variation, repetition=demo.repetition,
+        meta=dict(demo.meta),
+    )
+
+
 def _split(demos: Sequence[Demonstration] | None) -> tuple[list[Demonstration], list[Demonstration]]:
     """(training demos, demos of one variation held out of training)."""
-    demos = list(_default_demos() if demos is None else demos)
+    # Copies, so that a learner that modifies its input cannot spoil the data of later checks.
+    demos = [_copy(d) for d in (_default_demos() if demos is None else demos)]
     if not demos:
         raise DemonstrationError("the conformance suite needs at least one demonstration")
     labels = list(dict.fromkeys(d.variation for d in demos))

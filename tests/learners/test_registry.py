@@ -187,3 +187,23 @@ def test_hook_results_from_every_plugin(ridge_plugin: str) -> None:
     results = registry.get_plugin_manager().hook.rhhi_learners()
     names = {cls.name for classes in results for cls in classes}
     assert {"ridge", "tpgmm", "lut"} <= names
+
+
+def test_concurrent_first_use_loads_once(make_plugin) -> None:
+    import sys
+    import threading
+
+    source = (
+        plugin_source("Counted", "counted").replace("@hookimpl\ndef rhhi_learners():", "def _classes():")
+        + "\nCALLS = []\n\n\n@hookimpl\ndef rhhi_learners():\n    CALLS.append(1)\n    return _classes()\n"
+    )
+    make_plugin("counted", {"counted_plugin": source}, {"counted": "counted_plugin"})
+    results: list[dict] = []
+    threads = [threading.Thread(target=lambda: results.append(registry.available_learners())) for _ in range(8)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(results) == 8 and all(r == results[0] for r in results)
+    assert "counted" in results[0]
+    assert sys.modules["counted_plugin"].CALLS == [1]  # one load, one hook call
