@@ -7,7 +7,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -25,10 +25,14 @@ TYPE_POSE_QUATERNION = "02"
 TYPE_JOINT_ANGLES = "20"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: frozen __init__ costs µs per message
 class MvnDatagram:
-    """One parsed datagram. segments: {ID: (position (3,) m, quaternion (4,) wxyz)};
-    joints: {(parent point, child point): angles (3,) deg}; other types keep `payload` unparsed."""
+    """One parsed datagram.
+
+    Type 02: segment_ids (N,), positions (N, 3) m, quaternions (N, 4) w-x-y-z; `segments` gives them as
+    {ID: (position (3,), quaternion (4,))}. Type 20: joint_points (N, 2) parent/child point IDs,
+    angles_deg (N, 3); `joints` gives {(parent, child): angles (3,) deg}. Other types keep `payload`.
+    """
 
     message_type: str
     sample_counter: int
@@ -41,9 +45,24 @@ class MvnDatagram:
     n_props: int
     n_fingers: int
     payload_size: int
-    segments: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-    joints: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
+    segment_ids: tuple[int, ...] = ()
+    positions: np.ndarray | None = None
+    quaternions: np.ndarray | None = None
+    joint_points: tuple[tuple[int, int], ...] = ()
+    angles_deg: np.ndarray | None = None
     payload: bytes = b""
+
+    @property
+    def segments(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        if self.positions is None:
+            return {}
+        return dict(zip(self.segment_ids, zip(list(self.positions), list(self.quaternions), strict=True), strict=True))
+
+    @property
+    def joints(self) -> dict[tuple[int, int], np.ndarray]:
+        if self.angles_deg is None:
+            return {}
+        return dict(zip(self.joint_points, list(self.angles_deg), strict=True))
 
 
 def parse_datagram(data: bytes) -> MvnDatagram:
@@ -63,24 +82,26 @@ def parse_datagram(data: bytes) -> MvnDatagram:
             f"MVN datagram type {mtype} sample {counter}: payload size {size} but only {n - HEADER_SIZE} bytes follow"
         )
     payload = bytes(data[HEADER_SIZE : HEADER_SIZE + size])
-    segments: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    joints: dict[tuple[int, int], np.ndarray] = {}
+    ids: tuple[int, ...] = ()
+    pos = quat = angles = None
+    points: tuple[tuple[int, int], ...] = ()
     if mtype == TYPE_POSE_QUATERNION:
         if size % SEGMENT_ITEM.size:
             raise MvnFormatError(f"MVN datagram type 02: payload {size} bytes is not a multiple of 32 (segment items)")
-        values = np.frombuffer(payload, dtype=">f4").reshape(-1, 8)
-        ids = np.frombuffer(payload, dtype=">i4").reshape(-1, 8)[:, 0]
-        for seg_id, row in zip(ids.tolist(), values.astype(np.float64), strict=True):
-            segments[seg_id] = (row[1:4], row[4:8])
+        values = np.frombuffer(payload, dtype=">f4").reshape(-1, 8).astype(np.float64)
+        ids = tuple(np.frombuffer(payload, dtype=">i4")[::8].tolist())
+        pos, quat = values[:, 1:4], values[:, 4:8]
     elif mtype == TYPE_JOINT_ANGLES:
         if size % JOINT_ITEM.size:
             raise MvnFormatError(f"MVN datagram type 20: payload {size} bytes is not a multiple of 20 (joint items)")
-        for off in range(0, size, JOINT_ITEM.size):
-            parent, child, a, b, c = JOINT_ITEM.unpack_from(payload, off)
-            joints[(parent, child)] = np.array((a, b, c), dtype=np.float64)
+        words = np.frombuffer(payload, dtype=">u4").reshape(-1, 5)
+        pts = words[:, :2].tolist()
+        points = tuple((a, b) for a, b in pts)
+        angles = words[:, 2:].copy().view(">f4").astype(np.float64)
     return MvnDatagram(
         mtype, counter, dgram & 0x7F, bool(dgram & 0x80), items, tc, char, nseg, nprop, nfing, size,
-        segments, joints, payload if mtype not in (TYPE_POSE_QUATERNION, TYPE_JOINT_ANGLES) else b"",
+        ids, pos, quat, points, angles,
+        payload if mtype not in (TYPE_POSE_QUATERNION, TYPE_JOINT_ANGLES) else b"",
     )  # fmt: skip
 
 

@@ -80,14 +80,14 @@ _FLOAT_KINDS: dict[int, tuple[str, int, bool]] = {
 }
 
 # Kinds with a fixed integer layout: name, struct format (big-endian).
-_INT_KINDS: dict[int, tuple[str, str]] = {
-    0x1020: ("PacketCounter", ">H"),
-    0x1030: ("PacketCounter8", ">B"),
-    0x1060: ("SampleTimeFine", ">I"),
-    0x1070: ("SampleTimeCoarse", ">I"),
-    0x3010: ("BaroPressure", ">I"),
-    0xE010: ("StatusByte", ">B"),
-    0xE020: ("StatusWord", ">I"),
+_INT_KINDS: dict[int, tuple[str, struct.Struct]] = {
+    0x1020: ("PacketCounter", struct.Struct(">H")),
+    0x1030: ("PacketCounter8", struct.Struct(">B")),
+    0x1060: ("SampleTimeFine", struct.Struct(">I")),
+    0x1070: ("SampleTimeCoarse", struct.Struct(">I")),
+    0x3010: ("BaroPressure", struct.Struct(">I")),
+    0xE010: ("StatusByte", struct.Struct(">B")),
+    0xE020: ("StatusWord", struct.Struct(">I")),
 }
 
 _GNSS_PVT_FIELDS = (
@@ -109,7 +109,7 @@ KIND_NAMES: dict[int, str] = {
 }
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: frozen __init__ costs µs per message
 class XbusMessage:
     """One framed Xbus message. raw: the whole frame as received (preamble to checksum)."""
 
@@ -142,7 +142,7 @@ class UtcTime:
         )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: frozen __init__ costs µs per message
 class MtPacket:
     """One MTData2 data packet: its XDI, Xsens name, number format and frame (or None), value."""
 
@@ -253,27 +253,35 @@ class XbusParser:
         return len(self._buf)
 
 
-def _decode_reals(payload: bytes, fmt: int, count: int) -> list[float]:
-    if fmt == 0:
-        return list(struct.unpack(f">{count}f", payload))
-    if fmt == 3:
-        return list(struct.unpack(f">{count}d", payload))
+_REAL_STRUCTS: dict[tuple[int, int], struct.Struct] = {}
+
+
+def _real_struct(fmt: int, count: int) -> struct.Struct:
+    key = (fmt, count)
+    st = _REAL_STRUCTS.get(key)
+    if st is None:
+        code = ("f", "i", "Ih", "d")[fmt] * count
+        st = _REAL_STRUCTS[key] = struct.Struct(">" + code)
+    return st
+
+
+def _decode_reals(payload: bytes, fmt: int, count: int) -> list[float] | tuple[float, ...]:
+    values = _real_struct(fmt, count).unpack(payload)
+    if fmt == 0 or fmt == 3:
+        return values
     if fmt == 1:
-        return [v / 1048576.0 for v in struct.unpack(f">{count}i", payload)]
+        return [v / 1048576.0 for v in values]
     # 16.32: 32-bit fraction then signed 16-bit integer part, value = signed 48-bit / 2^32
-    raw = struct.unpack(f">{'Ih' * count}", payload)
-    return [((raw[2 * i + 1] << 32) | raw[2 * i]) / 4294967296.0 for i in range(count)]
+    return [((values[2 * i + 1] << 32) | values[2 * i]) / 4294967296.0 for i in range(count)]
 
 
-def decode_packet(xdi: int, payload: bytes) -> MtPacket | None:
-    """Decode one MTData2 packet; None for an XDI this decoder does not know (skip it).
-
-    Raises XbusFormatError when a known XDI has the wrong payload size.
-    """
+def _decode_value(xdi: int, payload: bytes) -> tuple[str, str | None, str | None, Any] | None:
+    """(name, number format, frame, value) of one packet, None for an unknown XDI."""
     kind = xdi & KIND_MASK
     size = len(payload)
-    if kind in _FLOAT_KINDS:
-        name, count, has_frame = _FLOAT_KINDS[kind]
+    spec = _FLOAT_KINDS.get(kind)
+    if spec is not None:
+        name, count, has_frame = spec
         fmt = xdi & FORMAT_MASK
         expected = count * FORMAT_SIZES[fmt]
         if size != expected:
@@ -287,23 +295,21 @@ def decode_packet(xdi: int, payload: bytes) -> MtPacket | None:
             value = np.array(values, dtype=np.float64).reshape(3, 3).T
         else:
             value = np.array(values, dtype=np.float64)
-        return MtPacket(xdi, name, FORMAT_NAMES[fmt], frame, value)
-    if kind in _INT_KINDS:
-        name, fmt_s = _INT_KINDS[kind]
-        expected = struct.calcsize(fmt_s)
-        if size != expected:
-            raise XbusFormatError(f"MTData2 {name} (XDI 0x{xdi:04X}): expected {expected} bytes, got {size}")
-        return MtPacket(xdi, name, None, None, struct.unpack(fmt_s, payload)[0])
+        return name, FORMAT_NAMES[fmt], frame, value
+    ispec = _INT_KINDS.get(kind)
+    if ispec is not None:
+        name, st = ispec
+        if size != st.size:
+            raise XbusFormatError(f"MTData2 {name} (XDI 0x{xdi:04X}): expected {st.size} bytes, got {size}")
+        return name, None, None, st.unpack(payload)[0]
     if kind == 0x1010:
         if size != _UTC_TIME.size:
             raise XbusFormatError(f"MTData2 UtcTime (XDI 0x{xdi:04X}): expected 12 bytes, got {size}")
-        return MtPacket(xdi, "UtcTime", None, None, UtcTime(*_UTC_TIME.unpack(payload)))
+        return "UtcTime", None, None, UtcTime(*_UTC_TIME.unpack(payload))
     if kind == 0x7010:
         if size != _GNSS_PVT.size:
             raise XbusFormatError(f"MTData2 GnssPvtData (XDI 0x{xdi:04X}): expected {_GNSS_PVT.size} bytes, got {size}")
-        return MtPacket(
-            xdi, "GnssPvtData", None, None, dict(zip(_GNSS_PVT_FIELDS, _GNSS_PVT.unpack(payload), strict=True))
-        )
+        return "GnssPvtData", None, None, dict(zip(_GNSS_PVT_FIELDS, _GNSS_PVT.unpack(payload), strict=True))
     if kind == 0x7020:
         if size < _SAT_INFO_HEAD.size:
             raise XbusFormatError(f"MTData2 GnssSatInfo (XDI 0x{xdi:04X}): {size} bytes, expected at least 8")
@@ -314,8 +320,17 @@ def decode_packet(xdi: int, payload: bytes) -> MtPacket | None:
             )
         sats = [tuple(payload[8 + 4 * i : 12 + 4 * i]) for i in range(num)]
         info = {"ITOW": itow, "NumSVS": num, "Res1": r1, "Res2": r2, "Res3": r3, "Satellites": sats}
-        return MtPacket(xdi, "GnssSatInfo", None, None, info)
+        return "GnssSatInfo", None, None, info
     return None
+
+
+def decode_packet(xdi: int, payload: bytes) -> MtPacket | None:
+    """Decode one MTData2 packet; None for an XDI this decoder does not know (skip it).
+
+    Raises XbusFormatError when a known XDI has the wrong payload size.
+    """
+    decoded = _decode_value(xdi, payload)
+    return None if decoded is None else MtPacket(xdi, *decoded)
 
 
 def iter_packets(data: bytes) -> list[tuple[int, bytes]]:
@@ -327,13 +342,13 @@ def iter_packets(data: bytes) -> list[tuple[int, bytes]]:
         if n - pos < 3:
             raise XbusFormatError(f"MTData2: {n - pos} stray bytes at offset {pos}, expected a 3-byte packet header")
         xdi = (data[pos] << 8) | data[pos + 1]
-        size = data[pos + 2]
-        end = pos + 3 + size
+        end = pos + 3 + data[pos + 2]
         if end > n:
             raise XbusFormatError(
-                f"MTData2: packet XDI 0x{xdi:04X} at offset {pos} announces {size} bytes, only {n - pos - 3} left"
+                f"MTData2: packet XDI 0x{xdi:04X} at offset {pos} announces {data[pos + 2]} bytes, "
+                f"only {n - pos - 3} left"
             )
-        out.append((xdi, bytes(data[pos + 3 : end])))
+        out.append((xdi, data[pos + 3 : end]))
         pos = end
     return out
 
@@ -341,7 +356,7 @@ def iter_packets(data: bytes) -> list[tuple[int, bytes]]:
 def decode_mtdata2_packets(data: bytes) -> list[MtPacket]:
     """Every known packet of an MTData2 payload, in order (unknown XDIs skipped by size)."""
     out = []
-    for xdi, payload in iter_packets(data):
+    for xdi, payload in iter_packets(bytes(data)):
         packet = decode_packet(xdi, payload)
         if packet is not None:
             out.append(packet)
@@ -355,7 +370,12 @@ def decode_mtdata2(data: bytes) -> dict[str, Any]:
     roll-pitch-yaw degrees, Acceleration (3,) m/s², RateOfTurn (3,) rad/s, ...); counters, time stamps,
     status and pressure (Pa) are ints; Temperature (°C) is a float; UtcTime a `UtcTime`.
     """
-    return {p.name: p.value for p in decode_mtdata2_packets(data)}
+    out: dict[str, Any] = {}
+    for xdi, payload in iter_packets(bytes(data)):
+        decoded = _decode_value(xdi, payload)
+        if decoded is not None:
+            out[decoded[0]] = decoded[3]
+    return out
 
 
 def encode_output_configuration(entries: list[tuple[int, int]]) -> bytes:
