@@ -701,6 +701,15 @@ class UpperBodyModel:
             if seg.mass > 0.0
         ]
         self._grav = np.array([0.0, 0.0, -9.81])
+        # 6×6 per cuff: [F; T] in the sensor frame -> [F; M] in the carrying joint's frame, about its origin
+        self._mount_transform = np.zeros((18, 18))
+        for k in range(len(SENSOR_FRAMES)):
+            R, t = self._sensor_rotation[k], self._sensor_translation[k]
+            block = self._mount_transform[6 * k : 6 * k + 6, 6 * k : 6 * k + 6]
+            block[:3, :3] = R
+            block[3:, 3:] = R
+            block[3:, :3] = np.cross(t, R.T).T  # [t]× R, column by column
+        self._sensors_on_joint = [[k for k, js in enumerate(self._sensor_joint) if js == j] for j in range(N_JOINTS)]
 
     @classmethod
     def from_anthropometrics(
@@ -776,18 +785,59 @@ class UpperBodyModel:
         return tau
 
     def _batch_joint_torques(self, q: np.ndarray, wrenches: np.ndarray) -> np.ndarray:
-        axes, origins, frames = self._chain(q)
-        E_s, p_s = self._sensor_kinematics(frames, origins)
-        f_world = np.einsum("nsm,nsmd->nsd", wrenches[:, :, :3], E_s)
-        t_world = np.einsum("nsm,nsmd->nsd", wrenches[:, :, 3:], E_s)
-        loads = [
-            (int(self._sensor_joint[s]), p_s[:, s], f_world[:, s], t_world[:, s]) for s in range(len(SENSOR_FRAMES))
-        ]
-        return self._torques_from_point_loads(axes, origins, loads)
+        """Backward recursion in local frames (RNEA's backward pass without inertia): q (N, 10), wrenches (N, 3, 6).
+
+        The wrench carried by joint j, expressed in frame j about its origin, is moved to frame j-1
+        by the joint's rotation and the parent's lever; τ_j is its moment about joint j's axis.
+        No forward kinematics is needed, and every operation is on contiguous (N,) rows.
+        """
+        n = q.shape[0]
+        c = np.cos(q.T)
+        s = np.sin(q.T)
+        # every cuff wrench, moved into its carrying joint's frame by the constant mount transform
+        local = self._mount_transform @ wrenches.reshape(n, 18).T  # (18, N)
+        force = np.zeros((3, n))
+        moment = np.zeros((3, n))
+        tau = np.empty((N_JOINTS, n))
+        for j in range(N_JOINTS - 1, -1, -1):
+            for k in self._sensors_on_joint[j]:
+                force += local[6 * k : 6 * k + 3]
+                moment += local[6 * k + 3 : 6 * k + 6]
+            a = self._axis_index[j]
+            tau[j] = moment[a]
+            if j == 0:
+                break
+            i, m = (a + 1) % 3, (a + 2) % 3
+            cj, sj = c[j], s[j]
+            fi, fm = force[i].copy(), force[m]
+            force[i] = cj * fi - sj * fm
+            force[m] = sj * fi + cj * fm
+            mi, mm = moment[i].copy(), moment[m]
+            moment[i] = cj * mi - sj * mm
+            moment[m] = sj * mi + cj * mm
+            t = self._joint_translations[j]
+            if t.any():  # moment about the parent's origin: + t × F
+                moment[0] += t[1] * force[2] - t[2] * force[1]
+                moment[1] += t[2] * force[0] - t[0] * force[2]
+                moment[2] += t[0] * force[1] - t[1] * force[0]
+        return tau.T
 
     def joint_torques(self, q: Any, wrenches: Any) -> np.ndarray:
         """τ = Σᵢ Jᵢᵀ wᵢ: q (10,) or (N, 10) rad, wrenches (3, 6) or (N, 3, 6) [F; T] in each sensor frame
         (N, N·m, applied to the patient, order SENSOR_FRAMES) -> τ (10,) or (N, 10) N·m."""
+        if (
+            type(q) is np.ndarray
+            and type(wrenches) is np.ndarray
+            and q.shape == (N_JOINTS,)
+            and wrenches.shape == (3, 6)
+            and q.dtype == np.float64
+            and wrenches.dtype == np.float64
+        ):
+            # the on-line path (one sample per 100 Hz tick): a NaN or inf anywhere in the input
+            # shows in τ, so one check of the result replaces two of the inputs
+            tau = self._single_joint_torques(q, wrenches)
+            if math.isfinite(tau.sum()):
+                return tau
         q = _as_q(q)
         w = _as_float_array(wrenches, "wrenches")
         if w.shape != q.shape[:-1] + (3, 6):
@@ -797,18 +847,23 @@ class UpperBodyModel:
         if q.ndim == 1:
             return self._single_joint_torques(q, w)
         out = np.empty(q.shape)
-        chunk = 8192  # keeps the working set in cache
+        chunk = 1024  # keeps the working set in L1/L2 (measured: larger chunks are slower)
         for start in range(0, q.shape[0], chunk):
             stop = start + chunk
             out[start:stop] = self._batch_joint_torques(q[start:stop], w[start:stop])
         return out
 
     def _single_joint_torques(self, q: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Pinocchio: one pass of joint Jacobians, then the three LOCAL frame Jacobians (measured
+        faster than the numpy recursion for one sample, whose cost is per-call overhead)."""
         pin = self._pin
-        pin.computeJointJacobians(self.model, self._data, q)
-        tau = np.zeros(N_JOINTS)
-        for fid, wi in zip(self._sensor_frame_ids, w, strict=True):
-            tau += pin.getFrameJacobian(self.model, self._data, fid, pin.LOCAL).T @ wi
+        model, data = self.model, self._data
+        f0, f1, f2 = self._sensor_frame_ids
+        pin.computeJointJacobians(model, data, q)
+        with np.errstate(invalid="ignore"):  # inf × 0 in a rejected input is reported by the caller
+            tau = w[0] @ pin.getFrameJacobian(model, data, f0, pin.LOCAL)
+            tau += w[1] @ pin.getFrameJacobian(model, data, f1, pin.LOCAL)
+            tau += w[2] @ pin.getFrameJacobian(model, data, f2, pin.LOCAL)
         return tau
 
     def jacobians(self, q: Any) -> np.ndarray:
