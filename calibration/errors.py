@@ -1,14 +1,14 @@
-"""The one exception tree of `calibration`."""
+"""The one exception tree of `calibration` (the file format's errors live with the format, in daq.errors)."""
 
 from __future__ import annotations
 
+from daq.errors import CalibrationDataError, CalibrationFileError
+
+__all__ = ["CalibrationError", "CaptureRefused", "CalibrationDataError", "CalibrationFileError"]
+
 
 class CalibrationError(Exception):
-    """Root of every error `calibration` raises on purpose."""
-
-
-class CalibrationFileError(CalibrationError):
-    """A calibration file that is malformed or out of date; the message names the field."""
+    """Root of every error the calibration procedures raise on purpose."""
 
 
 class CaptureRefused(CalibrationError):

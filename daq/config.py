@@ -209,7 +209,7 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    """The calibration file (calibration/store.py) the daemon applies and the CLI writes."""
+    """The calibration file (daq/calibration_file.py) the daemon applies and the CLI writes."""
 
     file: Path = Path("calibration.toml")
 

@@ -56,3 +56,11 @@ class RecordingError(DaqError):
 
 class ControlError(DaqError):
     """A control-socket request is malformed, unknown or out of order."""
+
+
+class CalibrationDataError(DaqError):
+    """Calibration values that cannot be right: wrong shape, out of range, not a rotation."""
+
+
+class CalibrationFileError(CalibrationDataError):
+    """A calibration file that is malformed or out of date; the message names the field."""

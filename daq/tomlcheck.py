@@ -1,9 +1,9 @@
 """Typed reading of TOML tables into values with one-line, dotted-key errors, and a small TOML writer.
 
 Used by the lab configuration (`daq.config`) and the calibration file
-(`calibration.store`), each with its own exception class: the caller passes an
+(`daq.calibration_file`), each with its own exception class: the caller passes an
 ``error(source, key, expected, got)`` factory, so the same checks raise
-`daq.errors.ConfigError` in one place and `calibration.errors.CalibrationFileError`
+`daq.errors.ConfigError` in one place and `daq.errors.CalibrationFileError`
 in the other.
 
 Reading::

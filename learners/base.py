@@ -330,7 +330,9 @@ def read_model_file(path: str | Path) -> ModelFile:
     )
 
 
-def expect_shape(path_or_name: str, key: str, arrays: Mapping[str, np.ndarray], shape: tuple[int | None, ...]) -> np.ndarray:
+def expect_shape(
+    path_or_name: str, key: str, arrays: Mapping[str, np.ndarray], shape: tuple[int | None, ...]
+) -> np.ndarray:
     """Fetch `arrays[key]` and check its shape (None = any); raises ModelFileError naming the key."""
     if key not in arrays:
         raise ModelFileError(f"{path_or_name}: {key}: missing from the model state")

@@ -10,8 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from calibration.errors import CalibrationError, CalibrationFileError
-from calibration.store import (
+from daq.calibration_file import (
     CUFF_SEGMENTS,
     NO_CALIBRATION,
     SCHEMA_VERSION,
@@ -21,6 +20,7 @@ from calibration.store import (
     loads_calibration,
     save_calibration,
 )
+from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
 from daq.tomlcheck import dumps
 
@@ -142,7 +142,7 @@ def test_with_now_timestamps_are_utc():
     ],
 )
 def test_bad_python_inputs_are_calibration_errors(call):
-    with pytest.raises(CalibrationError):
+    with pytest.raises(CalibrationDataError):
         call(NO_CALIBRATION)
 
 
@@ -412,10 +412,10 @@ def test_missing_file_without_missing_ok(tmp_path):
 def test_the_documented_example_loads():
     import textwrap
 
-    import calibration.store as store
+    import daq.calibration_file as store
 
     example = textwrap.dedent(store.__doc__.split("::", 1)[1].split("Cuffs are keyed", 1)[0])
-    cal = Calibration.from_mapping(tomllib.loads(example), "calibration/store.py docstring")
+    cal = Calibration.from_mapping(tomllib.loads(example), "daq/calibration_file.py docstring")
     assert cal.cuff_mass_kg("forearm") == 0.41
     assert cal.cuff("forearm").mount.segment == "forearm"
     assert np.allclose(cal.bias_for("V1")[2], [1.2, -0.4, 3.1, 0.02, 0.0, 0.01])

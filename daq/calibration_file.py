@@ -51,8 +51,8 @@ from typing import Any
 
 import numpy as np
 
-from calibration.errors import CalibrationError, CalibrationFileError
 from daq.body import SEGMENT_NAMES
+from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
 from daq.tomlcheck import Checker, Table, dumps, parse_toml, read_toml
 
@@ -219,7 +219,7 @@ class Calibration:
         """A copy with `sensor`'s cuff mass (kg), centre of mass (3,) m and offsets (6,) set."""
         mass = float(mass_kg)
         if not (0.0 <= mass <= _MAX_CUFF_MASS_KG):
-            raise CalibrationError(f"mass_kg: expected 0-{_MAX_CUFF_MASS_KG:g} kg, got {mass!r}")
+            raise CalibrationDataError(f"mass_kg: expected 0-{_MAX_CUFF_MASS_KG:g} kg, got {mass!r}")
         gravity = CuffGravity(
             mass,
             _vector(com_m, 3, "com_m"),
@@ -241,10 +241,10 @@ class Calibration:
     ) -> Calibration:
         """A copy with `sensor`'s mount pose: translation (3,) m, rotation (3, 3) segment←sensor."""
         if segment not in CUFF_SEGMENTS:
-            raise CalibrationError(f"segment: expected one of {CUFF_SEGMENTS}, got {segment!r}")
+            raise CalibrationDataError(f"segment: expected one of {CUFF_SEGMENTS}, got {segment!r}")
         rot = np.asarray(rotation, dtype=float)
         if rot.shape != (3, 3) or not _is_rotation(rot):
-            raise CalibrationError("rotation: expected a (3, 3) rotation matrix (orthonormal, det +1)")
+            raise CalibrationDataError("rotation: expected a (3, 3) rotation matrix (orthonormal, det +1)")
         mount = MountPose(
             segment,
             _vector(translation_m, 3, "translation_m"),
@@ -299,7 +299,7 @@ class Calibration:
     def to_toml(self) -> str:
         return dumps(
             self.to_mapping(),
-            header=("rhhi calibration file; written by rhhi calibrate (see calibration/store.py)",),
+            header=("rhhi calibration file; written by rhhi calibrate (see daq/calibration_file.py)",),
         )
 
 
@@ -442,15 +442,15 @@ def _is_rotation(rot: np.ndarray) -> bool:
 def _vector(values: Sequence[float] | np.ndarray, n: int, what: str) -> tuple[float, ...]:
     arr = np.asarray(values, dtype=float)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise CalibrationError(f"{what}: expected ({n},) finite values, got shape {arr.shape}")
+        raise CalibrationDataError(f"{what}: expected ({n},) finite values, got shape {arr.shape}")
     return tuple(float(x) for x in arr)
 
 
 def _check_name(name: str, what: str, *, pattern: bool = True) -> str:
     if not isinstance(name, str) or not name.strip() or not name.isprintable():
-        raise CalibrationError(f"{what}: expected a name of printable characters, got {name!r}")
+        raise CalibrationDataError(f"{what}: expected a name of printable characters, got {name!r}")
     if pattern and not re.fullmatch(_NAME_PATTERN, name):
-        raise CalibrationError(f"{what}: expected a name of letters, digits, '_' or '-', got {name!r}")
+        raise CalibrationDataError(f"{what}: expected a name of letters, digits, '_' or '-', got {name!r}")
     return name
 
 
@@ -460,13 +460,13 @@ def _measurement(
     if when is None:
         when = datetime.now(UTC)
     elif when.tzinfo is None or when.utcoffset() is None:
-        raise CalibrationError(f"when: expected a timezone-aware datetime, got {when!r}")
+        raise CalibrationDataError(f"when: expected a timezone-aware datetime, got {when!r}")
     if not isinstance(method, str) or not method:
-        raise CalibrationError(f"method: expected a non-empty string, got {method!r}")
+        raise CalibrationDataError(f"method: expected a non-empty string, got {method!r}")
     if residual is not None and not (np.isfinite(residual) and residual >= 0):
-        raise CalibrationError(f"residual: expected a finite number >= 0, got {residual!r}")
+        raise CalibrationDataError(f"residual: expected a finite number >= 0, got {residual!r}")
     if condition is not None and not (np.isfinite(condition) and condition >= 1):
-        raise CalibrationError(f"condition_number: expected a finite number >= 1, got {condition!r}")
+        raise CalibrationDataError(f"condition_number: expected a finite number >= 1, got {condition!r}")
     return Measurement(
         when.astimezone(UTC),
         method,
