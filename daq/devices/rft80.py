@@ -474,6 +474,36 @@ class Rft80Bus(Device):
             return
         self.dropped["unknown_id"] += 1
 
+    def listener(self) -> Any:
+        """A python-can Listener that routes frames here, for a `can.Notifier` the caller owns.
+
+        With a Notifier, do not `start()` this object's own reader; call `supervise()` periodically
+        (e.g. from the daemon's 100 Hz tick) for stale detection and stream restarts.
+        """
+        import can
+
+        owner = self
+
+        class _Rft80Listener(can.Listener):
+            def on_message_received(self, msg: can.Message) -> None:
+                try:
+                    owner.on_message(msg, time.monotonic_ns())
+                except Exception as exc:  # noqa: BLE001 - a sink error must not stop the notifier
+                    owner.dropped["handler_error"] += 1
+                    owner.note_error(f"RFT80 frame handling: {type(exc).__name__}: {exc}")
+
+            def on_error(self, exc: Exception) -> None:
+                owner.dropped["receive_error"] += 1
+                owner.note_error(f"RFT80 bus receive: {exc}")
+
+        return _Rft80Listener()
+
+    def supervise(self, now_ns: int | None = None) -> None:
+        """Stale checks and stream restarts of every sensor (the reader thread calls it every 5 ms)."""
+        now = time.monotonic_ns() if now_ns is None else now_ns
+        for d in self.drivers.values():
+            d.supervise(now, self.restart_interval_ns)
+
     def _run(self) -> None:
         import can
 
@@ -496,8 +526,7 @@ class Rft80Bus(Device):
                     self.note_error(f"RFT80 frame handling: {type(exc).__name__}: {exc}")
             if now - last_check > 5_000_000:
                 last_check = now
-                for d in self.drivers.values():
-                    d.supervise(now, self.restart_interval_ns)
+                self.supervise(now)
 
     def _start(self) -> None:
         """Start the reader (streaming is started per sensor, or by `start_streaming()`)."""

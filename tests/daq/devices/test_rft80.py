@@ -309,3 +309,45 @@ def test_three_sensors_on_socketcan_vcan0() -> None:
     finally:
         host.shutdown()
         dev.shutdown()
+
+
+def test_notifier_listener_routes_frames(buses) -> None:
+    host, dev = buses
+    got = []
+    rb = rft80.Rft80Bus(host, SENSORS[:1], sink=got.append, stale_timeout_s=0.05)
+    rb["clavicle"].streaming_wanted = True
+    notifier = can.Notifier(host, [rb.listener()], timeout=0.01)
+    try:
+        tx1, tx2 = ft_frames([5, 4, 3, 2, 1, 0])
+        dev.send(can.Message(arbitration_id=0xF1, data=tx1, is_extended_id=False))
+        dev.send(can.Message(arbitration_id=0xF2, data=tx2, is_extended_id=False))
+        assert wait_for(lambda: len(got) == 1)
+        assert got[0].raw.tolist() == [5, 4, 3, 2, 1, 0]
+        time.sleep(0.08)
+        rb.supervise()
+        assert rb["clavicle"].stale and rb.stale
+    finally:
+        notifier.stop()
+
+
+_frame = st.tuples(
+    st.sampled_from([0xF1, 0xF2, 0xF9, 0xFA, 0xE7, 0xE8, 0x7FF, 0x000]),
+    st.binary(max_size=8),
+    st.booleans(),
+)
+
+
+@given(st.lists(_frame, max_size=40))
+def test_arbitrary_frame_sequences_are_counted_never_raise(frames) -> None:
+    got = []
+    rb = rft80.Rft80Bus(None, SENSORS, sink=got.append, set_filters=False)
+    for d in rb.drivers.values():
+        d.streaming_wanted = True
+    for arb, data, ext in frames:
+        msg = can.Message(arbitration_id=arb, data=data, is_extended_id=ext)
+        rb.on_message(msg, 1)
+    c = rb.counters()
+    assert c["frames"] == len(frames)
+    n_tx2 = sum(1 for arb, _, ext in frames if not ext and arb in (0xF2, 0xFA, 0xE8))
+    received = sum(s["received"] for s in c["sensors"].values())
+    assert received == len(got) <= n_tx2
