@@ -483,7 +483,9 @@ class _BusRunner:
     """The thread that serves one bus for one or more sensors: requests in, frames out."""
 
     MAX_WAIT_REAL_S = 0.02
-    MAX_LAG_REAL_S = 0.05
+    # A starved thread catches up with a burst up to this real delay, then gives the samples up
+    # (a real sensor samples on whether or not the host listens).
+    MAX_LAG_REAL_S = 0.25
 
     def __init__(self, bus: can.BusABC, sensors: Sequence[SimulatedRft80], clock: SimClock) -> None:
         self.bus = bus

@@ -59,6 +59,12 @@ FRAME_NWU = 0x8
 MAX_RATE_HZ = 400
 """Highest MTData2 rate; a requested rate must divide it."""
 
+MAX_LAG_REAL_S = 0.25
+"""A starved simulator thread catches up with a burst up to this real delay, then skips."""
+
+MAX_REQUEST_LEN = 4096
+"""Longest host request the tracker's parser waits for; a longer length is a false preamble."""
+
 WAKEUP_WINDOW_S = 0.5
 """After WakeUp, a WakeUpAck within this time keeps the device in config mode."""
 
@@ -124,6 +130,10 @@ class XbusRequestParser:
                 if len(buf) < 7:
                     return out
                 length, header = int.from_bytes(buf[4:6], "big"), 6
+                if length > MAX_REQUEST_LEN:
+                    self.skipped_bytes += 1
+                    del buf[:1]
+                    continue
             total = header + length + 1
             if len(buf) < total:
                 return out
@@ -155,15 +165,17 @@ def encode_values(values: Sequence[float], number_format: int) -> bytes:
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (4,) w-x-y-z quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([
+    """Hamilton product of w-x-y-z quaternions: (4,) or (N, 4) each."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    ], axis=-1)
 
 
 def mtdata2_packet(xdi: int, payload: bytes) -> bytes:
@@ -258,6 +270,7 @@ class SimulatedXbusTracker:
         self.requests: list[XbusRequest] = []
         self._open_pty()
         self._state = "off"
+        self._power_on_t = 0.0
 
     # -- the pseudo-terminal --
 
@@ -346,6 +359,11 @@ class SimulatedXbusTracker:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
             self._close_pty()
+
+    @property
+    def power_on_time(self) -> float:
+        """Simulated time (s) of the last power-up; SampleTimeFine counts from it."""
+        return self._power_on_t
 
     @property
     def state(self) -> str:
@@ -455,7 +473,7 @@ class SimulatedXbusTracker:
         return inside
 
     def _run(self) -> None:
-        max_lag = 0.05 * self.clock.speed
+        max_lag = MAX_LAG_REAL_S * self.clock.speed
         while not self._stop.is_set():
             now = self.clock.now()
             with self._lock:
@@ -580,20 +598,11 @@ def mxtp_header(
     )
 
 
-def segment_item(segment_id: int, position_m: np.ndarray, quaternion: np.ndarray) -> bytes:
-    """One `02` item: int32 ID, 3 float32 position (m), 4 float32 quaternion (w, x, y, z)."""
-    return struct.pack(">i3f4f", segment_id, *np.asarray(position_m, float).reshape(3),
-                       *np.asarray(quaternion, float).reshape(4))
-
-
-def joint_item(parent: int, child: int, angles_deg: np.ndarray) -> bytes:
-    """One `20` item: uint32 parent point, uint32 child point, 3 float32 angles (deg)."""
-    return struct.pack(">II3f", parent, child, *np.asarray(angles_deg, float).reshape(3))
-
-
 def zxy_euler_deg(q: np.ndarray) -> np.ndarray:
-    """(4,) w-x-y-z -> (3,) degrees [Z, X, Y] of R = Rz(a) Rx(b) Ry(c), MVN's joint order."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    """(4,) or (N, 4) w-x-y-z -> (3,) or (N, 3) degrees [Z, X, Y] of R = Rz(a) Rx(b) Ry(c)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
     r01 = 2 * (x * y - w * z)
     r11 = 1 - 2 * (x * x + z * z)
     r21 = 2 * (y * z + w * x)
@@ -602,11 +611,16 @@ def zxy_euler_deg(q: np.ndarray) -> np.ndarray:
     a = np.arctan2(-r01, r11)
     b = np.arcsin(np.clip(r21, -1.0, 1.0))
     c = np.arctan2(-r20, r22)
-    return np.degrees([a, b, c])
+    return np.degrees(np.stack([a, b, c], axis=-1))
 
 
 def _conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
+    return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+_SEGMENT_DTYPE = np.dtype([("id", ">i4"), ("pos", ">f4", (3,)), ("q", ">f4", (4,))])
+_JOINT_DTYPE = np.dtype([("parent", ">u4"), ("child", ">u4"), ("angles", ">f4", (3,))])
+_STANDARD_PAIRS = tuple((p, c) for _n, p, c in MVN_STANDARD_JOINTS)
 
 
 class MvnStreamer:
@@ -646,6 +660,8 @@ class MvnStreamer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._held: bytes | None = None
+        self.start_time: float | None = None
+        """Simulated time (s) of the first sample; time codes count from it."""
         self.samples_sent = 0
         self.datagrams_sent = 0
         self.datagrams_dropped = 0
@@ -658,41 +674,56 @@ class MvnStreamer:
         quats, positions, joints = self.pose_source(t)
         out: list[bytes] = []
         for mt in self.message_types:
-            if mt == "02":
-                items = [
-                    segment_item(sid, positions.get(sid, np.zeros(3)),
-                                 quats.get(sid, np.array([1.0, 0.0, 0.0, 0.0])))
-                    for sid in range(1, MVN_SEGMENT_COUNT + 1)
-                ]
-            else:
-                items = self._joint_items(quats, joints)
-            chunks = np.array_split(np.arange(len(items)), self.faults.split_into)
-            chunks = [c for c in chunks if len(c)]
-            for index, chunk in enumerate(chunks):
-                payload = b"".join(items[i] for i in chunk)
+            items = self._segment_items(quats, positions) if mt == "02" else self._joint_items(
+                quats, joints
+            )
+            bounds = np.linspace(0, len(items), min(self.faults.split_into, len(items)) + 1)
+            bounds = np.rint(bounds).astype(int)
+            last = len(bounds) - 2
+            for index in range(last + 1):
+                chunk = items[bounds[index] : bounds[index + 1]]
+                payload = chunk.tobytes()
                 header = mxtp_header(
-                    mt, sample_counter, index, index == len(chunks) - 1, len(chunk),
+                    mt, sample_counter, index, index == last, len(chunk),
                     time_code_ms, len(payload), self.character_id,
                 )
                 out.append(header + payload)
         return out
 
+    def _segment_items(
+        self, quats: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray]
+    ) -> np.ndarray:
+        items = np.zeros(MVN_SEGMENT_COUNT, dtype=_SEGMENT_DTYPE)
+        items["id"] = np.arange(1, MVN_SEGMENT_COUNT + 1)
+        items["q"][:, 0] = 1.0
+        for sid, q in quats.items():
+            if 1 <= sid <= MVN_SEGMENT_COUNT:
+                items["q"][sid - 1] = np.asarray(q, float).reshape(4)
+        for sid, p in positions.items():
+            if 1 <= sid <= MVN_SEGMENT_COUNT:
+                items["pos"][sid - 1] = np.asarray(p, float).reshape(3)
+        return items
+
     def _joint_items(
         self, quats: Mapping[int, np.ndarray], joints: Mapping[tuple[int, int], np.ndarray]
-    ) -> list[bytes]:
-        items = []
-        standard = set()
-        for _name, parent, child in MVN_STANDARD_JOINTS:
-            standard.add((parent, child))
-            items.append(joint_item(parent, child, joints.get((parent, child), np.zeros(3))))
-        for (parent, child), angles in joints.items():
-            if (parent, child) not in standard:
-                items.append(joint_item(parent, child, angles))
+    ) -> np.ndarray:
+        extra = [pc for pc in joints if pc not in _STANDARD_PAIRS]
+        n_std, n_ergo = len(MVN_STANDARD_JOINTS), len(MVN_ERGONOMIC_JOINTS)
+        items = np.zeros(n_std + len(extra) + n_ergo, dtype=_JOINT_DTYPE)
+        pairs = list(_STANDARD_PAIRS) + extra + [(p, c) for _n, p, c in MVN_ERGONOMIC_JOINTS]
+        items["parent"] = [p for p, _ in pairs]
+        items["child"] = [c for _, c in pairs]
+        for i, pc in enumerate(pairs[: n_std + len(extra)]):
+            if pc in joints:
+                items["angles"][i] = np.asarray(joints[pc], float).reshape(3)
         identity = np.array([1.0, 0.0, 0.0, 0.0])
-        for _name, parent, child in MVN_ERGONOMIC_JOINTS:
-            qp = np.asarray(quats.get(parent >> 8, identity), float) if parent else identity
-            qc = np.asarray(quats.get(child >> 8, identity), float)
-            items.append(joint_item(parent, child, zxy_euler_deg(quat_multiply(_conj(qp), qc))))
+        q_parent = np.array([quats.get(p >> 8, identity) if p else identity
+                             for _n, p, _c in MVN_ERGONOMIC_JOINTS], dtype=float)
+        q_child = np.array([quats.get(c >> 8, identity) for _n, _p, c in MVN_ERGONOMIC_JOINTS],
+                           dtype=float)
+        items["angles"][n_std + len(extra) :] = zxy_euler_deg(
+            quat_multiply(_conj(q_parent), q_child)
+        )
         return items
 
     def _emit(self, datagram: bytes) -> None:
@@ -723,6 +754,7 @@ class MvnStreamer:
         if self._thread is not None:
             return
         self._stop.clear()
+        self.start_time = self.clock.now()
         self._thread = threading.Thread(target=self._run, name="MvnStreamer", daemon=True)
         self._thread.start()
 
@@ -745,9 +777,9 @@ class MvnStreamer:
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
-        t0 = self.clock.now()
+        t0 = self.start_time if self.start_time is not None else self.clock.now()
         k = 0
-        max_lag = 0.05 * self.clock.speed
+        max_lag = MAX_LAG_REAL_S * self.clock.speed
         while not self._stop.is_set():
             now = self.clock.now()
             if now - (t0 + k * period) > max_lag:

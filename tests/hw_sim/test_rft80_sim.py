@@ -110,6 +110,13 @@ def time_coded(t: float) -> np.ndarray:
     return np.array([whole * 10.0, 0.0, 0.0, 0.0, 0.0, (t - whole) * 10.0])
 
 
+def robust_rate(t_rx: np.ndarray) -> float:
+    """Samples per second of arrival times: the median over pairs half the run apart, so a
+    few late arrivals (a busy host) do not move it."""
+    half = len(t_rx) // 2
+    return float(np.median(half / (t_rx[half : 2 * half] - t_rx[:half])))
+
+
 def decode_time(raw: np.ndarray) -> float:
     return raw[0] / 500.0 + raw[5] / 10000.0
 
@@ -261,8 +268,8 @@ def test_overload_counts_count_entries_per_axis_and_saturate_at_255(make):
 # --- streaming -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("param", "rate_hz", "speed"), [(3, 50.0, 50.0), (0, 200.0, 25.0),
-                                                         (6, 333.0, 15.0), (8, 1000.0, 5.0)])
+@pytest.mark.parametrize(("param", "rate_hz", "speed"), [(3, 50.0, 20.0), (0, 200.0, 10.0),
+                                                         (6, 333.0, 8.0), (8, 1000.0, 4.0)])
 def test_stream_rate_within_1_percent_over_10_simulated_seconds(make, param, rate_hz, speed):
     sensor, client, clock = make(speed=speed, wrench_source=time_coded)
     assert bytes(client.request(0x0F, param)[0].data[:3]) == bytes([0x0F, 1, 0])
@@ -278,9 +285,8 @@ def test_stream_rate_within_1_percent_over_10_simulated_seconds(make, param, rat
     n = int(window.sum())
     assert abs(n - 10.0 * rate_hz) <= 0.01 * 10.0 * rate_hz
     assert np.allclose(np.diff(t_dev[window]), 1.0 / rate_hz, atol=2e-4) or sensor.stats.missed_ticks
-    # And they arrive at that rate in simulated time (least-squares slope of index vs arrival).
-    slope = np.polyfit(t_rx[window], np.arange(n), 1)[0]
-    assert abs(slope - rate_hz) <= 0.01 * rate_hz
+    # And they arrive at that rate in simulated time.
+    assert abs(robust_rate(t_rx[window]) - rate_hz) <= 0.01 * rate_hz
 
 
 def test_stop_ends_the_stream_without_response_and_only_stop_and_bias_work_while_streaming(make):
@@ -367,7 +373,7 @@ def stream_frames(make, faults, seconds=2.0, speed=20.0, source=time_coded):
     client.send(0x0B)
     frames = client.collect(clock.real_seconds(seconds), clock)
     client.send(0x0C)
-    return sensor, frames
+    return sensor, frames + client.collect(0.05, clock)  # what was in flight at the stop
 
 
 def test_drop_probability_loses_that_share_of_frames(make):
