@@ -18,6 +18,15 @@ Frames and conventions
   Ry(clavicle_protraction)·Rx(clavicle_elevation): DESIGN.md orders protraction first, which is not
   a sub-sequence of ZXY, so MVN's jRightT4Shoulder angles go through the rotation matrix both ways
   (exact for model-generated data; real MVN data with a clavicle axial rotation is projected).
+* MVN joint angles arrive as the triple (x, y, z) in degrees and mean Rz(z)·Rx(x)·Ry(y), distal
+  relative to proximal. MVN segment quaternions are world←segment in MVN's segment axes (X forward,
+  Y left, Z up in the N-pose), so world←ISB segment = world←MVN segment · Rx(+90°) for every
+  segment. The mapping's signs and offsets live in one table, `MVN_TO_Q`.
+* Segments (`SEGMENT_NAMES`): pelvis (fixed), trunk (omphalion, standing in for L5/S1, to the
+  suprasternale/T8 level), shoulder (MVN's RightShoulder: midline to the shoulder joint centre),
+  upper_arm, forearm, and the hand rigid on the forearm. Pinocchio frames: "<segment>_link" per
+  segment and one operational frame per sensor, "clavicle" (on the shoulder segment), "upper_arm",
+  "forearm", placed by `SensorMount`s (`default_mounts`).
 * Wrenches w = [Fx, Fy, Fz, Tx, Ty, Tz] (N, N·m) act on the patient, expressed in the sensor frame at
   its origin; τ = Σᵢ Jᵢᵀ wᵢ with Jᵢ the LOCAL frame Jacobian (rows linear, then angular).
 
@@ -161,9 +170,10 @@ class MvnAngleMap:
     offset_rad: float
 
 
-# THE table. The right-side MVN convention is right-handed about ISB axes with the N-pose as
-# zero, which is also the model's, so every sign is +1 and every offset 0; a left-arm model or
-# another MVN export flips signs here and nowhere else.
+# THE table. protocols/xsens.md gives MVN's axes and sequence but no signs; the right side is
+# taken as right-handed about the ISB axes with the N-pose as zero, which is also the model's
+# convention, so every sign is +1 and every offset 0. If a real MVN recording disagrees (or for a
+# left-arm model, or another MVN export), change signs/offsets here and nowhere else.
 MVN_TO_Q: tuple[MvnAngleMap, ...] = (
     MvnAngleMap(0, "trunk", "z", 1.0, 0.0),
     MvnAngleMap(1, "trunk", "x", 1.0, 0.0),
