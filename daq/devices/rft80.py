@@ -184,6 +184,15 @@ class Rft80Sensor:
     force_divider: float = FORCE_DIVIDER
     torque_divider: float = TORQUE_DIVIDER
 
+    @classmethod
+    def from_config(cls, cfg: Any) -> Rft80Sensor:
+        """From any object with name, command_id, tx1_id, tx2_id, force_divider, torque_divider
+        (e.g. daq.config.SensorConfig)."""
+        return cls(
+            cfg.name, cfg.command_id, cfg.tx1_id, cfg.tx2_id,
+            float(getattr(cfg, "force_divider", FORCE_DIVIDER)), float(getattr(cfg, "torque_divider", TORQUE_DIVIDER)),
+        )  # fmt: skip
+
 
 class Rft80Driver(Device):
     """One sensor on an `Rft80Bus`: its requests (each with a timeout) and its TX1/TX2 reassembly.
@@ -338,6 +347,19 @@ class Rft80Driver(Device):
 
     def set_rate_hz(self, rate_hz: float) -> None:
         self._set(CMD_SET_RATE, rate_parameter(rate_hz))
+
+    def apply_settings(self, output_rate_hz: float, filter_hz: float | None) -> None:
+        """Set the output rate and built-in filter, then read both back (settings live in EEPROM,
+        so a sensor already set is only written when it differs)."""
+        if self.read_rate_hz() != float(output_rate_hz):
+            self.set_rate_hz(output_rate_hz)
+        if self.read_filter_cutoff_hz() != (None if filter_hz is None else float(filter_hz)):
+            self.set_filter(filter_hz)
+        rate, cutoff = self.read_rate_hz(), self.read_filter_cutoff_hz()
+        if rate != float(output_rate_hz) or cutoff != (None if filter_hz is None else float(filter_hz)):
+            raise DeviceError(
+                f"RFT80 {self.name}: reads back {rate} Hz / filter {cutoff}, expected {output_rate_hz} Hz / {filter_hz}"
+            )
 
     def read_overload_counts(self) -> tuple[int, int, int, int, int, int]:
         return decode_overload_counts(self.request(CMD_READ_OVERLOAD))

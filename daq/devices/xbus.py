@@ -411,7 +411,8 @@ class XbusTrackerDriver(Device):
     Start-up: WakeUpAck if the device announces itself, GoToConfig, ReqDID, SetOutputConfiguration
     (Quaternion + PacketCounter + SampleTimeFine at `rate_hz`), GoToMeasurement. A reader thread then
     decodes MTData2; PacketCounter gaps are counted as `lost`; a port error is recorded, the port
-    closed and reopened every `reopen_interval_s` until it comes back, then configured again.
+    closed and reopened every `reopen_interval_s` until it comes back, then configured again; a port
+    that stays open but silent for `reconfigure_after_s` is configured again.
     """
 
     kind = "xsens_tracker"
@@ -428,6 +429,7 @@ class XbusTrackerDriver(Device):
         reopen_interval_s: float = 0.5,
         number_format: int = 0,
         frame: int = 0,
+        reconfigure_after_s: float = 2.0,
     ) -> None:
         super().__init__(name, sink, stale_timeout_s)
         self.port = port
@@ -435,6 +437,7 @@ class XbusTrackerDriver(Device):
         self.baudrate = baudrate
         self.reply_timeout_s = reply_timeout_s
         self.reopen_interval_s = reopen_interval_s
+        self.reconfigure_after_ns = int(reconfigure_after_s * 1e9)
         self.quaternion_xdi = quaternion_xdi(number_format, frame)
         self.parser = XbusParser(bids={BID_MASTER})
         self.device_id: int | None = None
@@ -587,6 +590,12 @@ class XbusTrackerDriver(Device):
                 for msg in self.parser.feed(data):
                     self.handle_message(msg, now)
                 self.watch.check(now)
+                ref = self.watch.last_ns if self.watch.last_ns is not None else self.watch.started_ns
+                if now - ref > self.reconfigure_after_ns:
+                    # port open but no data for long: the tracker left measurement mode; start it again
+                    self.drop("silent_reconfigure")
+                    self.configure()
+                    self.watch.reset(time.monotonic_ns())
             except _Reconfigure:
                 self.drop("device_reset")
                 try:

@@ -289,3 +289,36 @@ def test_mvn_receiver_filters_other_characters() -> None:
             assert wait_for(lambda: s.samples_sent >= 10)
         assert wait_for(lambda: receiver.dropped["other_character"] >= 10)
     assert got == []
+
+
+def test_tracker_reboot_mid_stream_is_configured_again() -> None:
+    got = []
+    with sim_xsens.SimulatedXbusTracker(slow_turn) as sim:
+        drv = xbus.XbusTrackerDriver(sim.port, "clavicle", sink=got.append, rate_hz=50)
+        with drv:
+            assert wait_for(lambda: len(got) >= 10)
+            # another writer on the same line resets the tracker: it acks, reboots and sends WakeUp
+            fd = os.open(sim.port, os.O_WRONLY | os.O_NOCTTY)
+            try:
+                os.write(fd, bytes.fromhex("faff4000c1"))  # Reset, as in the Xbus table
+            finally:
+                os.close(fd)
+            assert wait_for(lambda: drv.configured == 2, timeout=3.0)
+            n = len(got)
+            assert wait_for(lambda: len(got) > n + 10)
+        assert sim.packet_rate_hz == 50 and drv.dropped["device_reset"] == 1
+        assert drv.port_errors == 0
+
+
+def test_apply_settings_from_lab_config_objects(bus_pair) -> None:
+    from daq.config import DEFAULT_SENSORS
+
+    host, dev = bus_pair
+    sim = sim_rft80.SimulatedRft80Bus.lab(dev, [ramp, ramp, ramp])
+    sensors = [rft80.Rft80Sensor.from_config(c) for c in DEFAULT_SENSORS]
+    with sim, rft80.Rft80Bus(host, sensors) as rb:
+        for name in ("clavicle", "upper_arm", "forearm"):
+            rb[name].apply_settings(500, 20)
+            assert (rb[name].read_rate_hz(), rb[name].read_filter_cutoff_hz()) == (500.0, 20.0)
+        assert [s.rate_hz for s in sim.sensors] == [500.0] * 3
+        assert [s.filter_cutoff_hz for s in sim.sensors] == [20.0] * 3
