@@ -95,6 +95,7 @@ _SEGMENT_JOINT: dict[str, int] = {
     "forearm": 9,
     "hand": 9,
 }
+_CARRYING_JOINTS = frozenset(j for j in _SEGMENT_JOINT.values() if j >= 0)
 
 # ---------------------------------------------------------------------------------------------
 # de Leva (1996) Table 4, males (mean stature 1.741 m, body mass 73.0 kg).
@@ -738,7 +739,8 @@ class UpperBodyModel:
     # ----- kinematics (numpy, vectorised over samples)
     def _chain(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics: q (N, 10) -> axes (N, 10, 3) world joint axes, origins (N, 10, 3) m,
-        frames (N, 10, 3, 3) with frames[:, j, k] the world coordinates of joint j's local axis k
+        frames {j: (N, 3, 3)} for the joints that carry a segment, with frames[j][:, k] the world
+        coordinates of joint j's local axis k
         (that is, the transpose of world←joint j after its motion)."""
         n = q.shape[0]
         c = np.cos(q)
@@ -748,7 +750,7 @@ class UpperBodyModel:
         p = np.zeros((n, 3))
         axes = np.empty((n, N_JOINTS, 3))
         origins = np.empty((n, N_JOINTS, 3))
-        frames = np.empty((n, N_JOINTS, 3, 3))
+        frames: dict[int, np.ndarray] = {}
         for j in range(N_JOINTS):
             t = self._joint_translations[j]
             if t.any():
@@ -763,12 +765,13 @@ class UpperBodyModel:
             E[:, m] = em * cj - ei * sj
             axes[:, j] = E[:, k]
             origins[:, j] = p
-            frames[:, j] = E
+            if j in _CARRYING_JOINTS:
+                frames[j] = E.copy()
         return axes, origins, frames
 
     def _sensor_kinematics(self, frames: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sensor frames from the chain: -> E_s (N, 3, 3, 3) (rows: sensor axes in world), p_s (N, 3, 3)."""
-        Ej = frames[:, self._sensor_joint]  # (N, 3 sensors, 3, 3)
+        Ej = np.stack([frames[j] for j in self._sensor_joint], axis=1)  # (N, 3 sensors, 3, 3)
         E_s = np.einsum("skm,nskd->nsmd", self._sensor_rotation, Ej)
         p_s = origins[:, self._sensor_joint] + np.einsum("sk,nskd->nsd", self._sensor_translation, Ej)
         return E_s, p_s
@@ -920,7 +923,7 @@ class UpperBodyModel:
                 R = np.broadcast_to(self._pelvis_rotation, (qb.shape[0], 3, 3)).copy()
                 p = np.zeros((qb.shape[0], 3))
             else:
-                E = frames[:, j]
+                E = frames[j]
                 R = np.swapaxes(E, -1, -2)
                 p = origins[:, j] + np.einsum("k,nkd->nd", self._segment_offsets[name], E)
             out[name] = (R[0], p[0]) if single else (R, p)
@@ -935,7 +938,7 @@ class UpperBodyModel:
         axes, origins, frames = self._chain(q)
         loads = []
         for j, m, com in self._bodies:
-            point = origins[:, j] + np.einsum("k,nkd->nd", com, frames[:, j])
+            point = origins[:, j] + np.einsum("k,nkd->nd", com, frames[j])
             loads.append((j, point, np.broadcast_to(-m * self._grav, point.shape), None))
         return self._torques_from_point_loads(axes, origins, loads)
 
