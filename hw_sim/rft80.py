@@ -627,3 +627,34 @@ def open_udp_multicast_bus(
             f"udp_multicast bus {channel}:{port}: cannot open ({exc}); expected a network "
             "namespace with lo up and a route for 224.0.0.0/4"
         ) from exc
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m hw_sim.rft80`: three zero-load lab sensors on a udp_multicast bus, for a daemon
+    in another process (inside a private network namespace only)."""
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(
+        prog="python -m hw_sim.rft80",
+        description="Serve three simulated RFT80 sensors (LAB_IDS) on a python-can udp_multicast "
+        "bus. Only inside a private network namespace: unshare -n, ip link set lo up, "
+        "ip route add 224.0.0.0/4 dev lo.",
+    )
+    parser.add_argument("--channel", default=UDP_MULTICAST_CHANNEL, help="multicast group")
+    parser.add_argument("--port", type=int, default=UDP_MULTICAST_PORT, help="UDP port")
+    parser.add_argument("--seconds", type=float, default=10.0, help="real seconds to serve")
+    parser.add_argument("--speed", type=float, default=1.0, help="simulated s per real s")
+    args = parser.parse_args(argv)
+    bus = open_udp_multicast_bus(args.channel, args.port)
+    try:
+        with SimulatedRft80Bus.lab(bus, [None, None, None], SimClock(speed=args.speed)):
+            print("ready", flush=True)
+            time.sleep(args.seconds)
+    finally:
+        bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -523,3 +523,53 @@ def test_identity_over_socketcan_vcan0():
         sensor_bus.shutdown()
         client_bus.shutdown()
 
+
+
+def _netns_available() -> bool:
+    import importlib.util
+    import shutil
+    import subprocess
+
+    if importlib.util.find_spec("msgpack") is None or shutil.which("unshare") is None:
+        return False
+    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10)
+    return probe.returncode == 0
+
+
+NETNS_CLIENT = """
+import can, sys, time
+bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
+end = time.monotonic() + 5.0
+got = []
+while time.monotonic() < end and len(got) < 2:
+    bus.send(can.Message(arbitration_id=0xF8, data=b"\\x01" + bytes(7), is_extended_id=False))
+    deadline = time.monotonic() + 0.3
+    while time.monotonic() < deadline and len(got) < 2:
+        msg = bus.recv(0.05)
+        if msg is not None and msg.arbitration_id in (0xF9, 0xFA):
+            got.append(msg)
+print(" ".join(f"{m.arbitration_id:X}:{bytes(m.data).hex()}" for m in got))
+bus.shutdown()
+"""
+
+
+@pytest.mark.netns
+@pytest.mark.skipif(not _netns_available(), reason="needs unshare -n and msgpack")
+def test_sensors_answer_another_process_over_udp_multicast_in_a_private_namespace(tmp_path):
+    import subprocess
+    import sys
+
+    client = tmp_path / "client.py"
+    client.write_text(NETNS_CLIENT)
+    script = (
+        "ip link set lo up && ip route add 224.0.0.0/4 dev lo && "
+        f"({sys.executable} -m hw_sim.rft80 --seconds 4 > {tmp_path}/sim.out 2>&1 &) && "
+        f"sleep 1 && {sys.executable} {client}"
+    )
+    out = subprocess.run(["unshare", "-n", "sh", "-c", script], capture_output=True, text=True,
+                         timeout=30)
+    assert out.returncode == 0, out.stderr
+    frames = out.stdout.split()
+    assert [f.split(":")[0] for f in frames] == ["F9", "FA"]
+    payload = bytes.fromhex(frames[0].split(":")[1] + frames[1].split(":")[1])
+    assert payload[:11] == b"\x01RFT80-6A01"
