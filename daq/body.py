@@ -95,6 +95,9 @@ _SEGMENT_JOINT: dict[str, int] = {
     "forearm": 9,
     "hand": 9,
 }
+# radii of the URDF's display cylinders, fractions of stature (display only, no physics)
+_VISUAL_RADIUS_FRACTION = {"pelvis": 0.06, "trunk": 0.07, "shoulder": 0.012, "upper_arm": 0.022, "forearm": 0.018,
+                           "hand": 0.015}  # fmt: skip
 _CARRYING_JOINTS = frozenset(j for j in _SEGMENT_JOINT.values() if j >= 0)
 
 # ---------------------------------------------------------------------------------------------
@@ -722,6 +725,17 @@ class UpperBodyModel:
             block[3:, :3] = np.cross(t, R.T).T  # [t]× R, column by column
         self._sensors_on_joint = [[k for k, js in enumerate(self._sensor_joint) if js == j] for j in range(N_JOINTS)]
 
+    def _segment_tip(self, segment: str) -> np.ndarray:
+        """The distal end of a segment in its own frame (m): the next joint, or the end of the hand."""
+        return {
+            "pelvis": np.zeros(3),
+            "trunk": self._joint_translations[3],
+            "shoulder": self._joint_translations[5],
+            "upper_arm": self._joint_translations[8],
+            "forearm": self._segment_offsets["hand"],
+            "hand": np.array([0.0, -self.segments["hand"].length, 0.0]),
+        }[segment]
+
     @classmethod
     def from_anthropometrics(
         cls, height: float, mass: float, mounts: Mapping[str, SensorMount] | None = None
@@ -957,14 +971,36 @@ class UpperBodyModel:
         lines = ['<?xml version="1.0"?>', f'<robot name="{self.model.name}">', '  <link name="world"/>']
         segment_of_joint = {j: name for name, j in _SEGMENT_JOINT.items() if name not in ("pelvis", "hand")}
 
+        def visual(segment: str) -> list[str]:
+            """A cylinder from the segment origin to its distal end (a sphere for the pelvis), for viewers."""
+            radius = self.height * _VISUAL_RADIUS_FRACTION[segment]
+            if segment == "pelvis":
+                return [f'    <visual><geometry><sphere radius="{fmt(radius)}"/></geometry></visual>']
+            d = self._segment_tip(segment)
+            length = float(np.linalg.norm(d))
+            z = np.array([0.0, 0.0, 1.0])
+            axis = np.cross(z, d / length)
+            angle = math.atan2(float(np.linalg.norm(axis)), float(z @ d) / length)
+            R = pin.exp3(axis / np.linalg.norm(axis) * angle) if np.linalg.norm(axis) > 1e-12 else np.eye(3)
+            return [
+                "    <visual>",
+                f'      <origin xyz="{fmt(d / 2)}" rpy="{rpy(R)}"/>',
+                f'      <geometry><cylinder radius="{fmt(radius)}" length="{fmt(length)}"/></geometry>',
+                "    </visual>",
+            ]
+
         def link(name: str, seg: Segment | None) -> None:
+            shapes = visual(seg.name) if seg is not None else []
             if seg is None or seg.mass <= 0.0:
-                lines.append(f'  <link name="{name}"/>')
+                lines.extend(
+                    [f'  <link name="{name}">', *shapes, "  </link>"] if shapes else [f'  <link name="{name}"/>']
+                )
                 return
             inertia = seg.inertia
             lines.extend(
                 [
                     f'  <link name="{name}">',
+                    *shapes,
                     "    <inertial>",
                     f'      <origin xyz="{fmt(seg.com)}" rpy="0 0 0"/>',
                     f'      <mass value="{fmt(seg.mass)}"/>',
@@ -975,7 +1011,7 @@ class UpperBodyModel:
                 ]
             )
 
-        link("pelvis_link", None)
+        link("pelvis_link", self.segments["pelvis"])
         lines += [
             '  <joint name="pelvis_fixed" type="fixed">',
             '    <parent link="world"/>',

@@ -328,6 +328,11 @@ def test_round_trips_through_mvn(model: UpperBodyModel) -> None:
     qs[10:20] = model.upper_limits
     np.testing.assert_allclose(q_from_mvn_joint_angles(mvn_joint_angles_from_q(qs)), qs, atol=1e-10)
     np.testing.assert_allclose(q_from_mvn_segments(mvn_segments_from_q(qs)), qs, atol=1e-10)
+    # the MVN codec hands over float32 angles and quaternions
+    angles32 = {k: v.astype(np.float32) for k, v in mvn_joint_angles_from_q(qs).items()}
+    np.testing.assert_allclose(q_from_mvn_joint_angles(angles32), qs, atol=1e-5)
+    segs32 = {k: v.astype(np.float32) for k, v in mvn_segments_from_q(qs).items()}
+    np.testing.assert_allclose(q_from_mvn_segments(segs32), qs, atol=1e-5)
     for q in qs[:20]:  # the single-sample forms
         np.testing.assert_allclose(q_from_mvn_joint_angles(mvn_joint_angles_from_q(q)), q, atol=1e-10)
         np.testing.assert_allclose(q_from_mvn_segments(mvn_segments_from_q(q)), q, atol=1e-10)
@@ -463,6 +468,47 @@ def test_urdf_parses_to_the_same_model(odd_model: UpperBodyModel) -> None:
         np.testing.assert_allclose(
             pin.computeGeneralizedGravity(urdf_model, urdf_data, q), body.gravity_torques(q), atol=1e-10
         )
+
+
+def test_urdf_display_cylinders_span_their_segments(model: UpperBodyModel) -> None:
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(model.to_urdf())
+    data = model.model.createData()
+    pin.framesForwardKinematics(model.model, data, np.zeros(10))
+    ends = {
+        "trunk_link": "shoulder_link",
+        "upper_arm_link": "forearm_link",
+        "forearm_link": "hand_link",
+    }
+    for link in root.iter("link"):
+        cylinder = link.find("visual/geometry/cylinder")
+        if link.get("name") not in ends:
+            continue
+        assert cylinder is not None
+        origin = link.find("visual/origin")
+        xyz = np.array([float(v) for v in origin.get("xyz").split()])
+        R = pin.rpy.rpyToMatrix(*[float(v) for v in origin.get("rpy").split()])
+        half = R @ [0.0, 0.0, float(cylinder.get("length")) / 2]
+        ends_local = sorted([tuple(np.round(xyz - half, 9)), tuple(np.round(xyz + half, 9))])
+        frame = data.oMf[model.model.getFrameId(link.get("name"))]
+        tip = frame.actInv(data.oMf[model.model.getFrameId(ends[link.get("name")])]).translation
+        expected = sorted([(0.0, 0.0, 0.0), tuple(np.round(tip, 9))])
+        np.testing.assert_allclose(ends_local, expected, atol=1e-9)
+
+
+def test_default_mounts_sit_where_documented(model: UpperBodyModel) -> None:
+    q = np.zeros(10)
+    R, p = model.sensor_poses(q)
+    poses = model.segment_poses(q)
+    shoulder_centre = poses["upper_arm"][1]
+    elbow, wrist = poses["forearm"][1], poses["hand"][1]
+    # on top of the shoulder, z up
+    assert p[0][2] > shoulder_centre[2] and R[0][:, 2] == pytest.approx([0, 0, 1])
+    # mid upper arm and mid forearm, on the lateral side (world -Y for the right arm), z outward
+    for s, (top, bottom) in ((1, (shoulder_centre, elbow)), (2, (elbow, wrist))):
+        assert p[s][2] == pytest.approx((top[2] + bottom[2]) / 2)
+        assert p[s][1] < top[1] and R[s][:, 2] == pytest.approx([0, -1, 0])
 
 
 # --------------------------------------------------------------------------- CLI
