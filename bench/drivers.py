@@ -231,6 +231,45 @@ def bench_driver(frames_per_s: float, seconds: float) -> dict[str, float]:
     }
 
 
+def bench_driver_with_simulator(seconds: float) -> dict[str, float] | None:
+    """hw_sim's three simulated sensors at 1000 Hz (their own thread) feeding the driver."""
+    try:
+        import can
+
+        from hw_sim.rft80 import LAB_IDS, SimulatedRft80Bus
+    except ImportError:
+        return None
+    channel = f"bench-sim-{os.getpid()}"
+    host = can.Bus(interface="virtual", channel=channel)
+    dev = can.Bus(interface="virtual", channel=channel)
+    sensors = [rft80.Rft80Sensor(n, *ids) for n, ids in zip(("a", "b", "c"), LAB_IDS, strict=True)]
+    load = np.array([10.0, -20.0, 30.0, 0.5, -0.5, 1.0])
+    sim = SimulatedRft80Bus.lab(dev, [lambda t: load] * 3)
+    rb = rft80.Rft80Bus(host, sensors, stale_timeout_s=1.0)
+    with sim, rb:
+        for d in rb.drivers.values():
+            d.set_rate_hz(1000)
+        reader_id = rb._thread.native_id
+        cpu0 = thread_cpu_s(reader_id)
+        t0 = time.monotonic()
+        rb.start_streaming()
+        time.sleep(seconds)
+        rb.stop_streaming()
+        time.sleep(0.2)
+        cpu = thread_cpu_s(reader_id) - cpu0
+        wall = time.monotonic() - t0
+    host.shutdown()
+    dev.shutdown()
+    sent = sum(s.stats.samples - s.stats.missed_ticks for s in sim.sensors)
+    received = sum(d.received for d in rb.drivers.values())
+    return {
+        "frames_per_s": 2 * sent / seconds,
+        "lost": sent - received,
+        "sim_missed_ticks": sum(s.stats.missed_ticks for s in sim.sensors),
+        "reader_cpu_fraction": cpu / wall,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=4.0, help="duration of each driver run (s)")
@@ -253,6 +292,18 @@ def main() -> None:
         lost = max(r["lost"] for r in runs)
         dropped = max(r["dropped"] for r in runs)
         print(f"{target:16d} {offered:9,.0f} {lost:6d} {dropped:8d} {100 * cpu:19.1f}%")
+    runs = [r for r in (bench_driver_with_simulator(args.seconds) for _ in range(args.repeats)) if r]
+    if runs:
+        print()
+        print("RFT80 driver fed by hw_sim.rft80 (three simulated sensors at 1000 Hz, same process)")
+        cpu = statistics.median(r["reader_cpu_fraction"] for r in runs)
+        fps = statistics.median(r["frames_per_s"] for r in runs)
+        lost = max(r["lost"] for r in runs)
+        missed = max(r["sim_missed_ticks"] for r in runs)
+        print(
+            f"frames/s {fps:,.0f}  lost by the driver {lost}  simulator missed ticks {missed}  "
+            f"reader CPU {100 * cpu:.1f}%"
+        )
 
 
 if __name__ == "__main__":
