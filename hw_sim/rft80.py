@@ -200,7 +200,11 @@ class SimulatedRft80:
         self._overload_counts = [0] * 6
         self._runner: _BusRunner | None = None
         self._owner: SimulatedRft80Bus | None = None
-        self._silence_seen: set[int] = set()
+        # Silences already over when the sensor is made do not reboot it.
+        now = self.clock.now()
+        self._silence_done = {
+            i for i, (start, duration) in enumerate(self.faults.silences) if now >= start + duration
+        }
         self._reset_volatile()
 
     # -- lifecycle --
@@ -334,23 +338,15 @@ class SimulatedRft80:
     # -- the protocol --
 
     def _silent(self, t: float) -> bool:
-        """True while a silence fault holds; applies the reboot when one has just ended."""
-        index = interval_index(t, self.faults.silences)
-        if index is not None:
-            self._silence_seen.add(index)
-            return True
+        """True while a silence fault holds; a silence that has ended since the last look
+        (however short) applies its reboot once."""
         for i, (start, duration) in enumerate(self.faults.silences):
-            if i in self._silence_seen and t >= start + duration:
-                self._silence_seen.discard(i)
-                # The silence has ended; a rebooted sensor comes back idle, without bias.
+            if i not in self._silence_done and t >= start + duration:
+                self._silence_done.add(i)
+                # A rebooted sensor comes back idle, without bias, with its pending IDs.
                 if self.faults.reboot_after_silence:
                     self.power_cycle()
-                elif self._streaming and self._next_tick_t is not None:
-                    # Samples that fell in the silence are gone, not delivered late.
-                    missed = np.floor((t - self._next_tick_t) / self._tick_period)
-                    if missed > 0:
-                        self._next_tick_t += missed * self._tick_period
-        return False
+        return interval_index(t, self.faults.silences) is not None
 
     def accepts(self, arbitration_id: int) -> bool:
         return arbitration_id == self._ids.command
@@ -474,7 +470,7 @@ class SimulatedRft80:
             if self._streaming and self._next_tick_t is not None:
                 deadlines.append(self._next_tick_t)
             for i, (start, duration) in enumerate(self.faults.silences):
-                if i in self._silence_seen:
+                if i not in self._silence_done:
                     deadlines.append(start + duration)
             return min(deadlines) if deadlines else None
 

@@ -307,7 +307,7 @@ class SimulatedXbusTracker:
                 view = view[n:]
             except BlockingIOError:
                 # Nobody reads fast enough: a real serial line would lose these bytes too.
-                _, ready, _ = select.select([], [self._master], [], 0.05)
+                _, ready, _ = select.select([], [self._master], [], 0.01)
                 if not ready:
                     self.tx_overflows += 1
                     return

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import socket
+import threading
 import time
 import uuid
 
@@ -135,6 +136,45 @@ def pairs(frames, tx1=0x01, tx2=0x02):
         else:
             pending = None
     return out
+
+
+# --- the shared clock ------------------------------------------------------------------------
+
+
+def test_sim_clock_runs_at_its_speed_and_sleeps_in_simulated_time():
+    clock = SimClock(speed=10.0, start=100.0)
+    t0, r0 = clock.now(), time.monotonic()
+    assert 100.0 <= t0 < 100.5
+    assert clock.sleep_until(t0 + 1.0)
+    elapsed_real = time.monotonic() - r0
+    assert clock.now() >= t0 + 1.0 and 0.09 <= elapsed_real < 0.5
+    assert abs(clock.monotonic_ns() / 1e9 - clock.now()) < 0.05
+    assert clock.sleep(-1.0)  # the past is already reached
+    stop = threading.Event()
+    stop.set()
+    assert clock.sleep(100.0, stop) is False
+
+
+def test_sim_clock_is_monotonic_across_threads():
+    clock = SimClock(speed=50.0)
+    seen: list[list[float]] = [[] for _ in range(4)]
+
+    def sample(out):
+        for _ in range(2000):
+            out.append(clock.now())
+
+    threads = [threading.Thread(target=sample, args=(out,)) for out in seen]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert all(np.all(np.diff(out) >= 0) for out in seen)
+
+
+@pytest.mark.parametrize("speed", [0.0, -1.0, float("inf"), float("nan")])
+def test_sim_clock_refuses_a_bad_speed(speed):
+    with pytest.raises(SimError, match="speed"):
+        SimClock(speed=speed)
 
 
 # --- commands --------------------------------------------------------------------------------
@@ -434,6 +474,16 @@ def test_silence_with_reboot_comes_back_idle_without_bias_and_with_new_ids(make)
     tx1, tx2 = client.request(0x0A, command_id=0x30)
     assert (tx1.arbitration_id, tx2.arbitration_id) == (0x31, 0x32)
     assert decode_pair(bytes(tx1.data), bytes(tx2.data))[0][0] == 500  # the bias is gone
+
+
+def test_a_short_silence_while_idle_still_reboots_once(make):
+    clock = SimClock(speed=20.0)
+    faults = Rft80Faults(silences=((0.3, 0.01),), reboot_after_silence=True)
+    sensor, client, _ = make(clock=clock, faults=faults)
+    client.request(0x04, 0x40, 0x41, 0x42)
+    time.sleep(clock.real_seconds(0.6 - clock.now()))
+    assert sensor.stats.power_cycles == 1 and sensor.ids.command == 0x40
+    assert [m.arbitration_id for m in client.request(0x01, command_id=0x40)] == [0x41, 0x42]
 
 
 def test_forced_overload_sets_the_chosen_ovl_bits_in_its_interval(make):
