@@ -3,7 +3,7 @@
 Full rate = three RFT80 at 1000 Hz, three Xsens trackers at 100 Hz, MVN at
 100 Hz (23 segments, 22 joints), /interaction, one /prediction and /tf
 (12 frames) at 100 Hz, /diagnostics at 1 Hz. Values are realistic (smooth
-motion plus sensor noise, int16 counts), so compression is not flattered.
+motion plus sensor noise at the RFT80's resolution, int16 counts), so compression is not flattered.
 
 Baseline (in process): the same messages encoded with plain
 `json.dumps(dict_of_lists)`, the obvious way, against the writer's codecs.
@@ -39,6 +39,8 @@ from daq.samples import SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, 
 MVN_SEGMENTS = 23
 MVN_JOINTS = 22
 TF_FRAMES = 12
+WRENCH_AMPLITUDE = np.array([1.0, 1, 1, 0.1, 0.1, 0.1])  # 10 N, 1 N·m
+WRENCH_NOISE = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])
 
 
 def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
@@ -49,7 +51,9 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
         t = t0_ns + ms * 1_000_000
         s = ms / 1000.0
         for k, sensor in enumerate(SENSOR_NAMES):
-            wrench = 10 * np.sin(s * 1.3 + phase[k * 6 : k * 6 + 6]) + rng.normal(0, 0.05, 6)
+            # noise at the RFT80's stated resolution (0.1 N, 5 mN·m), i.e. ~5 counts
+            signal = 10 * np.sin(s * 1.3 + phase[k * 6 : k * 6 + 6]) * WRENCH_AMPLITUDE
+            wrench = signal + rng.normal(0, 1, 6) * WRENCH_NOISE
             raw = np.round(wrench * np.array([50, 50, 50, 1000, 1000, 1000])).astype(int)
             yield "wrench", WrenchSample(sensor, t + 50_000 * k, raw / np.array([50, 50, 50, 1000, 1000, 1000.0]),
                                          0, raw, t / 1e9)

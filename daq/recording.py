@@ -96,7 +96,7 @@ IMU_TOPIC = "/xsens/imu/{}"
 PREDICTION_TOPIC = "/prediction/{}"
 
 # Decimals kept per quantity (absolute resolution): well below each sensor's
-# resolution (RFT80: 0.02 N, 1 mN·m; Xsens quaternions are float32), and
+# resolution (RFT80 counts: 0.02 N, 1 mN·m; Xsens quaternions are float32), and
 # fixed-point text compresses far better than 17-digit reprs.
 DECIMALS_WRENCH = 4  # N, N·m
 DECIMALS_ANGLE = 6  # rad
@@ -126,8 +126,15 @@ def _obj(title: str, properties: dict[str, Any], required: Sequence[str]) -> dic
     }
 
 
+# Foxglove builds its message definitions from these schemas and accepts one
+# "type" string per field (no ["number", "null"] unions, no untyped fields), so
+# nullable fields are typed by their non-null type and say so in the description.
 def _num_array(n: int | None, description: str) -> dict[str, Any]:
-    schema: dict[str, Any] = {"type": "array", "items": {"type": ["number", "null"]}, "description": description}
+    schema: dict[str, Any] = {
+        "type": "array",
+        "items": {"type": "number"},
+        "description": description + " (null where not finite)",
+    }
     if n is not None:
         schema["minItems"] = schema["maxItems"] = n
     return schema
@@ -142,8 +149,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "RFT80 F/T sample (one TX1/TX2 frame pair)",
         {
             "mono_ns": _MONO,
-            "bus_time_s": {"type": ["number", "null"], "description": "CAN interface timestamp of TX2, s"},
-            "raw": {"type": ["array", "null"], "items": {"type": "integer"}, "description": "int16 counts"},
+            "bus_time_s": {"type": "number", "description": "CAN interface timestamp of TX2, s (or null)"},
+            "raw": {"type": "array", "items": {"type": "integer"}, "description": "int16 counts (or null)"},
             "wrench": _num_array(
                 6,
                 "[Fx, Fy, Fz] N, [Tx, Ty, Tz] N·m, sensor frame; absent when raw is given and the "
@@ -158,8 +165,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {
             "mono_ns": _MONO,
             "quaternion": _num_array(4, "[w, x, y, z] world<-sensor"),
-            "packet_counter": {"type": ["integer", "null"], "description": "uint16 PacketCounter"},
-            "sample_time_fine": {"type": ["integer", "null"], "description": "10 kHz ticks, uint32"},
+            "packet_counter": {"type": "integer", "description": "uint16 PacketCounter (or null)"},
+            "sample_time_fine": {"type": "integer", "description": "10 kHz ticks, uint32 (or null)"},
         },
         ("mono_ns", "quaternion"),
     ),
@@ -230,7 +237,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             {
                 "kind": {"type": "string", "description": "session.start, trial.start, mark, ..."},
                 "mono_ns": _MONO,
-                "variation": {"description": "trial.start / bias.capture"},
+                # variation (trial.start, bias.capture) is a string or a number: left undeclared
                 "repetition": {"type": "integer", "description": "trial.start"},
                 "index": {"type": "integer", "description": "mark: task point index"},
             },

@@ -428,3 +428,23 @@ def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
     np.testing.assert_allclose(s.wrench["forearm"]["wrench"], [raw[0] / scale, np.full(6, 0.5), raw[1] / scale])
     np.testing.assert_allclose(s.wrench["clavicle"]["wrench"], [raw[0] / scale])
     assert 30 <= s.tf_count <= 34
+
+
+def _foxglove_compatible(schema: dict, where: str) -> None:
+    """The subset of JSON Schema Foxglove's JSON channel decoder turns into plottable fields."""
+    assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), where
+    for name, field in schema["properties"].items():
+        kind = field.get("type")
+        assert kind in ("boolean", "string", "number", "integer", "object", "array"), f"{where}.{name}: {kind!r}"
+        if kind == "object":
+            _foxglove_compatible(field, f"{where}.{name}")
+        elif kind == "array":
+            item = field.get("items", {})
+            assert item.get("type") in ("boolean", "string", "number", "integer", "object"), f"{where}.{name}[]"
+            if item["type"] == "object":
+                _foxglove_compatible(item, f"{where}.{name}[]")
+
+
+def test_every_schema_is_one_foxglove_can_decode():
+    for name, schema in SCHEMAS.items():
+        _foxglove_compatible(schema, name)
