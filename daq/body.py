@@ -380,6 +380,7 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
     e.g. ergonomic joints, are ignored). Returns q (10,) or (N, 10) radians.
     """
     groups: dict[str, np.ndarray] = {}
+    lead: tuple[int, ...] | None = None
     for group, names in MVN_GROUP_JOINTS.items():
         R = None
         for joint in names:
@@ -391,6 +392,7 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
             a = _as_float_array(joints[key], f"MVN joint {joint}")
             if a.ndim not in (1, 2) or a.shape[-1] != 3:
                 raise BodyModelError(f"MVN joint {joint}: expected (3,) or (N, 3) degrees, got shape {a.shape}")
+            lead = _same_samples(lead, a.shape[:-1], f"MVN joint {joint}")
             a = np.radians(a) * _MVN_SIGNS[group]
             Rj = _rot("Z", a[..., 2]) @ _rot("X", a[..., 0]) @ _rot("Y", a[..., 1])
             R = Rj if R is None else R @ Rj
@@ -398,11 +400,16 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
     return _q_from_group_rotations(groups)
 
 
+def _same_samples(lead: tuple[int, ...] | None, shape: tuple[int, ...], name: str) -> tuple[int, ...]:
+    if lead is not None and shape != lead:
+        raise BodyModelError(
+            f"{name}: expected the same number of samples as the other MVN values ({lead}), got {shape}"
+        )
+    return shape
+
+
 def _q_from_group_rotations(groups: dict[str, np.ndarray]) -> np.ndarray:
-    shapes = {R.shape[:-2] for R in groups.values()}
-    if len(shapes) != 1:
-        raise BodyModelError(f"MVN input: expected the same number of samples for every joint, got {sorted(shapes)}")
-    (lead,) = shapes
+    (lead,) = {R.shape[:-2] for R in groups.values()}  # the callers checked that they agree
     q = np.empty(lead + (N_JOINTS,))
     for group, idx in JOINT_GROUPS.items():
         q[..., list(idx)] = _decompose(groups[group], _group_sequence(group))
@@ -457,11 +464,14 @@ def q_from_mvn_segments(quats: Mapping[int, Any]) -> np.ndarray:
     """
     needed = sorted({seg for pair in MVN_GROUP_SEGMENTS.values() for seg in pair})
     R_isb: dict[int, np.ndarray] = {}
+    lead: tuple[int, ...] | None = None
     for seg_id in needed:
         if seg_id not in quats:
             name = next(k for k, v in MVN_SEGMENT_IDS.items() if v == seg_id)
             raise BodyModelError(f"MVN segments: expected segment {seg_id} ({name}), missing")
-        R_isb[seg_id] = _quat_to_matrix(_segment_quaternion(quats[seg_id], seg_id)) @ _MVN_FROM_ISB
+        quat = _segment_quaternion(quats[seg_id], seg_id)
+        lead = _same_samples(lead, quat.shape[:-1], f"MVN segment {seg_id}")
+        R_isb[seg_id] = _quat_to_matrix(quat) @ _MVN_FROM_ISB
     groups = {
         group: np.swapaxes(R_isb[parent], -1, -2) @ R_isb[child]
         for group, (parent, child) in MVN_GROUP_SEGMENTS.items()
@@ -480,6 +490,8 @@ def mvn_segments_from_q(q: Any, pelvis: Any = (1.0, 0.0, 0.0, 0.0)) -> dict[int,
     q = _as_q(q)
     groups = _group_rotations_from_q(q)
     pelvis_quat = _segment_quaternion(pelvis, 1)
+    if pelvis_quat.shape not in ((4,), q.shape[:-1] + (4,)):
+        raise BodyModelError(f"pelvis: expected shape (4,) or {q.shape[:-1] + (4,)}, got {pelvis_quat.shape}")
     R = np.broadcast_to(_quat_to_matrix(pelvis_quat) @ _MVN_FROM_ISB, q.shape[:-1] + (3, 3))
     quarter = _rotation_power(groups["trunk"], 0.25)
     isb: dict[int, np.ndarray] = {1: R}

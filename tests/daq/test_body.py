@@ -414,6 +414,12 @@ def test_mvn_input_errors() -> None:
         q_from_mvn_segments({**segs, 5: np.zeros(4)})
     with pytest.raises(BodyModelError, match="same number of samples"):
         q_from_mvn_segments({**segs, 5: np.tile(segs[5], (3, 1))})
+    with pytest.raises(BodyModelError, match="same number of samples"):
+        q_from_mvn_joint_angles(
+            {**angles, MVN_JOINTS["jL4L3"]: np.zeros((2, 3)), MVN_JOINTS["jL1T12"]: np.zeros((3, 3))}
+        )
+    with pytest.raises(BodyModelError, match="pelvis"):
+        mvn_segments_from_q(np.zeros(10), pelvis=np.tile([1.0, 0, 0, 0], (2, 1)))
     # extra (ergonomic) joints are ignored
     extra = {**angles, (0x0101, 0x0909): np.array([1.0, 2.0, 3.0])}
     assert q_from_mvn_joint_angles(extra) == pytest.approx(np.zeros(10), abs=1e-12)
@@ -421,22 +427,37 @@ def test_mvn_input_errors() -> None:
 
 _values = hnp.arrays(
     np.float64,
-    st.sampled_from([(3,), (4,), (2,), (1, 3), (1, 4), ()]),
+    st.sampled_from([(3,), (4,), (2,), (1, 3), (1, 4), (2, 3), (2, 4), (3, 3), (3, 4), ()]),
     elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
 )
 
 
-@given(st.dictionaries(st.sampled_from(sorted(MVN_JOINTS.values()) + [(1, 2)]), _values, max_size=9))
-def test_mvn_joint_angles_from_arbitrary_input_are_rejected_or_finite(joints: dict) -> None:
+_angles = st.one_of(hnp.arrays(np.float64, (3,), elements=st.floats(-720.0, 720.0)), _values)
+_quats = st.one_of(hnp.arrays(np.float64, (4,), elements=st.floats(-2.0, 2.0)), _values)
+_joint_keys = sorted(MVN_JOINTS.values())
+_segment_keys = [1, 2, 3, 4, 5, 8, 9, 10, 11]
+
+
+@given(
+    st.fixed_dictionaries({k: _angles for k in _joint_keys}),
+    st.sets(st.sampled_from(_joint_keys), max_size=2),
+    st.dictionaries(st.tuples(st.integers(0, 0xFFFF), st.integers(0, 0xFFFF)), _values, max_size=3),
+)
+def test_mvn_joint_angles_from_arbitrary_input_are_rejected_or_finite(joints: dict, drop: set, extra: dict) -> None:
+    joints = {**extra, **{k: v for k, v in joints.items() if k not in drop}}
     try:
         q = q_from_mvn_joint_angles(joints)
     except BodyModelError:
         return
-    assert q.shape[-1] == 10 and np.all(np.isfinite(q))
+    assert not drop and q.shape[-1] == 10 and np.all(np.isfinite(q))
 
 
-@given(st.dictionaries(st.integers(0, 24), _values, max_size=12))
-def test_mvn_segments_from_arbitrary_input_are_rejected_or_finite(segments: dict) -> None:
+@given(
+    st.fixed_dictionaries({k: _quats for k in _segment_keys}),
+    st.sets(st.sampled_from(_segment_keys), max_size=2),
+)
+def test_mvn_segments_from_arbitrary_input_are_rejected_or_finite(segments: dict, drop: set) -> None:
+    segments = {k: v for k, v in segments.items() if k not in drop}
     try:
         q = q_from_mvn_segments(segments)
     except BodyModelError:
