@@ -1,0 +1,346 @@
+"""Write the synthetic cohort as session files in the daemon's MCAP format (one per pair and task).
+
+A session, as the lab runs it: session.start; per variation a 5 s stationary
+bias capture at home, then its 4 trials (trial.start, task-point marks,
+trial.stop) separated by 1 s rests at home; session.stop. The therapist's
+hands are off during rests and bias captures (tau = 0). Every 100 Hz tick
+gives the three cuffs' readings (/rft/<sensor>/wrench: counts, decoded
+wrench, overload bits), the cuff trackers' orientations (/xsens/imu/<sensor>),
+the MVN pose (/xsens/mvn/pose), the interaction the daemon would compute
+without its filters (/interaction: true q, qdot; tau = sum J^T w from the
+decoded wrenches less cuff weight and the captured bias), and the ground
+truth (/ground_truth/tau). /tf at 10 Hz and /diagnostics at 1 Hz.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hw_sim import scenario as sc
+from hw_sim import wrenches as wr
+from hw_sim.errors import SimError
+
+BIAS_CAPTURE_S = 5.0
+REST_S = 1.0
+LEAD_IN_S = 1.0
+SESSION_T0_NS = 1_000_000_000_000  # monotonic ns of a session's first sample (fixed: reproducible files)
+WALL_MINUS_MONOTONIC_NS = 1_767_225_600_000_000_000 - SESSION_T0_NS  # first sample at 2026-01-01T00:00Z
+TF_EVERY = 10  # /tf at 10 Hz
+DIAGNOSTICS_EVERY = 100  # /diagnostics at 1 Hz
+_KEY_SENSORS = 2
+
+
+@dataclass
+class SimSession:
+    """A whole simulated session on the 100 Hz grid, before it is written.
+
+    t_s: (N,) s from the first sample; q, qdot, tau_true: (N, 10); readings: the
+    cuffs' readings; wrenches: (N, 3, 6) compensated; tau: (N, 10) from them;
+    rotations: (N, 3, 3, 3) world<-sensor; events: (sample index, kind, fields)
+    with the sample index the event is stamped at.
+    """
+
+    pair: sc.PairSpec
+    spec: sc.TaskSpec
+    t_s: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    tau_true: np.ndarray
+    readings: wr.SensorReadings
+    wrenches: np.ndarray
+    tau: np.ndarray
+    rotations: np.ndarray
+    events: list[tuple[int, str, dict[str, Any]]]
+    trials: list[sc.Trial]
+    biases: list[wr.VariationBias]
+    model: wr.WrenchModel
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        return SESSION_T0_NS + np.rint(self.t_s * 1e9).astype(np.int64)
+
+
+def _hold(q: np.ndarray, n: int) -> np.ndarray:
+    return np.repeat(q[None], n, axis=0)
+
+
+def _transition(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    s = np.arange(n) / max(n, 1)
+    return a + (b - a) * sc.minimum_jerk(s)[:, None]
+
+
+def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
+                  model: wr.WrenchModel | None = None) -> SimSession:
+    """Simulate a pair's whole session of one task (6 variations x 4 trials)."""
+    model = wr.WrenchModel() if model is None else model
+    spec = sc.task_spec(task)
+    if body is None:
+        body = sc.patient_body(pair)
+    trials = sc.generate_task(pair, spec.persona, body)
+    rng = sc.rng_for(pair.seed, _KEY_SENSORS, pair.index, sc._TASK_CODES[spec.persona])
+    n_bias = int(round(BIAS_CAPTURE_S * sc.RATE_HZ))
+    n_rest = int(round(REST_S * sc.RATE_HZ))
+    n_lead = int(round(LEAD_IN_S * sc.RATE_HZ))
+
+    q_parts: list[np.ndarray] = []
+    tau_parts: list[np.ndarray] = []
+    events: list[tuple[int, str, dict[str, Any]]] = []
+    bias_windows: list[tuple[int, int, int]] = []  # (variation index, first, last sample)
+    n = 0
+    here = trials[0].q[0]
+
+    def add(q: np.ndarray, tau: np.ndarray | None = None) -> None:
+        nonlocal n, here
+        q_parts.append(q)
+        tau_parts.append(np.zeros_like(q) if tau is None else tau)
+        n += q.shape[0]
+        here = q[-1]
+
+    events.append((0, "session.start", {"pair": str(pair.index), "persona": spec.persona, "task": spec.name}))
+    add(_hold(here, n_lead))
+    for var in spec.variations:
+        events.append((n, "variation", {"index": var.index, "label": var.label,
+                                        "levels": spec.levels_dict(var)}))
+        first = trials[(var.index - 1) * sc.REPETITIONS]
+        add(_transition(here, first.q[0], n_rest))
+        bias_windows.append((var.index, n, n + n_bias - 1))
+        add(_hold(here, n_bias))
+        for trial in trials[(var.index - 1) * sc.REPETITIONS : var.index * sc.REPETITIONS]:
+            add(_transition(here, trial.q[0], n_rest))
+            start = n
+            events.append((start, "trial.start", {
+                "variation": var.label, "repetition": trial.repetition, "variation_index": var.index,
+                "levels": trial.levels,
+                "ground_truth_policy": trial.policy.as_dict() if trial.policy is not None else None,
+            }))
+            for p, k in enumerate(trial.task_points.tolist()):
+                events.append((start + k, "mark", {"index": p}))
+            add(trial.q, trial.tau)
+            events.append((n - 1, "trial.stop", {}))
+    add(_transition(here, sc.HOME_POSTURE, n_rest))
+    events.append((n - 1, "session.stop", {}))
+
+    q = np.concatenate(q_parts)
+    tau_true = np.concatenate(tau_parts)
+    t_s = np.arange(n) * sc.DT_S
+    qdot = np.gradient(q, sc.DT_S, axis=0, edge_order=2)
+    # Inside trials keep the trials' own velocities (identical to those the ground truth used).
+    for (idx, kind, _), trial in zip([e for e in events if e[1] == "trial.start"], trials, strict=True):
+        del kind
+        qdot[idx : idx + trial.n_samples] = trial.qdot
+
+    # Each variation's bias appears when its cuffs are re-seated (its rest starts) and drifts after.
+    biases: list[wr.VariationBias] = []
+    bias = np.zeros((n, wr.N_SENSORS, 6))
+    starts = [i for i, kind, _ in events if kind == "variation"] + [n]
+    for v in range(len(spec.variations)):
+        vb = wr.draw_bias(model, rng, t_s[starts[v]])
+        biases.append(vb)
+        bias[starts[v] : starts[v + 1]] = vb.at(t_s[starts[v] : starts[v + 1]])
+    if starts[0] > 0:
+        bias[: starts[0]] = biases[0].at(t_s[: starts[0]])
+    readings = wr.sensor_readings(body, q, tau_true, t_s, bias, rng, model)
+    rotations = np.asarray(body.sensor_poses(q)[0]).reshape(n, wr.N_SENSORS, 3, 3)
+
+    # The daemon's compensation: decoded - cuff weight - the last captured bias.
+    compensated_gravity = readings.wrench - readings.gravity
+    captured = np.zeros((n, wr.N_SENSORS, 6))
+    for (v_index, a, b), next_start in zip(bias_windows, [w[1] for w in bias_windows[1:]] + [n], strict=True):
+        value = compensated_gravity[a : b + 1].mean(axis=0)
+        captured[b + 1 : next_start] = value
+        label = spec.variation(v_index).label
+        events.append((b, "bias.capture", {"variation": label, "seconds": BIAS_CAPTURE_S, "bias": value}))
+    # Until the next capture completes, the previous bias stays subtracted.
+    for (_, a, b), prev in zip(bias_windows[1:], bias_windows[:-1], strict=True):
+        captured[a : b + 1] = compensated_gravity[prev[1] : prev[2] + 1].mean(axis=0)
+    wrenches = compensated_gravity - captured
+    tau = np.asarray(body.joint_torques(q, wrenches)).reshape(n, sc.N_JOINTS)
+    events.sort(key=lambda e: e[0])
+
+    metadata = {
+        "pair": str(pair.index),
+        "persona": spec.persona,
+        "task": spec.name,
+        "task_description": spec.description,
+        "subject": {"height_m": pair.height_m, "mass_kg": pair.mass_kg},
+        "simulated": True,
+        "seed": pair.seed,
+        "sensors": list(wr.SENSOR_NAMES),
+        "rate_hz": sc.RATE_HZ,
+        "variations": {str(v.index): spec.levels_dict(v) for v in spec.variations},
+        "ground_truth": {
+            "impairment": _jsonable_dataclass(pair.impairments[spec.persona]),
+            "policy": pair.policies[spec.persona].as_dict(),
+            "wrench_model": model.as_dict(),
+            "biases": [{"start_s": b.start_s, "offset": b.offset.tolist(), "drift_per_s": b.drift_per_s.tolist()}
+                       for b in biases],
+        },
+    }
+    return SimSession(pair, spec, t_s, q, qdot, tau_true, readings, wrenches, tau, rotations, events, trials,
+                      biases, model, metadata)
+
+
+def _jsonable_dataclass(obj: Any) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(obj)
+
+
+def quaternions_from_rotations(rot: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) [w, x, y, z], w >= 0."""
+    r = np.asarray(rot, dtype=np.float64)
+    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
+    # Each candidate is the largest component of its own branch; pick per sample the best one.
+    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    best = np.argmax(cand, axis=-1)
+    out = np.empty(r.shape[:-2] + (4,))
+    s = np.sqrt(np.maximum(np.take_along_axis(cand, best[..., None], -1)[..., 0], 1e-300)) * 2.0
+    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
+    s21, s02, s10 = r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 0] + r[..., 0, 1]
+    branches = [
+        np.stack([s / 4, d21 / s, d02 / s, d10 / s], -1),
+        np.stack([d21 / s, s / 4, s10 / s, s02 / s], -1),
+        np.stack([d02 / s, s10 / s, s / 4, s21 / s], -1),
+        np.stack([d10 / s, s02 / s, s21 / s, s / 4], -1),
+    ]
+    for k, value in enumerate(branches):
+        mask = best == k
+        out[mask] = value[mask]
+    out *= np.where(out[..., :1] < 0, -1.0, 1.0)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def session_filename(pair: int, spec: sc.TaskSpec) -> str:
+    return f"pair{pair:02d}_{spec.persona}_{spec.name}.mcap"
+
+
+def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
+    """Write a SimSession to `path` with daq.recording.SessionWriter. Returns the path.
+
+    Written a second at a time, every topic of that second together, as the daemon's
+    recorder sees it: each MCAP chunk holds one second of all topics.
+    """
+    from daq.recording import SessionWriter, tf_from_poses
+    from daq.samples import PoseSample
+
+    path = Path(path)
+    t_ns = session.t_ns
+    n = t_ns.shape[0]
+    r = session.readings
+    quats = quaternions_from_rotations(session.rotations)  # (N, 3, 4)
+    counter = np.arange(n) % 65536
+    fine = (np.rint(session.t_s * 1e4).astype(np.int64) + 1) % (1 << 32)
+    seg_q, seg_p, joints = mvn_pose_arrays(body, session.q)
+    ids = sorted(seg_q)
+    joint_keys = sorted(joints)
+    time_code_ms = np.rint(session.t_s * 1000).astype(np.int64).tolist()
+    tf_poses = body.segment_poses(session.q[::TF_EVERY])
+    events = sorted(session.events, key=lambda e: e[0])
+    next_event = 0
+    block = DIAGNOSTICS_EVERY  # one second
+    assert block % TF_EVERY == 0
+    with SessionWriter(path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS) as writer:
+        for a in range(0, n, block):
+            b = min(a + block, n)
+            while next_event < len(events) and events[next_event][0] < b:
+                i, kind, fields = events[next_event]
+                writer.write_event(kind, int(t_ns[i]), **fields)
+                next_event += 1
+            for s, name in enumerate(wr.SENSOR_NAMES):
+                writer.write_wrench_batch(name, t_ns[a:b], r.wrench[a:b, s], r.raw[a:b, s], r.overload[a:b, s])
+                writer.write_imu_batch(name, t_ns[a:b], quats[a:b, s], counter[a:b], fine[a:b])
+            for i in range(a, b):
+                segments = {sid: (seg_p[sid][i], seg_q[sid][i]) for sid in ids}
+                writer.write_pose(PoseSample(int(t_ns[i]), i, time_code_ms[i], segments,
+                                             {k: joints[k][i] for k in joint_keys}))
+            writer.write_interaction_batch(t_ns[a:b], session.q[a:b], session.qdot[a:b], session.tau[a:b],
+                                           session.wrenches[a:b])
+            writer.write_ground_truth_batch(t_ns[a:b], session.tau_true[a:b])
+            for i in range(a, b, TF_EVERY):  # blocks start at multiples of TF_EVERY
+                k = i // TF_EVERY
+                poses = {seg: (rp[0][k], rp[1][k]) for seg, rp in tf_poses.items()}
+                writer.write_tf(int(t_ns[i]), tf_from_poses(poses))
+            writer.write_diagnostics(int(t_ns[a]), {
+                "rates_hz": {**{f"rft/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES},
+                             **{f"imu/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES}, "mvn": float(sc.RATE_HZ)},
+                "drops": 0,
+                "parse_errors": 0,
+                "overloads": int(np.count_nonzero(r.overload[a:b])),
+                "simulated": True,
+            })
+    return path
+
+
+# Where each MVN segment's origin is on the model (the spine segments spread between the pelvis
+# and the top of the trunk, where the shoulder girdle starts).
+_MVN_SPINE_FRACTIONS = {"L5": 0.25, "L3": 0.5, "T12": 0.75}
+_MVN_SEGMENT_ORIGIN = {"Pelvis": "pelvis", "T8": "shoulder", "RightShoulder": "shoulder",
+                       "RightUpperArm": "upper_arm", "RightForeArm": "forearm", "RightHand": "hand"}
+
+
+def mvn_pose_arrays(body: Any, q: np.ndarray) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray],
+                                                        dict[tuple[int, int], np.ndarray]]:
+    """What MVN would stream for q (N, 10): ({segment ID: quaternion (N, 4) w-x-y-z},
+    {segment ID: position (N, 3) m}, {(parent point, child point): joint angles (N, 3) deg})."""
+    from daq.body import MVN_SEGMENT_IDS, mvn_joint_angles_from_q, mvn_segments_from_q
+
+    quats = {int(k): np.asarray(v).reshape(-1, 4) for k, v in mvn_segments_from_q(q).items()}
+    poses = body.segment_poses(q)
+    bottom, top = poses["pelvis"][1], poses["shoulder"][1]
+    positions: dict[int, np.ndarray] = {}
+    for name, sid in MVN_SEGMENT_IDS.items():
+        if name in _MVN_SPINE_FRACTIONS:
+            f = _MVN_SPINE_FRACTIONS[name]
+            positions[sid] = (1.0 - f) * bottom + f * top
+        else:
+            positions[sid] = poses[_MVN_SEGMENT_ORIGIN[name]][1]
+    joints = {tuple(int(x) for x in k): np.asarray(v).reshape(-1, 3) for k, v in mvn_joint_angles_from_q(q).items()}
+    return quats, positions, joints
+
+
+def _one(args: tuple[int, int, str, str]) -> str:
+    seed, index, persona, out = args
+    pair = sc.make_pair(seed, index)
+    body = sc.patient_body(pair)
+    session = build_session(pair, persona, body)
+    path = Path(out) / session_filename(index, session.spec)
+    write_session(session, path, body)
+    return str(path)
+
+
+def write_cohort(out: str | Path, pairs: int = 14, seed: int = 0, tasks: Sequence[str] = ("P1", "P2", "P3"),
+                 jobs: int = 1, progress: bool = True) -> list[Path]:
+    """Write every pair's session of every task under `out`. Returns the file paths in order."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SimError(f"--out: {out}: cannot create the directory: {exc.strerror or exc}") from exc
+    personas = [sc.task_spec(t).persona for t in tasks]
+    sc.make_cohort(pairs, seed)  # validates pairs
+    work = [(seed, i, p, str(out)) for i in range(1, pairs + 1) for p in personas]
+    bar = tqdm(total=len(work), desc="sim cohort", unit="session", disable=not progress)
+    paths: list[Path] = []
+    try:
+        if jobs == 1:
+            for item in work:
+                paths.append(Path(_one(item)))
+                bar.update()
+        else:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                for result in pool.map(_one, work):
+                    paths.append(Path(result))
+                    bar.update()
+    finally:
+        bar.close()
+    return paths

@@ -1,0 +1,190 @@
+"""`rhhi sim cohort`: session files in the daemon's format, reproducible, matching the ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daq import recording
+from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
+from hw_sim import cohort as co
+from hw_sim import scenario as sc
+from hw_sim import wrenches as wr
+from rhhi.cli import main
+
+SEED = 11
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory) -> Path:
+    """A one-pair P1 cohort, written by the CLI."""
+    d = tmp_path_factory.mktemp("cohort")
+    assert main(["sim", "cohort", "--pairs", "1", "--seed", str(SEED), "--out", str(d), "--tasks", "P1",
+                 "--no-progress"]) == 0
+    assert sorted(p.name for p in d.iterdir()) == ["pair01_P1_reach_cup.mcap"]
+    return d / "pair01_P1_reach_cup.mcap"
+
+
+@pytest.fixture(scope="module")
+def session(written) -> recording.Session:
+    return recording.read_session(written)
+
+
+@pytest.fixture(scope="module")
+def pair() -> sc.PairSpec:
+    return sc.make_pair(SEED, 1)
+
+
+@pytest.fixture(scope="module")
+def body(pair):
+    return sc.patient_body(pair)
+
+
+@pytest.fixture(scope="module")
+def simulated(pair, body) -> co.SimSession:
+    return co.build_session(pair, "P1", body)
+
+
+def test_session_has_the_recorded_topics_and_metadata(session, pair):
+    topics = set(session.message_counts)
+    expected = {"/interaction", "/events", "/xsens/mvn/pose", "/ground_truth/tau", "/tf", "/diagnostics"}
+    expected |= {f"/rft/{s}/wrench" for s in wr.SENSOR_NAMES} | {f"/xsens/imu/{s}" for s in wr.SENSOR_NAMES}
+    assert expected <= topics
+    n = session.interaction["t_ns"].shape[0]
+    for s in wr.SENSOR_NAMES:
+        assert session.message_counts[f"/rft/{s}/wrench"] == n == session.message_counts[f"/xsens/imu/{s}"]
+    assert session.metadata["persona"] == "P1" and session.metadata["task"] == "reach_cup"
+    assert session.metadata["subject"]["height_m"] == pytest.approx(pair.height_m)
+    assert session.metadata["simulated"] is True
+    cuffs = session.metadata["ground_truth"]["wrench_model"]["cuffs"]
+    assert [c["mass_kg"] for c in cuffs] == [c.mass_kg for c in wr.DEFAULT_CUFFS]
+    assert np.all(np.diff(session.interaction["t_ns"]) == 10_000_000)  # the 100 Hz grid
+
+
+def test_events_follow_the_protocol(session):
+    kinds = [e.kind for e in session.events]
+    assert kinds[0] == "session.start" and kinds[-1] == "session.stop"
+    assert kinds.count("trial.start") == kinds.count("trial.stop") == 24
+    assert kinds.count("bias.capture") == 6 and kinds.count("mark") == 24 * 3
+    # each variation: its bias is captured before its first trial starts
+    spec = sc.TASKS["P1"]
+    for v in spec.variations:
+        capture = next(e for e in session.events if e.kind == "bias.capture" and e.fields["variation"] == v.label)
+        first = next(e for e in session.events if e.kind == "trial.start" and e.fields["variation"] == v.label)
+        assert capture.t_ns < first.t_ns
+        assert np.asarray(capture.fields["bias"]).shape == (3, 6)
+    labels = [t.variation for t in session.trials]
+    assert labels == [v.label for v in spec.variations for _ in range(4)]
+    assert [t.repetition for t in session.trials] == [1, 2, 3, 4] * 6
+
+
+def test_trials_read_back_are_the_generated_ones(session, pair, body):
+    for k in (0, 9, 23):
+        got = session.trials[k]
+        want = sc.generate_trial(pair, "P1", k // 4 + 1, k % 4 + 1, body)
+        assert got.q.shape == want.q.shape
+        np.testing.assert_allclose(got.q, want.q, atol=1e-6)
+        np.testing.assert_allclose(got.qdot, want.qdot, atol=1e-5)
+        np.testing.assert_allclose(got.tau_true, want.tau, atol=1e-4)
+        assert got.task_points.tolist() == want.task_points.tolist()
+        assert got.task_point_ids.tolist() == [0, 1, 2]
+
+
+def test_recorded_torques_match_the_ground_truth_within_noise_and_bias_drift(simulated, body):
+    s = simulated
+    r = s.readings
+    sd = wr.torque_noise_sd(body, s.q, s.model)
+    # What the daemon subtracts differs from the true bias by the drift since the capture (and
+    # the capture's own noise): map that residual through the body model too.
+    residual = r.bias - (r.wrench - r.gravity - s.wrenches)  # true bias - the subtracted one
+    drift_tau = body.joint_torques(s.q, residual)
+    err = s.tau - s.tau_true - drift_tau
+    assert np.all(np.abs(err) <= 6.0 * sd + 1e-9)
+    in_trials = np.zeros(s.t_s.shape[0], dtype=bool)
+    starts = [i for i, kind, _ in s.events if kind == "trial.start"]
+    stops = [i for i, kind, _ in s.events if kind == "trial.stop"]
+    for a, b in zip(starts, stops, strict=True):
+        in_trials[a : b + 1] = True
+    rms = np.sqrt(np.mean((s.tau - s.tau_true)[in_trials] ** 2, axis=0))
+    assert np.all(rms < 0.25)  # N·m per joint in the trials, all error sources together
+    assert np.abs(s.tau_true).max() > 2.0  # vs peaks of several N·m
+
+
+def test_device_topics_are_consistent(session, simulated, body):
+    div = wr.SensorSpec().dividers
+    for k, name in enumerate(wr.SENSOR_NAMES):
+        w = session.wrench[name]
+        np.testing.assert_allclose(w["wrench"], w["raw"] / div, atol=1e-9)
+        np.testing.assert_array_equal(w["raw"], simulated.readings.raw[:, k])
+        quat = session.imu[name]["quaternion"]
+        np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-6)
+    rot = co.quaternions_from_rotations(simulated.rotations[::500])
+    np.testing.assert_allclose(session.imu["forearm"]["quaternion"][::500], rot[:, 2], atol=1e-6)
+    pose = session.pose
+    assert len(pose["segment_ids"]) == 9 and len(pose["joints"]) == 7
+    for i in (0, 4000, 9000):
+        joints = {pc: pose["joint_angles_deg"][i, j] for j, pc in enumerate(pose["joints"])}
+        np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q[i], atol=1e-4)  # 1e-4 deg text
+        segs = {int(sid): pose["quaternions"][i, j] for j, sid in enumerate(pose["segment_ids"])}
+        np.testing.assert_allclose(q_from_mvn_segments(segs), simulated.q[i], atol=1e-4)
+
+
+def test_quaternions_from_rotations_round_trip():
+    rng = np.random.default_rng(0)
+    quat = rng.normal(size=(500, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    quat *= np.sign(quat[:, :1])
+    w, x, y, z = quat.T
+    rot = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+    np.testing.assert_allclose(co.quaternions_from_rotations(rot), quat, atol=1e-12)
+
+
+def test_same_seed_gives_the_same_cohort_bit_for_bit(session, pair, body, simulated):
+    again = co.build_session(pair, "P1", body)
+    for name in ("t_s", "q", "qdot", "tau_true", "tau", "wrenches"):
+        assert np.array_equal(getattr(again, name), getattr(simulated, name)), name
+    assert np.array_equal(again.readings.raw, simulated.readings.raw)
+    # The file holds exactly that session (to the recording's fixed decimals): writing is a
+    # pure function of it and of fixed clock offsets, so the same seed gives the same file content.
+    np.testing.assert_array_equal(session.interaction["t_ns"], simulated.t_ns)
+    np.testing.assert_array_equal(session.interaction["q"], np.round(simulated.q, 6))
+    np.testing.assert_allclose(session.interaction["tau"], simulated.tau, atol=0.6e-4, rtol=0)
+    np.testing.assert_allclose(session.ground_truth["tau"], simulated.tau_true, atol=0.6e-4, rtol=0)
+    assert session.wall_minus_monotonic_ns == co.WALL_MINUS_MONOTONIC_NS
+    assert [(e.kind, e.t_ns) for e in session.events] == [(k, int(simulated.t_ns[i])) for i, k, _ in simulated.events]
+    different = co.build_session(sc.make_pair(SEED + 1, 1), "P1")
+    assert different.q.shape != simulated.q.shape or not np.array_equal(different.q, simulated.q)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--pairs", "0"], "--pairs: expected a positive number"),
+        (["--tasks", "P9"], "task: expected one of"),
+        (["--jobs", "0"], "--jobs: expected a positive"),
+    ],
+)
+def test_bad_cli_input_is_one_line_and_status_2(tmp_path, capsys, argv, message):
+    assert main(["sim", "cohort", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+
+
+def test_out_must_be_a_directory(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["sim", "cohort", "--out", str(f), "--pairs", "1"]) == 2
+    assert "expected a directory" in capsys.readouterr().err
+
+
+def test_sim_help_lists_its_actions(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", "cohort", "--help"])
+    assert exc.value.code == 0
+    assert "--pairs" in capsys.readouterr().out
