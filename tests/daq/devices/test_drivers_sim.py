@@ -108,7 +108,8 @@ def test_three_simulated_sensors_identity_config_and_faulty_streams(bus_pair) ->
         rb.start_streaming()
         time.sleep(0.6)
         rb.stop_streaming()
-        time.sleep(0.05)
+        # every frame the simulator put on the bus has been through the driver
+        assert wait_for(lambda: rb.frames == sum(s.stats.frames_sent for s in sim.sensors))
     counters = rb.counters()["sensors"]
     for name, f, s in zip(("clavicle", "upper_arm", "forearm"), faults, sim.sensors, strict=True):
         mine = [g for g in got if g.sensor == name]
@@ -253,7 +254,7 @@ def test_mvn_receiver_against_streamer_with_faults() -> None:
         streamer = sim_xsens.MvnStreamer(pose_source, port=receiver.address[1], rate_hz=100, faults=faults)
         with streamer:
             assert wait_for(lambda: streamer.samples_sent >= 50, timeout=5.0)
-        time.sleep(0.1)
+        assert wait_for(lambda: receiver.datagrams == streamer.datagrams_sent)
     n_samples = streamer.samples_sent
     rng = faults.rng()
     per_sample = 2 * 3  # two message types, three datagrams each
