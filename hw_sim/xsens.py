@@ -415,6 +415,11 @@ class SimulatedXbusTracker:
                 self._send(MID_ERROR, bytes([ERROR_INVALID_PARAMETER]))
                 return
             if req.data:
+                rates = [int.from_bytes(req.data[i + 2 : i + 4], "big")
+                         for i in range(0, len(req.data), 4)]
+                if any(MAX_RATE_HZ < r < 0xFFFF for r in rates):
+                    self._send(MID_ERROR, bytes([ERROR_INVALID_PERIOD]))
+                    return
                 requested = [
                     (int.from_bytes(req.data[i : i + 2], "big"),
                      int.from_bytes(req.data[i + 2 : i + 4], "big"))

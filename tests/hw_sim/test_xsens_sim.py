@@ -243,6 +243,9 @@ def test_config_mode_commands_are_answered_per_the_protocol(tracker):
     assert client.request(0xC0) == (0xC1, bytes.fromhex("1020FFFF1060FFFF20120032"))
     assert sim.packet_rate_hz == 50
     assert client.request(0xC0, b"\x10\x20\xff", reply=(0x42,)) == (0x42, b"\x21")
+    assert client.request(0xC0, bytes.fromhex("20100320"), reply=(0x42,)) == (0x42, b"\x03")
+    # A rate that does not divide 400 Hz is rounded to one that does.
+    assert client.request(0xC0, bytes.fromhex("2010003C")) == (0xC1, bytes.fromhex("20100032"))
     assert client.request(0x77, reply=(0x42,)) == (0x42, b"\x04")
 
 
