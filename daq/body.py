@@ -370,6 +370,13 @@ def _as_float_array(value: Any, name: str) -> np.ndarray:
     return arr
 
 
+def _as_scalar(value: Any, name: str) -> float:
+    arr = _as_float_array(value, name)
+    if arr.shape != ():
+        raise BodyModelError(f"{name}: expected one number, got shape {arr.shape}")
+    return float(arr)
+
+
 # ---------------------------------------------------------------------------------------------
 # MVN ↔ q
 def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray:
@@ -523,14 +530,14 @@ def cuff_gravity_wrench(R_world_sensor: Any, mass: float, com: Any, gravity: Any
     g = _as_float_array(gravity, "gravity")
     if c.shape != (3,) or g.shape != (3,):
         raise BodyModelError(f"cuff com and gravity: expected shape (3,), got {c.shape} and {g.shape}")
-    m = float(_as_float_array(mass, "cuff mass"))
+    m = _as_scalar(mass, "cuff mass")
     force = m * np.einsum("...ji,j->...i", R, g)
     return np.concatenate([force, np.cross(c, force)], axis=-1)
 
 
 # ---------------------------------------------------------------------------------------------
 # The model
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SensorMount:
     """Pose of a sensor frame on its segment.
 
@@ -557,6 +564,17 @@ class SensorMount:
             raise BodyModelError("sensor mount rotation: expected a proper rotation matrix (RᵀR = I, det = +1)")
         object.__setattr__(self, "translation", t)
         object.__setattr__(self, "rotation", R)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SensorMount):
+            return NotImplemented
+        return (
+            self.segment == other.segment
+            and np.array_equal(self.translation, other.translation)
+            and np.array_equal(self.rotation, other.rotation)
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # mutable numpy fields
 
 
 @dataclass(frozen=True)
@@ -618,8 +636,8 @@ class UpperBodyModel:
     def __init__(self, height: float, mass: float, mounts: Mapping[str, SensorMount] | None = None) -> None:
         import pinocchio as pin
 
-        height = float(height)
-        mass = float(mass)
+        height = _as_scalar(height, "height")
+        mass = _as_scalar(mass, "mass")
         if not (math.isfinite(height) and 0.5 <= height <= 2.5):
             raise BodyModelError(f"height: expected metres in [0.5, 2.5], got {height:g}")
         if not (math.isfinite(mass) and 10.0 <= mass <= 300.0):

@@ -268,6 +268,15 @@ def test_bad_construction_raises_body_model_error() -> None:
         SensorMount("forearm", (0, 0))
     with pytest.raises(BodyModelError, match="sensor mount"):
         UpperBodyModel.from_anthropometrics(1.70, 65.0, {"wrist": SensorMount("hand", (0, 0, 0))})
+    with pytest.raises(BodyModelError, match="height"):
+        UpperBodyModel.from_anthropometrics("tall", 65.0)  # type: ignore[arg-type]
+    with pytest.raises(BodyModelError, match="mass"):
+        UpperBodyModel.from_anthropometrics(1.70, [65.0, 70.0])  # type: ignore[arg-type]
+    with pytest.raises(BodyModelError, match="cuff mass"):
+        cuff_gravity_wrench(np.eye(3), [0.1, 0.2], (0, 0, 0))
+    # mounts compare by value
+    assert SensorMount("hand", [0.0, 0.1, 0.0]) == SensorMount("hand", np.array([0.0, 0.1, 0.0]), np.eye(3))
+    assert SensorMount("hand", [0.0, 0.1, 0.0]) != SensorMount("forearm", [0.0, 0.1, 0.0])
 
 
 def test_with_mounts_moves_the_sensor_frame(model: UpperBodyModel) -> None:
