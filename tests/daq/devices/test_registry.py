@@ -25,8 +25,9 @@ def test_register_is_lazy_and_errors_name_the_kind() -> None:
             devices.driver_class("third_party_ft")
     finally:
         del devices.DRIVERS["third_party_ft"]
-    with pytest.raises(DeviceError, match="unknown device kind"):
+    with pytest.raises(DeviceError, match="unknown device kind 'nope', expected one of .*'rft80'"):
         devices.driver_class("nope")
+    assert {"rft80", "xsens_tracker", "mvn"} <= set(devices.known_kinds())
     with pytest.raises(DeviceError, match="module:Class"):
         devices.register("x", "not-a-target")
 
