@@ -279,6 +279,11 @@ class SimulatedXbusTracker:
         """Path of the serial port (a stable symlink to the current pty slave)."""
         return self._link
 
+    @property
+    def pty_path(self) -> str | None:
+        """The current /dev/pts/N behind `.port` (None while the port has vanished)."""
+        return os.ttyname(self._slave) if self._slave is not None else None
+
     def _open_pty(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)
@@ -405,11 +410,12 @@ class SimulatedXbusTracker:
         elif mid == MID_RESET:
             self._send(MID_RESET_ACK)
             self._power_up(now)
-        elif self._state == "measurement":
-            self._send(MID_ERROR, bytes([ERROR_INVALID_MESSAGE]))
         elif mid == MID_GOTO_MEASUREMENT:
             self._send(MID_GOTO_MEASUREMENT_ACK)
-            self._start_measurement(now)
+            if self._state != "measurement":
+                self._start_measurement(now)
+        elif self._state == "measurement":
+            self._send(MID_ERROR, bytes([ERROR_INVALID_MESSAGE]))
         elif mid == MID_SET_OUTPUT_CONFIGURATION:
             if len(req.data) % 4:
                 self._send(MID_ERROR, bytes([ERROR_INVALID_PARAMETER]))

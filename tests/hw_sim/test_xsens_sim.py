@@ -206,7 +206,8 @@ def test_request_parser_takes_arbitrary_bytes(data):
 
 def test_port_is_a_serial_device_path_that_pyserial_opens(tracker):
     sim, client, _ = tracker(start=False)
-    assert os.path.exists(sim.port) and os.path.realpath(sim.port).startswith("/dev/pts/")
+    assert os.path.exists(sim.port) and os.path.realpath(sim.port) == sim.pty_path
+    assert sim.pty_path.startswith("/dev/pts/")
     assert client.ser.is_open
 
 
@@ -265,6 +266,10 @@ def test_config_commands_in_measurement_get_an_error(tracker):
     _, client, _ = configured(tracker)
     assert client.request(0xC0, bytes.fromhex("20100064"), reply=(0x42,)) == (0x42, b"\x04")
     assert client.request(0x00)[1] == bytes.fromhex("03801234")  # ReqDID works in any mode
+    assert client.request(0x10) == (0x11, b"")  # already measuring: acked, stream goes on
+    counters = [int.from_bytes(decode_mtdata2(d)[0x1020], "big")
+                for m, d, _ in client.read(0.05) if m == 0x36]
+    assert counters and counters[0] > 5 and np.all(np.diff(counters) == 1)
 
 
 @pytest.mark.parametrize("fmt", [0, 1, 2, 3])
