@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibration.cli",
     "hw_sim.cli",
     "learners.cli",
+    "rhhi.demo",
 )
 
 
@@ -33,7 +34,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], 
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     user_errors: list[type[BaseException]] = []
     for name in COMMAND_MODULES:
-        module = importlib.import_module(name)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # a contributor not written yet
         module.register(subparsers)
         user_errors.extend(getattr(module, "USER_ERRORS", ()))
     return parser, tuple(user_errors)
