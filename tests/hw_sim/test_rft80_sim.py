@@ -536,6 +536,21 @@ def test_any_request_bytes_are_answered_per_protocol_or_ignored(data):
         assert frames[0][1][0] == data[0]
 
 
+@given(st.lists(st.tuples(st.integers(0, 0x14), st.binary(max_size=7)), max_size=12))
+def test_any_command_sequence_keeps_the_protocol(requests):
+    sensor = SimulatedRft80(None, wrench_source=const([1.0, 2, 3, 0.1, 0.2, 0.3]))
+    t = 0.0
+    for cmd, params in requests:
+        t += 0.01
+        was_streaming = sensor.streaming
+        frames = sensor.handle_request(bytes([cmd]) + params, t) + sensor.poll(t)
+        assert all(len(data) == 8 and arb in (1, 2) for arb, data in frames)
+        assert len(frames) % 2 == 0
+        if was_streaming and cmd not in (0x0C, 0x11):
+            assert all(data[0] == 0x0B for arb, data in frames if arb == 1)
+    assert sensor.stats.frames_dropped == 0
+
+
 # --- other transports ------------------------------------------------------------------------
 
 

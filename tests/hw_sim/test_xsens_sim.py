@@ -201,6 +201,28 @@ def test_request_parser_takes_arbitrary_bytes(data):
         assert 0 <= req.mid <= 255
 
 
+@given(st.lists(st.tuples(st.sampled_from([0x00, 0x10, 0x30, 0x3F, 0x40, 0xC0, 0x42, 0x77]),
+                          st.binary(max_size=24)), max_size=8))
+def test_tracker_answers_any_request_sequence_with_well_formed_messages(requests):
+    sim = SimulatedXbusTracker(clock=SimClock(speed=1.0))
+    try:
+        os.set_blocking(sim._slave, False)
+        for mid, data in requests:
+            sim._handle(XbusRequestParser().feed(frame(mid, data))[0], 0.0)
+        out = b""
+        while True:
+            try:
+                chunk = os.read(sim._slave, 65536)
+            except BlockingIOError:
+                break
+            out += chunk
+        replies = XbusRequestParser().feed(out)
+        assert sum(len(xbus_message(r.mid, r.data)) for r in replies) == len(out)
+        assert all(r.mid in (0x01, 0x11, 0x31, 0x3E, 0x41, 0x42, 0xC1) for r in replies)
+    finally:
+        sim.close()
+
+
 # --- the Xbus tracker on its pty -------------------------------------------------------------
 
 
