@@ -32,6 +32,7 @@ from daq.recording import (  # noqa: E402
     encode_interaction,
     encode_pose,
     encode_wrench,
+    encode_wrench_block,
     read_session,
 )
 from daq.samples import SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample  # noqa: E402
@@ -39,6 +40,7 @@ from daq.samples import SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, 
 MVN_SEGMENTS = 23
 MVN_JOINTS = 22
 TF_FRAMES = 12
+BUS_EPOCH_S = 1.765e9  # python-can interfaces stamp frames in seconds since the epoch
 WRENCH_AMPLITUDE = np.array([1.0, 1, 1, 0.1, 0.1, 0.1])  # 10 N, 1 N·m
 WRENCH_NOISE = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])
 
@@ -55,14 +57,18 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
             signal = 10 * np.sin(s * 1.3 + phase[k * 6 : k * 6 + 6]) * WRENCH_AMPLITUDE
             wrench = signal + rng.normal(0, 1, 6) * WRENCH_NOISE
             raw = np.round(wrench * np.array([50, 50, 50, 1000, 1000, 1000])).astype(int)
-            yield "wrench", WrenchSample(sensor, t + 50_000 * k, raw / np.array([50, 50, 50, 1000, 1000, 1000.0]),
-                                         0, raw, t / 1e9)
+            # reception jitter (USB-CAN polling) on host time; the interface's epoch timestamps jitter less
+            host = t + 50_000 * k + int(rng.integers(0, 200_000))
+            bus_time = BUS_EPOCH_S + t / 1e9 + float(rng.uniform(0, 2e-5))
+            decoded = raw / np.array([50, 50, 50, 1000, 1000, 1000.0])
+            yield "wrench", WrenchSample(sensor, host, decoded, 0, raw, bus_time)
         if ms % 10 == 0:
             i = ms // 10
             for k, tracker in enumerate(SENSOR_NAMES):
                 ang = 0.5 * np.sin(s + phase[k])
                 quat = np.array([np.cos(ang / 2), np.sin(ang / 2), 0.0, 0.0]) + rng.normal(0, 1e-5, 4)
-                yield "imu", ImuSample(tracker, t + 300_000 + k, quat / np.linalg.norm(quat), i % 65536, i * 100)
+                host = t + 300_000 + k + int(rng.integers(0, 500_000))
+                yield "imu", ImuSample(tracker, host, quat / np.linalg.norm(quat), i % 65536, i * 100)
             segs = {}
             for sid in range(1, MVN_SEGMENTS + 1):
                 ang = 0.3 * np.sin(s + phase[sid])
@@ -70,7 +76,7 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
                              np.array([np.cos(ang), 0.0, np.sin(ang), 0.0]))
             joints = {(j, j + 1): 30 * np.sin(s + phase[j + 20 if j < 40 else 0] + np.arange(3))
                       for j in range(1, MVN_JOINTS + 1)}
-            yield "pose", PoseSample(t + 600_000, i, i * 10, segs, joints)
+            yield "pose", PoseSample(t + 600_000 + int(rng.integers(0, 500_000)), i, i * 10, segs, joints)
             q = 0.8 * np.sin(s + phase[:10])
             qdot = 0.8 * np.cos(s + phase[:10])
             tau = 5 * np.sin(s * 0.7 + phase[10:20]) + rng.normal(0, 0.02, 10)
@@ -160,6 +166,7 @@ def main() -> None:
         if kind in ("wrench", "interaction", "pose") and len(per_kind.setdefault(kind, [])) < 2000:
             per_kind[kind].append(sample)
     ours = {"wrench": encode_wrench, "interaction": encode_interaction, "pose": encode_pose}
+    wrench_10 = [s for s in per_kind.get("wrench", []) if s.sensor == "forearm"][:1000]
     mode = "counts and N/N·m" if args.decoded_wrench else "counts only (dividers in channel metadata)"
     print(f"session: {args.seconds:.0f} s at full rate, {count} messages ({count / args.seconds:.0f}/s), "
           f"RFT80 as {mode}")
@@ -186,6 +193,13 @@ def main() -> None:
         size_base = statistics.mean(len(_baseline_dumps(kind, s)) for s in samples)
         print(f"encode {kind:<11}: {ours_t * 1e6:6.1f} us vs json.dumps {base_t * 1e6:6.1f} us "
               f"(x{base_t / ours_t:.2f} faster), {size_ours:.0f} vs {size_base:.0f} bytes")
+    blocks = [wrench_10[i : i + 10] for i in range(0, len(wrench_10), 10)]
+    t0 = time.perf_counter()
+    for _ in range(5):
+        for block in blocks:
+            encode_wrench_block(block, decoded=False)
+    per_sample = (time.perf_counter() - t0) / (5 * len(wrench_10))
+    print(f"encode wrench in blocks of 10 (counts only): {per_sample * 1e6:.1f} us per sample")
 
 
 if __name__ == "__main__":

@@ -98,14 +98,15 @@ PREDICTION_TOPIC = "/prediction/{}"
 # Decimals kept per quantity (absolute resolution): well below each sensor's
 # resolution (RFT80 counts: 0.02 N, 1 mN·m; Xsens quaternions are float32), and
 # fixed-point text compresses far better than 17-digit reprs.
-DECIMALS_WRENCH = 4  # N, N·m
-DECIMALS_ANGLE = 6  # rad
-DECIMALS_RATE = 5  # rad/s
-DECIMALS_TORQUE = 4  # N·m
-DECIMALS_QUAT = 7  # Xbus trackers (float32 quaternions)
-DECIMALS_MVN_QUAT = 6  # MVN segments: 1e-6 is ~1e-4 degree, far below MVN's accuracy
-DECIMALS_POSITION = 4  # m (0.1 mm)
-DECIMALS_DEG = 3  # MVN joint angles, degrees
+DECIMALS_WRENCH = 4  # N, N·m: RFT80 values (raw / divider) are exact at 4 decimals
+DECIMALS_WRENCH_COMPENSATED = 3  # N, N·m (1 mN, 1 mN·m; a count is 20 mN, 1 mN·m)
+DECIMALS_ANGLE = 5  # rad (1e-5 rad = 0.0006 degree)
+DECIMALS_RATE = 4  # rad/s
+DECIMALS_TORQUE = 3  # N·m
+DECIMALS_QUAT = 6  # Xbus trackers: 1e-6 ~ 1e-4 degree, far below their ~0.5 degree accuracy
+DECIMALS_MVN_QUAT = 5  # MVN segments: 1e-5 is ~1e-3 degree, far below MVN accuracy (~1 degree)
+DECIMALS_POSITION = 3  # m (1 mm; MVN positions are good to about a centimetre)
+DECIMALS_DEG = 2  # MVN joint angles, degrees (0.01 degree)
 
 # A chunk this writer makes is a second of data (a few MB at most); a claim of
 # more is corruption, and trusting it would allocate whatever it says.
@@ -146,19 +147,27 @@ _JOINTS = "joint order of daq.body: trunk_flexion ... forearm_pronation"
 # name -> JSON Schema; the schema name is also the MCAP schema record name.
 SCHEMAS: dict[str, dict[str, Any]] = {
     "rhhi.RftWrench": _obj(
-        "RFT80 F/T sample (one TX1/TX2 frame pair)",
+        "RFT80 F/T samples: a block of n consecutive samples (TX1/TX2 frame pairs) of one sensor",
         {
-            "mono_ns": _MONO,
-            "bus_time_s": {"type": "number", "description": "CAN interface timestamp of TX2, s (or null)"},
-            "raw": {"type": "array", "items": {"type": "integer"}, "description": "int16 counts (or null)"},
+            "mono_ns": {"type": "array", "items": {"type": "integer"}, "description": "(n) host monotonic ns"},
+            "bus_time_s": _num_array(None, "(n) CAN interface timestamps of the TX2 frames, s"),
+            "raw": {
+                "type": "array",
+                "items": {"type": "integer"},
+                "description": "(6n) int16 counts, sample after sample; empty if the driver gave none",
+            },
             "wrench": _num_array(
-                6,
-                "[Fx, Fy, Fz] N, [Tx, Ty, Tz] N·m, sensor frame; absent when raw is given and the "
-                "channel metadata holds force_divider/torque_divider (wrench = raw / divider)",
+                None,
+                "(6n) [Fx, Fy, Fz] N, [Tx, Ty, Tz] N·m per sample, sensor frame; empty when raw is given and "
+                "the channel metadata holds force_divider/torque_divider (wrench = raw / divider)",
             ),
-            "overload": {"type": "integer", "description": "OVL bits: bit5 Fx ... bit0 Tz"},
+            "overload": {
+                "type": "array",
+                "items": {"type": "integer"},
+                "description": "(n) OVL bits, bit5 Fx ... bit0 Tz",
+            },
         },
-        ("mono_ns", "overload"),
+        ("mono_ns", "raw", "wrench", "overload"),
     ),
     "rhhi.XsensImu": _obj(
         "Xsens tracker orientation",
@@ -281,8 +290,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
 }
 
-_FMT_WRENCH = '{"mono_ns":%d,"bus_time_s":%s,"raw":%s,"wrench":[' + _vec(6, DECIMALS_WRENCH) + '],"overload":%d}'
-_FMT_WRENCH_RAW = '{"mono_ns":%d,"bus_time_s":%s,"raw":%s,"overload":%d}'
+_FMT_WRENCH_BLOCK = '{"mono_ns":[%s],"bus_time_s":[%s],"raw":[%s],"wrench":[%s],"overload":[%s]}'
 _FMT_IMU = '{"mono_ns":%d,"quaternion":[' + _vec(4, DECIMALS_QUAT) + '],"packet_counter":%s,"sample_time_fine":%s}'
 _FMT_INTERACTION = (
     '{"mono_ns":%d,"q":['
@@ -292,7 +300,7 @@ _FMT_INTERACTION = (
     + '],"tau":['
     + _vec(N_JOINTS, DECIMALS_TORQUE)
     + '],"wrenches":{'
-    + ",".join(f'"{name}":[{_vec(6, DECIMALS_WRENCH)}]' for name in SENSOR_NAMES)
+    + ",".join(f'"{name}":[{_vec(6, DECIMALS_WRENCH_COMPENSATED)}]' for name in SENSOR_NAMES)
     + '},"missing":%s}'
 )
 _FMT_PREDICTION = '{"mono_ns":%d,"tau_hat":[' + _vec(N_JOINTS, DECIMALS_TORQUE) + '],"flags":%s}'
@@ -349,21 +357,37 @@ def _opt_seconds(value: float | None) -> str:
 # --------------------------------------------------------------------------- codecs (pure)
 
 
-def encode_wrench(sample: WrenchSample, decoded: bool = True) -> bytes:
-    """The /rft/<sensor>/wrench payload of one sample; decoded=False leaves out the N/N·m values if raw is there."""
-    raw = "null" if sample.raw is None else "[" + ",".join(map(str, np.asarray(sample.raw).astype(int).tolist())) + "]"
-    if not decoded and sample.raw is not None:
-        return (_FMT_WRENCH_RAW % (sample.host_ns, _opt_seconds(sample.bus_time_s), raw, int(sample.overload))).encode()
+def encode_wrench_block(samples: Sequence[WrenchSample], decoded: bool = True) -> bytes:
+    """The /rft/<sensor>/wrench payload of consecutive samples of one sensor.
+
+    decoded=False leaves out the N/N·m values when every sample has raw counts
+    (the reader divides by the channel's dividers).
+    """
+    with_raw = all(s.raw is not None for s in samples)
+    raw = ""
+    if with_raw and samples:
+        counts = np.concatenate([np.asarray(s.raw).reshape(6) for s in samples]).astype(np.int64)
+        raw = ",".join(map(str, counts.tolist()))
+    if decoded or not with_raw:
+        values = np.concatenate([np.asarray(s.wrench, dtype=float).reshape(6) for s in samples]).tolist()
+        wrench = _vec(len(values), DECIMALS_WRENCH) % tuple(values)
+    else:
+        wrench = ""
     return _finish(
-        _FMT_WRENCH
+        _FMT_WRENCH_BLOCK
         % (
-            sample.host_ns,
-            _opt_seconds(sample.bus_time_s),
+            ",".join(str(int(s.host_ns)) for s in samples),
+            ",".join(_opt_seconds(s.bus_time_s) for s in samples),
             raw,
-            *np.asarray(sample.wrench, dtype=float).reshape(6).tolist(),
-            int(sample.overload),
+            wrench,
+            ",".join(str(int(s.overload)) for s in samples),
         )
     )
+
+
+def encode_wrench(sample: WrenchSample, decoded: bool = True) -> bytes:
+    """The /rft/<sensor>/wrench payload of one sample alone (a block of one)."""
+    return encode_wrench_block([sample], decoded)
 
 
 def encode_imu(sample: ImuSample) -> bytes:
@@ -498,6 +522,10 @@ class SessionWriter:
     samples with raw counts are written as counts only, the dividers go in the
     channel metadata and the reader divides. Saves ~180 MB/hour at full rate;
     without it both counts and N/N·m are written.
+    wrench_block: RFT80 samples per /rft message (10 at 1000 Hz: one message
+    per 10 ms). Per-message overhead (record header, message index) dominated
+    the file at one message per sample; 1 gives one sample per message.
+    Buffered samples are written on flush/close, so a kill loses ≤ 10 ms more.
     """
 
     def __init__(
@@ -510,6 +538,7 @@ class SessionWriter:
         chunk_size_bytes: int = 8 << 20,
         tf_max_rate_hz: float | None = 30.0,
         wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
+        wrench_block: int = 10,
     ) -> None:
         self.path = os.fspath(path)
         if not chunk_interval_s > 0:
@@ -521,6 +550,10 @@ class SessionWriter:
         self._tf_min_step_ns = 0 if not tf_max_rate_hz else int(1e9 / tf_max_rate_hz)
         self._tf_due_ns: int | None = None
         self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
+        if int(wrench_block) < 1:
+            raise RecordingError(f"{self.path}: wrench_block: expected ≥ 1 samples, got {wrench_block!r}")
+        self._wrench_block = int(wrench_block)
+        self._wrench_buffers: dict[str, list[WrenchSample]] = {}
         self._lock = threading.RLock()
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -532,13 +565,9 @@ class SessionWriter:
         self._closed = False
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-            # No message index records: they are optional in MCAP, uncompressed, and at 3700
-            # messages/s cost ~200 MB/hour; readers find messages through the chunk indexes.
+            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
             self._writer = Writer(
-                self._file,
-                chunk_size=chunk_size_bytes,
-                compression=CompressionType.ZSTD,
-                index_types=IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA,
+                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
             )
             self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{SESSION_FORMAT_VERSION}")
         except OSError as exc:
@@ -571,6 +600,7 @@ class SessionWriter:
         with self._lock:
             if self._closed:
                 return
+            self._emit_wrench_blocks()
             self._closed = True
             try:
                 self._writer.finish()
@@ -585,6 +615,7 @@ class SessionWriter:
         """Close the open chunk now and hand it to the OS (survives SIGKILL of this process)."""
         with self._lock:
             self._check_open()
+            self._emit_wrench_blocks()
             try:
                 self._writer.flush()
             except OSError as exc:
@@ -674,15 +705,34 @@ class SessionWriter:
     # -- per-sample writes (the daemon's consumers)
 
     def write_wrench(self, sample: WrenchSample) -> None:
-        """One RFT80 sample on /rft/<sensor>/wrench."""
-        dividers = self._dividers.get(sample.sensor)
+        """One RFT80 sample on /rft/<sensor>/wrench (buffered into blocks of wrench_block samples)."""
+        with self._lock:
+            self._check_open()
+            buffer = self._wrench_buffers.setdefault(sample.sensor, [])
+            if buffer and (buffer[0].raw is None) != (sample.raw is None):
+                self._emit_wrench_block(sample.sensor)  # a block is all counts or all decoded
+                buffer = self._wrench_buffers[sample.sensor]
+            buffer.append(sample)
+            if len(buffer) >= self._wrench_block:
+                self._emit_wrench_block(sample.sensor)
+
+    def _emit_wrench_block(self, sensor: str) -> None:
+        samples = self._wrench_buffers.get(sensor)
+        if not samples:
+            return
+        self._wrench_buffers[sensor] = []
+        dividers = self._dividers.get(sensor)
         self._add(
-            WRENCH_TOPIC.format(sample.sensor),
+            WRENCH_TOPIC.format(sensor),
             "rhhi.RftWrench",
-            sample.host_ns,
-            encode_wrench(sample, decoded=dividers is None),
+            samples[0].host_ns,
+            encode_wrench_block(samples, decoded=dividers is None),
             _divider_meta(dividers),
         )
+
+    def _emit_wrench_blocks(self) -> None:
+        for sensor in list(self._wrench_buffers):
+            self._emit_wrench_block(sensor)
 
     def write_imu(self, sample: ImuSample) -> None:
         """One tracker orientation on /xsens/imu/<tracker>."""
@@ -820,20 +870,32 @@ class SessionWriter:
         n = t.shape[0]
         topic = WRENCH_TOPIC.format(sensor)
         rows = _rows(self.path, topic, wrench, n, 6)
-        raws = (
-            ["null"] * n
-            if raw is None
-            else ["[" + ",".join(map(str, r)) + "]" for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
-        )
+        raws = []
+        if raw is not None:
+            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
         ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
-        dividers = self._dividers.get(sensor) if raw is not None else None
-        meta = _divider_meta(dividers)
-        for i, ti in enumerate(t.tolist()):
-            if dividers is None:
-                payload = _finish(_FMT_WRENCH % (ti, "null", raws[i], *rows[i], ovl[i]))
-            else:
-                payload = (_FMT_WRENCH_RAW % (ti, "null", raws[i], ovl[i])).encode()
-            self._add(topic, "rhhi.RftWrench", ti, payload, meta)
+        decoded = self._dividers.get(sensor) is None or raw is None
+        meta = _divider_meta(self._dividers.get(sensor))
+        with self._lock:
+            self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
+        times = t.tolist()
+        for lo in range(0, n, self._wrench_block):
+            hi = min(n, lo + self._wrench_block)
+            wrench_text = ""
+            if decoded:
+                values = [v for row in rows[lo:hi] for v in row]
+                wrench_text = _vec(len(values), DECIMALS_WRENCH) % tuple(values)
+            payload = _finish(
+                _FMT_WRENCH_BLOCK
+                % (
+                    ",".join(map(str, times[lo:hi])),
+                    ",".join(["null"] * (hi - lo)),
+                    ",".join(raws[lo:hi]),
+                    wrench_text,
+                    ",".join(map(str, ovl[lo:hi])),
+                )
+            )
+            self._add(topic, "rhhi.RftWrench", times[lo], payload, meta)
 
     def write_imu_batch(
         self,
@@ -1223,23 +1285,8 @@ def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
     predictions: dict[str, dict[str, np.ndarray]] = {}
     for topic in sorted(per_topic):
         if topic.startswith("/rft/") and topic.endswith("/wrench"):
-            bodies = sorted_bodies(topic)
-            raw_counts = _arr([b["raw"] if b.get("raw") is not None else [np.nan] * 6 for b in bodies]).reshape(-1, 6)
-            meta = topic_meta.get(topic, {})
-            if "force_divider" in meta:
-                fd, td = float(meta["force_divider"]), float(meta["torque_divider"])
-                scale = np.array([fd, fd, fd, td, td, td])
-                decoded = [b["wrench"] if "wrench" in b else list(r) for b, r in zip(bodies, raw_counts / scale,
-                                                                                    strict=True)]
-            else:
-                decoded = [b["wrench"] for b in bodies]
-            wrench[topic[len("/rft/") : -len("/wrench")]] = {
-                "t_ns": _arr([b["mono_ns"] for b in bodies], np.int64),
-                "wrench": _arr(decoded).reshape(-1, 6),
-                "raw": raw_counts,
-                "overload": _arr([b.get("overload", 0) for b in bodies], np.int64),
-                "bus_time_s": _opt_arr([b.get("bus_time_s") for b in bodies]),
-            }
+            wrench[topic[len("/rft/") : -len("/wrench")]] = _wrench_arrays(topic, per_topic[topic],
+                                                                           topic_meta.get(topic, {}))
         elif topic.startswith("/xsens/imu/"):
             bodies = sorted_bodies(topic)
             imu[topic[len("/xsens/imu/") :]] = {
@@ -1297,6 +1344,39 @@ def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
         schemas=topic_schemas,
         trials=trials,
     )
+
+
+def _wrench_arrays(topic: str, blocks: list[dict[str, Any]], meta: Mapping[str, str]) -> dict[str, np.ndarray]:
+    """Unpack the /rft blocks of one sensor into per-sample arrays, sorted by reception time."""
+    t_ns, bus, raw, decoded, overload = [], [], [], [], []
+    scale = None
+    if "force_divider" in meta:
+        fd, td = float(meta["force_divider"]), float(meta["torque_divider"])
+        scale = np.array([fd, fd, fd, td, td, td])
+    for b in blocks:
+        times = b["mono_ns"]
+        n = len(times)
+        counts = np.array(b.get("raw") or [np.nan] * (6 * n), dtype=float).reshape(n, 6)
+        values = b.get("wrench") or []
+        if values:
+            values = np.array(values, dtype=float).reshape(n, 6)
+        elif scale is not None:
+            values = counts / scale
+        else:
+            raise RecordingError(f"{topic}: a block has neither wrench values nor counts with dividers")
+        t_ns.extend(times)
+        bus.extend(b.get("bus_time_s") or [None] * n)
+        overload.extend(b.get("overload") or [0] * n)
+        raw.append(counts)
+        decoded.append(values)
+    order = np.argsort(np.array(t_ns, dtype=np.int64), kind="stable")
+    return {
+        "t_ns": np.array(t_ns, dtype=np.int64)[order],
+        "wrench": (np.concatenate(decoded) if decoded else np.zeros((0, 6)))[order],
+        "raw": (np.concatenate(raw) if raw else np.zeros((0, 6)))[order],
+        "overload": np.array(overload, dtype=np.int64).reshape(-1)[order],
+        "bus_time_s": _opt_arr(bus)[order],
+    }
 
 
 def _pose_arrays(bodies: list[dict[str, Any]]) -> dict[str, Any]:

@@ -21,6 +21,10 @@ from scipy.spatial.transform import Rotation
 
 from daq.errors import RecordingError
 from daq.recording import (
+    DECIMALS_ANGLE,
+    DECIMALS_RATE,
+    DECIMALS_TORQUE,
+    DECIMALS_WRENCH_COMPENSATED,
     SCHEMAS,
     SessionWriter,
     Transform,
@@ -43,6 +47,11 @@ METADATA = {
     "subject": {"height_m": 1.72, "mass_kg": 68.5},
     "sensors": {"forearm": {"serial": "RFT-1234", "firmware": "1.3"}},
 }
+
+
+def _half(decimals: int) -> float:
+    """The rounding error of a value written with `decimals` decimals (plus float slack)."""
+    return 0.5 * 10.0**-decimals + 1e-12
 
 
 def _strict_json(data: bytes):
@@ -115,13 +124,13 @@ def test_round_trip_of_every_topic(full_session):
     assert s.wall_minus_monotonic_ns == OFFSET_NS
     assert s.calibration_toml.startswith("[cuffs.forearm]")
     np.testing.assert_array_equal(s.interaction["t_ns"], w["t"])
-    np.testing.assert_allclose(s.interaction["q"], w["q"], atol=1e-6)
-    np.testing.assert_allclose(s.interaction["qdot"], w["qdot"], atol=1e-5)
-    np.testing.assert_allclose(s.interaction["tau"], w["tau"], atol=1e-4)
-    np.testing.assert_allclose(s.interaction["wrenches"], w["wrenches"], atol=1e-4)
+    np.testing.assert_allclose(s.interaction["q"], w["q"], atol=_half(DECIMALS_ANGLE))
+    np.testing.assert_allclose(s.interaction["qdot"], w["qdot"], atol=_half(DECIMALS_RATE))
+    np.testing.assert_allclose(s.interaction["tau"], w["tau"], atol=_half(DECIMALS_TORQUE))
+    np.testing.assert_allclose(s.interaction["wrenches"], w["wrenches"], atol=_half(DECIMALS_WRENCH_COMPENSATED))
     assert s.interaction_missing[5] == ("mvn",) and s.interaction_missing[6] == ()
-    np.testing.assert_allclose(s.ground_truth["tau"], w["tau_true"], atol=1e-4)
-    np.testing.assert_allclose(s.predictions["lut"]["tau_hat"], w["tau_hat"], atol=1e-4)
+    np.testing.assert_allclose(s.ground_truth["tau"], w["tau_true"], atol=_half(DECIMALS_TORQUE))
+    np.testing.assert_allclose(s.predictions["lut"]["tau_hat"], w["tau_hat"], atol=_half(DECIMALS_TORQUE))
     assert set(s.wrench) == {"clavicle", "upper_arm", "forearm"}
     fa = s.wrench["forearm"]
     np.testing.assert_array_equal(fa["raw"], w["raw"])
@@ -148,12 +157,12 @@ def test_trials_are_split_by_events_with_marks_and_ground_truth(full_session):
     assert [(tr.variation, tr.repetition) for tr in trials] == [("v1", 1), ("v2", 3)]
     first, second = trials
     np.testing.assert_array_equal(first.t_ns, w["t"][10:151])
-    np.testing.assert_allclose(first.q, w["q"][10:151], atol=1e-6)
+    np.testing.assert_allclose(first.q, w["q"][10:151], atol=_half(DECIMALS_ANGLE))
     assert first.t[0] == 0.0 and first.t[-1] == pytest.approx(1.40)
     # marks: the first sample at or after the mark time, indices within the trial
     assert first.task_points.tolist() == [30, 80] and first.task_point_ids.tolist() == [0, 1]
     assert second.task_points.tolist() == [50]
-    np.testing.assert_allclose(second.tau_true, w["tau_true"][200:400], atol=1e-4)
+    np.testing.assert_allclose(second.tau_true, w["tau_true"][200:400], atol=_half(DECIMALS_TORQUE))
     assert second.wrenches.shape == (200, 3, 6)
 
 
@@ -166,8 +175,9 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
             assert channel.message_encoding == "json"
             assert json.loads(schema.data)["type"] == "object"
             body = _strict_json(message.data)
-            if "mono_ns" in body:
-                assert message.log_time == body["mono_ns"] + OFFSET_NS
+            if "mono_ns" in body:  # a wrench block is logged at its first sample
+                first = body["mono_ns"][0] if isinstance(body["mono_ns"], list) else body["mono_ns"]
+                assert message.log_time == first + OFFSET_NS
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == w["counts"]
     with open(path, "rb") as f:
@@ -322,7 +332,8 @@ def test_sigkill_then_recover_loses_at_most_the_last_second(tmp_path):
     assert report["chunks"] >= 2
     assert kept.tolist() == list(range(kept.size))  # every message up to the loss, in order
     assert last_ns - int(s.interaction["t_ns"][-1]) <= 1_000_000_000, (last_i, kept.size)
-    assert s.wrench["forearm"]["t_ns"].size == kept.size
+    wrench_t = s.wrench["forearm"]["t_ns"]  # blocks of 10: up to 9 more samples were still buffered
+    assert 0 <= kept.size - wrench_t.size < 10 and last_ns - int(wrench_t[-1]) <= 1_000_000_000
 
 
 def test_recover_cli(tmp_path, full_session, capsys):
@@ -423,7 +434,7 @@ def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
             bodies.setdefault(channel.topic, []).append(json.loads(message.data))
             if channel.topic == "/rft/forearm/wrench":
                 assert channel.metadata == {"force_divider": "50.0", "torque_divider": "1000.0"}
-    assert "wrench" not in bodies["/rft/forearm/wrench"][0] and "wrench" in bodies["/rft/clavicle/wrench"][0]
+    assert bodies["/rft/forearm/wrench"][0]["wrench"] == [] and bodies["/rft/clavicle/wrench"][0]["wrench"]
     s = read_session(path)
     np.testing.assert_allclose(s.wrench["forearm"]["wrench"], [raw[0] / scale, np.full(6, 0.5), raw[1] / scale])
     np.testing.assert_allclose(s.wrench["clavicle"]["wrench"], [raw[0] / scale])
