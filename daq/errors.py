@@ -64,3 +64,7 @@ class CalibrationDataError(DaqError):
 
 class CalibrationFileError(CalibrationDataError):
     """A calibration file that is malformed or out of date; the message names the field."""
+
+
+class PredictionError(DaqError):
+    """On-line prediction cannot start: a model file that does not load, task frames of the wrong shape."""
