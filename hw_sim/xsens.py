@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import os
 import select
 import socket
@@ -168,8 +169,8 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of w-x-y-z quaternions: (4,) or (N, 4) each."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack([
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
@@ -613,16 +614,33 @@ def zxy_euler_deg(q: np.ndarray) -> np.ndarray:
     """(4,) or (N, 4) w-x-y-z -> (3,) or (N, 3) degrees [Z, X, Y] of R = Rz(a) Rx(b) Ry(c)."""
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     r01 = 2 * (x * y - w * z)
     r11 = 1 - 2 * (x * x + z * z)
     r21 = 2 * (y * z + w * x)
     r20 = 2 * (x * z - w * y)
     r22 = 1 - 2 * (x * x + y * y)
     a = np.arctan2(-r01, r11)
-    b = np.arcsin(np.clip(r21, -1.0, 1.0))
+    b = np.arcsin(np.minimum(np.maximum(r21, -1.0), 1.0))
     c = np.arctan2(-r20, r22)
     return np.degrees(np.stack([a, b, c], axis=-1))
+
+
+def _relative_zxy_deg(qp: Sequence[float], qc: Sequence[float]) -> tuple[float, float, float]:
+    """ZXY degrees of conj(qp) * qc, in plain floats: a few of these per sample, where numpy's
+    per-call cost would dominate."""
+    pw, px, py, pz = qp[0], -qp[1], -qp[2], -qp[3]
+    cw, cx, cy, cz = qc
+    w = pw * cw - px * cx - py * cy - pz * cz
+    x = pw * cx + px * cw + py * cz - pz * cy
+    y = pw * cy - px * cz + py * cw + pz * cx
+    z = pw * cz + px * cy - py * cx + pz * cw
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    a = math.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
+    b = math.asin(min(1.0, max(-1.0, 2 * (y * z + w * x))))
+    c = math.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
+    return math.degrees(a), math.degrees(b), math.degrees(c)
 
 
 def _conj(q: np.ndarray) -> np.ndarray:
@@ -632,6 +650,7 @@ def _conj(q: np.ndarray) -> np.ndarray:
 _SEGMENT_DTYPE = np.dtype([("id", ">i4"), ("pos", ">f4", (3,)), ("q", ">f4", (4,))])
 _JOINT_DTYPE = np.dtype([("parent", ">u4"), ("child", ">u4"), ("angles", ">f4", (3,))])
 _STANDARD_PAIRS = tuple((p, c) for _n, p, c in MVN_STANDARD_JOINTS)
+_STANDARD_INDEX = {pc: i for i, pc in enumerate(_STANDARD_PAIRS)}
 
 
 class MvnStreamer:
@@ -671,6 +690,7 @@ class MvnStreamer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._held: bytes | None = None
+        self._joint_templates: dict[tuple, tuple[np.ndarray, dict]] = {}
         self.start_time: float | None = None
         """Simulated time (s) of the first sample; time codes count from it."""
         self.samples_sent = 0
@@ -688,9 +708,9 @@ class MvnStreamer:
             items = self._segment_items(quats, positions) if mt == "02" else self._joint_items(
                 quats, joints
             )
-            bounds = np.linspace(0, len(items), min(self.faults.split_into, len(items)) + 1)
-            bounds = np.rint(bounds).astype(int)
-            last = len(bounds) - 2
+            parts = min(self.faults.split_into, len(items))
+            bounds = [round(i * len(items) / parts) for i in range(parts + 1)]
+            last = parts - 1
             for index in range(last + 1):
                 chunk = items[bounds[index] : bounds[index + 1]]
                 payload = chunk.tobytes()
@@ -718,23 +738,29 @@ class MvnStreamer:
     def _joint_items(
         self, quats: Mapping[int, np.ndarray], joints: Mapping[tuple[int, int], np.ndarray]
     ) -> np.ndarray:
-        extra = [pc for pc in joints if pc not in _STANDARD_PAIRS]
-        n_std, n_ergo = len(MVN_STANDARD_JOINTS), len(MVN_ERGONOMIC_JOINTS)
-        items = np.zeros(n_std + len(extra) + n_ergo, dtype=_JOINT_DTYPE)
-        pairs = list(_STANDARD_PAIRS) + extra + [(p, c) for _n, p, c in MVN_ERGONOMIC_JOINTS]
-        items["parent"] = [p for p, _ in pairs]
-        items["child"] = [c for _, c in pairs]
-        for i, pc in enumerate(pairs[: n_std + len(extra)]):
-            if pc in joints:
-                items["angles"][i] = np.asarray(joints[pc], float).reshape(3)
-        identity = np.array([1.0, 0.0, 0.0, 0.0])
-        q_parent = np.array([quats.get(p >> 8, identity) if p else identity
-                             for _n, p, _c in MVN_ERGONOMIC_JOINTS], dtype=float)
-        q_child = np.array([quats.get(c >> 8, identity) for _n, _p, c in MVN_ERGONOMIC_JOINTS],
-                           dtype=float)
-        items["angles"][n_std + len(extra) :] = zxy_euler_deg(
-            quat_multiply(_conj(q_parent), q_child)
-        )
+        extra = tuple(pc for pc in joints if pc not in _STANDARD_INDEX)
+        cached = self._joint_templates.get(extra)
+        if cached is None:
+            pairs = list(_STANDARD_PAIRS) + list(extra) + [
+                (p, c) for _n, p, c in MVN_ERGONOMIC_JOINTS
+            ]
+            template = np.zeros(len(pairs), dtype=_JOINT_DTYPE)
+            template["parent"] = [p for p, _ in pairs]
+            template["child"] = [c for _, c in pairs]
+            cached = (template, {pc: i for i, pc in enumerate(pairs)})
+            self._joint_templates[extra] = cached
+        template, index = cached
+        angles = np.zeros((len(template), 3))
+        for pc, value in joints.items():
+            angles[index[pc]] = value
+        identity = (1.0, 0.0, 0.0, 0.0)
+        first = len(template) - len(MVN_ERGONOMIC_JOINTS)
+        for k, (_name, parent, child) in enumerate(MVN_ERGONOMIC_JOINTS):
+            qp = [float(v) for v in quats.get(parent >> 8, identity)] if parent else identity
+            qc = [float(v) for v in quats.get(child >> 8, identity)]
+            angles[first + k] = _relative_zxy_deg(qp, qc)
+        items = template.copy()
+        items["angles"] = angles
         return items
 
     def _emit(self, datagram: bytes) -> None:

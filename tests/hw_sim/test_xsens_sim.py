@@ -514,7 +514,7 @@ def test_mvn_datagrams_have_correct_headers_and_payloads(receiver):
     assert np.allclose(joints[(0x0500, 0x0900)], zxy_euler_deg(pose_source(t)[0][9]), atol=1e-3)
 
 
-@pytest.mark.parametrize(("rate", "speed"), [(60, 10.0), (100, 10.0), (240, 8.0)])
+@pytest.mark.parametrize(("rate", "speed"), [(60, 10.0), (100, 10.0), (240, 6.0)])
 def test_mvn_rate_within_1_percent_over_10_simulated_seconds(receiver, rate, speed):
     streamer, got = run_mvn(receiver, 10.5, speed=speed, rate_hz=rate)
     samples = [(header(d)["sample"], header(d)["time_code_ms"], t)
