@@ -192,14 +192,20 @@ def main() -> None:
         size_ours = statistics.mean(len(ours[kind](s)) for s in samples)
         size_base = statistics.mean(len(_baseline_dumps(kind, s)) for s in samples)
         print(f"encode {kind:<11}: {ours_t * 1e6:6.1f} us vs json.dumps {base_t * 1e6:6.1f} us "
-              f"(x{base_t / ours_t:.2f} faster), {size_ours:.0f} vs {size_base:.0f} bytes")
+              f"(json.dumps / ours = {base_t / ours_t:.2f}), {size_ours:.0f} vs {size_base:.0f} bytes")
     blocks = [wrench_10[i : i + 10] for i in range(0, len(wrench_10), 10)]
     t0 = time.perf_counter()
     for _ in range(5):
         for block in blocks:
             encode_wrench_block(block, decoded=False)
     per_sample = (time.perf_counter() - t0) / (5 * len(wrench_10))
-    print(f"encode wrench in blocks of 10 (counts only): {per_sample * 1e6:.1f} us per sample")
+    t0 = time.perf_counter()
+    for _ in range(5):
+        for sample in wrench_10:
+            _baseline_dumps("wrench", sample)
+    base = (time.perf_counter() - t0) / (5 * len(wrench_10))
+    print(f"encode wrench in blocks of 10 (counts only, as written): {per_sample * 1e6:.1f} us per sample "
+          f"vs json.dumps per sample {base * 1e6:.1f} us (json.dumps / ours = {base / per_sample:.2f})")
 
 
 if __name__ == "__main__":
