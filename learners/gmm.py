@@ -29,6 +29,7 @@ from learners.errors import LearnerError
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 _TINY = 10.0 * np.finfo(np.float64).eps
+_CHUNK = 512  # rows per block of the fused EM pass: its second moments stay in cache
 _MAX_ABS = 1e100  # second moments of larger values overflow float64
 
 
@@ -337,13 +338,34 @@ class _Stats:
         n, f = self.x.shape
         self.n, self.f = n, f
         self.iu = np.triu_indices(f)
-        self.outer = self.x[:, self.iu[0]] * self.x[:, self.iu[1]]  # (N, F(F+1)/2)
+        self._outer: np.ndarray | None = None
         self.offsets = d.offsets - self.center  # frame p: x − offsets'
         self.starts, self.lengths = d.starts, d.lengths
         self.n_seg = d.lengths.size
         # weights turning a symmetric matrix's upper triangle into xᵀ M x contributions
         self.tri_w = np.where(self.iu[0] == self.iu[1], 1.0, 2.0)
         self.seg_index = None if self.n_seg <= 64 else np.repeat(np.arange(self.n_seg), self.lengths)
+        # chunks of rows for the fused EM pass, each with the segment pieces it holds
+        ends = self.starts + self.lengths
+        self.chunks: list[tuple[int, int, list[tuple[int, int, int]]]] = []
+        for a in range(0, n, _CHUNK):
+            b = min(a + _CHUNK, n)
+            first = int(np.searchsorted(ends, a, side="right"))
+            pieces = []
+            s = first
+            while s < self.n_seg and self.starts[s] < b:
+                pieces.append((s, max(int(self.starts[s]), a) - a, min(int(ends[s]), b) - a))
+                s += 1
+            self.chunks.append((a, b, pieces))
+        self.fused = sum(len(c[2]) for c in self.chunks) <= 4 * len(self.chunks)
+
+    @property
+    def outer(self) -> np.ndarray:
+        """Second moments upper(x_i x_iᵀ) (N, F(F+1)/2), computed once per fit on first use."""
+        if self._outer is None:
+            xt = np.ascontiguousarray(self.x.T)  # row gathers of the transpose are contiguous copies
+            self._outer = np.ascontiguousarray((xt[self.iu[0]] * xt[self.iu[1]]).T)
+        return self._outer
 
     def unpack(self, flat: np.ndarray) -> np.ndarray:
         """(..., F(F+1)/2) upper triangles -> (..., F, F) symmetric."""
@@ -402,22 +424,66 @@ def _e_step_logprob(st: _Stats, priors: np.ndarray, means: np.ndarray, covs: np.
     return quad
 
 
+def _suff_stats(st: _Stats, h: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Sufficient statistics of responsibilities h (N, K): Σh, Σhx, Σh upper(xxᵀ), per-segment Σh, Σhx."""
+    if not st.fused:
+        return (h.sum(axis=0), h.T @ st.x, h.T @ st.outer, st.segment_sums(h), st.segment_moments(h))
+    acc = _Accumulator(st, h.shape[1])
+    outer = st.outer
+    for a, b, pieces in st.chunks:
+        acc.add(h[a:b], st.x[a:b], outer[a:b], pieces)
+    return acc.result()
+
+
+class _Accumulator:
+    def __init__(self, st: _Stats, k: int) -> None:
+        self.nk = np.zeros(k)
+        self.sx = np.zeros((k, st.f))
+        self.so = np.zeros((k, st.iu[0].size))
+        self.nks = np.zeros((st.n_seg, k))
+        self.g = np.zeros((st.n_seg, k, st.f))
+
+    def add(self, h: np.ndarray, x: np.ndarray, o: np.ndarray, pieces: list[tuple[int, int, int]]) -> None:
+        hs = h.sum(axis=0)
+        self.nk += hs
+        hx = h.T @ x
+        self.sx += hx
+        self.so += h.T @ o
+        if len(pieces) == 1:
+            s = pieces[0][0]
+            self.nks[s] += hs
+            self.g[s] += hx
+        else:
+            for s, r0, r1 in pieces:
+                self.nks[s] += h[r0:r1].sum(axis=0)
+                self.g[s] += h[r0:r1].T @ x[r0:r1]
+
+    def result(self) -> tuple[np.ndarray, ...]:
+        return self.nk, self.sx, self.so, self.nks, self.g
+
+
 def _m_step(st: _Stats, h: np.ndarray, reg_covar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Priors (K,), frame means (K, P, F), frame covariances (K, P, F, F) from responsibilities h (N, K)."""
-    nk = h.sum(axis=0) + _TINY  # (K,)
-    m = (h.T @ st.x) / nk[:, None]  # (K, F) centred global means
-    second = st.unpack((h.T @ st.outer) / nk[:, None])  # (K, F, F)
+    return _m_step_from(st, _suff_stats(st, h), reg_covar)
+
+
+def _m_step_from(
+    st: _Stats, stats: tuple[np.ndarray, ...], reg_covar: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The M-step from sufficient statistics (see _suff_stats)."""
+    nk_raw, sx, so, nks, g = stats
+    nk = nk_raw + _TINY  # (K,)
+    m = sx / nk[:, None]  # (K, F) centred global means
+    second = st.unpack(so / nk[:, None])  # (K, F, F)
     scatter = second - m[:, :, None] * m[:, None, :]
-    nks = st.segment_sums(h)  # (S, K)
     w = (nks / nk[None]).T  # (K, S)
     bbar = np.einsum("ks,spf->kpf", w, st.offsets)  # (K, P, F)
     means = m[:, None, :] - bbar  # frame p coordinates: x − b
     if st.n_seg > 1:  # one segment: every frame is the same shift, no correction
-        g = st.segment_moments(h)  # (S, K, F)
         dev = g.transpose(1, 0, 2) - nks.T[:, :, None] * m[:, None, :]  # D_ks (K, S, F)
         c = st.offsets[None] - bbar[:, None]  # (K, S, P, F)
         cross = np.einsum("ksf,kspg->kpfg", dev, c) / nk[:, None, None, None]
-        spread = np.einsum("ks,kspf,kspg->kpfg", w, c, c)
+        spread = np.einsum("kspf,kspg->kpfg", w[:, :, None, None] * c, c)
         covs = scatter[:, None] - cross - np.swapaxes(cross, -1, -2) + spread
     else:
         covs = np.repeat(scatter[:, None], st.offsets.shape[1], axis=1)
@@ -427,6 +493,42 @@ def _m_step(st: _Stats, h: np.ndarray, reg_covar: float) -> tuple[np.ndarray, np
     priors = nk / nk.sum()
     # frame coordinates need no un-centring: x_raw − b_raw = (x_raw − c) − (b_raw − c)
     return priors, means, covs
+
+
+def _em_pass(
+    st: _Stats, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
+) -> tuple[float, tuple[np.ndarray, ...]]:
+    """One fused E-step and M-statistics pass over cache-sized blocks: (mean log-likelihood, statistics)."""
+    k, p, f = means.shape
+    prec, logdet = _precisions(covs)
+    const = np.log(np.maximum(priors, 1e-300)) - 0.5 * (p * f * LOG_2PI + logdet.sum(axis=1))
+    lam = prec.sum(axis=1)
+    a = means[:, None, :, :] + st.offsets[None]
+    la = np.einsum("kpfg,kspg->kspf", prec, a)
+    eta2 = -2.0 * la.sum(axis=2).transpose(1, 2, 0)  # (S, F, K)
+    kappa = np.einsum("kspf,kspf->sk", a, la) - 2.0 * const[None]  # (S, K), folds the constants in
+    lamw = np.ascontiguousarray((lam[:, st.iu[0], st.iu[1]] * st.tri_w).T)  # (T, K)
+    acc = _Accumulator(st, k)
+    total = 0.0
+    outer = st.outer  # read once per pass; each block is reused from cache by the M statistics
+    for a0, b0, pieces in st.chunks:
+        x = st.x[a0:b0]
+        o = outer[a0:b0]
+        q = o @ lamw
+        for s, r0, r1 in pieces:
+            q[r0:r1] += x[r0:r1] @ eta2[s]
+            q[r0:r1] += kappa[s]
+        q *= -0.5  # now log π_k + log Π_p N(...)
+        m = q.max(axis=1, keepdims=True)
+        q -= m
+        np.exp(q, out=q)
+        norm = q.sum(axis=1, keepdims=True)
+        total += float(np.log(norm).sum() + m.sum())
+        q /= norm
+        # responsibilities below 1e-300 would be subnormal numbers, which slow BLAS down tenfold
+        q[q < 1e-300] = 0.0
+        acc.add(q, x, o, pieces)
+    return total / st.n, acc.result()
 
 
 def _kmeanspp_seeds(X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -514,19 +616,28 @@ def _em(
     history = []
     n_iter = 0
     for n_iter in range(1, max_iter + 1):  # noqa: B007 (used after the loop)
-        logp = _e_step_logprob(st, priors, means, covs)
-        norm = _logsumexp_rows(logp)
-        ll = float(norm.mean())
+        if st.fused:
+            ll, stats = _em_pass(st, priors, means, covs)
+        else:
+            logp = _e_step_logprob(st, priors, means, covs)
+            norm = _logsumexp_rows(logp)
+            ll = float(norm.mean())
+            logp -= norm[:, None]
+            # responsibilities below e^-700 would be subnormal numbers, which slow BLAS down tenfold
+            np.maximum(logp, -700.0, out=logp)
+            np.exp(logp, out=logp)
+            stats = _suff_stats(st, logp)
         history.append(ll)
-        logp -= norm[:, None]
-        np.exp(logp, out=logp)
-        priors, means, covs = _m_step(st, logp, reg_covar)
+        priors, means, covs = _m_step_from(st, stats, reg_covar)
         if abs(ll - prev) < tol:
             converged = True
             break
         prev = ll
     # the reported likelihood is the one of the returned parameters
-    final = float(_logsumexp_rows(_e_step_logprob(st, priors, means, covs)).mean())
+    if st.fused:
+        final = _em_pass(st, priors, means, covs)[0]
+    else:
+        final = float(_logsumexp_rows(_e_step_logprob(st, priors, means, covs)).mean())
     info = {"n_iter": n_iter, "converged": converged, "log_likelihood": final, "history": history}
     return _EMResult(priors, means, covs, info)
 
@@ -567,6 +678,15 @@ def _split_component(model: TPGMM) -> tuple[np.ndarray, ...]:
     return new_priors, new_means, new_covs
 
 
+def subsample(data: ShiftedData, step: int) -> ShiftedData:
+    """Every `step`-th sample of each segment (its first sample included)."""
+    if step <= 1:
+        return data
+    keep = np.concatenate([np.arange(a, a + m, step) for a, m in zip(data.starts, data.lengths, strict=True)])
+    lengths = np.array([len(range(0, m, step)) for m in data.lengths])
+    return ShiftedData(data.data[keep], data.offsets, lengths, time=np.asarray(data.time)[keep])
+
+
 def select_tpgmm(
     data: ShiftedData,
     k_range: Iterable[int] = range(1, 13),
@@ -576,23 +696,27 @@ def select_tpgmm(
     init: str = "kmeans++",
     random_state: int | np.random.Generator | None = None,
     warm_start: bool = False,
+    search_step: int = 1,
     progress: Callable[[int, float], None] | None = None,
 ) -> tuple[TPGMM, dict[int, float]]:
     """Fit one TP-GMM per K in `k_range` and keep the lowest BIC; returns (model, {K: BIC}).
 
     `warm_start`: start K from the K−1 fit with its widest component split in two
     (fewer EM iterations; a different local optimum than an independent fit).
-    `progress(K, bic)` is called after each K.
+    `search_step`: run the search on every `search_step`-th sample of each
+    demonstration (BIC on that subset), then refit the chosen K on all samples
+    starting from the subset's solution. `progress(K, bic)` is called after each K.
     """
     ks = sorted({int(k) for k in k_range})
     if not ks or ks[0] < 1:
         raise GMMError(f"k_range: expected positive component counts, got {ks}")
-    st = _Stats(data)
+    search = subsample(data, int(search_step))
+    st = _Stats(search)
     rng = np.random.default_rng(random_state)
     best: TPGMM | None = None
     bics: dict[int, float] = {}
     prev: TPGMM | None = None
-    n = data.data.shape[0]
+    n = search.data.shape[0]
     for k in ks:
         if k > n:
             break
@@ -600,7 +724,7 @@ def select_tpgmm(
             init_k: Any = _split_component(prev)
         else:
             init_k = init
-        res = _em(data, k, tol, max_iter, reg_covar, init_k, rng, stats=st)
+        res = _em(search, k, tol, max_iter, reg_covar, init_k, rng, stats=st)
         model = TPGMM(res.priors, res.means, res.covariances)
         model.fit_info = res.info
         bic = -2.0 * res.info["log_likelihood"] * n + model.n_parameters * np.log(n)
@@ -613,6 +737,12 @@ def select_tpgmm(
             progress(k, bic)
     if best is None:
         raise GMMError(f"k_range: no K in {ks} fits {n} samples")
+    if search is not data:
+        start = (best.priors, best.means, best.covariances)
+        res = _em(data, best.n_components, tol, max_iter, reg_covar, start, rng)
+        refit = TPGMM(res.priors, res.means, res.covariances)
+        refit.fit_info = dict(res.info, bic_search=best.fit_info["bic"], search_step=int(search_step))
+        best = refit
     return best, bics
 
 
@@ -680,13 +810,25 @@ class GMR:
             z -= self._mean_w
             np.square(z, out=z)
             logw = self.log_norm - 0.5 * z.sum(axis=2)  # (n, K)
-            logw -= logw.max(axis=1, keepdims=True)
+            top = logw.max(axis=1, keepdims=True)
+            far = ~np.isfinite(top[:, 0])
+            if np.any(far):
+                logw[far] = self._far_log_weights(x[far])
+                top[far, 0] = logw[far].max(axis=1)
+            logw -= top
             np.exp(logw, out=logw)
             logw /= logw.sum(axis=1, keepdims=True)
             t = (x @ self._aflat).reshape(-1, k, no)
             t += self.offset
             out[a : a + self._chunk] = np.einsum("nk,nko->no", logw, t)
         return out
+
+    def _far_log_weights(self, x: np.ndarray) -> np.ndarray:
+        """Log weights (n, K) for inputs x (n, I) so far out that squared distances overflow (rare)."""
+        z = (x @ self._wflat).reshape(-1, self.n_components, self.n_in) - self._mean_w
+        scale = np.abs(z).max(axis=(1, 2), keepdims=True)
+        # the ratio of Mahalanobis distances decides; compare them in units of the largest
+        return -((z / scale) ** 2).sum(axis=2) * 1e300
 
     def predict_one(self, x: np.ndarray) -> np.ndarray:
         """Conditional mean for one input x (I,) -> (O,). Reuses internal buffers; returns a new array."""
@@ -699,7 +841,11 @@ class GMR:
         np.sum(z, axis=1, out=q)
         q *= -0.5
         q += self.log_norm
-        q -= q.max()
+        top = q.max()
+        if not np.isfinite(top):
+            q[:] = self._far_log_weights(x[None])[0]
+            top = q.max()
+        q -= top
         np.exp(q, out=q)
         t = self._t
         t += self.offset
@@ -716,4 +862,5 @@ __all__ = [
     "gaussian_log_pdf",
     "product_of_gaussians",
     "select_tpgmm",
+    "subsample",
 ]

@@ -6,7 +6,12 @@ Parameters (constructor keywords, all JSON values):
     reg_covar: added to every covariance diagonal (default 1e-6);
     tol: EM convergence on the mean log-likelihood per sample (default 1e-4);
     max_iter: EM iterations per K (default 300);
-    init: "kmeans++" or "time" (default "kmeans++");
+    init: "time" (default: K equal phase bins of each demonstration, as Calinon's
+        reference implementation) or "kmeans++";
+    search_step: the BIC search runs on every `search_step`-th sample of each
+        demonstration (default 4; 1 = all samples), then the chosen K is refit
+        on all samples from the search's solution (bench/learners.py shows the
+        held-out error against the all-samples search);
     random_state: int seed (default 0, so fits are reproducible).
 
 Progress: set the attribute ``progress`` (not a parameter) to a callable
@@ -101,12 +106,13 @@ class TpGmm(Learner):
         reg_covar: float = 1e-6,
         tol: float = 1e-4,
         max_iter: int = 300,
-        init: str = "kmeans++",
+        init: str = "time",
+        search_step: int = 4,
         random_state: int = 0,
     ) -> None:
         super().__init__(
             n_components=n_components, k_range=list(k_range), reg_covar=reg_covar, tol=tol,
-            max_iter=max_iter, init=init, random_state=random_state,
+            max_iter=max_iter, init=init, search_step=search_step, random_state=random_state,
         )
         self._model: TPGMM | None = None
         self._bics: dict[int, float] | None = None
@@ -140,6 +146,15 @@ class TpGmm(Learner):
             raise DemonstrationError(f"tpgmm: k_range: expected [k_min, k_max] with 1 <= k_min <= k_max, got {kr!r}")
         return list(range(kr[0], kr[1] + 1))
 
+    def _search_step(self) -> int:
+        step = self.params["search_step"]
+        if not isinstance(step, int) or isinstance(step, bool) or step < 1:
+            raise DemonstrationError(f"tpgmm: search_step: expected a positive int, got {step!r}")
+        # a fixed K needs no search; a subset too small for the largest K is no search either
+        if self.params["n_components"] is not None:
+            return 1
+        return step
+
     def fit(self, demos: Sequence[Demonstration]) -> TpGmm:
         demos = check_demonstrations(demos)
         data = demonstrations_as_frames(demos)
@@ -148,6 +163,7 @@ class TpGmm(Learner):
             model, bics = select_tpgmm(
                 data, self._k_values(), tol=p["tol"], max_iter=p["max_iter"], reg_covar=p["reg_covar"],
                 init=p["init"], random_state=p["random_state"], progress=self.progress,
+                search_step=self._search_step(),
             )
         except GMMError as exc:
             raise DemonstrationError(f"tpgmm: fit: {exc}") from exc

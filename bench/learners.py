@@ -1,0 +1,188 @@
+"""Benchmark of the learner numerics: EM against scikit-learn, the TP-GMM BIC fit, step latency, batch rate.
+
+Run:  .venv/bin/python bench/learners.py [--repeats 3] [--quick]
+
+Prints medians and ratios against in-process baselines (scikit-learn's
+GaussianMixture and NearestNeighbors) measured in the same run. BLAS runs on one
+thread unless OPENBLAS_NUM_THREADS is set: on a shared machine a second BLAS
+thread mostly waits for a busy core.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from learners.base import Demonstration, TaskFrames  # noqa: E402
+from learners.gmm import GMM, select_tpgmm  # noqa: E402
+from learners.testing import synthetic_demonstrations  # noqa: E402
+from plugins.lut import Lut  # noqa: E402
+from plugins.tpgmm import IN_IDX, OUT_IDX, TpGmm, demonstrations_as_frames, frame_offsets  # noqa: E402
+
+
+def paper_size_demos() -> tuple[list[Demonstration], list[Demonstration]]:
+    """12 training trials x 1500 samples, D = 10, P = 5 (6 variations x 2), and 2 trials of an unseen one."""
+    demos = synthetic_demonstrations(variations=tuple("ABCDEFG"), n_repetitions=2, n_samples=1500,
+                                     n_task_points=5, seed=0, noise=0.05)
+    return [d for d in demos if d.variation != "G"], [d for d in demos if d.variation == "G"]
+
+
+def hw_sim_demos() -> tuple[list[Demonstration], list[Demonstration]] | None:
+    """One pair's reach_cup task from hw_sim's cohort: 4 variations to train, 2 unseen (None if unavailable)."""
+    try:
+        from hw_sim import scenario
+    except Exception:
+        return None
+    try:
+        pair = scenario.make_cohort(1, 0)[0]
+        trials = scenario.generate_task(pair, "reach_cup")
+    except Exception as exc:  # the cohort is being written in parallel
+        print(f"  (hw_sim cohort not usable: {type(exc).__name__}: {exc})")
+        return None
+    demos = [Demonstration(t=tr.t, q=tr.q, qdot=tr.qdot, tau=tr.tau, task_points=np.asarray(tr.task_points),
+                           variation=str(tr.variation.index), repetition=tr.repetition) for tr in trials]
+    labels = list(dict.fromkeys(d.variation for d in demos))
+    unseen = {labels[0], labels[-1]}
+    return [d for d in demos if d.variation not in unseen], [d for d in demos if d.variation == labels[-1]]
+
+
+def timed(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def heldout_rmse(model, held: list[Demonstration]) -> float:
+    frames = TaskFrames.mean_of(held)
+    gmr = model.condition(frame_offsets(frames.q, frames.qdot)).gmr(IN_IDX, OUT_IDX)
+    return float(np.mean([np.sqrt(np.mean((gmr.predict(np.hstack([d.q, d.qdot])) - d.tau) ** 2)) for d in held]))
+
+
+def bench_em(train: list[Demonstration], repeats: int) -> None:
+    from sklearn.mixture import GaussianMixture
+
+    X = np.concatenate([np.hstack([d.q, d.qdot, d.tau]) for d in train])
+    print(f"\n[1] EM, K = 10, X {X.shape}, tol 1e-3, k-means++ init, {repeats} seeds")
+    ours_t, ours_ll, sk_t, sk_ll, iters = [], [], [], [], []
+    for seed in range(repeats):
+        t0 = time.perf_counter()
+        g = GMM.fit(X, 10, tol=1e-3, init="kmeans++", random_state=seed, max_iter=300)
+        ours_t.append(time.perf_counter() - t0)
+        ours_ll.append(g.score(X))
+        iters.append(g.fit_info["n_iter"])
+        t0 = time.perf_counter()
+        sk = GaussianMixture(10, tol=1e-3, init_params="k-means++", random_state=seed, max_iter=300).fit(X)
+        sk_t.append(time.perf_counter() - t0)
+        sk_ll.append(sk.score(X))
+        iters.append(sk.n_iter_)
+    mo, ms = statistics.median(ours_t), statistics.median(sk_t)
+    print(f"  GMM.fit          median {mo:7.2f} s   mean log-lik median {statistics.median(ours_ll):.3f}"
+          f"  (iterations {iters[0::2]})")
+    print(f"  sklearn GMM      median {ms:7.2f} s   mean log-lik median {statistics.median(sk_ll):.3f}"
+          f"  (iterations {iters[1::2]})")
+    print(f"  speed-up {ms / mo:.1f}x; per-iteration speed-up "
+          f"{(ms / np.median(iters[1::2])) / (mo / np.median(iters[0::2])):.1f}x")
+
+
+def bench_tpgmm_fit(name: str, train: list[Demonstration], held: list[Demonstration], repeats: int) -> TpGmm:
+    data = demonstrations_as_frames(train)
+    n, p = data.data.shape[0], data.n_frames
+    print(f"\n[2] TP-GMM fit with BIC over K = 1..12 ({name}: {len(train)} trials, {n} samples, P = {p})")
+    t_fast, learner = timed(lambda: TpGmm().fit(train), repeats)
+    fast = learner.model
+    t_plain, (plain, _) = timed(
+        lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1
+    )
+    e_fast, e_plain = heldout_rmse(fast, held), heldout_rmse(plain, held)
+    print(f"  tpgmm plugin (defaults)        median {t_fast:6.2f} s  K = {fast.n_components:2d}  "
+          f"held-out RMSE {e_fast:.4f} N·m")
+    print(f"  plain: kmeans++ each K, tol 1e-4, all samples  {t_plain:6.2f} s  K = {plain.n_components:2d}  "
+          f"held-out RMSE {e_plain:.4f} N·m")
+    print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio fast/plain {e_fast / e_plain:.3f}")
+    return learner
+
+
+def percentile_us(samples: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(samples) * 1e6, q))
+
+
+def bench_step(learner: TpGmm, train: list[Demonstration], held: list[Demonstration], n_calls: int) -> None:
+    from scipy.spatial import cKDTree
+    from sklearn.neighbors import NearestNeighbors
+
+    print(f"\n[3] step latency over {n_calls} calls (one sample, (10,) + (10,) -> (10,))")
+    demo = held[0]
+    frames = TaskFrames.mean_of(held)
+    rows = [(demo.q[i % demo.n_samples].copy(), demo.qdot[i % demo.n_samples].copy()) for i in range(n_calls)]
+
+    def lat(step) -> list[float]:
+        out = []
+        clock = time.perf_counter
+        for q, qd in rows:
+            t0 = clock()
+            step(q, qd)
+            out.append(clock() - t0)
+        return out
+
+    tp = learner.reproduce(frames)
+    lut = Lut().fit(train).reproduce(frames)
+    X = np.concatenate([np.hstack([d.q, d.qdot]) for d in train])
+    nn = NearestNeighbors(n_neighbors=1).fit(X)
+    tree = cKDTree(X)
+    results = {
+        "tpgmm step": lat(tp.step),
+        "lut step": lat(lut.step),
+        "cKDTree.query alone": lat(lambda q, qd: tree.query(np.concatenate([q, qd]), k=1)),
+        "sklearn 1-NN (baseline)": lat(lambda q, qd: nn.kneighbors(np.concatenate([q, qd])[None])),
+    }
+    base = percentile_us(results["sklearn 1-NN (baseline)"], 99)
+    for name, xs in results.items():
+        p50, p99 = percentile_us(xs, 50), percentile_us(xs, 99)
+        print(f"  {name:26s} median {p50:8.1f} us  p99 {p99:8.1f} us  (baseline p99 / p99 = {base / p99:.0f}x)")
+    print(f"  (K = {learner.model.n_components} for the TP-GMM)")
+
+
+def bench_batch(learner: TpGmm, train: list[Demonstration], held: list[Demonstration], repeats: int) -> None:
+    frames = TaskFrames.mean_of(held)
+    tp = learner.reproduce(frames)
+    lut = Lut().fit(train).reproduce(frames)
+    q = np.concatenate([d.q for d in train])
+    qd = np.concatenate([d.qdot for d in train])
+    print(f"\n[4] batch predict over {q.shape[0]} samples")
+    for name, rep in (("tpgmm predict", tp), ("lut predict", lut)):
+        t, _ = timed(lambda rep=rep: rep.predict(q, qd), repeats)
+        print(f"  {name:26s} median {t * 1e3:7.1f} ms  = {q.shape[0] / t / 1e6:5.2f} million samples/s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3, help="repetitions (medians are reported)")
+    ap.add_argument("--quick", action="store_true", help="skip the scikit-learn EM comparison")
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()}  (2 cores shared with other work; BLAS threads: "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')})")
+    train, held = paper_size_demos()
+    if not args.quick:
+        bench_em(train, args.repeats)
+    learner = bench_tpgmm_fit("synthetic paper-size", train, held, args.repeats)
+    bench_step(learner, train, held, 20000)
+    bench_batch(learner, train, held, 10)
+    sim = hw_sim_demos()
+    if sim is not None:
+        bench_tpgmm_fit("hw_sim cohort, pair 0, reach_cup", *sim, repeats=1)
+    print(f"\nload average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
