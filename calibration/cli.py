@@ -1,18 +1,283 @@
-"""`rhhi calibrate ...` subcommands."""
+"""`rhhi calibrate ...` subcommands: bias capture, cuff gravity identification, sensor set-up."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 from calibration.errors import CalibrationError
+from daq.errors import DaqError
 
-USER_ERRORS: tuple[type[BaseException], ...] = (CalibrationError,)
+# DaqError covers the config and calibration-file errors (daq.errors.ConfigError, CalibrationFileError).
+USER_ERRORS: tuple[type[BaseException], ...] = (CalibrationError, DaqError)
+
+
+def _can_id(text: str) -> int:
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a CAN ID such as 0x64 or 100, got {text!r}") from None
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"expected a CAN ID 1-255 (0x01-0xFF), got {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not 0 < value <= 60:
+        raise argparse.ArgumentTypeError(f"expected seconds in (0, 60], got {text!r}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
+    p.add_argument("--config", metavar="FILE", help="lab configuration file (default: the embedded simulated lab)")
+    if out:
+        p.add_argument(
+            "--out", metavar="FILE",
+            help="calibration file to update (default: the lab configuration's [calibration] file)",
+        )  # fmt: skip
+    p.add_argument(
+        "--simulate", action="store_true",
+        help="run against simulated hardware in this process (the 'rhhi.simulators' provider), no lab needed",
+    )  # fmt: skip
+    p.add_argument("--simulator", default="lab", metavar="NAME", help="simulated-hardware provider name (default: lab)")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed (with --simulate)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "calibrate",
         help="stationary bias capture, cuff gravity identification, sensor set-up",
-        description="Calibration before and during a session.",
+        description="Calibration before and during a session: see docs/calibration.md for the order.",
     )
-    parser.add_subparsers(dest="calibrate_command", metavar="STEP")
+    steps = parser.add_subparsers(dest="calibrate_command", metavar="STEP")
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+    bias = steps.add_parser(
+        "bias",
+        help="capture the stationary bias of every cuff for a variation",
+        description=(
+            "Wait until the wearer is still (live readout), average --seconds of the gravity-compensated "
+            "wrench per sensor, and store it as --variation's bias in the calibration file. Refused when "
+            "the wearer moved during the window. With --via-daemon the running daemon captures it instead, "
+            "so the capture lands in the session recording."
+        ),
+    )
+    _common(bias)
+    bias.add_argument("--seconds", type=_positive, default=5.0, help="averaging window in seconds (default: 5)")
+    bias.add_argument("--variation", metavar="NAME", help="variation the bias is for (required without --via-daemon)")
+    bias.add_argument("--via-daemon", action="store_true", help="ask the running daemon (bias.capture on its socket)")
+    bias.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
+    bias.set_defaults(func=_bias)
+
+    gravity = steps.add_parser(
+        "gravity",
+        help="identify each cuff's mass, centre of mass and offsets from static poses",
+        description=(
+            "Guide the operator through static poses of the cuffs (off the arm), wait for stillness at each, "
+            "then solve the linear least-squares problem for mass, centre of mass and F/T offsets per cuff. "
+            "Prints residuals and the condition number; refuses a pose set that does not excite every "
+            "parameter and says which poses to add."
+        ),
+    )
+    _common(gravity)
+    gravity.add_argument("--poses", type=int, default=None, help="number of poses, 4-14 (default: 10)")
+    gravity.add_argument("--seconds", type=_positive, default=2.0, help="recording per pose in seconds (default: 2)")
+    gravity.add_argument("--non-interactive", action="store_true",
+                         help="do not wait for Enter at each pose (scripts; the poses must be held on time)")
+    gravity.add_argument("--sensor", action="append", metavar="NAME",
+                         help="only store these sensors' cuffs (repeatable; default: all)")
+    gravity.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness per pose")
+    gravity.set_defaults(func=_gravity)
+
+    sensors = steps.add_parser(
+        "sensors",
+        help="check every RFT80: identity, rate, filter, overloads; set rate and filter from the config",
+        description=(
+            "For each configured sensor: model name, serial number, firmware, output rate, filter and "
+            "overload counts; the rate and filter are set from the configuration (use --check-only to leave "
+            "them). --readdress gives a new sensor, alone on the bus, its three CAN IDs."
+        ),
+    )
+    _common(sensors, out=False)
+    sensors.add_argument("--check-only", action="store_true", help="read only; do not set rate and filter")
+    sensors.add_argument(
+        "--readdress", nargs=4, type=_can_id, metavar=("OLD_CMD_ID", "NEW_CMD_ID", "NEW_TX1", "NEW_TX2"),
+        help="re-address the one sensor on the bus answering OLD_CMD_ID (factory: 0x64); then power-cycle it",
+    )  # fmt: skip
+    sensors.set_defaults(func=_sensors)
+
+
+# ---------------------------------------------------------------- shared plumbing
+
+
+@contextlib.contextmanager
+def _hardware(args: argparse.Namespace) -> Iterator[tuple[Any, Any]]:
+    """(lab configuration that reaches the hardware, simulator or None) for the duration of a command."""
+    from daq import clock
+    from daq.config import load_config
+
+    config = load_config(args.config)
+    if not args.simulate:
+        yield config, None
+        return
+    from daq.hardware import load_provider
+
+    provider = load_provider(args.simulator)
+    sim = provider(config, speed=1.0, seed=args.seed)
+    try:
+        reached = sim.start()
+        sim_clock = getattr(sim, "clock", None)
+        if sim_clock is None:
+            yield reached, sim
+        else:
+            with clock.installed(sim_clock.monotonic_ns, sim_clock.sleep, getattr(sim_clock, "speed", 1.0)):
+                yield reached, sim
+    finally:
+        sim.stop()
+
+
+def _calibration_path(args: argparse.Namespace, config: Any) -> Path:
+    return Path(args.out) if args.out else Path(config.calibration.file)
+
+
+def _open_streams(config: Any) -> Any:
+    from calibration.acquire import LabStreams
+
+    streams = LabStreams(config)
+    try:
+        streams.open()
+        streams.start_streaming()
+        streams.wait_for_data()
+    except BaseException:
+        streams.close()
+        raise
+    return streams
+
+
+# ---------------------------------------------------------------- handlers
+
+
+def _bias(args: argparse.Namespace) -> int:
+    if args.via_daemon:
+        return _bias_via_daemon(args)
+    if not args.variation:
+        raise CalibrationError("calibrate bias: --variation: expected the variation the bias is for (e.g. V1)")
+    from calibration.bias import compensation_from_calibration
+    from calibration.guided import Operator, capture_bias
+    from daq.calibration_file import load_calibration, save_calibration
+
+    with _hardware(args) as (config, _sim):
+        path = _calibration_path(args, config)
+        cal = load_calibration(path, missing_ok=True)
+        streams = _open_streams(config)
+        with streams:
+            comp = compensation_from_calibration(cal, streams.sensors)
+            if not any(comp.masses):
+                print(f"note: {path} has no cuff weights yet: the bias includes the cuffs' weight "
+                      "(run `rhhi calibrate gravity` first)")
+            operator = Operator(interactive=False)
+            capture = capture_bias(
+                streams, operator, seconds=args.seconds, compensation=comp, still_timeout_s=args.timeout
+            )
+    for name, b in capture.by_sensor().items():
+        print(f"{name}: bias F [{b[0]:.3f}, {b[1]:.3f}, {b[2]:.3f}] N  T [{b[3]:.4f}, {b[4]:.4f}, {b[5]:.4f}] N·m")
+    save_calibration(capture.apply_to(cal, args.variation), path)
+    print(f"wrote variation {args.variation}'s bias to {path} ({capture.n_samples} samples, {capture.seconds:g} s)")
+    return 0
+
+
+def _bias_via_daemon(args: argparse.Namespace) -> int:
+    from daq.config import load_config
+    from daq.control import ControlClient
+
+    config = load_config(args.config)
+    params: dict[str, Any] = {"seconds": args.seconds}
+    if args.variation:
+        params["variation"] = args.variation
+    with ControlClient(config.control.socket_path, timeout_s=args.seconds + args.timeout + 5.0) as client:
+        reply = client.request("bias.capture", **params)
+    if not reply.get("ok"):
+        raise CalibrationError(f"daemon refused bias.capture: {reply.get('error', reply)}")
+    shown = {k: v for k, v in reply.items() if k != "ok"}
+    print(f"bias captured by the daemon: {shown}")
+    return 0
+
+
+def _gravity(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from calibration.gravity import DEFAULT_POSES, default_poses
+    from calibration.guided import Operator, identify_gravity
+    from daq.calibration_file import load_calibration, save_calibration
+
+    poses = default_poses(DEFAULT_POSES if args.poses is None else args.poses)
+    with _hardware(args) as (config, sim):
+        names = [s.name for s in config.sensors]
+        for name in args.sensor or []:
+            if name not in names:
+                raise CalibrationError(f"--sensor: expected one of {names}, got {name!r}")
+        on_pose = None
+        if sim is not None:
+            hold = getattr(sim, "hold_pose", None)
+            if hold is None:
+                raise CalibrationError(
+                    f"calibrate gravity --simulate: the simulator {args.simulator!r} has no static-pose mode "
+                    "(hold_pose); it cannot hold the cuffs in the prompted poses"
+                )
+            rng = np.random.default_rng(args.seed)
+
+            def on_pose(pose: Any) -> None:
+                hold({name: pose.rotation(rng.uniform(-np.pi, np.pi)) for name in names})
+
+        path = _calibration_path(args, config)
+        cal = load_calibration(path, missing_ok=True)
+        streams = _open_streams(config)
+        with streams:
+            fits = identify_gravity(
+                streams, Operator(interactive=not args.non_interactive), poses,
+                seconds_per_pose=args.seconds, still_timeout_s=args.timeout, on_pose=on_pose,
+            )  # fmt: skip
+    for name in args.sensor or list(fits):
+        print(fits[name].summary())
+        cal = fits[name].apply_to(cal)
+    save_calibration(cal, path)
+    print(f"wrote cuff gravity of {', '.join(args.sensor or list(fits))} to {path}")
+    return 0
+
+
+def _sensors(args: argparse.Namespace) -> int:
+    from calibration.sensors import check_sensors, readdress
+    from daq.devices.rft80 import open_bus
+
+    with _hardware(args) as (config, _sim):
+        bus = open_bus(interface=config.can.interface, channel=config.can.channel, bitrate=config.can.bitrate)
+        try:
+            if args.readdress:
+                old, *new = args.readdress
+                print(f"re-addressing the sensor on command ID 0x{old:02X}: it must be the only sensor on the bus")
+                had = readdress(bus, old, tuple(new))
+                print(
+                    f"done: IDs {_hex(had)} -> {_hex(new)} after a power cycle. Power-cycle the sensor now "
+                    "(unplug its cable for 2 s), then put command_id/tx1_id/tx2_id = "
+                    f"{', '.join(f'0x{i:02X}' for i in new)} in its [[sensors]] table."
+                )
+                return 0
+            reports, errors = check_sensors(bus, config, apply=not args.check_only)
+        finally:
+            bus.shutdown()
+    for report in reports:
+        print("\n".join(report.lines()))
+    if errors:
+        raise CalibrationError(f"{len(errors)} of {len(config.sensors)} sensors failed: " + " | ".join(errors))
+    return 0
+
+
+def _hex(ids: Any) -> str:
+    return "/".join(f"0x{int(i):02X}" for i in ids)
