@@ -775,13 +775,14 @@ class SessionWriter:
     def write_tf(self, host_ns: int, transforms: Iterable[Transform | tuple]) -> None:
         """Frame transforms (see `tf_from_poses`) as foxglove.FrameTransforms on /tf (rate-limited)."""
         host_ns = int(host_ns)
-        step, due = self._tf_min_step_ns, self._tf_due_ns
-        if step:
-            if due is not None and due - step <= host_ns < due:
-                return
-            # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
-            due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
-            self._tf_due_ns = due
+        with self._lock:
+            step, due = self._tf_min_step_ns, self._tf_due_ns
+            if step:
+                if due is not None and due - step <= host_ns < due:
+                    return
+                # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
+                due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
+                self._tf_due_ns = due
         payload = encode_tf(int(host_ns) + self.wall_minus_monotonic_ns, transforms)
         self._add(TOPIC_TF, "foxglove.FrameTransforms", host_ns, payload)
 
@@ -1150,7 +1151,8 @@ class Session:
     """A session file read back. Times are host monotonic ns (wall = t + wall_minus_monotonic_ns).
 
     interaction: {"t_ns" (N,), "q", "qdot", "tau" (N, 10), "wrenches" (N, 3, 6)} plus .interaction_missing;
-    wrench[sensor]: {"t_ns", "wrench" (M, 6), "raw" (M, 6) (-1 where absent... nan), "overload" (M,), "bus_time_s"};
+    wrench[sensor]: per sample {"t_ns" (M,), "wrench" (M, 6) N/N·m, "raw" (M, 6) counts (nan where the
+    driver gave none), "overload" (M,), "bus_time_s" (M,) (nan where none)};
     imu[tracker]: {"t_ns", "quaternion" (M, 4), "packet_counter", "sample_time_fine"} (nan where absent);
     pose: {"t_ns", "sample_counter", "time_code_ms", "segment_ids" (S,), "positions" (M, S, 3),
     "quaternions" (M, S, 4), "joints" [(parent, child)], "joint_angles_deg" (M, J, 3)};

@@ -459,3 +459,16 @@ def _foxglove_compatible(schema: dict, where: str) -> None:
 def test_every_schema_is_one_foxglove_can_decode():
     for name, schema in SCHEMAS.items():
         _foxglove_compatible(schema, name)
+
+
+def test_flush_if_due_closes_the_chunk_after_the_interval(tmp_path):
+    path = tmp_path / "timer.mcap"
+    w = SessionWriter(path, {}, chunk_interval_s=0.5)
+    w.write_event("session.start", T0)
+    size_before = path.stat().st_size
+    assert not w.flush_if_due(time.monotonic_ns())  # the chunk is younger than 0.5 s
+    assert w.flush_if_due(time.monotonic_ns() + 600_000_000)
+    assert path.stat().st_size > size_before  # the chunk reached the file without close()
+    recovered = recover(path, tmp_path / "fixed.mcap")
+    assert recovered["messages"] == 1
+    w.close()
