@@ -99,14 +99,17 @@ PREDICTION_TOPIC = "/prediction/{}"
 # resolution (RFT80 counts: 0.02 N, 1 mN·m; Xsens quaternions are float32), and
 # fixed-point text compresses far better than 17-digit reprs.
 DECIMALS_WRENCH = 4  # N, N·m: RFT80 values (raw / divider) are exact at 4 decimals
-DECIMALS_WRENCH_COMPENSATED = 3  # N, N·m (1 mN, 1 mN·m; a count is 20 mN, 1 mN·m)
-DECIMALS_ANGLE = 5  # rad (1e-5 rad = 0.0006 degree)
-DECIMALS_RATE = 4  # rad/s
-DECIMALS_TORQUE = 3  # N·m
-DECIMALS_QUAT = 6  # Xbus trackers: 1e-6 ~ 1e-4 degree, far below their ~0.5 degree accuracy
+DECIMALS_WRENCH_COMPENSATED = 4  # N, N·m
+# The 100 Hz profile the learners use keeps more digits than any sensor needs: it is
+# small next to the raw streams, and off-line comparisons (hw_sim ground truth, the
+# learners' regression tests) should not see rounding.
+DECIMALS_ANGLE = 6  # rad
+DECIMALS_RATE = 5  # rad/s
+DECIMALS_TORQUE = 4  # N·m
+DECIMALS_QUAT = 7  # Xbus trackers (float32 quaternions)
 DECIMALS_MVN_QUAT = 5  # MVN segments: 1e-5 is ~1e-3 degree, far below MVN accuracy (~1 degree)
 DECIMALS_POSITION = 3  # m (1 mm; MVN positions are good to about a centimetre)
-DECIMALS_DEG = 2  # MVN joint angles, degrees (0.01 degree)
+DECIMALS_DEG = 3  # MVN joint angles, degrees (0.001 degree)
 
 # A chunk this writer makes is a second of data (a few MB at most); a claim of
 # more is corruption, and trusting it would allocate whatever it says.
