@@ -17,6 +17,8 @@ from daq.errors import DaqError
 from daq.samples import ImuSample, WrenchSample
 
 GRID_HZ = 100.0
+TRACKER_GAP_NS = 250_000_000
+"""The longest silence of a tracker inside a window (a held orientation may be reused that long)."""
 
 
 class LabStreams:
@@ -201,8 +203,12 @@ class LabStreams:
                 tq = np.array([x[0] for x in qs[s]], dtype=np.int64)
                 vq = np.array([x[1] for x in qs[s]])
                 last = np.searchsorted(tq, edges[1:], side="right") - 1
-                if np.any(last < 0) or np.any(edges[1:] - tq[np.maximum(last, 0)] > 5 * dt_ns):
-                    raise CalibrationError(f"acquisition: tracker of sensor {s!r} has a gap in the last {seconds:g} s")
+                age = edges[1:] - tq[np.maximum(last, 0)]
+                if np.any(last < 0) or np.any(age > TRACKER_GAP_NS):
+                    raise CalibrationError(
+                        f"acquisition: the tracker of sensor {s!r} was silent for {age.max() / 1e9:.2f} s in the last "
+                        f"{seconds:g} s (more than {TRACKER_GAP_NS / 1e9:g} s)"
+                    )
                 q_out[:, i] = vq[last]
         return w_out, q_out
 
@@ -222,15 +228,17 @@ class LabStreams:
         clock.sleep(thresholds.window_s)  # a full window of fresh data first
         deadline = clock.monotonic_ns() + int(timeout_s * 1e9)
         while True:
-            verdict = self.stillness(thresholds)
-            if on_readout is not None:
+            try:
+                verdict: Stillness | None = self.stillness(thresholds)
+                problem = "" if verdict.still else "; ".join(verdict.reasons)
+            except CalibrationError as exc:  # a stream paused: not a verdict yet, keep waiting
+                verdict, problem = None, str(exc)
+            if verdict is not None and on_readout is not None:
                 on_readout(verdict)
-            if verdict.still:
+            if verdict is not None and verdict.still:
                 return verdict
             if clock.monotonic_ns() > deadline:
-                raise CalibrationError(
-                    f"not still within {timeout_s:g} s: {'; '.join(verdict.reasons)}"
-                )
+                raise CalibrationError(f"not still within {timeout_s:g} s: {problem}")
             clock.sleep(readout_every_s)
 
     def record(self, seconds: float) -> tuple[np.ndarray, np.ndarray]:

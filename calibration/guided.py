@@ -125,7 +125,11 @@ def identify_gravity(
             on_pose(pose)
         for attempt in range(1, attempts + 1):
             streams.wait_until_still(thresholds, still_timeout_s, operator.readout)
-            w, q = streams.record(seconds_per_pose)
+            try:
+                w, q = streams.record(seconds_per_pose)
+            except CalibrationError as exc:  # a stream paused during the recording: record the pose again
+                operator.say(f"{exc}; again ({attempt}/{attempts})")
+                continue
             moved = first_movement(w, q, streams.sensors, streams.rate_hz, thresholds)
             if moved is None:
                 break
