@@ -445,21 +445,31 @@ class SimulatedRft80:
         if now - self._next_tick_t > max_lag_s:
             # The host starved the simulator: the device sampled on, the samples are lost.
             missed = int((now - self._next_tick_t) / self._tick_period)
-            self._next_tick_t += missed * self._tick_period
+            self._skip_ticks(missed)
             self.stats.missed_ticks += missed
         while self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
             if interval_index(self._next_tick_t, self.faults.silences) is None:
                 frames.extend(self._ft_sample(CMD_START_FT, self._next_tick_t))
+            else:
+                self._skip_ticks(1)
+                continue
             self._next_tick_t += self._tick_period
         return frames
+
+    def _skip_ticks(self, n: int) -> None:
+        """Give up n stream samples; their fault draws are used up all the same, so the
+        fault pattern stays a function of the sample index alone."""
+        assert self._next_tick_t is not None
+        self._next_tick_t += n * self._tick_period
+        for _ in range(n):
+            self.faults.decide(self._rng)
 
     def poll(self, now: float, max_lag_s: float = float("inf")) -> list[Frame]:
         """Frames due by simulated time `now` (streamed samples), honouring silences."""
         with self._lock:
             if self._silent(now):
                 if self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
-                    missed = int((now - self._next_tick_t) / self._tick_period) + 1
-                    self._next_tick_t += missed * self._tick_period
+                    self._skip_ticks(int((now - self._next_tick_t) / self._tick_period) + 1)
                 return []
             return self._stream_due(now, max_lag_s)
 

@@ -499,6 +499,8 @@ class SimulatedXbusTracker:
                         missed = int((now - self._next_t) / self._period)
                         self._next_t += missed * self._period
                         self._packet_counter += missed
+                        for _ in range(missed):  # keep faults a function of the counter
+                            self.faults.decide(self._data_rng, True)
                     while self._next_t <= now:
                         self._send(MID_MTDATA2, self.mtdata2(self._next_t, self._packet_counter))
                         self.packets_sent += 1
@@ -820,7 +822,12 @@ class MvnStreamer:
         while not self._stop.is_set():
             now = self.clock.now()
             if now - (t0 + k * period) > max_lag:
-                k = int((now - t0) / period)  # samples the host starved are lost
+                # Samples the host starved are lost; their fault draws are used up all the
+                # same, so the fault pattern stays a function of the sample counter.
+                skipped = int((now - t0) / period) - k
+                per_sample = len(self.message_types) * self.faults.split_into
+                self._rng.random((skipped * per_sample, 4))
+                k += skipped
             while t0 + k * period <= now:
                 t = t0 + k * period
                 for datagram in self.datagrams(t, k, int(round(k * period * 1000))):
