@@ -52,6 +52,8 @@ from daq.samples import N_JOINTS, InteractionSample
 TRIAL_START = "trial.start"
 TRIAL_STOP = "trial.stop"
 SESSION_STOP = "session.stop"
+EVENT_MODEL_LOAD = "model.load"
+EVENT_MODEL_UNLOAD = "model.unload"
 EVENT_DISABLED = "prediction.disabled"
 EVENT_ENABLED = "prediction.enabled"
 _LATENCY_WINDOW = 4096
@@ -265,9 +267,13 @@ class Predictor(Consumer):
         cmd = request.get("cmd")
         try:
             if cmd == "model.load":
-                return self.load(request["path"], request.get("frames"))
+                reply = self.load(request["path"], request.get("frames"))
+                self._emit(EVENT_MODEL_LOAD, clock.monotonic_ns(), {k: v for k, v in reply.items() if v is not None})
+                return reply
             if cmd == "model.unload":
-                return self.unload()
+                reply = self.unload()
+                self._emit(EVENT_MODEL_UNLOAD, clock.monotonic_ns(), reply)
+                return reply
             if cmd == "prediction.enable":
                 if self._model is None:
                     raise PredictionError("prediction.enable: no model is loaded; send model.load first")
@@ -275,6 +281,8 @@ class Predictor(Consumer):
         except PredictionError as exc:
             raise ControlError(str(exc)) from None
         raise ControlError(f"predictor: {cmd!r} is not a prediction command")
+
+    handle = handle_command  # what daq.daemon.Daemon calls for model.* and prediction.enable
 
     def _frames_for(self, model: _Model, variation: Any) -> tuple[Any, str] | None:
         label = None if variation is None else str(variation)
@@ -487,6 +495,23 @@ class Predictor(Consumer):
         return self.counters()
 
 
+def install_predictor(daemon: Any, model: str | Path | None = None, frames: Any = None, *, udp: bool = True,
+                      lsl: bool = False) -> Predictor:
+    """Plug a Predictor into a daq.daemon.Daemon (its config.prediction, its recorder); load `model` if given.
+
+    What ``rhhi daq run --model FILE`` does; raises PredictionError (a DaqError: exit status 2) for a bad model.
+    """
+    predictor = Predictor(daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl)
+    if model is not None:
+        try:
+            predictor.load(model, frames)
+        except PredictionError:
+            predictor.close()
+            raise
+    daemon.set_predictor(predictor)
+    return predictor
+
+
 def predictions_for_trial(
     learner: Any, frames: Any, q: np.ndarray, qdot: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -505,6 +530,7 @@ def predictions_for_trial(
 __all__ = [
     "CommandFrames",
     "Predictor",
+    "install_predictor",
     "parse_frames",
     "predictions_for_trial",
 ]
