@@ -498,7 +498,7 @@ class _BusRunner:
         self.sensors = list(sensors)
         self.clock = clock
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="SimulatedRft80", daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name="SimulatedRft80", daemon=True)
         self.send_errors = 0
 
     def start(self) -> None:
@@ -507,6 +507,7 @@ class _BusRunner:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5.0)
+        self._raise_error()
 
     def _send(self, frames: list[Frame]) -> None:
         for arb_id, data in frames:
@@ -520,6 +521,20 @@ class _BusRunner:
                 if arb_id in (s.ids.tx1, s.ids.tx2):
                     s.stats.frames_sent += 1
                     break
+
+    error: BaseException | None = None
+    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # a failing source must not end the device silently
+            self.error = exc
+
+    def _raise_error(self) -> None:
+        if self.error is not None:
+            exc, self.error = self.error, None
+            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
 
     def _run(self) -> None:
         max_lag = self.MAX_LAG_REAL_S * self.clock.speed

@@ -339,7 +339,7 @@ class SimulatedXbusTracker:
             return
         self._stop.clear()
         self._power_up(self.clock.now())
-        self._thread = threading.Thread(target=self._run, name="SimulatedXbusTracker", daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name="SimulatedXbusTracker", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -347,13 +347,16 @@ class SimulatedXbusTracker:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+        self._raise_error()
 
     def close(self) -> None:
         """Stop and remove the port."""
-        self.stop()
-        self._close_pty()
-        with contextlib.suppress(OSError):
-            os.rmdir(self._dir)
+        try:
+            self.stop()
+        finally:
+            self._close_pty()
+            with contextlib.suppress(OSError):
+                os.rmdir(self._dir)
 
     def __enter__(self) -> SimulatedXbusTracker:
         self.start()
@@ -483,6 +486,20 @@ class SimulatedXbusTracker:
             self.parser = XbusRequestParser()
             self._power_up(now)
         return inside
+
+    error: BaseException | None = None
+    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # a failing source must not end the device silently
+            self.error = exc
+
+    def _raise_error(self) -> None:
+        if self.error is not None:
+            exc, self.error = self.error, None
+            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
 
     def _run(self) -> None:
         max_lag = MAX_LAG_REAL_S * self.clock.speed
@@ -794,7 +811,7 @@ class MvnStreamer:
             return
         self._stop.clear()
         self.start_time = self.clock.now()
-        self._thread = threading.Thread(target=self._run, name="MvnStreamer", daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name="MvnStreamer", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -802,10 +819,13 @@ class MvnStreamer:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+        self._raise_error()
 
     def close(self) -> None:
-        self.stop()
-        self._sock.close()
+        try:
+            self.stop()
+        finally:
+            self._sock.close()
 
     def __enter__(self) -> MvnStreamer:
         self.start()
@@ -813,6 +833,20 @@ class MvnStreamer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    error: BaseException | None = None
+    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # a failing source must not end the device silently
+            self.error = exc
+
+    def _raise_error(self) -> None:
+        if self.error is not None:
+            exc, self.error = self.error, None
+            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz

@@ -541,6 +541,17 @@ def test_same_seed_same_fault_pattern(make):
     assert len(a) == 300 and a == b and a != c
 
 
+def test_a_failing_wrench_source_is_reported_at_stop(make):
+    def broken(t):
+        raise ValueError("no physics today")
+
+    sensor, client, _ = make(wrench_source=broken)
+    client.send(0x0A)
+    time.sleep(0.1)
+    with pytest.raises(SimError, match="no physics today"):
+        sensor.stop()
+
+
 def test_fault_knobs_are_validated():
     with pytest.raises(SimError, match="drop_probability"):
         Rft80Faults(drop_probability=1.5)

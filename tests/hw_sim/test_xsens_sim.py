@@ -583,6 +583,17 @@ def test_same_seed_same_mvn_fault_pattern(receiver):
     assert 120 < len(a) < 200 and a == b and a != c
 
 
+def test_a_failing_pose_source_is_reported_at_stop(receiver):
+    def broken(t):
+        raise ValueError("no pose")
+
+    streamer = MvnStreamer(broken, port=receiver.getsockname()[1])
+    streamer.start()
+    time.sleep(0.05)
+    with pytest.raises(SimError, match="no pose"):
+        streamer.close()
+
+
 def test_mvn_parameters_are_validated():
     with pytest.raises(SimError, match="rate_hz"):
         MvnStreamer(pose_source, rate_hz=120)
