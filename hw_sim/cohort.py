@@ -245,7 +245,11 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     next_event = 0
     block = DIAGNOSTICS_EVERY  # one second
     assert block % TF_EVERY == 0
-    with SessionWriter(path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS) as writer:
+    spec = session.model.sensor
+    # The decoded wrench is exactly raw / divider: the writer stores the counts only.
+    dividers = {name: (spec.force_divider, spec.torque_divider) for name in wr.SENSOR_NAMES}
+    with SessionWriter(path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS,
+                       wrench_dividers=dividers) as writer:
         for a in range(0, n, block):
             b = min(a + block, n)
             while next_event < len(events) and events[next_event][0] < b:
@@ -344,3 +348,51 @@ def write_cohort(out: str | Path, pairs: int = 14, seed: int = 0, tasks: Sequenc
     finally:
         bar.close()
     return paths
+
+
+class SessionSources:
+    """A simulated session as live signal sources for the device simulators, functions of sim time.
+
+    The session repeats (time wraps at its end). Samples are interpolated linearly
+    between the 100 Hz ticks (quaternions renormalised); the RFT80 simulator
+    quantises the wrench itself.
+    """
+
+    def __init__(self, session: SimSession, body: Any) -> None:
+        self.session = session
+        self.duration_s = float(session.t_s[-1] + sc.DT_S)
+        self._wrench = session.readings.measured  # (N, 3, 6) before quantisation
+        self._imu = quaternions_from_rotations(session.rotations)  # (N, 3, 4)
+        self._seg_q, self._seg_p, self._joints = mvn_pose_arrays(body, session.q)
+
+    def _at(self, t_s: float) -> tuple[int, int, float]:
+        n = self.session.t_s.shape[0]
+        x = (float(t_s) % self.duration_s) / sc.DT_S
+        i = min(int(x), n - 1)
+        return i, (i + 1) % n, x - i
+
+    def wrench(self, sensor: int, t_s: float) -> np.ndarray:
+        """The load (6,) N, N·m on sensor 0..2 (clavicle, upper_arm, forearm) at sim time t_s."""
+        i, j, f = self._at(t_s)
+        return (1.0 - f) * self._wrench[i, sensor] + f * self._wrench[j, sensor]
+
+    def orientation(self, sensor: int, t_s: float) -> np.ndarray:
+        """The cuff tracker's world<-sensor quaternion (4,) w-x-y-z at sim time t_s."""
+        i, j, f = self._at(t_s)
+        a, b = self._imu[i, sensor], self._imu[j, sensor]
+        if a @ b < 0:
+            b = -b
+        q = (1.0 - f) * a + f * b
+        return q / np.linalg.norm(q)
+
+    def pose(self, t_s: float) -> tuple[dict, dict, dict]:
+        """The MVN sample at sim time t_s: ({segment ID: quaternion (4,)}, {segment ID: position (3,) m},
+        {(parent point, child point): joint angles (3,) deg})."""
+        i, _, _ = self._at(t_s)  # MVN streams its own samples: the nearest tick
+        return ({k: v[i] for k, v in self._seg_q.items()}, {k: v[i] for k, v in self._seg_p.items()},
+                {k: v[i] for k, v in self._joints.items()})
+
+    def q(self, t_s: float) -> np.ndarray:
+        """The patient's q (10,) at sim time t_s (for checks)."""
+        i, j, f = self._at(t_s)
+        return (1.0 - f) * self.session.q[i] + f * self.session.q[j]

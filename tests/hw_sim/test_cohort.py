@@ -17,6 +17,18 @@ from rhhi.cli import main
 SEED = 11
 
 
+def text_tol(decimals: int) -> float:
+    """The largest error of a value printed with `decimals` decimals (the recording's text format)."""
+    return 0.5 * 10.0**-decimals + 1e-12
+
+
+TOL_Q = text_tol(recording.DECIMALS_ANGLE)
+TOL_QDOT = text_tol(recording.DECIMALS_RATE)
+TOL_TAU = text_tol(recording.DECIMALS_TORQUE)
+# MVN: q recomposed from rounded angles / quaternions (the trunk from four rounded quarter rotations)
+TOL_MVN_Q = 10 * max(np.radians(text_tol(recording.DECIMALS_DEG)), text_tol(recording.DECIMALS_MVN_QUAT))
+
+
 @pytest.fixture(scope="module")
 def written(tmp_path_factory) -> Path:
     """A one-pair P1 cohort, written by the CLI."""
@@ -54,7 +66,7 @@ def test_session_has_the_recorded_topics_and_metadata(session, pair):
     assert expected <= topics
     n = session.interaction["t_ns"].shape[0]
     for s in wr.SENSOR_NAMES:
-        assert session.message_counts[f"/rft/{s}/wrench"] == n == session.message_counts[f"/xsens/imu/{s}"]
+        assert session.wrench[s]["t_ns"].shape[0] == n == session.message_counts[f"/xsens/imu/{s}"]
     assert session.metadata["persona"] == "P1" and session.metadata["task"] == "reach_cup"
     assert session.metadata["subject"]["height_m"] == pytest.approx(pair.height_m)
     assert session.metadata["simulated"] is True
@@ -85,9 +97,9 @@ def test_trials_read_back_are_the_generated_ones(session, pair, body):
         got = session.trials[k]
         want = sc.generate_trial(pair, "P1", k // 4 + 1, k % 4 + 1, body)
         assert got.q.shape == want.q.shape
-        np.testing.assert_allclose(got.q, want.q, atol=1e-6)
-        np.testing.assert_allclose(got.qdot, want.qdot, atol=1e-5)
-        np.testing.assert_allclose(got.tau_true, want.tau, atol=1e-4)
+        np.testing.assert_allclose(got.q, want.q, atol=TOL_Q, rtol=0)
+        np.testing.assert_allclose(got.qdot, want.qdot, atol=TOL_QDOT, rtol=0)
+        np.testing.assert_allclose(got.tau_true, want.tau, atol=TOL_TAU, rtol=0)
         assert got.task_points.tolist() == want.task_points.tolist()
         assert got.task_point_ids.tolist() == [0, 1, 2]
 
@@ -121,14 +133,15 @@ def test_device_topics_are_consistent(session, simulated, body):
         quat = session.imu[name]["quaternion"]
         np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-6)
     rot = co.quaternions_from_rotations(simulated.rotations[::500])
-    np.testing.assert_allclose(session.imu["forearm"]["quaternion"][::500], rot[:, 2], atol=1e-6)
+    np.testing.assert_allclose(session.imu["forearm"]["quaternion"][::500], rot[:, 2],
+                               atol=text_tol(recording.DECIMALS_QUAT))
     pose = session.pose
     assert len(pose["segment_ids"]) == 9 and len(pose["joints"]) == 7
     for i in (0, 4000, 9000):
         joints = {pc: pose["joint_angles_deg"][i, j] for j, pc in enumerate(pose["joints"])}
-        np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q[i], atol=1e-4)  # 1e-4 deg text
+        np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q[i], atol=TOL_MVN_Q)
         segs = {int(sid): pose["quaternions"][i, j] for j, sid in enumerate(pose["segment_ids"])}
-        np.testing.assert_allclose(q_from_mvn_segments(segs), simulated.q[i], atol=1e-4)
+        np.testing.assert_allclose(q_from_mvn_segments(segs), simulated.q[i], atol=TOL_MVN_Q)
 
 
 def test_quaternions_from_rotations_round_trip():
@@ -153,9 +166,9 @@ def test_same_seed_gives_the_same_cohort_bit_for_bit(session, pair, body, simula
     # The file holds exactly that session (to the recording's fixed decimals): writing is a
     # pure function of it and of fixed clock offsets, so the same seed gives the same file content.
     np.testing.assert_array_equal(session.interaction["t_ns"], simulated.t_ns)
-    np.testing.assert_array_equal(session.interaction["q"], np.round(simulated.q, 6))
-    np.testing.assert_allclose(session.interaction["tau"], simulated.tau, atol=0.6e-4, rtol=0)
-    np.testing.assert_allclose(session.ground_truth["tau"], simulated.tau_true, atol=0.6e-4, rtol=0)
+    np.testing.assert_allclose(session.interaction["q"], simulated.q, atol=TOL_Q, rtol=0)
+    np.testing.assert_allclose(session.interaction["tau"], simulated.tau, atol=TOL_TAU, rtol=0)
+    np.testing.assert_allclose(session.ground_truth["tau"], simulated.tau_true, atol=TOL_TAU, rtol=0)
     assert session.wall_minus_monotonic_ns == co.WALL_MINUS_MONOTONIC_NS
     assert [(e.kind, e.t_ns) for e in session.events] == [(k, int(simulated.t_ns[i])) for i, k, _ in simulated.events]
     different = co.build_session(sc.make_pair(SEED + 1, 1), "P1")
@@ -188,3 +201,100 @@ def test_sim_help_lists_its_actions(capsys):
         main(["sim", "cohort", "--help"])
     assert exc.value.code == 0
     assert "--pairs" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- rhhi sim run
+
+
+def test_session_sources_follow_the_session(simulated, body):
+    sources = co.SessionSources(simulated, body)
+    i = 1234
+    t = simulated.t_s[i]
+    np.testing.assert_allclose(sources.wrench(2, t), simulated.readings.measured[i, 2], atol=1e-9)
+    np.testing.assert_allclose(sources.q(t + 0.005), 0.5 * (simulated.q[i] + simulated.q[i + 1]), atol=1e-12)
+    quats, positions, joints = sources.pose(t)
+    np.testing.assert_allclose(q_from_mvn_segments(quats), simulated.q[i], atol=1e-9)
+    np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q[i], atol=1e-9)
+    assert set(positions) == set(quats)
+    np.testing.assert_allclose(np.linalg.norm(sources.orientation(0, t + 0.003)), 1.0)
+    np.testing.assert_allclose(sources.wrench(1, t + sources.duration_s), sources.wrench(1, t))  # it repeats
+
+
+def test_sim_run_serves_the_configured_lab(tmp_path):
+    import os
+    import select
+    import socket
+    import threading
+    import time
+
+    import can
+
+    from daq.config import load_config
+    from hw_sim.cli import run_lab
+
+    mvn_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mvn_sock.bind(("127.0.0.1", 0))
+    mvn_sock.settimeout(2.0)
+    channel = f"sim-run-{os.getpid()}-{time.monotonic_ns()}"
+    path = tmp_path / "lab.toml"
+    path.write_text(f'[can]\ninterface = "virtual"\nchannel = "{channel}"\n'
+                    f'[xsens.mvn]\nport = {mvn_sock.getsockname()[1]}\n'
+                    '[subject]\nheight_m = 1.62\nmass_kg = 55.0\n')
+    config = load_config(path)
+    host = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    ready = threading.Event()
+    ports: dict[str, str] = {}
+    result: dict[str, int] = {}
+
+    def on_ready(p: dict[str, str]) -> None:
+        ports.update(p)
+        ready.set()
+
+    def runner() -> None:
+        result.update(run_lab(config, pair=1, seed=3, task="P1", stop=stop, on_ready=on_ready))
+
+    thread = threading.Thread(target=runner, daemon=True)
+    thread.start()
+    try:
+        assert ready.wait(60.0)
+        assert set(ports) == {"clavicle", "upper_arm", "forearm"}
+        fd = os.open(ports["forearm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        for s in config.sensors:
+            host.send(can.Message(arbitration_id=s.command_id, data=bytes([0x0B, 0, 0, 0, 0, 0, 0, 0]),
+                                  is_extended_id=False))
+        frames: dict[int, list[bytes]] = {}
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            msg = host.recv(timeout=0.1)
+            if msg is not None:
+                frames.setdefault(msg.arbitration_id, []).append(bytes(msg.data))
+        forearm = config.sensor("forearm")
+        tx1, tx2 = frames[forearm.tx1_id], frames[forearm.tx2_id]
+        assert len(tx1) > 100 and abs(len(tx1) - len(tx2)) <= 1  # ~200 Hz default rate
+        raw = np.frombuffer(tx1[-1][1:8] + tx2[-1][:5], dtype=">i2").astype(float)
+        wrench = raw / np.array([50.0] * 3 + [1000.0] * 3)
+        # still during the lead-in and bias capture: the cuff's weight (plus bias), ~0.29 kg x g
+        assert 1.0 < np.linalg.norm(wrench[:3]) < 10.0
+        serial = b""
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and b"\xfa\xff\x36" not in serial:
+            if select.select([fd], [], [], 0.1)[0]:
+                serial += os.read(fd, 4096)
+        os.close(fd)
+        assert b"\xfa\xff\x3e" in serial or b"\xfa\xff\x36" in serial  # WakeUp, then MTData2
+        datagram, _ = mvn_sock.recvfrom(65536)
+        assert datagram[:6] in (b"MXTP02", b"MXTP20")
+    finally:
+        stop.set()
+        thread.join(10.0)
+        host.shutdown()
+        mvn_sock.close()
+    assert result["can_frames"] > 200 and result["mvn_datagrams"] > 0
+
+
+def test_sim_run_rejects_bad_input(tmp_path, capsys):
+    assert main(["sim", "run", "--config", str(tmp_path / "missing.toml")]) == 2
+    assert "missing.toml" in capsys.readouterr().err
+    assert main(["sim", "run", "--config", str(tmp_path / "x.toml"), "--speed", "0"]) == 2
+    assert "--speed" in capsys.readouterr().err
