@@ -225,7 +225,7 @@ class LabStreams:
     ) -> Stillness:
         """Poll the stillness of the last window until it is still (the readout callback sees every
         figure); CalibrationError after `timeout_s`."""
-        clock.sleep(thresholds.window_s)  # a full window of fresh data first
+        clock.sleep(thresholds.window_s + 2.0 / self.rate_hz)  # a full window of fresh data first
         deadline = clock.monotonic_ns() + int(timeout_s * 1e9)
         while True:
             try:

@@ -50,6 +50,12 @@ def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
     p.add_argument("--seed", type=int, default=0, help="simulator seed (with --simulate)")
 
 
+def _still(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
+    p.add_argument("--still-window", type=_positive, default=1.0, metavar="S",
+                   help="stillness is judged over windows of S seconds (default: 1)")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "calibrate",
@@ -73,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     bias.add_argument("--seconds", type=_positive, default=5.0, help="averaging window in seconds (default: 5)")
     bias.add_argument("--variation", metavar="NAME", help="variation the bias is for (required without --via-daemon)")
     bias.add_argument("--via-daemon", action="store_true", help="ask the running daemon (bias.capture on its socket)")
-    bias.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
+    _still(bias)
     bias.set_defaults(func=_bias)
 
     gravity = steps.add_parser(
@@ -93,8 +99,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          help="do not wait for Enter at each pose (scripts; the poses must be held on time)")
     gravity.add_argument("--sensor", action="append", metavar="NAME",
                          help="only store these sensors' cuffs (repeatable; default: all)")
-    gravity.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness per pose")
-    gravity.set_defaults(func=_gravity)
+    _still(gravity)
+    gravity.set_defaults(func=_gravity, simulator_needs=("hold_pose",))
 
     sensors = steps.add_parser(
         "sensors",
@@ -130,6 +136,12 @@ def _hardware(args: argparse.Namespace) -> Iterator[tuple[Any, Any]]:
     from daq.hardware import load_provider
 
     provider = load_provider(args.simulator)
+    for method in getattr(args, "simulator_needs", ()):
+        if not callable(getattr(provider, method, None)):
+            raise CalibrationError(
+                f"calibrate {args.calibrate_command} --simulate: the simulator {args.simulator!r} has no "
+                f"{method}() (a static-pose mode); it cannot hold the cuffs in the prompted poses"
+            )
     sim = provider(config, speed=1.0, seed=args.seed)
     try:
         reached = sim.start()
@@ -141,6 +153,12 @@ def _hardware(args: argparse.Namespace) -> Iterator[tuple[Any, Any]]:
                 yield reached, sim
     finally:
         sim.stop()
+
+
+def _thresholds(args: argparse.Namespace) -> Any:
+    from calibration.stillness import StillnessThresholds
+
+    return StillnessThresholds(window_s=args.still_window)
 
 
 def _calibration_path(args: argparse.Namespace, config: Any) -> Path:
@@ -184,7 +202,8 @@ def _bias(args: argparse.Namespace) -> int:
                       "(run `rhhi calibrate gravity` first)")
             operator = Operator(interactive=False)
             capture = capture_bias(
-                streams, operator, seconds=args.seconds, compensation=comp, still_timeout_s=args.timeout
+                streams, operator, seconds=args.seconds, compensation=comp, still_timeout_s=args.timeout,
+                thresholds=_thresholds(args),
             )
     for name, b in capture.by_sensor().items():
         print(f"{name}: bias F [{b[0]:.3f}, {b[1]:.3f}, {b[2]:.3f}] N  T [{b[3]:.4f}, {b[4]:.4f}, {b[5]:.4f}] N·m")
@@ -225,12 +244,7 @@ def _gravity(args: argparse.Namespace) -> int:
                 raise CalibrationError(f"--sensor: expected one of {names}, got {name!r}")
         on_pose = None
         if sim is not None:
-            hold = getattr(sim, "hold_pose", None)
-            if hold is None:
-                raise CalibrationError(
-                    f"calibrate gravity --simulate: the simulator {args.simulator!r} has no static-pose mode "
-                    "(hold_pose); it cannot hold the cuffs in the prompted poses"
-                )
+            hold = sim.hold_pose
             rng = np.random.default_rng(args.seed)
 
             def on_pose(pose: Any) -> None:
@@ -243,6 +257,7 @@ def _gravity(args: argparse.Namespace) -> int:
             fits = identify_gravity(
                 streams, Operator(interactive=not args.non_interactive), poses,
                 seconds_per_pose=args.seconds, still_timeout_s=args.timeout, on_pose=on_pose,
+                thresholds=_thresholds(args),
             )  # fmt: skip
     for name in args.sensor or list(fits):
         print(fits[name].summary())

@@ -43,7 +43,7 @@ def test_gravity_identification_recovers_every_cuff_from_the_default_poses(quiet
     poses = default_poses()
     with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), streams_for(lab) as streams:
         fits = identify_gravity(
-            streams, quiet, poses, seconds_per_pose=0.6, thresholds=FAST,
+            streams, quiet, poses, seconds_per_pose=0.5, thresholds=FAST,
             on_pose=lambda p: lab.wearer.hold([p.rotation(rng.uniform(-np.pi, np.pi)) for _ in SENSORS]),
         )  # fmt: skip
     out = quiet.out.getvalue()

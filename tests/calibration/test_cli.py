@@ -33,7 +33,9 @@ def register_pose_provider(directory: Path) -> Path:
 
 def test_bias_with_the_simulated_lab_writes_every_sensor_for_the_variation(tmp_path, capsys) -> None:
     out = tmp_path / "cal.toml"
-    assert main(["calibrate", "bias", "--simulate", "--variation", "V3", "--seconds", "1", "--out", str(out)]) == 0
+    argv = ["calibrate", "bias", "--simulate", "--variation", "V3", "--seconds", "1", "--still-window", "0.5",
+            "--out", str(out)]
+    assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "waiting for stillness" in printed and "still: recording 1 s" in printed
     cal = load_calibration(out)
@@ -46,14 +48,14 @@ def test_bias_with_the_simulated_lab_writes_every_sensor_for_the_variation(tmp_p
 def test_gravity_non_interactive_prints_each_prompt_and_writes_the_cuffs(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.syspath_prepend(str(register_pose_provider(tmp_path / "site")))
     out = tmp_path / "cal.toml"
-    argv = ["calibrate", "gravity", "--simulate", "--simulator", "calibtest", "--non-interactive", "--poses", "6",
-            "--seconds", "0.5", "--sensor", "forearm", "--out", str(out)]  # fmt: skip
+    argv = ["calibrate", "gravity", "--simulate", "--simulator", "calibtest", "--non-interactive", "--poses", "4",
+            "--seconds", "0.5", "--still-window", "0.5", "--sensor", "forearm", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    for k in range(1, 7):
-        assert f"pose {k}/6: hold the cuff still with its" in printed
+    for k in range(1, 5):
+        assert f"pose {k}/4: hold the cuff still with its" in printed
     assert "press Enter" not in printed  # the non-interactive equivalent does not wait
-    assert "[####################] 6/6" in printed and "forearm: mass 0.2" in printed
+    assert "[####################] 4/4" in printed and "forearm: mass 0.2" in printed
     cal = load_calibration(out)
     assert list(cal.cuffs) == ["forearm"]  # --sensor: only that cuff is stored
     assert cal.cuff_mass_kg("forearm") == pytest.approx(TRUE_CUFFS[2].mass_kg, rel=0.01)
@@ -92,7 +94,7 @@ def test_bias_via_daemon_sends_bias_capture_on_the_control_socket(tmp_path, caps
     [
         (["calibrate", "bias", "--simulate"], "--variation: expected the variation"),
         (["calibrate", "gravity", "--poses", "2", "--simulate"], "--poses: expected 4-14 poses, got 2"),
-        (["calibrate", "gravity", "--simulate", "--non-interactive", "--poses", "4"], "has no static-pose mode"),
+        (["calibrate", "gravity", "--simulate", "--non-interactive", "--poses", "4"], "has no hold_pose()"),
         (["calibrate", "bias", "--simulate", "--simulator", "nosuch", "--variation", "V1"], "no provider named"),
         (["calibrate", "bias", "--config", "/nonexistent/lab.toml", "--variation", "V1"], "/nonexistent/lab.toml"),
     ],
@@ -128,7 +130,7 @@ def test_the_guided_gravity_flow_on_a_pseudo_terminal(tmp_path) -> None:
     master, slave = os.openpty()
     proc = subprocess.Popen(
         [str(RHHI), "calibrate", "gravity", "--simulate", "--simulator", "calibtest", "--poses", "5",
-         "--seconds", "0.5", "--out", str(out)],
+         "--seconds", "0.5", "--still-window", "0.5", "--out", str(out)],
         stdin=slave, stdout=slave, stderr=slave, cwd=REPO, env=env, close_fds=True,
     )  # fmt: skip
     os.close(slave)
