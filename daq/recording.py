@@ -17,6 +17,7 @@ a torn last chunk) into a valid one with every complete chunk.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -25,7 +26,7 @@ import struct
 import threading
 import time
 import zlib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -1045,13 +1046,18 @@ class _Scan:
     error: str | None = None
 
 
-def _scan(path: str, tolerate_damage: bool) -> _Scan:
-    """Read the file record by record with mcap's StreamReader.
+def _scan(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | None = None) -> _Scan:
+    """Read the file record by record with mcap's StreamReader, handing each item to `sink` as it comes.
 
+    Items, in file order: the Header, Metadata and Attachment records, and
+    ("chunk", [Schema | Channel | Message records]) per chunk, so an hour-long
+    file is never held in memory (default sink: collect into scan.records).
     tolerate_damage=False: the first problem raises RecordingError. True: a
     chunk that fails its checks is skipped and a torn tail ends the scan.
     """
     scan = _Scan()
+    if sink is None:
+        sink = scan.records.append
     try:
         f = open(path, "rb")  # noqa: SIM115
     except OSError as exc:
@@ -1077,23 +1083,27 @@ def _scan(path: str, tolerate_damage: bool) -> _Scan:
                 break
             scan.good_end = bounded.pos
             if isinstance(record, Header):
-                scan.header = record
+                if scan.header is None:
+                    scan.header = record
+                    sink(record)
             elif scan.header is None:
                 raise RecordingError(f"{path}: not an MCAP file (no header record)")
             elif isinstance(record, Chunk):
                 scan.chunks += 1
                 try:
-                    scan.records.append(("chunk", _chunk_records(record)))
+                    contents = _chunk_records(record)
                 except _PARSE_ERRORS as exc:
                     scan.bad_chunks += 1
                     if not tolerate_damage:
                         raise RecordingError(
                             _damage_message(path, f"chunk {scan.chunks} is corrupt ({_describe(exc)})")
                         ) from exc
+                else:
+                    sink(("chunk", contents))
             elif isinstance(record, Metadata | Attachment) and not in_summary:
-                scan.records.append(record)
+                sink(record)
             elif isinstance(record, Schema | Channel | Message) and not in_summary:
-                scan.records.append(("chunk", [record]))  # unchunked records (other writers)
+                sink(("chunk", [record]))  # unchunked records (other writers)
             elif isinstance(record, DataEnd):
                 in_summary = True
             elif isinstance(record, Statistics):
@@ -1202,18 +1212,6 @@ def read_session(path: str | os.PathLike, raw: bool = True) -> Session:
     A truncated or corrupt file raises RecordingError naming the file and the damage.
     """
     path = os.fspath(path)
-    scan = _scan(path, tolerate_damage=False)
-    if not scan.complete or scan.statistics is None:
-        raise RecordingError(
-            _damage_message(path, f"no summary/footer after byte {scan.good_end} (the file was not closed)")
-        )
-    try:
-        return _build_session(path, scan, raw)
-    except _PARSE_ERRORS as exc:
-        raise RecordingError(_damage_message(path, f"unexpected content ({_describe(exc)})")) from exc
-
-
-def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     metadata_records: dict[str, dict[str, str]] = {}
@@ -1221,13 +1219,18 @@ def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
     per_topic: dict[str, list[dict[str, Any]]] = {}
     counts: dict[int, int] = {}
     tf_count = 0
-    for item in scan.records:
+
+    def take(item: Any) -> None:
+        # Decode as the stream goes by: only JSON bodies of the wanted topics stay in memory.
+        nonlocal tf_count
         if isinstance(item, Metadata):
             metadata_records[item.name] = dict(item.metadata)
-            continue
+            return
         if isinstance(item, Attachment):
             attachments[item.name] = item.data
-            continue
+            return
+        if isinstance(item, Header):
+            return
         for record in item[1]:
             if isinstance(record, Schema):
                 schemas[record.id] = record
@@ -1253,6 +1256,35 @@ def _build_session(path: str, scan: _Scan, raw: bool) -> Session:
                 if not isinstance(body, dict):
                     raise RecordingError(_damage_message(path, f"{topic}: a message is not a JSON object"))
                 per_topic.setdefault(topic, []).append(body)
+
+    try:
+        scan = _scan(path, tolerate_damage=False, sink=take)
+    except _PARSE_ERRORS as exc:
+        raise RecordingError(_damage_message(path, f"unexpected content ({_describe(exc)})")) from exc
+    if not scan.complete or scan.statistics is None:
+        raise RecordingError(
+            _damage_message(path, f"no summary/footer after byte {scan.good_end} (the file was not closed)")
+        )
+    try:
+        return _build_session(
+            path, scan, schemas, channels, metadata_records, attachments, per_topic, counts, tf_count
+        )
+    except _PARSE_ERRORS as exc:
+        raise RecordingError(_damage_message(path, f"unexpected content ({_describe(exc)})")) from exc
+
+
+def _build_session(
+    path: str,
+    scan: _Scan,
+    schemas: dict[int, Schema],
+    channels: dict[int, Channel],
+    metadata_records: dict[str, dict[str, str]],
+    attachments: dict[str, bytes],
+    per_topic: dict[str, list[dict[str, Any]]],
+    counts: dict[int, int],
+    tf_count: int,
+) -> Session:
+    """Turn the decoded bodies of one pass into a Session."""
     stats = scan.statistics
     if stats is not None and sum(counts.values()) != stats.message_count:
         raise RecordingError(
@@ -1494,65 +1526,74 @@ def recover(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict[str
     in_path, out_path = os.fspath(in_path), os.fspath(out_path)
     if os.path.abspath(in_path) == os.path.abspath(out_path):
         raise RecordingError(f"{out_path}: recover needs a different output file than its input")
-    scan = _scan(in_path, tolerate_damage=True)
-    if scan.header is None:
-        raise RecordingError(f"{in_path}: not an MCAP file (no header record)")
-    size = os.path.getsize(in_path)
+    part_path = out_path + ".part"  # renamed over OUT only once complete
     try:
-        out = open(out_path, "wb")  # noqa: SIM115
+        out = open(part_path, "wb")  # noqa: SIM115
     except OSError as exc:
         raise RecordingError(f"{out_path}: cannot create: {exc.strerror or exc}") from exc
-    kept_messages = kept_chunks = 0
+    counts = {"messages": 0, "chunks": 0}
+    schema_map: dict[int, int] = {}
+    channel_map: dict[int, int] = {}
+    schemas: dict[int, Schema] = {}
+    writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=1 << 62)
+
+    def copy(item: Any) -> None:
+        # Written as it is read: the output grows chunk by chunk, memory stays one chunk.
+        if isinstance(item, Header):
+            writer.start(profile=item.profile, library=item.library)
+            return
+        if isinstance(item, Metadata):
+            writer.add_metadata(item.name, dict(item.metadata))
+            return
+        if isinstance(item, Attachment):
+            writer.add_attachment(item.create_time, item.log_time, item.name, item.media_type, item.data)
+            return
+        wrote = False
+        for record in item[1]:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel) and record.id not in channel_map:
+                new_schema = 0
+                if record.schema_id != 0:
+                    if record.schema_id not in schemas:
+                        continue  # its messages are dropped with it
+                    if record.schema_id not in schema_map:
+                        s = schemas[record.schema_id]
+                        schema_map[record.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
+                    new_schema = schema_map[record.schema_id]
+                channel_map[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, new_schema, dict(record.metadata)
+                )
+            elif isinstance(record, Message) and record.channel_id in channel_map:
+                writer.add_message(
+                    channel_map[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
+                )
+                counts["messages"] += 1
+                wrote = True
+        if wrote:
+            counts["chunks"] += 1
+            writer.flush()  # keep the original chunk boundaries (each ≤ 1 s)
+
+    ok = False
     try:
         with out:
-            writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=1 << 62)
-            writer.start(profile=scan.header.profile, library=scan.header.library)
-            schema_map: dict[int, int] = {}
-            channel_map: dict[int, int] = {}
-            schemas: dict[int, Schema] = {}
-            for item in scan.records:
-                if isinstance(item, Metadata):
-                    writer.add_metadata(item.name, dict(item.metadata))
-                    continue
-                if isinstance(item, Attachment):
-                    writer.add_attachment(item.create_time, item.log_time, item.name, item.media_type, item.data)
-                    continue
-                wrote = False
-                for record in item[1]:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel) and record.id not in channel_map:
-                        new_schema = 0
-                        if record.schema_id != 0:
-                            if record.schema_id not in schemas:
-                                continue  # its messages are dropped with it
-                            if record.schema_id not in schema_map:
-                                s = schemas[record.schema_id]
-                                schema_map[record.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
-                            new_schema = schema_map[record.schema_id]
-                        channel_map[record.id] = writer.register_channel(
-                            record.topic, record.message_encoding, new_schema, dict(record.metadata)
-                        )
-                    elif isinstance(record, Message) and record.channel_id in channel_map:
-                        writer.add_message(
-                            channel_map[record.channel_id], record.log_time, record.data, record.publish_time,
-                            record.sequence,
-                        )
-                        kept_messages += 1
-                        wrote = True
-                if wrote:
-                    kept_chunks += 1
-                    writer.flush()  # keep the original chunk boundaries (each ≤ 1 s)
+            scan = _scan(in_path, tolerate_damage=True, sink=copy)
             writer.finish()
+        os.replace(part_path, out_path)
+        ok = True
     except OSError as exc:
         raise RecordingError(f"{out_path}: writing the recovered file failed: {exc.strerror or exc}") from exc
     except _PARSE_ERRORS as exc:
         raise RecordingError(f"{in_path}: cannot be recovered ({_describe(exc)})") from exc
+    finally:
+        if not ok:
+            with contextlib.suppress(OSError):
+                os.remove(part_path)
     return {
-        "messages": kept_messages,
-        "chunks": kept_chunks,
+        "messages": counts["messages"],
+        "chunks": counts["chunks"],
         "chunks_dropped": scan.bad_chunks,
-        "bytes_dropped": size - scan.good_end,
+        "bytes_dropped": os.path.getsize(in_path) - scan.good_end,
     }
 
 
@@ -1560,7 +1601,7 @@ def iter_chunk_spans(path: str | os.PathLike) -> Iterator[tuple[int, int, int]]:
     """(message_start_time, message_end_time, message count) of each chunk of a file, in file order."""
     scan = _scan(os.fspath(path), tolerate_damage=False)
     for item in scan.records:
-        if isinstance(item, tuple):
+        if isinstance(item, tuple):  # chunk contents (Header, Metadata, Attachment records are not)
             msgs = [r for r in item[1] if isinstance(r, Message)]
             if msgs:
                 yield min(m.log_time for m in msgs), max(m.log_time for m in msgs), len(msgs)

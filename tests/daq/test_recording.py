@@ -349,6 +349,8 @@ def test_recover_cli(tmp_path, full_session, capsys):
     garbage.write_bytes(b"not an mcap file at all")
     assert rhhi_main(["recover", "--force", str(garbage), str(out)]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+    assert read_session(out).interaction["t_ns"].size > 0  # a failed recover leaves OUT as it was
+    assert not Path(str(out) + ".part").exists()
 
 
 # ----------------------------------------------------------------- damaged files: only RecordingError
