@@ -150,7 +150,9 @@ class Predictor(Consumer):
     udp: send datagrams to config.host:config.port; lsl: also publish on Lab Streaming Layer
     (needs pylsl; raises PredictionError without it); report: called as report(host_ns, entry)
     with each safety/diagnostics entry (e.g. the daemon's own log); timer: real-time ns
-    clock of the step budget and latencies (perf_counter_ns).
+    clock of the step budget and latencies (perf_counter_ns); overrun_tolerance: consecutive late
+    steps that only zero their own tick (flag overrun) before one more is a safety stop (0: the
+    first late step stops prediction; a shared host preempted for a few ms may want 1-2).
     """
 
     name = "predictor"
@@ -164,6 +166,7 @@ class Predictor(Consumer):
         lsl: bool = False,
         report: Callable[[int, dict[str, Any]], None] | None = None,
         timer: Callable[[], int] = time.perf_counter_ns,
+        overrun_tolerance: int = 0,
     ) -> None:
         if config is None:
             from daq.config import PredictionConfig
@@ -180,6 +183,9 @@ class Predictor(Consumer):
         self.lsl = out.LslOutlets() if lsl else None
         self.report = report
         self.timer = timer
+        self.overrun_tolerance = int(overrun_tolerance)
+        self._overruns_in_row = 0
+        self.overruns = 0
         self._lock = threading.RLock()
         self._model: _Model | None = None
         self._trial: dict[str, Any] | None = None
@@ -255,6 +261,7 @@ class Predictor(Consumer):
             was = self._disabled
             self._disabled = None
             self._latched = 0
+            self._overruns_in_row = 0
             model = self._model
             if model is not None and self._trial is not None:
                 self._condition(model, self._trial.get("variation"))
@@ -374,8 +381,13 @@ class Predictor(Consumer):
         if not np.isfinite(tau).all():
             return self._zeros, self._trip(out.FLAG_NAN, "step returned NaN or infinite torques", t_ns) | flags
         if elapsed > self.budget_ns:
+            self.overruns += 1
+            self._overruns_in_row += 1
+            if self._overruns_in_row <= self.overrun_tolerance:  # a tolerated late step: this tick only
+                return self._zeros, flags | out.FLAG_OVERRUN
             reason = f"step took {elapsed / 1e6:.3f} ms, over its {self.budget_ns / 1e6:g} ms budget"
             return self._zeros, self._trip(out.FLAG_OVERRUN, reason, t_ns) | flags
+        self._overruns_in_row = 0
         self.predicted += 1
         over = np.abs(tau) > self.limits_nm
         if over.any():
@@ -483,6 +495,7 @@ class Predictor(Consumer):
             "predicted": self.predicted,
             "clamped": self.clamped,
             "safety_stops": self.trips,
+            "overruns": self.overruns,
             "sequence": self.sequence,
             **self.latencies_us(),
         }

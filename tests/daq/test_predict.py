@@ -322,6 +322,18 @@ def test_a_safety_stop_stays_until_prediction_enable(receiver):
     assert predictor.trips == 1
 
 
+def test_tolerated_overruns_zero_only_their_own_tick(receiver):
+    predictor = Predictor(config_for(receiver, step_budget_ms=2.0), overrun_tolerance=1)
+    predictor.use_learner(Misbehaving(mode="sleep", fail_at=3, sleep_s=0.01), frames=FRAMES)
+    predictor.on_event("trial.start", T0_NS, {"variation": "x", "repetition": 1})
+    q = np.zeros((4, 10))
+    for s in ticks(q, q):
+        predictor.on_interaction(s)
+    flags = [d.flags for d in receive(receiver, 4)]
+    assert flags == [0, 0, out.FLAG_OVERRUN, out.FLAG_DISABLED | out.FLAG_OVERRUN]
+    assert predictor.overruns == 2 and predictor.trips == 1
+
+
 def test_prediction_commands_reject_bad_requests_with_one_line(receiver, tmp_path):
     predictor = Predictor(config_for(receiver))
     with pytest.raises(ControlError, match="no model is loaded"):
