@@ -11,9 +11,13 @@ thread mostly waits for a busy core.
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+# this file is bench/learners.py: keep its directory from shadowing the `learners` package
+_here = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
@@ -95,21 +99,27 @@ def bench_em(train: list[Demonstration], repeats: int) -> None:
           f"{(ms / np.median(iters[1::2])) / (mo / np.median(iters[0::2])):.1f}x")
 
 
-def bench_tpgmm_fit(name: str, train: list[Demonstration], held: list[Demonstration], repeats: int) -> TpGmm:
+def bench_tpgmm_fit(
+    name: str, train: list[Demonstration], held: list[Demonstration], repeats: int, kmeans: bool = False
+) -> TpGmm:
     data = demonstrations_as_frames(train)
     n, p = data.data.shape[0], data.n_frames
     print(f"\n[2] TP-GMM fit with BIC over K = 1..12 ({name}: {len(train)} trials, {n} samples, P = {p})")
     t_fast, learner = timed(lambda: TpGmm().fit(train), repeats)
     fast = learner.model
-    t_plain, (plain, _) = timed(
-        lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1
-    )
+    t_plain, plain = timed(lambda: TpGmm(search_step=1).fit(train).model, 1)
     e_fast, e_plain = heldout_rmse(fast, held), heldout_rmse(plain, held)
-    print(f"  tpgmm plugin (defaults)        median {t_fast:6.2f} s  K = {fast.n_components:2d}  "
-          f"held-out RMSE {e_fast:.4f} N·m")
-    print(f"  plain: kmeans++ each K, tol 1e-4, all samples  {t_plain:6.2f} s  K = {plain.n_components:2d}  "
-          f"held-out RMSE {e_plain:.4f} N·m")
-    print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio fast/plain {e_fast / e_plain:.3f}")
+    print(f"  tpgmm defaults (search on every 4th sample, refit on all)  median {t_fast:6.2f} s  "
+          f"K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m")
+    print(f"  plain fit (search on all samples, search_step=1)           {t_plain:13.2f} s  "
+          f"K = {plain.n_components:2d}  held-out RMSE {e_plain:.4f} N·m")
+    print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio defaults/plain {e_fast / e_plain:.4f}")
+    if kmeans:
+        t_km, (km, _) = timed(
+            lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1
+        )
+        print(f"  (for reference: k-means++ init, all samples, {t_km:.2f} s, K = {km.n_components}, "
+              f"held-out RMSE {heldout_rmse(km, held):.4f} N·m)")
     return learner
 
 
@@ -169,13 +179,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3, help="repetitions (medians are reported)")
     ap.add_argument("--quick", action="store_true", help="skip the scikit-learn EM comparison")
+    ap.add_argument("--kmeans", action="store_true", help="also time the k-means++-initialised BIC search")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()}  (2 cores shared with other work; BLAS threads: "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')})")
     train, held = paper_size_demos()
     if not args.quick:
         bench_em(train, args.repeats)
-    learner = bench_tpgmm_fit("synthetic paper-size", train, held, args.repeats)
+    learner = bench_tpgmm_fit("synthetic paper-size", train, held, args.repeats, kmeans=args.kmeans)
     bench_step(learner, train, held, 20000)
     bench_batch(learner, train, held, 10)
     sim = hw_sim_demos()

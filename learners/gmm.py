@@ -795,7 +795,8 @@ class GMR:
         self._t = self._y[k * ni :].reshape(k, no)
         self._q = np.empty(k)
         self._mean_w = self.whitened_mean.copy()
-        self._chunk = 4096
+        self._ones = np.ones(ni)
+        self._chunk = 512  # rows per block: the intermediates stay in cache
 
     def predict(self, X_in: Any) -> np.ndarray:
         """Conditional means for X_in (N, I) -> (N, O)."""
@@ -809,7 +810,9 @@ class GMR:
             z = (x @ self._wflat).reshape(-1, k, ni)
             z -= self._mean_w
             np.square(z, out=z)
-            logw = self.log_norm - 0.5 * z.sum(axis=2)  # (n, K)
+            logw = z @ self._ones  # (n, K) squared Mahalanobis distances; faster than sum(axis=2)
+            logw *= -0.5
+            logw += self.log_norm
             top = logw.max(axis=1, keepdims=True)
             far = ~np.isfinite(top[:, 0])
             if np.any(far):
@@ -820,7 +823,7 @@ class GMR:
             logw /= logw.sum(axis=1, keepdims=True)
             t = (x @ self._aflat).reshape(-1, k, no)
             t += self.offset
-            out[a : a + self._chunk] = np.einsum("nk,nko->no", logw, t)
+            np.matmul(logw[:, None, :], t, out=out[a : a + self._chunk, None, :])
         return out
 
     def _far_log_weights(self, x: np.ndarray) -> np.ndarray:

@@ -235,3 +235,33 @@ def test_gmr_batch_and_single_sample_agree_on_any_input(x):
     single = np.stack([reg.predict_one(row) for row in x])
     assert np.all(np.isfinite(batch))
     assert np.allclose(batch, single, rtol=1e-9, atol=1e-9)
+
+
+def test_fused_em_pass_equals_the_reference_steps():
+    rng = np.random.default_rng(10)
+    d = _frame_data(rng, n_seg=5)
+    d = ShiftedData(np.tile(d.data, (12, 1)), d.offsets, d.lengths * 12)  # several cache blocks per segment
+    st_ = G._Stats(d)
+    assert st_.fused and len(st_.chunks) > 1
+    k = 3
+    priors = np.array([0.2, 0.5, 0.3])
+    means = rng.normal(size=(k, d.n_frames, 4))
+    covs = np.stack([[_random_spd(rng, 4) for _ in range(d.n_frames)] for _ in range(k)])
+    ll, stats = G._em_pass(st_, priors, means, covs)
+    logp = G._e_step_logprob(st_, priors, means, covs)
+    norm = G._logsumexp_rows(logp)
+    assert ll == pytest.approx(norm.mean(), abs=1e-9)
+    h = np.exp(logp - norm[:, None])
+    for got, want in zip(G._m_step_from(st_, stats, 1e-6), G._m_step(st_, h, 1e-6), strict=True):
+        assert np.allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_subsampled_search_refits_on_all_samples():
+    rng = np.random.default_rng(11)
+    d = _frame_data(rng)
+    sub = G.subsample(d, 3)
+    assert sub.lengths.tolist() == [len(range(0, m, 3)) for m in d.lengths]
+    assert np.array_equal(sub.data[: sub.lengths[0]], d.data[: d.lengths[0]][::3])
+    model, bics = G.select_tpgmm(d, range(1, 3), init="time", search_step=3)
+    assert model.fit_info["search_step"] == 3 and set(bics) == {1, 2}
+    assert model.score(d) == pytest.approx(model.fit_info["log_likelihood"], abs=1e-9)
