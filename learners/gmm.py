@@ -268,9 +268,9 @@ class ShiftedData:
     starts: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.data = np.ascontiguousarray(self.data, dtype=np.float64)
+        self.data = np.ascontiguousarray(_check_data(self.data, "ShiftedData: data"))
         self.offsets = np.asarray(self.offsets, dtype=np.float64)
-        self.lengths = np.asarray(self.lengths, dtype=np.int64)
+        self.lengths = np.asarray(self.lengths, dtype=np.int64).reshape(-1)
         n, f = self.data.shape
         if self.offsets.ndim != 3 or self.offsets.shape[2] != f or self.offsets.shape[0] != self.lengths.shape[0]:
             raise GMMError(
@@ -279,7 +279,6 @@ class ShiftedData:
         if self.lengths.sum() != n or np.any(self.lengths < 1):
             raise GMMError(f"ShiftedData: segment lengths must be positive and sum to {n}")
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
-        _check_data(self.data, "ShiftedData: data")
         _check_data(self.offsets.reshape(-1, f), "ShiftedData: offsets")
         if self.time is None:
             self.time = np.concatenate([np.linspace(0.0, 1.0, m) for m in self.lengths])

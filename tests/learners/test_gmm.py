@@ -265,3 +265,17 @@ def test_subsampled_search_refits_on_all_samples():
     model, bics = G.select_tpgmm(d, range(1, 3), init="time", search_step=3)
     assert model.fit_info["search_step"] == 3 and set(bics) == {1, 2}
     assert model.score(d) == pytest.approx(model.fit_info["log_likelihood"], abs=1e-9)
+
+
+@given(
+    data=hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3, max_side=5),
+                    elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+    lengths=st.lists(st.integers(-1, 6), min_size=0, max_size=3),
+)
+def test_arbitrary_frame_data_gives_shifted_data_or_gmmerror(data, lengths):
+    f = data.shape[-1]
+    try:
+        d = ShiftedData(data, np.zeros((len(lengths), 2, f)), np.array(lengths, dtype=np.int64))
+    except GMMError:
+        return
+    assert d.data.shape[0] == sum(lengths)
