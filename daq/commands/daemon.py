@@ -1,0 +1,281 @@
+"""`rhhi daq run` (the lab PC daemon, or a whole simulated session) and `rhhi daq ctl` (its control client)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from daq.errors import ControlError, DaqError
+
+TASKS = ("cup", "spoon", "jug")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "daq",
+        help="the lab PC daemon (run) and its control client (ctl)",
+        description="Run the acquisition daemon or send it control commands.",
+    )
+    actions = parser.add_subparsers(dest="daq_command", metavar="ACTION")
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+    run = actions.add_parser(
+        "run",
+        help="run the daemon (or, with --simulate, a whole simulated session)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Start the lab PC daemon: identify the three RFT80 sensors (CAN), the Xsens trackers (Xbus)\n"
+            "and the MVN stream (UDP), put every stream on one host clock and a 100 Hz grid, compute\n"
+            "q, q-dot and the therapist's joint torques on-line, and record each session (between\n"
+            "session.start and session.stop) to one MCAP file. It is driven through its control socket\n"
+            "(`rhhi daq ctl ...`; protocol in docs/daemon.md) and stops on SIGINT/SIGTERM or `shutdown`,\n"
+            "closing an open session file cleanly.\n\n"
+            "With --simulate, the hw_sim devices play one pair's scripted session in this process\n"
+            "through the real transports (virtual CAN bus, pseudo-terminals, loopback UDP), the script\n"
+            "drives the daemon through its control socket (bias captures, trials, task-point marks),\n"
+            "and the run ends with a recorded session you can open in Foxglove or read_session()."
+        ),
+        epilog=(
+            "examples:\n"
+            "  rhhi daq run --simulate --duration 60 --speed 4 --out recordings\n"
+            "  rhhi daq run --config lab.toml --calibration calibration.toml --out /data/sessions\n"
+            "  rhhi daq ctl status"
+        ),
+    )
+    run.add_argument("--config", metavar="FILE", help="lab configuration TOML (default: the embedded simulated lab)")
+    run.add_argument("--calibration", metavar="FILE",
+                     help="calibration file (default: the config's calibration.file; absent = no calibration)")
+    run.add_argument("--out", metavar="DIR",
+                     help="directory for session files (default: the config's recording.directory)")
+    run.add_argument("--allow-missing", action="store_true",
+                     help="start even if a device does not answer (a warning, and a gap in its stream)")
+    run.add_argument("--socket", metavar="PATH", help="control socket path (default: the config's control.socket_path)")
+    sim = run.add_argument_group("simulation (--simulate)")
+    sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
+    sim.add_argument("--duration", type=float, metavar="S",
+                     help="cut the scripted session after S simulated seconds (default: the whole session, ~4 min)")
+    sim.add_argument("--speed", type=float, default=1.0, metavar="X",
+                     help="simulated seconds per real second (default 1; 2-5 is fine on a laptop)")
+    sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
+    sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
+    sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
+    sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
+
+    ctl = actions.add_parser(
+        "ctl",
+        help="send one command to the running daemon and print its JSON reply",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Send one control command to the daemon's Unix socket and print the JSON reply.\n"
+            "Parameters are key=value; values are read as JSON when they parse (numbers, objects),\n"
+            "else as text. Exit status 2 on an error reply.\n\n"
+            "commands: status, session.start pair= persona= task= [subject={...}] [notes=],\n"
+            "  trial.start variation= repetition=, mark task_point=, trial.stop,\n"
+            "  bias.capture [seconds=5] [variation=], session.stop, model.load path=, model.unload,\n"
+            "  prediction.enable, shutdown"
+        ),
+        epilog=(
+            "examples:\n"
+            "  rhhi daq ctl status\n"
+            "  rhhi daq ctl session.start pair=3 persona=P1 task=reach_cup\n"
+            "  rhhi daq ctl bias.capture variation=V1 seconds=5\n"
+            "  rhhi daq ctl trial.start variation=V1 repetition=1\n"
+            "  rhhi daq ctl mark task_point=0"
+        ),
+    )
+    ctl.add_argument("command", metavar="COMMAND", help="the command name (see above)")
+    ctl.add_argument("params", nargs="*", metavar="key=value", help="its parameters")
+    ctl.add_argument("--config", metavar="FILE", help="lab configuration TOML (for its control.socket_path)")
+    ctl.add_argument("--socket", metavar="PATH", help="control socket path (overrides the config)")
+    ctl.add_argument("--timeout", type=float, default=30.0, metavar="S", help="reply timeout (default 30 s)")
+    ctl.set_defaults(func=_ctl)
+
+
+# -------------------------------------------------------------------------------------------- ctl
+def parse_params(items: list[str]) -> dict[str, Any]:
+    """key=value strings → request fields (JSON values where they parse, else strings)."""
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ControlError(f"parameter {item!r}: expected key=value")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        params[key] = value
+    return params
+
+
+def _socket_path(args: argparse.Namespace) -> str:
+    if args.socket:
+        return args.socket
+    from daq.config import load_config
+
+    return str(load_config(args.config).control.socket_path)
+
+
+def _ctl(args: argparse.Namespace) -> int:
+    from daq.control import ControlClient
+
+    params = parse_params(args.params)
+    with ControlClient(_socket_path(args), timeout_s=args.timeout) as client:
+        reply = client.request(args.command, **params)
+    print(json.dumps(reply, indent=2, default=str))
+    return 0 if reply.get("ok") else 2
+
+
+# -------------------------------------------------------------------------------------------- run
+def _run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import signal
+    from pathlib import Path
+
+    from daq.calibration_file import load_calibration
+    from daq.config import load_config
+
+    config = load_config(args.config)
+    if args.socket:
+        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
+    if not args.simulate:
+        for flag in ("duration",):
+            if getattr(args, flag) is not None:
+                raise DaqError(f"--{flag}: only with --simulate")
+    if args.duration is not None and not args.duration > 0:
+        raise DaqError(f"--duration: expected a number of seconds > 0, got {args.duration}")
+    if not args.speed > 0:
+        raise DaqError(f"--speed: expected a factor > 0, got {args.speed}")
+    calibration_path = Path(args.calibration) if args.calibration else config.calibration.file
+    calibration = load_calibration(calibration_path, missing_ok=not args.calibration)
+    out_dir = Path(args.out) if args.out else config.recording.directory
+
+    stop_reason: list[str] = []
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if args.simulate:
+            return _run_simulated(args, config, calibration, out_dir, stop_reason)
+        from daq.daemon import Daemon
+
+        daemon = Daemon(config, calibration, out_dir, allow_missing=args.allow_missing,
+                        calibration_path=calibration_path)  # fmt: skip
+        _install_stop(daemon, stop_reason)
+        daemon.start()
+        try:
+            print(f"rhhi daq: running; control socket {config.control.socket_path} (try `rhhi daq ctl status`); "
+                  f"sessions go to {out_dir}/", file=sys.stderr, flush=True)  # fmt: skip
+            daemon.wait()
+        finally:
+            result = daemon.stop(reason=stop_reason[0] if stop_reason else "shutdown")
+        if result and result.get("path"):
+            _print_done(result)
+        print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {config.processing.rate_hz:g} Hz")
+        return 0
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run_simulated(
+    args: argparse.Namespace, config: Any, calibration: Any, out_dir: Any, stop_reason: list[str]
+) -> int:
+    from daq import clock
+    from daq.daemon import Daemon
+    from daq.hardware import load_provider
+
+    lab_class = load_provider("lab")
+    lab = lab_class(config, speed=args.speed, seed=args.seed, pair=args.pair, task=args.task, duration_s=args.duration)
+    sim_config = lab.start()
+    result = None
+    try:
+        for sensor, (mass, com) in lab.cuff_gravity().items():
+            if calibration.cuff_mass_kg(sensor) == 0.0:  # the simulator's cuffs, unless calibrated
+                calibration = calibration.with_gravity(sensor, mass, com, [0.0] * 6, method="simulated cuff (hw_sim)")
+        with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
+            daemon = Daemon(sim_config, calibration, out_dir, allow_missing=args.allow_missing,
+                            ground_truth=getattr(lab, "ground_truth_tau", None), simulated=True)  # fmt: skip
+            _install_stop(daemon, stop_reason)
+            daemon.start()
+            try:
+                result = run_script(daemon, lab, sim_config.control.socket_path, progress=not args.no_progress)
+            finally:
+                final = daemon.stop(reason=stop_reason[0] if stop_reason else "shutdown")
+        result = result or final
+    finally:
+        lab.stop()
+    if result and result.get("path"):
+        _print_done(result)
+    print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {sim_config.processing.rate_hz:g} Hz")
+    if stop_reason:
+        return 130 if stop_reason[0] == "SIGINT" else 143
+    return 0
+
+
+def _install_stop(daemon: Any, stop_reason: list[str]) -> None:
+    import signal
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop_reason.append(signal.Signals(signum).name)
+        daemon.request_stop()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
+
+
+def run_script(daemon: Any, lab: Any, socket_path: Any, progress: bool = True,
+               t0_s: float | None = None) -> dict[str, Any] | None:
+    """Play the lab's scripted operator steps through the control socket; the session.stop reply, if reached.
+
+    t0_s: the clock time the lab's timeline starts (default: the provider's, just after now).
+    """
+    from daq.control import ControlClient
+
+    steps = lab.script(t0_s)
+    clock = lab.clock
+    result = None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = round(steps[-1].t_s - clock.now(), 1) if steps else 0
+        bar = tqdm(total=total, unit="s", desc="simulated session", file=sys.stderr,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s {postfix}")  # fmt: skip
+    start = clock.now()
+    with ControlClient(socket_path, timeout_s=60.0) as client:
+        for step in steps:
+            while clock.now() < step.t_s:
+                if daemon.stop_requested:
+                    break
+                clock.sleep(min(0.25 * clock.speed, step.t_s - clock.now()))
+                if bar is not None:
+                    bar.n = min(bar.total, round(clock.now() - start, 1))
+                    bar.refresh()
+            if daemon.stop_requested:
+                break
+            reply = client.request(step.cmd, **step.params)
+            if not reply.get("ok"):
+                print(f"rhhi daq: {step.cmd} refused: {reply.get('error')}", file=sys.stderr, flush=True)
+            if bar is not None:
+                bar.set_postfix_str(step.cmd)
+            if step.cmd == "session.stop" and reply.get("ok"):
+                result = reply
+    if bar is not None:
+        bar.close()
+    return result
+
+
+def _print_done(result: dict[str, Any]) -> None:
+    path = result["path"]
+    counts = result.get("messages") or {}
+    print(f"\nsession recorded: {path}")
+    if counts:
+        print("  " + ", ".join(f"{topic} {n}" for topic, n in sorted(counts.items())))
+    if result.get("recording_error"):
+        print(f"  recording stopped early: {result['recording_error']}")
+        print(f"  save what was written: rhhi recover {path} {path[:-5]}-recovered.mcap")
+    print("open it in Foxglove: File > Open local file... (plot /interaction.tau, 3D panel on /tf)")
+    print("read it back in Python:")
+    print("  from daq.recording import read_session")
+    print(f"  s = read_session({path!r}); s.trials[0].tau  # (N, 10) N·m")

@@ -1,0 +1,677 @@
+"""The lab PC daemon: devices → one host clock → 100 Hz interaction profile → consumers, run over a control socket.
+
+Threads: each driver's reader (RFT80 bus, one per tracker, MVN) hands samples
+to `_on_wrench` / `_on_imu` / `_on_pose`, which pass them to the consumers
+(the recorder queues them) and push them, on the host clock, into the
+`GridResampler`; the processing thread turns every grid tick into an
+`InteractionSample` through `OnlineProcessor` and fans it out; the control
+server's threads run `handle(request)`. Device clocks with a counter (Xbus
+SampleTimeFine, MVN time code) are mapped onto the host clock with a
+`ClockMapper`; the RFT80 has none, so its reception time is its time.
+
+Timeouts that guard against a busy host (stale streams, the grid's bounded
+wait, tracker silence) are in clock time and scaled by the installed clock's
+speed, so an accelerated simulation tolerates the same real-time hiccups.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from daq import clock
+from daq.consumers import Consumer, ConsumerSet
+from daq.control import ControlServer, SessionState
+from daq.diagnostics import Diagnostics
+from daq.errors import ControlError, DaqError, DeviceError
+from daq.recorder import Recorder
+from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
+from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec
+
+IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+DEFAULT_BIAS_SECONDS = 5.0
+TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
+
+
+def quaternions_to_matrices(quats: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) w-x-y-z → rotation matrices (..., 3, 3)."""
+    q = np.asarray(quats, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+class _MappedClock:
+    """A device counter (seconds after unwrapping) mapped onto the host clock; restarts when the device's clock does."""
+
+    def __init__(self, bits: int, ticks_per_s: float, jump_ns: int) -> None:
+        self.bits, self.ticks_per_s, self.jump_ns = bits, ticks_per_s, jump_ns
+        self.unwrap = CounterUnwrapper(bits)
+        self.mapper = ClockMapper()
+        self.resets = 0
+
+    def host_ns(self, ticks: int, host_ns: int) -> int:
+        device_s = self.unwrap.unwrap(ticks) / self.ticks_per_s
+        self.mapper.add(device_s, host_ns)
+        t = self.mapper.to_host_ns(device_s)
+        # A mapped time after its own arrival, or far before it, means the device clock restarted
+        # (power cycle, reconfiguration): start the mapping afresh from this sample.
+        if t > host_ns + self.jump_ns // 100 or host_ns - t > self.jump_ns:
+            self.resets += 1
+            self.unwrap = CounterUnwrapper(self.bits)
+            self.mapper = ClockMapper()
+            device_s = self.unwrap.unwrap(ticks) / self.ticks_per_s
+            self.mapper.add(device_s, host_ns)
+            t = self.mapper.to_host_ns(device_s)
+        return t
+
+
+class Daemon:
+    """Acquisition, on-line processing, recording and control for one lab set-up.
+
+    config: daq.config.LabConfig. calibration: daq.calibration_file.Calibration (None: no
+    calibration). out_dir: where session files go (default config.recording.directory).
+    consumers: more Consumers (the recorder is always first). allow_missing: a device that
+    does not answer at start-up is a warning and a gap instead of an error.
+    calibration_path: if given, bias captures are saved to this file as well.
+    ground_truth: callable(t_ns) -> (10,) | None, recorded on /ground_truth/tau (simulation).
+    """
+
+    def __init__(
+        self,
+        config: Any,
+        calibration: Any = None,
+        out_dir: str | Path | None = None,
+        consumers: Iterable[Consumer] = (),
+        allow_missing: bool = False,
+        *,
+        recorder: Recorder | None = None,
+        calibration_path: str | Path | None = None,
+        startup_timeout_s: float = 5.0,
+        ground_truth: Callable[[int], np.ndarray | None] | None = None,
+        simulated: bool = False,
+    ) -> None:
+        from daq.calibration_file import NO_CALIBRATION
+
+        self.config = config
+        self.calibration = NO_CALIBRATION if calibration is None else calibration
+        self.calibration_path = None if calibration_path is None else Path(calibration_path)
+        self.out_dir = Path(config.recording.directory if out_dir is None else out_dir)
+        self.allow_missing = allow_missing
+        self.startup_timeout_s = startup_timeout_s
+        self.ground_truth = ground_truth
+        self.simulated = simulated
+        self.recorder = recorder or Recorder()
+        self.consumers = ConsumerSet([self.recorder, *consumers])
+        self.predictor: Any = None  # daq.predict plugs in here (a Consumer with handle(request) -> dict)
+        self.state = SessionState()
+        self.sensors = config.sensors_by_frame()  # frame order: rows of the (3, 6) wrench array
+        self.trackers = []
+        for s in self.sensors:
+            try:
+                self.trackers.append(config.xsens.tracker_for(s.name))
+            except KeyError:
+                self.trackers.append(None)
+        self.devices_info: dict[str, Any] = {}
+        self.missing: list[str] = []
+        self.warnings: list[str] = []
+        self._cmd_lock = threading.Lock()
+        self._capture: dict[str, Any] | None = None
+        self._stop_requested = threading.Event()
+        self._stop_processing = threading.Event()
+        self._wake = threading.Event()
+        self._started = False
+        self._stopped = False
+        self._bus = None
+        self.rft80 = None
+        self.xbus: dict[str, Any] = {}
+        self.mvn = None
+        self.control: ControlServer | None = None
+        self._thread: threading.Thread | None = None
+        self._mvn_joints_seen = False
+        self.session_path: Path | None = None
+        self.last_session: dict[str, Any] | None = None
+        self.pose_errors = 0
+        self.tick_errors = 0
+
+    # ------------------------------------------------------------------------------------ set-up
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        print(f"rhhi daq: warning: {text}", file=sys.stderr, flush=True)
+
+    def _build_processing(self, height_m: float, mass_kg: float) -> None:
+        from daq.body import UpperBodyModel
+        from daq.processing import OnlineProcessor, ProcessingSettings
+
+        frame_of = {s.name: s.frame for s in self.config.sensors}
+        mounts = self.calibration.sensor_mounts(frame_of) or None
+        self.body = UpperBodyModel.from_anthropometrics(float(height_m), float(mass_kg), mounts=mounts)
+        self._subject = (float(height_m), float(mass_kg))
+        p = self.config.processing
+        self.settings = ProcessingSettings(
+            rate_hz=p.rate_hz, order=p.filter_order, q_cutoff_hz=p.q_cutoff_hz,
+            wrench_cutoff_hz=p.wrench_cutoff_hz, qdot_cutoff_hz=p.qdot_cutoff_hz, qdot_method=p.qdot_method,
+        )  # fmt: skip
+        processor = OnlineProcessor(self.body, self.settings, self._compensation())
+        variation = getattr(getattr(self, "processor", None), "variation", None)
+        processor.set_variation(variation)
+        self.processor = processor
+
+    def _compensation(self) -> Any:
+        from daq.processing import Compensation
+
+        names = [s.name for s in self.sensors]
+        cal = self.calibration
+        return Compensation(
+            masses=np.array([cal.cuff_mass_kg(n) for n in names]),
+            coms=np.array([cal.cuff_com_m(n) for n in names]),
+            offsets=np.array([cal.offset(n) for n in names]),
+            biases={v: cal.bias_for(v, names) for v in cal.variations},
+        )
+
+    def start(self) -> None:
+        """Open every device, identify it, and start processing and the control socket.
+
+        Raises DeviceError naming every device that did not answer (unless allow_missing).
+        """
+        if self._started:
+            raise DaqError("daemon: already started")
+        self._started = True
+        self.speed = max(1.0, clock.speed())
+        cfg = self.config
+        self._build_processing(cfg.subject.height_m, cfg.subject.mass_kg)
+        specs = [StreamSpec("q")]
+        specs += [StreamSpec(f"w/{s.name}") for s in self.sensors]
+        specs += [StreamSpec(f"imu/{t.name}", "quaternion") for t in self.trackers if t is not None]
+        max_wait_s = cfg.processing.sync_max_wait_ms / 1000 * self.speed
+        self.resampler = GridResampler(specs, cfg.processing.rate_hz, max_wait_s)
+        self.diagnostics = Diagnostics(self.resampler.stream_names, clock.speed())
+        jump_ns = int(2e9 * self.speed)
+        self._imu_clocks = {t.name: _MappedClock(32, 10_000.0, jump_ns) for t in self.trackers if t is not None}
+        self._mvn_clock = _MappedClock(32, 1000.0, jump_ns)
+        try:
+            self._start_devices()
+        except BaseException:
+            self._stop_devices()
+            raise
+        self._next_diag_ns: int | None = None
+        self._tick_index = 0
+        self._thread = threading.Thread(target=self._process_loop, name="rhhi-processing", daemon=True)
+        self._thread.start()
+        self.control = ControlServer(cfg.control.socket_path, self.handle)
+        try:
+            self.control.start()
+        except BaseException:
+            self._stop_processing.set()
+            self._stop_devices()
+            raise
+
+    def _start_devices(self) -> None:
+        from daq.devices.mvn import MvnReceiver
+        from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
+        from daq.devices.xbus import XbusTrackerDriver
+
+        cfg = self.config
+        speed = self.speed
+        kwargs: dict[str, Any] = {"interface": cfg.can.interface, "channel": cfg.can.channel}
+        if cfg.can.interface not in ("virtual",):
+            kwargs["bitrate"] = cfg.can.bitrate
+        self._bus = open_bus(**kwargs)
+        self.rft80 = Rft80Bus(
+            self._bus, [Rft80Sensor.from_config(s) for s in cfg.sensors], sink=self._on_wrench,
+            stale_timeout_s=0.1 * speed, restart_interval_s=0.5 * speed,
+        )  # fmt: skip
+        self.rft80.start()
+        for s in cfg.sensors:
+            driver = self.rft80[s.name]
+            try:
+                info = driver.identity()
+                driver.apply_settings(s.output_rate_hz, s.filter_hz)
+                info.update(rate_hz=driver.read_rate_hz(), filter_hz=driver.read_filter_cutoff_hz())
+                info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)
+                self.devices_info[f"rft80/{s.name}"] = info
+            except DeviceError as exc:
+                self.missing.append(f"RFT80 {s.name}: {exc}")
+        for s in cfg.sensors:
+            self.rft80[s.name].start_streaming()  # a sensor that did not answer starts when it comes
+        for t in self.trackers:
+            if t is None:
+                continue
+            d = XbusTrackerDriver(
+                t.port, t.name, sink=self._on_imu, rate_hz=t.rate_hz, baudrate=t.baud,
+                stale_timeout_s=0.5 * speed, reconfigure_after_s=2.0 * speed,
+            )  # fmt: skip
+            d.start()
+            self.xbus[t.name] = d
+        mvn = cfg.xsens.mvn
+        self.mvn = MvnReceiver(self._on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id,
+                               stale_timeout_s=0.5 * speed)  # fmt: skip
+        self.mvn.start()
+        deadline = time.monotonic() + self.startup_timeout_s
+        pending = set(self.xbus) | {"mvn"}
+        while pending and time.monotonic() < deadline:
+            for name in list(pending):
+                if name == "mvn":
+                    if self.mvn.received:
+                        pending.discard(name)
+                elif self.xbus[name].device_id is not None and self.xbus[name].received:
+                    pending.discard(name)
+            time.sleep(0.02)
+        for name, d in self.xbus.items():
+            if name in pending:
+                self.missing.append(f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
+                                    f"({d.errors[-1] if d.errors else 'no answer'})")  # fmt: skip
+            else:
+                self.devices_info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port,
+                                                      "rate_hz": d.rate_hz}  # fmt: skip
+        if "mvn" in pending:
+            self.missing.append(f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} "
+                                f"within {self.startup_timeout_s} s")  # fmt: skip
+        else:
+            self.devices_info["mvn"] = {"host": mvn.host, "port": mvn.port, "character_id": mvn.character_id}
+        if self.missing:
+            if not self.allow_missing:
+                raise DeviceError(
+                    "start-up: " + "; ".join(self.missing) + " (check cables and power, or pass --allow-missing)"
+                )
+            for text in self.missing:
+                self._warn(f"missing at start-up, recorded as a gap: {text}")
+
+    # ------------------------------------------------------------------------------------ sinks
+    def _push(self, stream: str, t_ns: int, value: np.ndarray, arrival_ns: int) -> None:
+        self.resampler.push(stream, t_ns, value, arrival_ns)
+        nxt = self.resampler.next_tick_ns()
+        if nxt is not None and t_ns >= nxt:
+            self._wake.set()
+
+    def _on_wrench(self, sample: WrenchSample) -> None:
+        self.consumers.raw(sample)
+        stream = f"w/{sample.sensor}"
+        self.diagnostics.sample(stream, sample.overload)
+        self._push(stream, sample.host_ns, sample.wrench, sample.host_ns)
+
+    def _on_imu(self, sample: ImuSample) -> None:
+        self.consumers.raw(sample)
+        stream = f"imu/{sample.tracker}"
+        self.diagnostics.sample(stream)
+        t = sample.host_ns
+        mapped = self._imu_clocks.get(sample.tracker)
+        if mapped is not None and sample.sample_time_fine is not None:
+            resets = mapped.resets
+            t = mapped.host_ns(sample.sample_time_fine, sample.host_ns)
+            if mapped.resets != resets:
+                self.diagnostics.clock_reset(stream)
+        self._push(stream, t, sample.quaternion, sample.host_ns)
+
+    def _on_pose(self, sample: PoseSample) -> None:
+        from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
+
+        self.consumers.raw(sample)
+        try:
+            if sample.joints:
+                q = q_from_mvn_joint_angles(sample.joints)
+                self._mvn_joints_seen = True
+            elif sample.segments and not self._mvn_joints_seen:
+                q = q_from_mvn_segments(sample.segments)
+            else:
+                return  # segment poses while joint angles stream: recorded, q comes from the angles
+        except DaqError:
+            self.pose_errors += 1
+            return
+        self.diagnostics.sample("q")
+        resets = self._mvn_clock.resets
+        t = self._mvn_clock.host_ns(sample.time_code_ms, sample.host_ns)
+        if self._mvn_clock.resets != resets:
+            self.diagnostics.clock_reset("q")
+        self._push("q", t, q, sample.host_ns)
+
+    # ------------------------------------------------------------------------------------ ticks
+    def _process_loop(self) -> None:
+        rs = self.resampler
+        max_wait_ns = rs.max_wait_ns
+        speed = clock.speed()
+        while not self._stop_processing.is_set():
+            self._wake.clear()
+            now = clock.monotonic_ns()
+            ticks = rs.poll(now)
+            if len(ticks) > 3:
+                self.diagnostics.tick_overruns += 1
+            for tick in ticks:
+                try:
+                    self._handle_tick(tick)
+                except Exception as exc:  # a bug in one tick must not stop acquisition
+                    self.tick_errors += 1
+                    self._warn(f"tick {tick.t_ns}: {type(exc).__name__}: {exc}")
+            nxt = rs.next_tick_ns()
+            if nxt is None:
+                timeout = 0.01
+            else:
+                timeout = (nxt + max_wait_ns - clock.monotonic_ns()) / 1e9 / speed
+                timeout = min(max(timeout, 0.0005), 0.02)
+            self._wake.wait(timeout)
+
+    def _handle_tick(self, tick: Any) -> None:
+        v = tick.values
+        q = v.get("q")
+        q = np.zeros(N_JOINTS) if q is None else q
+        wrenches = np.stack([v.get(f"w/{s.name}", np.zeros(6)) for s in self.sensors])
+        quats = np.stack([IDENTITY_QUAT if t is None else v.get(f"imu/{t.name}", IDENTITY_QUAT)
+                          for t in self.trackers])  # fmt: skip
+        rot = quaternions_to_matrices(quats)
+        processor = self.processor
+        sample = processor.step(tick.t_ns, q, wrenches, rot, missing=tick.missing)
+        capture = self._capture
+        if capture is not None and not capture["done"].is_set():
+            capture["values"].append(processor.gravity_compensated(wrenches, rot))
+            if len(capture["values"]) >= capture["needed"]:
+                capture["done"].set()
+        self.consumers.interaction(sample)
+        latency = None if tick.missing else clock.monotonic_ns() - tick.last_arrival_ns
+        for gap in self.diagnostics.tick(tick.t_ns, tick.missing, latency):
+            self._warn(f"stream {gap['stream']}: gap of {gap['ticks']} ticks "
+                       f"({gap['ticks'] / self.settings.rate_hz:.2f} s), data is back")  # fmt: skip
+        if self.recorder.recording:
+            if self.ground_truth is not None:
+                tau = self.ground_truth(tick.t_ns)
+                if tau is not None:
+                    self.recorder.submit("write_ground_truth", tick.t_ns, tau)
+            if self._tick_index % TF_EVERY_TICKS == 0:
+                from daq.recording import tf_from_poses
+
+                self.recorder.submit("write_tf", tick.t_ns, tf_from_poses(self.body.segment_poses(sample.q)))
+        self._tick_index += 1
+        if self._next_diag_ns is None:
+            self._next_diag_ns = tick.t_ns + 1_000_000_000
+        elif tick.t_ns >= self._next_diag_ns:
+            self._next_diag_ns += 1_000_000_000
+            self.emit_diagnostics()
+
+    # ------------------------------------------------------------------------------------ diagnostics
+    def device_counters(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.rft80 is not None:
+            out["rft80"] = self.rft80.counters()
+        for name, d in self.xbus.items():
+            out[f"xsens/{name}"] = d.counters()
+        if self.mvn is not None:
+            out["mvn"] = self.mvn.counters()
+        return out
+
+    def diagnostics_record(self) -> dict[str, Any]:
+        extra = {
+            "sync": dict(self.resampler.counters()),
+            "consumers": self.consumers.counters(),
+            "recorder": self.recorder.counters(),
+            "control": {"requests": self.control.requests if self.control else 0,
+                        "errors": self.control.errors if self.control else 0},  # fmt: skip
+            "pose_errors": self.pose_errors,
+            "tick_errors": self.tick_errors,
+            "missing_at_start": list(self.missing),
+        }
+        return self.diagnostics.record(clock.monotonic_ns(), self.device_counters(), extra)
+
+    def emit_diagnostics(self) -> dict[str, Any]:
+        record = self.diagnostics_record()
+        self.consumers.diagnostics(clock.monotonic_ns(), record)
+        return record
+
+    # ------------------------------------------------------------------------------------ control
+    def handle(self, request: dict[str, Any]) -> dict[str, Any]:
+        """One parsed control request → reply fields (ControlError for a refused one)."""
+        cmd = request["cmd"]
+        if cmd == "status":
+            return self.status()
+        if cmd == "shutdown":
+            self.request_stop()
+            return {"stopping": True}
+        if cmd.startswith("model.") or cmd == "prediction.enable":
+            if self.predictor is None:
+                raise ControlError(f"{cmd}: on-line prediction is not available (no predictor is installed)")
+            return self.predictor.handle(request)
+        if cmd == "bias.capture":
+            return self._bias_capture(request)
+        with self._cmd_lock:
+            if self._capture is not None:
+                raise ControlError(f"{cmd}: a bias capture is running; wait for its reply")
+            self.state.check(request)
+            reply = getattr(self, "_cmd_" + cmd.replace(".", "_"))(request)
+            self.state.apply(request)
+            return reply
+
+    def _event(self, kind: str, **fields: Any) -> int:
+        now = clock.monotonic_ns()
+        self.consumers.event(kind, now, fields)
+        return now
+
+    def _session_path(self, pair: str, task: str) -> Path:
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{stamp}_pair{pair}_{task}")
+        path = self.out_dir / f"{safe}.mcap"
+        k = 2
+        while path.exists():
+            path = self.out_dir / f"{safe}-{k}.mcap"
+            k += 1
+        return path
+
+    def _cmd_session_start(self, request: dict[str, Any]) -> dict[str, Any]:
+        cfg = self.config
+        subject = dict(request.get("subject") or {"height_m": cfg.subject.height_m, "mass_kg": cfg.subject.mass_kg})
+        try:
+            height, mass = float(subject["height_m"]), float(subject["mass_kg"])
+        except (KeyError, TypeError, ValueError):
+            raise ControlError("session.start: subject: expected {height_m: number, mass_kg: number}") from None
+        if not (0.5 <= height <= 2.5 and 10 <= mass <= 300):
+            raise ControlError(f"session.start: subject: expected 0.5-2.5 m and 10-300 kg, got {height} m, {mass} kg")
+        if (height, mass) != self._subject:
+            self._build_processing(height, mass)
+        metadata = {
+            "pair": request["pair"], "persona": request["persona"], "task": request["task"],
+            "subject": {**subject, "height_m": height, "mass_kg": mass},
+            "notes": request.get("notes", ""),
+            "lab": cfg.name, "config": cfg.source, "simulated": self.simulated,
+            "rate_hz": cfg.processing.rate_hz,
+            "sensors": [s.name for s in self.sensors],
+            "sensor_frames": {s.name: s.frame for s in self.sensors},
+            "trackers": {t.name: t.sensor for t in self.trackers if t is not None},
+            "devices": self.devices_info,
+            "missing_at_start": list(self.missing),
+            "processing": {"order": self.settings.order, "q_cutoff_hz": self.settings.q_cutoff_hz,
+                           "wrench_cutoff_hz": self.settings.wrench_cutoff_hz,
+                           "qdot_cutoff_hz": self.settings.qdot_cutoff_hz, "qdot_method": self.settings.qdot_method},
+        }  # fmt: skip
+        path = self._session_path(request["pair"], request["task"])
+        devices = {name: {k: str(v) for k, v in info.items()} for name, info in self.devices_info.items()}
+        self.recorder.open(
+            path, metadata, calibration_toml=self.calibration.to_toml(),
+            extra_metadata={f"device/{name}": info for name, info in devices.items()},
+            wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
+            wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
+        )  # fmt: skip
+        self.session_path = path
+        self._event("session.start", **{k: v for k, v in request.items() if k != "cmd"})
+        return {"path": str(path)}
+
+    def _cmd_trial_start(self, request: dict[str, Any]) -> dict[str, Any]:
+        variation = request["variation"]
+        self.processor.set_variation(variation)
+        has_bias = self.calibration.has_bias(variation)
+        self._event("trial.start", variation=variation, repetition=request["repetition"], bias_applied=has_bias)
+        return {"variation": variation, "repetition": request["repetition"], "bias_applied": has_bias}
+
+    def _cmd_mark(self, request: dict[str, Any]) -> dict[str, Any]:
+        t = self._event("mark", index=request["task_point"])
+        return {"task_point": request["task_point"], "t_ns": t}
+
+    def _cmd_trial_stop(self, request: dict[str, Any]) -> dict[str, Any]:
+        trial = dict(self.state.trial or {})
+        self._event("trial.stop")
+        return {"trial": trial, "marks": list(self.state.marks)}
+
+    def _cmd_session_stop(self, request: dict[str, Any]) -> dict[str, Any]:
+        return self._close_session(reason=None)
+
+    def _close_session(self, reason: str | None) -> dict[str, Any]:
+        extra = {} if reason is None else {"reason": reason}
+        if self.state.trial is not None:
+            self._event("trial.stop", **extra)
+        self.emit_diagnostics()  # the last record: counts up to the end of the file
+        self._event("session.stop", **extra)
+        done = self.recorder.close_session()
+        self.last_session = done
+        self.session_path = None
+        return {"path": done.get("path"), "messages": done.get("messages", {}), "recording_error": done.get("error")}
+
+    def _bias_capture(self, request: dict[str, Any]) -> dict[str, Any]:
+        seconds = float(request.get("seconds", DEFAULT_BIAS_SECONDS))
+        with self._cmd_lock:
+            if self._capture is not None:
+                raise ControlError("bias.capture: a bias capture is already running")
+            self.state.check(request)
+            variation = request.get("variation") or self.state.variation
+            capture = {"needed": max(1, int(round(seconds * self.settings.rate_hz))), "values": [],
+                       "done": threading.Event()}  # fmt: skip
+            self._capture = capture
+        try:
+            if not capture["done"].wait(seconds / clock.speed() + 5.0):
+                raise ControlError(f"bias.capture: no data for {seconds} s (are the sensors streaming?)")
+            values = np.array(capture["values"][: capture["needed"]])  # (n, 3, 6)
+        finally:
+            with self._cmd_lock:
+                self._capture = None
+        bias = values.mean(axis=0)
+        residual = float(values.std(axis=0).max()) if len(values) > 1 else 0.0
+        names = [s.name for s in self.sensors]
+        with self._cmd_lock:
+            self.calibration = self.calibration.with_bias(
+                variation, {n: bias[i] for i, n in enumerate(names)},
+                method=f"stationary mean, {seconds:g} s (rhhi daq)", residual=residual,
+            )  # fmt: skip
+            self.processor.compensation = self._compensation()
+            if self.processor.variation == variation or self.processor.variation is None:
+                self.processor.set_variation(variation)
+            self.state.variation = variation
+        saved = None
+        if self.calibration_path is not None:
+            from daq.calibration_file import save_calibration
+
+            try:
+                save_calibration(self.calibration, self.calibration_path)
+                saved = str(self.calibration_path)
+            except (DaqError, OSError) as exc:
+                self._warn(f"bias of {variation} not saved to {self.calibration_path}: {exc}")
+        self._event("bias.capture", variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
+                    samples=int(len(values)))  # fmt: skip
+        return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
+
+    def status(self) -> dict[str, Any]:
+        st = self.state
+        if st.trial is not None:
+            phase = "trial"
+        elif st.session is not None:
+            phase = "session"
+        else:
+            phase = "idle"
+        return {
+            "state": phase,
+            "session": st.session,
+            "trial": st.trial,
+            "marks": list(st.marks),
+            "variation": st.variation,
+            "capturing_bias": self._capture is not None,
+            "recording": self.recorder.counters(),
+            "ticks": self.diagnostics.ticks,
+            "stale": sorted(n for n, c in _stale_map(self.device_counters()).items() if c),
+            "missing_at_start": list(self.missing),
+            "prediction": self.predictor is not None,
+        }
+
+    # ------------------------------------------------------------------------------------ lifecycle
+    def request_stop(self) -> None:
+        """Ask the daemon to stop (signal handlers, the shutdown command); `wait()` returns."""
+        self._stop_requested.set()
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_requested.is_set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until a stop is requested (True) or the timeout passes (False)."""
+        return self._stop_requested.wait(timeout_s)
+
+    def set_predictor(self, predictor: Any) -> None:
+        """Plug in on-line prediction: a Consumer that also answers model.* requests via handle()."""
+        if self.predictor is not None:
+            self.consumers.remove(self.predictor)
+        self.predictor = predictor
+        if predictor is not None:
+            self.consumers.add(predictor)
+
+    def _stop_devices(self) -> None:
+        for d in list(self.xbus.values()):
+            d.stop()
+        if self.mvn is not None:
+            self.mvn.stop()
+        if self.rft80 is not None:
+            try:
+                self.rft80.stop()
+            except DaqError as exc:
+                self._warn(f"RFT80 bus stop: {exc}")
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
+    def stop(self, reason: str = "shutdown") -> dict[str, Any] | None:
+        """Stop everything; an open session is closed cleanly (trial.stop, session.stop, summary)."""
+        if self._stopped:
+            return self.last_session
+        self._stopped = True
+        if self.control is not None:
+            self.control.stop()
+        self._stop_devices()
+        self._stop_processing.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        result = None
+        with self._cmd_lock:
+            if self.state.session is not None:
+                result = self._close_session(reason=reason)
+                self.state = SessionState()
+        self.consumers.close()
+        return result
+
+    def __enter__(self) -> Daemon:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _stale_map(devices: Mapping[str, Any]) -> dict[str, bool]:
+    out: dict[str, bool] = {}
+    for name, c in devices.items():
+        if "sensors" in c:
+            for s, sc in c["sensors"].items():
+                out[f"rft80/{s}"] = bool(sc.get("stale"))
+        else:
+            out[name] = bool(c.get("stale"))
+    return out
+
+
+__all__ = ["Daemon", "SENSOR_NAMES", "quaternions_to_matrices"]

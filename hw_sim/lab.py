@@ -1,0 +1,352 @@
+"""The simulated lab: one pair's scripted session played by the RFT80, Xbus and MVN simulators through real transports.
+
+`SimulatedLab` is the hardware provider `rhhi daq run --simulate` loads by
+name (entry point ``rhhi.simulators: lab``): daq never imports hw_sim. It
+builds a pair's session with `hw_sim.cohort.build_session` (the same timeline
+and ground truth as the cohort files: per variation a 5 s still bias capture,
+then its repetitions with task points, 1 s rests between) and plays it on one
+`SimClock`:
+
+* three `SimulatedRft80` on a python-can ``virtual`` channel; each sensor's
+  load is the cuff wrench (interaction + cuff weight + the variation's drifting
+  bias, hw_sim.wrenches) interpolated to the sensor's own sampling instant,
+  plus fresh white sensor noise per sample;
+* three `SimulatedXbusTracker` on pseudo-terminals, their orientations the
+  body model's sensor frames (``body.sensor_poses``);
+* one `MvnStreamer` on loopback UDP (a free port), joint angles and segment
+  orientations from ``daq.body.mvn_joint_angles_from_q`` / ``mvn_segments_from_q``.
+
+`script()` fixes the timeline's origin on the clock and returns the operator's
+steps (session.start, bias.capture at the start of each still window,
+trial.start / mark / trial.stop, session.stop); `ground_truth_tau(t_ns)` is
+the therapist's true torque at a host time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hw_sim import cohort
+from hw_sim import scenario as sc
+from hw_sim import wrenches as wr
+from hw_sim.clock import SimClock
+from hw_sim.errors import SimError
+
+TASK_ALIASES = {"cup": "P1", "spoon": "P2", "jug": "P3"}
+LEAD_S = 0.5  # clock seconds between script() and the timeline's first sample
+
+
+@dataclass(frozen=True)
+class ScriptStep:
+    """One operator action: send `cmd` with `params` at clock time `t_s` (s)."""
+
+    t_s: float
+    cmd: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class LabFaults:
+    """Fault knobs per simulator: rft80 / xbus keyed by sensor / tracker name, mvn for the streamer."""
+
+    rft80: Mapping[str, Any] = field(default_factory=dict)
+    xbus: Mapping[str, Any] = field(default_factory=dict)
+    mvn: Any = None
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on `host` that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+class SimulatedLab:
+    """The lab's hardware, simulated for one pair (1-based) and task (cup|spoon|jug or P1..P3).
+
+    config: a daq.config.LabConfig (its sensors, trackers and rates are honoured).
+    speed: clock seconds per real second. faults: a LabFaults (or a mapping with
+    its fields). duration_s: cut the scripted session after this many clock
+    seconds (its open trial and the session are then stopped), None for all of it.
+    """
+
+    def __init__(
+        self,
+        config: Any,
+        *,
+        speed: float = 1.0,
+        seed: int = 0,
+        pair: int = 1,
+        task: str = "cup",
+        faults: LabFaults | Mapping[str, Any] | None = None,
+        duration_s: float | None = None,
+    ) -> None:
+        if duration_s is not None and not duration_s > 0:
+            raise SimError(f"SimulatedLab: duration_s: expected > 0 s, got {duration_s!r}")
+        self.config = config
+        self.speed = float(speed)
+        self.seed = int(seed)
+        self.pair_index = int(pair)
+        self.task = TASK_ALIASES.get(task, task)
+        if faults is None:
+            faults = LabFaults()
+        elif not isinstance(faults, LabFaults):
+            faults = LabFaults(**dict(faults))
+        self.faults = faults
+        self.duration_s = duration_s
+        self.pair = sc.make_pair(self.seed, self.pair_index)
+        self.spec = sc.task_spec(self.task)
+        self.body = sc.patient_body(self.pair)
+        self.session = cohort.build_session(self.pair, self.spec.persona, self.body)
+        s = self.session
+        r = s.readings
+        # Only the part of the timeline that will be played (the MVN arrays are the costly part).
+        n = s.t_s.shape[0]
+        if duration_s is not None:
+            n = min(n, int(duration_s / sc.DT_S) + 200)
+        self._n = n
+        self._load = (r.interaction + r.gravity + r.bias)[:n]  # (n, 3, 6) what the cuffs carry, before noise
+        self._quats = cohort.quaternions_from_rotations(s.rotations[:n])  # (n, 3, 4)
+        self._mvn_q, self._mvn_p, self._mvn_j = cohort.mvn_pose_arrays(self.body, s.q[:n])
+        self._t0: float | None = None
+        self._frame_index = {frame: i for i, frame in enumerate(wr.SENSOR_NAMES)}
+        self._bus = None
+        self.rft80_bus = None
+        self.trackers: dict[str, Any] = {}
+        self.mvn = None
+        self._started = False
+        self._lock = threading.Lock()
+        # Made last, so the clock reads ~0 once the lab exists (fault intervals are in clock time).
+        self.clock = SimClock(speed=self.speed)
+
+    # -- timeline ---------------------------------------------------------------------------------
+    @property
+    def t0(self) -> float | None:
+        """Clock time (s) of the timeline's first sample, once script() fixed it."""
+        return self._t0
+
+    def _position(self, t: float) -> float:
+        """Fractional sample index of clock time t (held at the ends; sample 0 until script())."""
+        if self._t0 is None:
+            return 0.0
+        return min(max((t - self._t0) / sc.DT_S, 0.0), self._n - 1.0)
+
+    def _interp(self, series: np.ndarray, t: float) -> np.ndarray:
+        x = self._position(t)
+        i = int(x)
+        if i >= self._n - 1:
+            return series[self._n - 1]
+        u = x - i
+        return series[i] + u * (series[i + 1] - series[i])
+
+    def _nearest(self, t: float) -> int:
+        return int(round(self._position(t)))
+
+    def _wrench_source(self, frame: int):
+        rng = np.random.default_rng([self.seed, self.pair_index, 17, frame])
+        noise_sd = self.session.model.noise_sd
+        load = self._load[:, frame]
+
+        def source(t: float) -> np.ndarray:
+            return self._interp(load, t) + rng.normal(0.0, 1.0, 6) * noise_sd
+
+        return source
+
+    def _orientation_source(self, frame: int):
+        quats = self._quats[:, frame]
+
+        def source(t: float) -> np.ndarray:
+            q = self._interp(quats, t)
+            return q / np.linalg.norm(q)
+
+        return source
+
+    def _pose_source(self, t: float):
+        i = self._nearest(t)
+        quats = {sid: v[i] for sid, v in self._mvn_q.items()}
+        positions = {sid: v[i] for sid, v in self._mvn_p.items()}
+        joints = {k: v[i] for k, v in self._mvn_j.items()}
+        return quats, positions, joints
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> Any:
+        """Start every simulator; returns the lab configuration rewritten to reach them."""
+        import can
+
+        from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus
+        from hw_sim.xsens import MvnStreamer, SimulatedXbusTracker
+
+        with self._lock:
+            if self._started:
+                raise SimError("SimulatedLab: already started")
+            self._started = True
+        cfg = self.config
+        channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
+        self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        sensors = []
+        for k, s in enumerate(cfg.sensors):
+            sensors.append(
+                SimulatedRft80(
+                    None, s.command_id, s.tx1_id, s.tx2_id,
+                    wrench_source=self._wrench_source(self._frame_index[s.frame]),
+                    clock=self.clock, faults=self.faults.rft80.get(s.name),
+                    serial=f"SIM{k + 1:05d}", force_divider=s.force_divider, torque_divider=s.torque_divider,
+                )
+            )  # fmt: skip
+        self.rft80_bus = SimulatedRft80Bus(self._bus, sensors, self.clock)
+        self.rft80_bus.start()
+        trackers = []
+        for k, t in enumerate(cfg.xsens.trackers):
+            frame = self._frame_index[cfg.sensor(t.sensor).frame]
+            sim = SimulatedXbusTracker(
+                self._orientation_source(frame), clock=self.clock, faults=self.faults.xbus.get(t.name),
+                device_id=0x0380_1230 + k, rate_hz=t.rate_hz,
+            )
+            sim.start()
+            self.trackers[t.name] = sim
+            trackers.append(dataclasses.replace(t, port=sim.port))
+        port = free_udp_port()
+        self.mvn = MvnStreamer(self._pose_source, host="127.0.0.1", port=port, rate_hz=100,
+                               clock=self.clock, faults=self.faults.mvn)
+        self.mvn.start()
+        return dataclasses.replace(
+            cfg,
+            name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
+            can=dataclasses.replace(cfg.can, interface="virtual", channel=channel),
+            xsens=dataclasses.replace(
+                cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host="127.0.0.1", port=port)
+            ),
+            subject=dataclasses.replace(
+                cfg.subject, height_m=float(self.pair.height_m), mass_kg=float(self.pair.mass_kg)
+            ),
+        )
+
+    def stop(self) -> None:
+        """Stop every simulator and release the bus, ptys and socket (idempotent)."""
+        if self.mvn is not None:
+            self.mvn.close()
+        for sim in self.trackers.values():
+            sim.close()
+        if self.rft80_bus is not None:
+            self.rft80_bus.stop()
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
+    def __enter__(self) -> SimulatedLab:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- what the operator does ------------------------------------------------------------------
+    def script(self, t0: float | None = None) -> list[ScriptStep]:
+        """Fix the timeline's origin (default: LEAD_S from now) and return the operator's steps.
+
+        Each step's params are a control request's fields. The still bias windows start
+        BIAS_CAPTURE_S before the session's own bias.capture events; a capture that would
+        not end before duration_s is left out.
+        """
+        self._t0 = self.clock.now() + LEAD_S if t0 is None else float(t0)
+        t0_s = self._t0
+        s = self.session
+        end = None if self.duration_s is None else self.duration_s
+        n_bias = int(round(cohort.BIAS_CAPTURE_S * sc.RATE_HZ))
+        steps: list[ScriptStep] = []
+        in_trial = False
+        stops = [float(s.t_s[i]) for i, kind, _ in s.events if kind == "trial.stop"]
+        trial_stop = None
+        for index, kind, fields in s.events:
+            t = float(s.t_s[index])
+            if kind == "trial.start":
+                trial_stop = stops.pop(0)
+            if end is not None and kind in ("trial.start", "mark", "trial.stop") and trial_stop >= end:
+                continue  # a trial that would not finish inside duration_s is left out whole
+            if kind == "bias.capture":
+                t = float(s.t_s[index - n_bias + 1])
+                if end is not None and t + cohort.BIAS_CAPTURE_S >= end:
+                    continue
+            if end is not None and t >= end and kind != "session.start":
+                continue
+            if kind == "session.start":
+                params = {
+                    "pair": str(self.pair_index), "persona": self.spec.persona, "task": self.spec.name,
+                    "subject": {"height_m": float(self.pair.height_m), "mass_kg": float(self.pair.mass_kg)},
+                    "notes": f"simulated session (hw_sim.lab, seed {self.seed})",
+                }  # fmt: skip
+            elif kind == "bias.capture":
+                params = {"variation": str(fields["variation"]), "seconds": float(fields["seconds"])}
+            elif kind == "trial.start":
+                params = {"variation": str(fields["variation"]), "repetition": int(fields["repetition"])}
+                in_trial = True
+            elif kind == "mark":
+                params = {"task_point": int(fields["index"])}
+            elif kind == "trial.stop":
+                params = {}
+                in_trial = False
+            elif kind == "session.stop":
+                params = {}
+            else:
+                continue
+            steps.append(ScriptStep(t0_s + t, kind, params))
+        steps.sort(key=lambda st: st.t_s)
+        if end is not None:
+            if in_trial:  # pragma: no cover - whole trials only; kept so the script always ends closed
+                steps.append(ScriptStep(t0_s + end, "trial.stop", {}))
+            if not steps or steps[-1].cmd != "session.stop":
+                steps.append(ScriptStep(t0_s + end, "session.stop", {}))
+        return steps
+
+    @property
+    def session_duration_s(self) -> float:
+        """Clock seconds the (cut) scripted session lasts from t0."""
+        full = float(self.session.t_s[-1])
+        return full if self.duration_s is None else min(full, self.duration_s)
+
+    # -- ground truth ----------------------------------------------------------------------------
+    def cuff_gravity(self) -> dict[str, tuple[float, np.ndarray]]:
+        """{sensor name: (mass kg, centre of mass (3,) m in its sensor frame)} of the simulated cuffs."""
+        cuffs = self.session.model.cuffs
+        return {
+            s.name: (cuffs[self._frame_index[s.frame]].mass_kg, np.array(cuffs[self._frame_index[s.frame]].com_m))
+            for s in self.config.sensors
+        }
+
+    def ground_truth_tau(self, t_ns: int) -> np.ndarray | None:
+        """The therapist's true joint torques (10,) N·m at host time t_ns (None before script())."""
+        if self._t0 is None:
+            return None
+        return self._interp(self.session.tau_true[: self._n], t_ns * 1e-9)
+
+    def truth(self) -> dict[str, np.ndarray]:
+        """The timeline on the clock: t_ns (N,), q, qdot, tau_true (N, 10), noise_sd (6,) per sensor axis."""
+        if self._t0 is None:
+            raise SimError("SimulatedLab.truth: call script() first (it fixes the timeline on the clock)")
+        s = self.session
+        return {
+            "t_ns": np.rint((self._t0 + s.t_s[: self._n]) * 1e9).astype(np.int64),
+            "q": s.q[: self._n],
+            "qdot": s.qdot[: self._n],
+            "tau_true": s.tau_true[: self._n],
+            "noise_sd": s.model.noise_sd,
+        }
+
+    def sent_counts(self) -> dict[str, int]:
+        """Samples each simulator has sent: rft/<sensor>, imu/<tracker>, mvn."""
+        out: dict[str, int] = {}
+        if self.rft80_bus is not None:
+            for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):
+                out[f"rft/{cfg_s.name}"] = sim.stats.samples
+        for name, sim in self.trackers.items():
+            out[f"imu/{name}"] = sim.packets_sent
+        if self.mvn is not None:
+            out["mvn"] = self.mvn.samples_sent
+        return out

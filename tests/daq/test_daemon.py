@@ -1,0 +1,303 @@
+"""The daemon end to end against hw_sim through the real transports (virtual CAN, ptys, loopback UDP), in-process."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import socket
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from daq import clock
+from daq.calibration_file import NO_CALIBRATION
+from daq.commands.daemon import parse_params, run_script
+from daq.config import load_config
+from daq.daemon import Daemon, quaternions_to_matrices
+from daq.errors import ControlError, DaqError
+from daq.hardware import load_provider
+from daq.processing import StreamingLowpass
+from daq.recording import read_session
+
+SENSOR_RATE_HZ = 100  # the lab runs 500-1000 Hz (bench/daemon.py); 100 keeps the tests light on a shared host
+# Real time: the whole simulated lab plus the daemon need ~30 % of a core at speed 1, and the test host is a
+# shared 2-core machine; an accelerated clock (--speed) is for a quiet laptop, not for CI.
+SPEED = 1.0
+SYNC_WAIT_MS = 250.0
+
+
+def lab_config(tmp_path: Path, sensor_rate_hz: int = SENSOR_RATE_HZ) -> Any:
+    cfg = load_config()
+    return dataclasses.replace(
+        cfg,
+        sensors=tuple(dataclasses.replace(s, output_rate_hz=sensor_rate_hz) for s in cfg.sensors),
+        control=dataclasses.replace(cfg.control, socket_path=tmp_path / "ctl.sock"),
+        recording=dataclasses.replace(cfg.recording, directory=tmp_path / "sessions"),
+        # the lab's 50 ms bounded wait is for a quiet lab PC; on a loaded test host a thread can be starved
+        # longer than that, and a tick emitted early would be "missing" for the host's sake, not the daemon's
+        processing=dataclasses.replace(cfg.processing, sync_max_wait_ms=SYNC_WAIT_MS),
+    )
+
+
+def simulated_calibration(lab: Any) -> Any:
+    cal = NO_CALIBRATION
+    for sensor, (mass, com) in lab.cuff_gravity().items():
+        cal = cal.with_gravity(sensor, mass, com, [0.0] * 6)
+    return cal
+
+
+def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any = None, t0_s: float | None = None,
+                during: Any = None) -> dict[str, Any]:
+    """A scripted session on SimulatedLab (found through the entry point) with the clock installed."""
+    lab_class = load_provider("lab")
+    lab = lab_class(lab_config(tmp_path), speed=speed, pair=1, task="cup", duration_s=duration_s, faults=faults)
+    sim_config = lab.start()
+    try:
+        with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
+            daemon = Daemon(sim_config, simulated_calibration(lab), tmp_path / "sessions",
+                            ground_truth=lab.ground_truth_tau, simulated=True)
+            daemon.start()
+            try:
+                if t0_s is not None:
+                    assert lab.clock.now() < t0_s, "start-up took longer than the test allows for"
+                runner_result: dict[str, Any] = {}
+                if during is not None:
+                    import threading
+
+                    thread = threading.Thread(target=lambda: runner_result.update(during(daemon, lab, sim_config)))
+                    thread.start()
+                reply = run_script(daemon, lab, sim_config.control.socket_path, progress=False, t0_s=t0_s)
+                if during is not None:
+                    thread.join(timeout=60)
+            finally:
+                lab.stop()  # the simulators first: the daemon drains what they sent
+                clock.sleep(0.3 * speed)
+                devices = daemon.device_counters()
+                sent = lab.sent_counts()
+                final = daemon.stop()
+        return {"reply": reply or final, "daemon": daemon, "lab": lab, "devices": devices, "sent": sent,
+                "during": runner_result, "path": Path((reply or final)["path"])}
+    finally:
+        lab.stop()
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    tmp = tmp_path_factory.mktemp("daemon")
+    result = run_session(tmp, duration_s=15.0, speed=SPEED)
+    result["session"] = read_session(result["path"])
+    return result
+
+
+def test_provider_found_by_entry_point_and_unknown_name_is_a_clear_error() -> None:
+    from hw_sim.lab import SimulatedLab
+
+    assert load_provider("lab") is SimulatedLab
+    with pytest.raises(DaqError, match="no provider named 'nope'"):
+        load_provider("nope")
+
+
+def test_interaction_at_100hz_without_missing_ticks(session: dict[str, Any]) -> None:
+    s = session["session"]
+    t = s.interaction["t_ns"]
+    assert t.shape[0] > 1400  # ~15 s of session
+    assert np.all(np.diff(t) == 10_000_000)
+    # every tick of the recorded session had every stream (the grid's wait never expired)
+    assert sum(1 for m in s.interaction_missing if m) == 0
+
+
+def test_every_trial_mark_and_bias_capture_recorded(session: dict[str, Any]) -> None:
+    s = session["session"]
+    kinds = [e.kind for e in s.events]
+    assert kinds[0] == "session.start" and kinds[-1] == "session.stop"
+    assert kinds.count("bias.capture") == 1
+    (trial,) = s.trials
+    assert (trial.variation, trial.repetition) == ("close/external", 1)
+    assert trial.task_point_ids.tolist() == [0, 1, 2]
+    bias = next(e for e in s.events if e.kind == "bias.capture")
+    assert np.asarray(bias.fields["bias"]).shape == (3, 6)
+    assert s.metadata["devices"]["rft80/forearm"]["model"] == "RFT80-6A01"
+    assert s.metadata["devices"]["rft80/forearm"]["rate_hz"] == SENSOR_RATE_HZ
+    assert s.metadata["devices"]["xsens/forearm"]["device_id"].startswith("0x0380")
+    assert s.calibration_toml is not None and "forearm" in s.calibration_toml
+
+
+def test_tau_equals_ground_truth_within_the_injected_noise(session: dict[str, Any]) -> None:
+    """τ recovered from the wrenches vs the simulator's true τ, both through the daemon's causal 10 Hz filter.
+
+    Bound per joint: 2 × the noise the simulator injected (per-axis white noise and count
+    quantisation, propagated through Jᵀ by hw_sim.wrenches.torque_noise_sd, times the 10 Hz filter's
+    white-noise gain) + 0.02 N·m for the bias drift between the capture and the trial (0.01 N/s
+    drift SD over ~10 s on levers of a few cm to the joints' axes). Measured figures in docs/daemon.md.
+    """
+    from hw_sim.wrenches import torque_noise_sd
+
+    s = session["session"]
+    lab = session["lab"]
+    (trial,) = s.trials
+    truth = s.ground_truth
+    lp = StreamingLowpass(4, 10.0, 100.0)
+    # the true torque over the whole recording, filtered as the daemon filters the wrenches
+    tau_true_f = lp.process(np.array([np.interp(s.interaction["t_ns"], truth["t_ns"], truth["tau"][:, j])
+                                      for j in range(10)]).T)  # fmt: skip
+    inside = np.isin(s.interaction["t_ns"], trial.t_ns)
+    err = trial.tau - tau_true_f[inside]
+    rms = np.sqrt((err**2).mean(axis=0))
+    impulse = np.zeros(400)
+    impulse[0] = 1.0
+    gain = float(np.sqrt((StreamingLowpass(4, 10.0, 100.0).process(impulse) ** 2).sum()))
+    sigma = torque_noise_sd(lab.body, trial.q, lab.session.model).mean(axis=0)
+    bound = 2 * gain * sigma + 0.02
+    print(f"\ntau rms error per joint (N·m): {rms.round(4).tolist()}\nbound: {bound.round(4).tolist()}\n"
+          f"noise sd after the filter: {(gain * sigma).round(4).tolist()}")
+    assert np.all(rms <= bound), f"rms {rms.round(4)} > bound {bound.round(4)}"
+    # and the torque is not trivially small: the check has teeth
+    assert np.sqrt((tau_true_f[inside] ** 2).mean()) > 10 * float(np.sqrt((rms**2).mean()))
+
+
+def test_mcap_streamed_without_seeking_every_channel_has_a_schema_and_counts_match(session: dict[str, Any]) -> None:
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = session["path"]
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    counts: dict[str, int] = {}
+    with open(path, "rb") as f:
+        for record in StreamReader(f, skip_magic=False).records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                topic = channels[record.channel_id].topic
+                counts[topic] = counts.get(topic, 0) + 1
+    assert channels and all(c.schema_id in schemas and schemas[c.schema_id].data for c in channels.values())
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    stats = summary.statistics.channel_message_counts
+    assert {channels[cid].topic: n for cid, n in stats.items()} == counts
+    # samples in the file = samples the daemon handed to the recorder, minus what it dropped (none)
+    s = session["session"]
+    daemon = session["daemon"]
+    handed = daemon.last_session and daemon.recorder.counters()["handed"]
+    assert daemon.recorder.counters()["queue_drops"] == 0
+    for sensor in ("clavicle", "upper_arm", "forearm"):
+        assert s.wrench[sensor]["t_ns"].shape[0] == handed[f"/rft/{sensor}/wrench"]
+        assert s.imu[sensor]["t_ns"].shape[0] == handed[f"/xsens/imu/{sensor}"]
+    # and what the devices sent = what the drivers received + what they dropped (CAN: exact)
+    sensors = session["devices"]["rft80"]["sensors"]
+    for sensor, c in sensors.items():
+        assert session["sent"][f"rft/{sensor}"] == c["received"] + c["dropped_total"]
+        assert c["dropped_total"] == 0
+    last = s.diagnostics[-1][1]
+    assert last["dropped_total"] == 0 and last["parse_errors"] == 0
+
+
+def test_diagnostics_once_a_second_with_rates_and_latency(session: dict[str, Any]) -> None:
+    s = session["session"]
+    times = np.array([t for t, _ in s.diagnostics])
+    assert len(times) >= 14
+    assert np.all(np.abs(np.diff(times)[:-1] - 1e9) < 0.2e9)  # the last is the session.stop record
+    record = s.diagnostics[len(s.diagnostics) // 2][1]
+    assert record["rates_hz"]["w/forearm"] == pytest.approx(SENSOR_RATE_HZ, rel=0.15)
+    assert record["rates_hz"]["q"] == pytest.approx(100, rel=0.15)
+    assert record["tick_rate_hz"] == pytest.approx(100, rel=0.1)
+    assert record["tick_latency_ms"]["p50"] >= 0
+    assert record["consumers"]["failures"] == {}
+    assert set(record["devices"]) == {"rft80", "xsens/clavicle", "xsens/upper_arm", "xsens/forearm", "mvn"}
+
+
+def test_quaternions_to_matrices_matches_a_known_rotation() -> None:
+    half = np.sqrt(0.5)
+    rot = quaternions_to_matrices(np.array([[half, 0.0, 0.0, half], [1.0, 0.0, 0.0, 0.0]]))
+    assert np.allclose(rot[0], [[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    assert np.allclose(rot[1], np.eye(3))
+
+
+@given(st.lists(st.text(max_size=30), max_size=6))
+def test_ctl_parameters_are_parsed_or_rejected_with_a_control_error(items: list[str]) -> None:
+    try:
+        params = parse_params(items)
+    except ControlError as exc:
+        assert "expected key=value" in str(exc)
+    else:
+        assert set(params) <= {i.partition("=")[0] for i in items}
+        assert all(json.dumps(params, default=str))
+
+
+# -------------------------------------------------------------------------- faults in one session
+def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
+    """While the session runs: garbage on the control socket, then `rhhi daq ctl` itself."""
+    from rhhi.cli import main
+
+    path = str(cfg.control.socket_path)
+    while daemon.state.session is None and not daemon.stop_requested:
+        lab.clock.sleep(0.05 * lab.speed)
+    lab.clock.sleep(2.0 * lab.speed)
+    replies = []
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        sock.settimeout(10)
+        sock.connect(path)
+        reader = sock.makefile("rb")
+        for line in (b"not json", b"{}", b"[1, 2]", b'{"cmd": "trial.stop", "x": 1}', b"\xff\xfe\x00",
+                     b'{"cmd": "nope"}', b'{"cmd": "mark", "task_point": -1}', b"x" * 70_000):
+            sock.sendall(line + b"\n")
+            replies.append(json.loads(reader.readline()))
+        sock.sendall(b'{"cmd": "status"}\n')
+        status = json.loads(reader.readline())
+    ticks_before = daemon.diagnostics.ticks
+    lab.clock.sleep(0.5 * lab.speed)
+    return {
+        "replies": replies, "status": status, "ticks_advanced": daemon.diagnostics.ticks - ticks_before,
+        "ctl_status": main(["daq", "ctl", "--socket", path, "status"]),
+        "ctl_refused": main(["daq", "ctl", "--socket", path, "model.unload"]),
+    }  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def faulty_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    from hw_sim.faults import Rft80Faults
+    from hw_sim.lab import LabFaults
+
+    tmp = tmp_path_factory.mktemp("faulty")
+    t0 = 6.0  # clock s: after start-up; the forearm sensor is silent 9-11 s into the timeline (in trial 1)
+    faults = LabFaults(rft80={"forearm": Rft80Faults(silences=((t0 + 9.0, 2.0),), reboot_after_silence=True)})
+    result = run_session(tmp, duration_s=15.0, speed=SPEED, faults=faults, t0_s=t0, during=_garbage_and_ctl)
+    result["session"] = read_session(result["path"])
+    result["t0"] = t0
+    return result
+
+
+def test_garbage_on_the_control_socket_gets_error_replies_and_changes_nothing(faulty_session: dict[str, Any]) -> None:
+    during = faulty_session["during"]
+    assert all(r["ok"] is False and r["error"] for r in during["replies"])
+    assert "64" in during["replies"][-1]["error"] or "limit" in during["replies"][-1]["error"]
+    assert during["status"]["ok"] and during["status"]["state"] in ("session", "trial")
+    assert during["ticks_advanced"] > 20  # acquisition went on
+    assert during["ctl_status"] == 0 and during["ctl_refused"] == 2
+    s = faulty_session["session"]
+    assert [tr.task_point_ids.tolist() for tr in s.trials] == [[0, 1, 2]]
+
+
+def test_a_sensor_silent_for_2_s_is_a_gap_and_a_diagnostics_entry(faulty_session: dict[str, Any]) -> None:
+    s = faulty_session["session"]
+    t = s.interaction["t_ns"]
+    assert np.all(np.diff(t) == 10_000_000)  # the grid never stopped
+    missing = np.array(["w/forearm" in m for m in s.interaction_missing])
+    others = np.array([bool(set(m) - {"w/forearm"}) for m in s.interaction_missing])
+    assert 150 <= missing.sum() <= 330  # 2 s of ticks, less the bounded wait, plus the restart
+    assert others.sum() <= 5  # the other streams kept coming (a starved host thread may cost a tick)
+    w = s.wrench["forearm"]["t_ns"]
+    assert np.max(np.diff(w)) > 1.8e9  # the gap in the raw stream
+    gaps = [g for _, d in s.diagnostics for g in d["gaps"] if g["stream"] == "w/forearm" and g["end_ns"]]
+    assert len(gaps) == 1 and 150 <= gaps[0]["ticks"] <= 330
+    forearm = faulty_session["devices"]["rft80"]["sensors"]["forearm"]
+    assert forearm["stale_events"] >= 1 and forearm["recoveries"] >= 1 and forearm["stream_restarts"] >= 1
+    assert s.diagnostics[-1][1]["stale"] == []  # it came back
