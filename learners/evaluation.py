@@ -1,0 +1,362 @@
+"""The study's evaluation protocol for any registered learner: fits per combination and sampling, scored trials.
+
+Per pair-task dataset (``learners.dataset``) and learner (paper, section 3;
+``learners.protocol``):
+
+* 6 generalisation **combinations** (two unseen variations differing in both
+  factors, training on the other four) × 4 Monte Carlo **samplings** (one
+  repetition held out of every training variation, each held out once) =
+  24 fits per learner;
+* every fit is trained on the aligned demonstrations of its four training
+  variations less the held-out ones (4 × 3 = 12 with 4 repetitions), then
+  reconstructs τ̂ from the aligned (q, q̇) of each of the 4 held-out trials
+  (case ``validation``) and of each of the 8 trials of the 2 unseen
+  variations (case ``generalisation``), conditioned on that variation's task
+  frames: ``TaskFrames.mean_of`` all its repetitions (the frames describe the
+  variation — where the cup is — not one attempt at it, so the held-out
+  trial's own kinematics do not leak into its conditioning; see
+  docs/evaluation.md);
+* each τ̂ is scored (``learners.metrics.outcome_measures``) against the band of
+  all that variation's aligned repetitions: ε, Δτ_peak, C, DOF-averaged and
+  per DOF.
+
+So one pair-task gives 24 fits and 24 × 12 = 288 result rows per learner.
+
+Fits run in this process (``workers=1``), in joblib worker processes
+(``workers=N``) or on a dask.distributed cluster (``dask_address``); each fit
+depends only on its inputs (learners are seeded), and the results file is
+sorted and written with 10 significant digits, so it is the same whichever
+way it ran. Every finished fit is appended to ``partial.jsonl`` in the output
+directory; a rerun with the same settings skips the fits found there.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learners.base import N_DOF
+from learners.dataset import PairTaskDataset
+from learners.errors import DatasetError, LearnerError, PluginError
+from learners.metrics import outcome_measures
+from learners.protocol import Combination, Sampling, generalisation_combinations, monte_carlo_samplings
+
+DEFAULT_LEARNERS = ("tpgmm", "lut")
+N_SAMPLINGS = 4
+MEASURES = ("epsilon", "delta_peak", "coverage")
+KEY_COLUMNS = ["pair", "persona", "task", "method", "case", "combination", "sampling", "variation", "repetition"]
+DOF_COLUMNS = [f"{m}_{d}" for m in MEASURES for d in range(N_DOF)]
+COLUMNS = [*KEY_COLUMNS, *MEASURES, "unseen", *DOF_COLUMNS]
+PARTIAL = "partial.jsonl"
+PARTIAL_META = "partial.meta.json"
+FLOAT_FORMAT = "%.10g"
+
+
+@dataclass(frozen=True)
+class FitTask:
+    """One model to fit and score: a dataset, a learner with its parameters, a combination and a sampling."""
+
+    key: str
+    dataset_key: str
+    dataset_path: str
+    method: str
+    params: Mapping[str, Any]
+    combination: Combination
+    sampling: Sampling
+
+
+def natural_key(text: Any) -> tuple:
+    """Sort key treating digit runs as numbers ("2" < "10")."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", str(text)))
+
+
+def plan_fits(
+    datasets: Sequence[tuple[str, PairTaskDataset]],
+    learners: Sequence[str],
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    seed: int = 0,
+    n_samplings: int = N_SAMPLINGS,
+) -> list[FitTask]:
+    """Every fit of the protocol, in a fixed order. datasets: (cache path or "", dataset)."""
+    params = params or {}
+    tasks: list[FitTask] = []
+    for path, ds in datasets:
+        combos = generalisation_combinations(ds.levels())
+        for combo in combos:
+            samplings = monte_carlo_samplings(combo, ds.repetitions(), n_samplings, seed)
+            for method in learners:
+                for s in samplings:
+                    key = f"{ds.key}/{method}/c{combo.index}/s{s.index}"
+                    tasks.append(FitTask(key, ds.key, path, method, dict(params.get(method, {})), combo, s))
+    return tasks
+
+
+@functools.lru_cache(maxsize=8)
+def _load_dataset(path: str) -> PairTaskDataset:
+    return PairTaskDataset.load(path)
+
+
+def _score_row(ds: PairTaskDataset, task: FitTask, case: str, label: str, repetition: int,
+               tau_hat: np.ndarray) -> dict[str, Any]:
+    var = ds.variations[label]
+    m = outcome_measures(tau_hat, var.band())
+    row: dict[str, Any] = {
+        "pair": ds.pair, "persona": ds.persona, "task": ds.task, "method": task.method, "case": case,
+        "combination": task.combination.index, "sampling": task.sampling.index, "variation": label,
+        "repetition": int(repetition), **m.dof_mean(), "unseen": "+".join(task.combination.unseen),
+    }
+    for name, values in (("epsilon", m.epsilon), ("delta_peak", m.delta_peak), ("coverage", m.coverage)):
+        for d in range(N_DOF):
+            row[f"{name}_{d}"] = float(values[d])
+    return row
+
+
+def fit_learner(ds: PairTaskDataset, method: str, params: Mapping[str, Any], combination: Combination,
+                sampling: Sampling) -> Any:
+    """The learner fitted on the combination's training variations less the sampling's held-out trials."""
+    from learners.registry import create_learner
+
+    demos = [d for label in combination.train for d in ds.variations[label].demos
+             if d.repetition != sampling.held_out[label]]
+    return create_learner(method, **params).fit(demos)
+
+
+def reconstruct(learner: Any, ds: PairTaskDataset, label: str, repetition: int) -> np.ndarray:
+    """τ̂ (J, 10) of one aligned trial, from its (q, q̇), conditioned on its variation's task frames."""
+    var = ds.variations[label]
+    demo = var.demo(repetition)
+    return learner.reproduce(var.frames()).predict(demo.q, demo.qdot)
+
+
+def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str, list[dict[str, Any]]]:
+    """Fit one model and score its held-out and unseen trials: (task key, result rows)."""
+    ds = dataset if dataset is not None else _load_dataset(task.dataset_path)
+    learner = fit_learner(ds, task.method, task.params, task.combination, task.sampling)
+    rows = []
+    for label in task.combination.train:
+        rep = task.sampling.held_out[label]
+        rows.append(_score_row(ds, task, "validation", label, rep, reconstruct(learner, ds, label, rep)))
+    for label in task.combination.unseen:
+        for rep in ds.variations[label].repetitions:
+            rows.append(_score_row(ds, task, "generalisation", label, rep, reconstruct(learner, ds, label, rep)))
+    return task.key, rows
+
+
+def therapist_reference(datasets: Iterable[PairTaskDataset]) -> list[dict[str, Any]]:
+    """The therapist's own variability: each aligned repetition scored against its variation's band."""
+    rows = []
+    for ds in datasets:
+        for label, var in sorted(ds.variations.items()):
+            band = var.band()
+            for demo in var.demos:
+                m = outcome_measures(demo.tau, band)
+                rows.append({"pair": ds.pair, "persona": ds.persona, "task": ds.task, "method": "therapist",
+                             "variation": label, "repetition": demo.repetition, **m.dof_mean()})
+    return rows
+
+
+# ---------------------------------------------------------------------- resumable runs
+
+
+def _settings(tasks: Sequence[FitTask], learners: Sequence[str], params: Mapping[str, Any], seed: int) -> dict:
+    return {"learners": list(learners), "params": {k: dict(v) for k, v in sorted(params.items())}, "seed": seed,
+            "datasets": sorted({t.dataset_key for t in tasks}, key=natural_key)}
+
+
+def read_partial(out_dir: str | Path) -> dict[str, list[dict[str, Any]]]:
+    """The fits recorded in out_dir/partial.jsonl: {fit key: rows}. A torn last line is ignored."""
+    path = Path(out_dir) / PARTIAL
+    done: dict[str, list[dict[str, Any]]] = {}
+    if not path.exists():
+        return done
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # an interrupted write
+            if isinstance(record, dict) and isinstance(record.get("fit"), str) and isinstance(record.get("rows"), list):
+                done[record["fit"]] = record["rows"]
+    return done
+
+
+def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[str, Any]]], Any]:
+    """Check the settings of an earlier run, keep its complete records, open the file for appending."""
+    meta_path = out_dir / PARTIAL_META
+    partial = out_dir / PARTIAL
+    if meta_path.exists() and partial.exists():
+        try:
+            earlier = json.loads(meta_path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError:
+            earlier = None
+        if earlier != settings:
+            raise LearnerError(
+                f"{partial}: partial results of a run with other settings ({json.dumps(earlier)}); "
+                f"use another --out or delete {partial.name} and {meta_path.name} to start again"
+            )
+        done = read_partial(out_dir)
+    else:
+        done = {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(settings), encoding="utf-8")
+    # rewrite only the complete records, so an append never lands on a torn line
+    tmp = partial.with_name(partial.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        for key, rows in done.items():
+            fh.write(json.dumps({"fit": key, "rows": rows}) + "\n")
+    tmp.replace(partial)
+    return done, open(partial, "a", encoding="utf-8")
+
+
+def parse_learner_params(items: Sequence[str] | None, learners: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """`learner.key=value` items -> {learner: {key: value}}; PluginError for another learner or a bad item."""
+    from learners.cli import parse_param
+
+    out: dict[str, dict[str, Any]] = {name: {} for name in learners}
+    for item in items or ():
+        name, dot, rest = item.partition(".")
+        if not dot or not name:
+            raise PluginError(f"--param {item!r}: expected learner.key=value (e.g. tpgmm.n_components=3)")
+        if name not in out:
+            raise PluginError(f"--param {item!r}: learner {name!r} is not evaluated (--learners {','.join(learners)})")
+        key, value = parse_param(rest)
+        if key in out[name]:
+            raise PluginError(f"--param {name}.{key}: given twice")
+        out[name][key] = value
+    return out
+
+
+def _iter_local(tasks: Sequence[FitTask], datasets: Mapping[str, PairTaskDataset], workers: int):
+    def data_for(task: FitTask) -> PairTaskDataset | None:
+        return None if task.dataset_path else datasets[task.dataset_key]
+
+    if workers == 1:
+        for task in tasks:
+            yield run_fit(task, data_for(task))
+        return
+    from joblib import Parallel, delayed
+
+    jobs = (delayed(run_fit)(task, data_for(task)) for task in tasks)
+    yield from Parallel(n_jobs=workers, return_as="generator_unordered", batch_size=1)(jobs)
+
+
+def _iter_dask(tasks: Sequence[FitTask], datasets: Mapping[str, PairTaskDataset], address: str):
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise LearnerError("--dask: dask.distributed is not installed (pip install 'rhhi[dask]')") from exc
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise LearnerError(f"--dask {address}: cannot connect to the scheduler ({exc})") from exc
+    try:
+        # the datasets travel to the workers once each, not with every fit (no shared file system needed)
+        scattered = {key: client.scatter(ds) for key, ds in datasets.items()}
+        futures = [client.submit(run_fit, task, scattered[task.dataset_key], pure=False) for task in tasks]
+        for future in as_completed(futures):
+            yield future.result()
+            future.release()
+    finally:
+        client.close()
+
+
+def evaluate(
+    datasets: Sequence[tuple[str, PairTaskDataset]],
+    out_dir: str | Path,
+    learners: Sequence[str] = DEFAULT_LEARNERS,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    dask_address: str | None = None,
+    progress: bool = False,
+    on_fit: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run (or resume) the whole protocol; returns every result row, sorted. See the module docstring.
+
+    datasets: (cache path, dataset) — with a cache path the workers load the dataset from it,
+    else it is sent with each fit. on_fit(key) is called after each fit is recorded.
+    """
+    from learners.registry import available_learners
+
+    learners = list(learners)
+    installed = available_learners()
+    unknown = [name for name in learners if name not in installed]
+    if unknown:
+        raise PluginError(f"--learners: unknown learner(s) {', '.join(unknown)} "
+                          f"(available: {', '.join(sorted(installed)) or 'none'})")
+    if workers < 1:
+        raise LearnerError(f"--workers {workers}: expected a positive number of workers")
+    params = {name: dict((params or {}).get(name, {})) for name in learners}
+    for name in learners:  # bad parameters fail now, in one line, not in a worker
+        from learners.registry import create_learner
+
+        create_learner(name, **params[name])
+    if not datasets:
+        raise DatasetError("evaluate: no datasets")
+    tasks = plan_fits(datasets, learners, params, seed)
+    if not tasks:
+        raise DatasetError("evaluate: no fits to run (every pair-task has fewer than two usable variations "
+                           "differing in both factors)")
+    out_dir = Path(out_dir)
+    done, fh = _open_partial(out_dir, _settings(tasks, learners, params, seed))
+    todo = [t for t in tasks if t.key not in done]
+    by_key = {ds.key: ds for _, ds in datasets}
+    from tqdm import tqdm
+
+    try:
+        with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="fits", unit="fit",
+                  disable=not progress, dynamic_ncols=True) as bar:
+            if todo:
+                stream = (_iter_dask(todo, by_key, dask_address) if dask_address
+                          else _iter_local(todo, by_key, workers))
+                for key, rows in stream:
+                    fh.write(json.dumps({"fit": key, "rows": rows}) + "\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                    done[key] = rows
+                    bar.update(1)
+                    if on_fit is not None:
+                        on_fit(key)
+    finally:
+        fh.close()
+    wanted = {t.key for t in tasks}
+    rows = [row for key, fit_rows in done.items() if key in wanted for row in fit_rows]
+    return sort_rows(rows)
+
+
+def sort_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return sorted(rows, key=lambda r: tuple(natural_key(r[c]) for c in KEY_COLUMNS))
+
+
+def write_results(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
+    """results.csv: the columns of COLUMNS, floats with 10 significant digits (identical across runs)."""
+    import pandas as pd
+
+    frame = pd.DataFrame(list(rows), columns=COLUMNS)
+    path = Path(path)
+    frame.to_csv(path, index=False, float_format=FLOAT_FORMAT)
+    return path
+
+
+__all__ = [
+    "COLUMNS",
+    "DEFAULT_LEARNERS",
+    "FitTask",
+    "evaluate",
+    "fit_learner",
+    "parse_learner_params",
+    "plan_fits",
+    "read_partial",
+    "reconstruct",
+    "run_fit",
+    "therapist_reference",
+    "write_results",
+]
