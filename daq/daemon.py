@@ -544,7 +544,7 @@ class Daemon:
             self.state.check(request)
             variation = request.get("variation") or self.state.variation
             capture = {"needed": max(1, int(round(seconds * self.settings.rate_hz))), "values": [],
-                       "done": threading.Event()}  # fmt: skip
+                       "done": threading.Event(), "start_ns": clock.monotonic_ns()}  # fmt: skip
             self._capture = capture
         try:
             if not capture["done"].wait(seconds / clock.speed() + 5.0):
@@ -575,7 +575,7 @@ class Daemon:
             except (DaqError, OSError) as exc:
                 self._warn(f"bias of {variation} not saved to {self.calibration_path}: {exc}")
         self._event("bias.capture", variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
-                    samples=int(len(values)))  # fmt: skip
+                    samples=int(len(values)), start_ns=capture["start_ns"])  # fmt: skip
         return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
 
     def status(self) -> dict[str, Any]:
