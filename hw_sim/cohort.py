@@ -15,7 +15,7 @@ truth (/ground_truth/tau). /tf at 10 Hz and /diagnostics at 1 Hz.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -131,9 +131,9 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
     t_s = np.arange(n) * sc.DT_S
     qdot = np.gradient(q, sc.DT_S, axis=0, edge_order=2)
     # Inside trials keep the trials' own velocities (identical to those the ground truth used).
-    for (idx, kind, _), trial in zip([e for e in events if e[1] == "trial.start"], trials, strict=True):
-        del kind
-        qdot[idx : idx + trial.n_samples] = trial.qdot
+    trial_starts = [i for i, kind, _ in events if kind == "trial.start"]
+    for start, trial in zip(trial_starts, trials, strict=True):
+        qdot[start : start + trial.n_samples] = trial.qdot
 
     # Each variation's bias appears when its cuffs are re-seated (its rest starts) and drifts after.
     biases: list[wr.VariationBias] = []
@@ -175,7 +175,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
         "rate_hz": sc.RATE_HZ,
         "variations": {str(v.index): spec.levels_dict(v) for v in spec.variations},
         "ground_truth": {
-            "impairment": _jsonable_dataclass(pair.impairments[spec.persona]),
+            "impairment": asdict(pair.impairments[spec.persona]),
             "policy": pair.policies[spec.persona].as_dict(),
             "wrench_model": model.as_dict(),
             "biases": [{"start_s": b.start_s, "offset": b.offset.tolist(), "drift_per_s": b.drift_per_s.tolist()}
@@ -184,12 +184,6 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
     }
     return SimSession(pair, spec, t_s, q, qdot, tau_true, readings, wrenches, tau, rotations, events, trials,
                       biases, model, metadata)
-
-
-def _jsonable_dataclass(obj: Any) -> dict[str, Any]:
-    from dataclasses import asdict
-
-    return asdict(obj)
 
 
 def quaternions_from_rotations(rot: np.ndarray) -> np.ndarray:
@@ -334,7 +328,7 @@ def write_cohort(out: str | Path, pairs: int = 14, seed: int = 0, tasks: Sequenc
     bar = tqdm(total=len(work), desc="sim cohort", unit="session", disable=not progress)
     paths: list[Path] = []
     try:
-        if jobs == 1:
+        if min(jobs, len(work)) == 1:
             for item in work:
                 paths.append(Path(_one(item)))
                 bar.update()
