@@ -70,7 +70,7 @@ def normality(means: pd.DataFrame, measure: str) -> pd.DataFrame:
     rows = []
     for (persona, method), cell in means.groupby(list(FACTORS)):
         values = cell[measure].to_numpy()
-        if len(values) >= 3 and np.ptp(values) > 0:
+        if len(values) > 3 and np.ptp(values) > 0:  # pingouin asserts more than 3 samples
             res = pg.normality(values)
             rows.append({"persona": persona, "method": method, "W": float(res["W"].iloc[0]),
                          "pval": float(res["pval"].iloc[0]), "normal": bool(res["normal"].iloc[0])})
