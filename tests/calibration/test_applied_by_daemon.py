@@ -1,0 +1,171 @@
+"""The daemon applies the calibration these procedures write: with it τ matches the simulator's truth, without it not.
+
+The cuff gravity comes from `identify_gravity` on the pose-holding simulated cuffs (same cuff masses
+and centres of mass as hw_sim.lab's), is saved and loaded as a calibration file, and is given to the
+daemon for a scripted SimulatedLab session (cuff weight and a drifting bias injected; the session's
+own still windows send bias.capture). The same session without a calibration file is compared.
+
+The daemon runs on the simulator's clock (at SPEED) when the drivers stamp samples with `daq.clock`;
+while they stamp with `time.monotonic_ns` it runs on the real clock at speed 1 (as on the lab PC),
+the ground truth mapped from the simulator's clock onto it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import itertools
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from calibration.acquire import LabStreams
+from calibration.gravity import default_poses
+from calibration.guided import Operator, identify_gravity
+from calibration.stillness import StillnessThresholds
+from daq import clock
+from daq.calibration_file import NO_CALIBRATION, Calibration, load_calibration, save_calibration
+from daq.commands.daemon import run_script
+from daq.config import load_config
+from daq.daemon import Daemon
+from daq.hardware import load_provider
+from daq.processing import StreamingLowpass
+from daq.recording import read_session
+from tests.calibration.simlab import SENSORS, SimLab
+
+SPEED = 2.0
+DURATION_S = 16.0
+_channels = itertools.count()
+
+pytestmark = pytest.mark.slow
+
+
+def drivers_use_daq_clock() -> bool:
+    """Does the RFT80 driver stamp what it receives with daq.clock (so a simulated clock can be installed)?"""
+    from daq.devices.rft80 import Rft80Bus, Rft80Sensor
+
+    channel = f"clock-check-{os.getpid()}-{next(_channels)}"
+    host, dev = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    got: list[Any] = []
+    try:
+        with clock.installed(lambda: 123, time.sleep), Rft80Bus(host, [Rft80Sensor("s")], sink=got.append):
+            dev.send(can.Message(arbitration_id=0x01, data=bytes([0x0B] + [0] * 7), is_extended_id=False))
+            dev.send(can.Message(arbitration_id=0x02, data=bytes(8), is_extended_id=False))
+            deadline = time.monotonic() + 2.0
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        host.shutdown()
+        dev.shutdown()
+    assert got, "the RFT80 driver did not decode a hand-made F/T frame pair"
+    return got[0].host_ns == 123
+
+
+def identified_calibration(path: Path) -> Calibration:
+    lab = SimLab(seed=21, offsets=np.zeros((3, 6)))
+    rng = np.random.default_rng(21)
+    with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep):
+        streams = LabStreams(lab.config)
+        with streams:
+            streams.open()
+            streams.start_streaming()
+            streams.wait_for_data()
+            fits = identify_gravity(
+                streams, Operator(False, io.StringIO()), default_poses(6), seconds_per_pose=0.5,
+                thresholds=StillnessThresholds(window_s=0.5),
+                on_pose=lambda p: lab.wearer.hold([p.rotation(rng.uniform(-np.pi, np.pi)) for _ in SENSORS]),
+            )  # fmt: skip
+    cal = Calibration()
+    for fit in fits.values():
+        cal = fit.apply_to(cal)
+    save_calibration(cal, path)
+    return load_calibration(path)
+
+
+def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
+    cfg = load_config()
+    cfg = dataclasses.replace(
+        cfg,
+        sensors=tuple(dataclasses.replace(s, output_rate_hz=100) for s in cfg.sensors),  # light on a shared host
+        control=dataclasses.replace(cfg.control, socket_path=tmp / "ctl.sock"),
+    )
+    on_sim_clock = drivers_use_daq_clock()
+    speed = SPEED if on_sim_clock else 1.0
+    lab = load_provider("lab")(cfg, speed=speed, pair=1, task="cup", duration_s=DURATION_S)
+    sim_config = lab.start()
+    if on_sim_clock:
+        installed = clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed)
+        ground_truth = lab.ground_truth_tau
+    else:
+        installed = clock.installed(time.monotonic_ns, time.sleep, 1.0)
+        offset_ns = time.monotonic_ns() - lab.clock.monotonic_ns()
+
+        def ground_truth(t_ns: int) -> Any:
+            return lab.ground_truth_tau(t_ns - offset_ns)
+
+    try:
+        with installed:
+            daemon = Daemon(sim_config, calibration, tmp / "sessions", ground_truth=ground_truth, simulated=True)
+            daemon.start()
+            try:
+                reply = run_script(daemon, lab, sim_config.control.socket_path, progress=False)
+            finally:
+                lab.stop()
+                clock.sleep(0.3 * speed)
+                final = daemon.stop()
+    finally:
+        lab.stop()
+    session = read_session(Path((reply or final)["path"]))
+    return {"lab": lab, "session": session}
+
+
+def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
+    """Per-joint RMS of τ − truth over the trial (truth through the daemon's 10 Hz filter), and |truth| RMS."""
+    s = run["session"]
+    (trial, *_) = s.trials
+    truth = s.ground_truth
+    t = s.interaction["t_ns"]
+    tau_true = StreamingLowpass(4, 10.0, 100.0).process(
+        np.array([np.interp(t, truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T
+    )
+    inside = np.isin(t, trial.t_ns)
+    err = trial.tau - tau_true[inside]
+    return np.sqrt((err**2).mean(axis=0)), float(np.sqrt((tau_true[inside] ** 2).mean()))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    tmp = tmp_path_factory.mktemp("applied")
+    cal = identified_calibration(tmp / "calibration.toml")
+    (tmp / "with").mkdir()
+    (tmp / "without").mkdir()
+    return {
+        "calibration": cal,
+        "with": run_session(tmp / "with", cal),
+        "without": run_session(tmp / "without", NO_CALIBRATION),
+    }
+
+
+def test_the_identified_cuffs_are_the_simulated_labs(runs: dict[str, Any]) -> None:
+    cal = runs["calibration"]
+    for sensor, (mass, com) in runs["with"]["lab"].cuff_gravity().items():
+        assert cal.cuff_mass_kg(sensor) == pytest.approx(mass, rel=0.01)
+        assert np.all(np.abs(cal.cuff_com_m(sensor) - com) < 0.002)
+
+
+def test_with_the_calibration_tau_is_the_ground_truth_and_without_it_is_not(runs: dict[str, Any]) -> None:
+    err_with, size = tau_error_rms(runs["with"])
+    err_without, _ = tau_error_rms(runs["without"])
+    both_recorded = [r["session"].events for r in (runs["with"], runs["without"])]
+    assert all(any(e.kind == "bias.capture" for e in events) for events in both_recorded)
+    total_with = float(np.sqrt((err_with**2).mean()))
+    total_without = float(np.sqrt((err_without**2).mean()))
+    print(f"tau RMS error: with calibration {total_with:.4f} N·m, without {total_without:.4f} N·m, "
+          f"|tau| RMS {size:.3f} N·m")  # fmt: skip
+    assert size > 10 * total_with  # the recovered torque is the truth to a tenth of its size or better
+    assert total_without > 3 * total_with  # the cuffs' weight is not in the session's own bias capture
