@@ -298,3 +298,20 @@ def test_sim_run_rejects_bad_input(tmp_path, capsys):
     assert "missing.toml" in capsys.readouterr().err
     assert main(["sim", "run", "--config", str(tmp_path / "x.toml"), "--speed", "0"]) == 2
     assert "--speed" in capsys.readouterr().err
+
+
+def _mask_writer_start_time(data: bytes) -> bytes:
+    """Blank the writer's own start stamp (rhhi.time start_wall_ns / start_utc, real time of writing)."""
+    import re
+
+    data = re.sub(rb"(start_wall_ns\x13\x00\x00\x00)\d{19}", rb"\g<1>" + b"0" * 19, data)
+    return re.sub(rb"(start_utc\x14\x00\x00\x00)[0-9T:Z-]{20}", rb"\g<1>" + b"0" * 20, data)
+
+
+def test_the_same_seed_gives_the_same_file_bytes(written, simulated, body, tmp_path):
+    again = co.write_session(simulated, tmp_path / "again.mcap", body)
+    a, b = written.read_bytes(), again.read_bytes()
+    assert len(a) == len(b)
+    differing = sum(x != y for x, y in zip(a, b, strict=True))
+    assert differing <= 40  # only the writer's start stamp (digits of a time) may differ
+    assert _mask_writer_start_time(a) == _mask_writer_start_time(b)
