@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from daq.calibration_file import load_calibration
 from daq.control import ControlServer
@@ -168,3 +170,31 @@ def test_the_guided_gravity_flow_on_a_pseudo_terminal(tmp_path) -> None:
     cal = load_calibration(out)
     for name, cuff in zip(SENSORS, TRUE_CUFFS, strict=True):
         assert cal.cuff_mass_kg(name) == pytest.approx(cuff.mass_kg, rel=0.02)
+
+
+@given(st.text(max_size=12))
+def test_a_can_id_argument_is_a_byte_or_a_parser_error(text) -> None:
+    import argparse
+
+    from calibration.cli import _can_id
+
+    try:
+        value = _can_id(text)
+    except argparse.ArgumentTypeError as exc:
+        assert "expected a CAN ID" in str(exc)
+    else:
+        assert 1 <= value <= 255 and value == int(text, 0)
+
+
+def test_an_interactive_prompt_whose_input_closes_is_a_clear_error() -> None:
+    import io
+
+    from calibration.errors import CalibrationError
+    from calibration.guided import Operator
+
+    answered = Operator(interactive=True, out=io.StringIO(), read_line=io.StringIO("\n").readline)
+    answered.prompt("pose 1/4: hold the cuff still")
+    assert "pose 1/4: hold the cuff still — press Enter when ready" in answered.out.getvalue()
+    closed = Operator(interactive=True, out=io.StringIO(), read_line=io.StringIO("").readline)
+    with pytest.raises(CalibrationError, match=r"input closed .*\(use --non-interactive in scripts\)"):
+        closed.prompt("pose 1/4")
