@@ -39,6 +39,7 @@ from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
 TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
+GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
 
 def quaternions_to_matrices(quats: np.ndarray) -> np.ndarray:
@@ -192,6 +193,9 @@ class Daemon:
         if self._started:
             raise DaqError("daemon: already started")
         self._started = True
+        from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
+
+        self._q_from_joints, self._q_from_segments = q_from_mvn_joint_angles, q_from_mvn_segments
         self.speed = max(1.0, clock.speed())
         cfg = self.config
         self._build_processing(cfg.subject.height_m, cfg.subject.mass_kg)
@@ -319,15 +323,13 @@ class Daemon:
         self._push(stream, t, sample.quaternion, sample.host_ns)
 
     def _on_pose(self, sample: PoseSample) -> None:
-        from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
-
         self.consumers.raw(sample)
         try:
             if sample.joints:
-                q = q_from_mvn_joint_angles(sample.joints)
+                q = self._q_from_joints(sample.joints)
                 self._mvn_joints_seen = True
             elif sample.segments and not self._mvn_joints_seen:
-                q = q_from_mvn_segments(sample.segments)
+                q = self._q_from_segments(sample.segments)
             else:
                 return  # segment poses while joint angles stream: recorded, q comes from the angles
         except DaqError:
@@ -383,6 +385,8 @@ class Daemon:
         self.consumers.interaction(sample)
         latency = None if tick.missing else clock.monotonic_ns() - tick.last_arrival_ns
         for gap in self.diagnostics.tick(tick.t_ns, tick.missing, latency):
+            if gap["ticks"] < GAP_WARNING_TICKS:
+                continue  # in /diagnostics all the same; stderr only for gaps an operator should know of
             self._warn(f"stream {gap['stream']}: gap of {gap['ticks']} ticks "
                        f"({gap['ticks'] / self.settings.rate_hz:.2f} s), data is back")  # fmt: skip
         if self.recorder.recording:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 from typing import Any
 
 from daq.errors import ControlError, DaqError
@@ -55,7 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim = run.add_argument_group("simulation (--simulate)")
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
     sim.add_argument("--duration", type=float, metavar="S",
-                     help="cut the scripted session after S simulated seconds (default: the whole session, ~4 min)")
+                     help="cut the scripted session after S simulated seconds; only trials that finish inside are "
+                          "played (the first ends ~14.5 s in; default: the whole session, ~4 min)")
     sim.add_argument("--speed", type=float, default=1.0, metavar="X",
                      help="simulated seconds per real second (default 1; 2-5 is fine on a laptop)")
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
@@ -236,33 +238,38 @@ def run_script(daemon: Any, lab: Any, socket_path: Any, progress: bool = True,
     clock = lab.clock
     result = None
     bar = None
-    if progress:
+    done = threading.Event()
+    if progress and steps:
         from tqdm import tqdm
 
-        total = round(steps[-1].t_s - clock.now(), 1) if steps else 0
-        bar = tqdm(total=total, unit="s", desc="simulated session", file=sys.stderr,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s {postfix}")  # fmt: skip
-    start = clock.now()
-    with ControlClient(socket_path, timeout_s=60.0) as client:
-        for step in steps:
-            while clock.now() < step.t_s:
+        start, total = clock.now(), max(0.0, steps[-1].t_s - clock.now())
+        bar = tqdm(total=round(total), unit="s", desc="simulated session", file=sys.stderr,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s{postfix}")  # fmt: skip
+
+        def advance() -> None:  # its own thread: a bias capture holds the script for seconds
+            while not done.wait(0.25):
+                bar.n = min(bar.total, round(clock.now() - start))
+                bar.refresh()
+
+        threading.Thread(target=advance, name="rhhi-progress", daemon=True).start()
+    try:
+        with ControlClient(socket_path, timeout_s=60.0) as client:
+            for step in steps:
+                while clock.now() < step.t_s and not daemon.stop_requested:
+                    clock.sleep(min(0.1 * clock.speed, step.t_s - clock.now()))
                 if daemon.stop_requested:
                     break
-                clock.sleep(min(0.25 * clock.speed, step.t_s - clock.now()))
                 if bar is not None:
-                    bar.n = min(bar.total, round(clock.now() - start, 1))
-                    bar.refresh()
-            if daemon.stop_requested:
-                break
-            reply = client.request(step.cmd, **step.params)
-            if not reply.get("ok"):
-                print(f"rhhi daq: {step.cmd} refused: {reply.get('error')}", file=sys.stderr, flush=True)
-            if bar is not None:
-                bar.set_postfix_str(step.cmd)
-            if step.cmd == "session.stop" and reply.get("ok"):
-                result = reply
-    if bar is not None:
-        bar.close()
+                    bar.set_postfix_str(f", {step.cmd}")
+                reply = client.request(step.cmd, **step.params)
+                if not reply.get("ok"):
+                    print(f"rhhi daq: {step.cmd} refused: {reply.get('error')}", file=sys.stderr, flush=True)
+                if step.cmd == "session.stop" and reply.get("ok"):
+                    result = reply
+    finally:
+        done.set()
+        if bar is not None:
+            bar.close()
     return result
 
 

@@ -214,6 +214,22 @@ def test_diagnostics_once_a_second_with_rates_and_latency(session: dict[str, Any
     assert set(record["devices"]) == {"rft80", "xsens/clavicle", "xsens/upper_arm", "xsens/forearm", "mvn"}
 
 
+def test_cli_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rhhi.cli import main
+
+    assert main(["daq", "ctl", "--socket", str(tmp_path / "none.sock"), "status"]) == 2
+    assert "cannot reach the daemon" in capsys.readouterr().err
+    assert main(["daq", "run", "--duration", "5"]) == 2
+    assert "only with --simulate" in capsys.readouterr().err
+    assert main(["daq", "run", "--simulate", "--speed", "0"]) == 2
+    assert main(["daq", "ctl", "--socket", str(tmp_path / "none.sock"), "mark", "task_point"]) == 2
+    assert "expected key=value" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["daq", "run", "--help"])
+    assert exit_.value.code == 0
+    assert "--simulate" in capsys.readouterr().out
+
+
 def test_quaternions_to_matrices_matches_a_known_rotation() -> None:
     half = np.sqrt(0.5)
     rot = quaternions_to_matrices(np.array([[half, 0.0, 0.0, half], [1.0, 0.0, 0.0, 0.0]]))
