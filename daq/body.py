@@ -117,6 +117,11 @@ DE_LEVA_MALE: dict[str, tuple[str, float, float, float, float, float, float]] = 
 # half of Drillis & Contini's shoulder breadth (0.259 H / 2) less ~0.02 H from the acromion to
 # the joint centre, a little below and behind the notch.
 _SHOULDER_OFFSET_FRACTION = (-0.02, -0.02, 0.11)
+# The clavicle pivots at the right sternoclavicular joint, lateral of the midline. It must not sit
+# on the trunk's axis: there the clavicle protraction axis (Y) would be the trunk rotation axis (Y)
+# on one line, every wrench distal to it would give trunk_rotation == clavicle_protraction torque,
+# and the three cuffs could not span the 10 joint torques (the stacked Jacobian had rank 9).
+_STERNOCLAVICULAR_FRACTION = (0.0, 0.0, 0.015)
 
 # ---------------------------------------------------------------------------------------------
 # MVN side (protocols/xsens.md)
@@ -611,7 +616,8 @@ def default_mounts(height: float) -> dict[str, SensorMount]:
 
     On top of the shoulder (sensor z up), mid upper arm lateral and mid forearm dorsal (sensor z lateral).
     """
-    clav = height * np.asarray(_SHOULDER_OFFSET_FRACTION)
+    # in the shoulder segment's frame, whose origin is the sternoclavicular joint
+    clav = height * (np.asarray(_SHOULDER_OFFSET_FRACTION) - np.asarray(_STERNOCLAVICULAR_FRACTION))
     l_ua = height * DE_LEVA_MALE["upper_arm"][1] / DE_LEVA_STATURE_MM
     l_fa = height * DE_LEVA_MALE["forearm"][1] / DE_LEVA_STATURE_MM
     sensor_up = _rot("X", -np.pi / 2)  # sensor z up (segment +Y), x anterior
@@ -664,9 +670,10 @@ class UpperBodyModel:
         # The trunk pivots at the omphalion (the lower end of de Leva's middle trunk, standing in
         # for L5/S1) and reaches the suprasternale (the T8/T4 level where the clavicles start).
         l_trunk = l_mpt + l_upt
-        clavicle = height * np.asarray(_SHOULDER_OFFSET_FRACTION)
+        sternoclavicular = height * np.asarray(_STERNOCLAVICULAR_FRACTION)
+        clavicle = height * np.asarray(_SHOULDER_OFFSET_FRACTION) - sternoclavicular
         self._joint_translations = np.zeros((N_JOINTS, 3))
-        self._joint_translations[3] = (0.0, l_trunk, 0.0)
+        self._joint_translations[3] = np.array([0.0, l_trunk, 0.0]) + sternoclavicular
         self._joint_translations[5] = clavicle
         self._joint_translations[8] = (0.0, -l_ua, 0.0)
         self._pelvis_rotation = _rot("X", np.pi / 2)  # world←pelvis

@@ -109,9 +109,9 @@ def split_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float
     jacobians: (N, 3, 6, 10) LOCAL frame Jacobians of the sensor frames (rows linear
     then angular); tau: (N, 10). Minimises sum |F_i|^2 + |T_i|^2 / L^2 (L =
     torque_length_m) among the solutions: w = S pinv(J^T S) tau, S = diag(1, L).
-    A pseudo-inverse, not (J^T W^-1 J)^-1: the stacked Jacobian can be rank
-    deficient (the body model's clavicle protraction and trunk rotation axes are
-    collinear, so no cuff wrench separates them). Returns (N, 3, 6) [F; T] per sensor frame.
+    A pseudo-inverse, not (J^T W^-1 J)^-1, so a rank-deficient Jacobian (a
+    posture at a singularity) still gives the least-squares wrenches.
+    Returns (N, 3, 6) [F; T] per sensor frame.
     """
     jac = np.asarray(jacobians, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -154,10 +154,28 @@ def _common_null_space(a: np.ndarray, gram: np.ndarray, rcond: float) -> np.ndar
     return None
 
 
-def reachable_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05) -> np.ndarray:
-    """The part of tau (N, 10) that cuff wrenches can apply: sum_i J_i^T w_i of `split_torques`."""
-    w = split_torques(jacobians, tau, torque_length_m)
-    return np.einsum("nsri,nsr->ni", np.asarray(jacobians).reshape(w.shape[0], N_SENSORS, 6, N_JOINTS), w)
+def reachable_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05,
+                      rcond: float = 0.02) -> np.ndarray:
+    """The part of tau (N, 10) that hands on the three cuffs can apply with wrenches of a plausible size.
+
+    tau is projected, per sample, onto the joint-torque directions whose gain
+    through the weighted cuff Jacobian (J^T S, as in `split_torques`) is at
+    least `rcond` times the largest. The directions left out need cuff wrenches
+    hundreds of times larger per N·m than the others — e.g. trunk rotation
+    against clavicle protraction, whose axes are only a few cm apart — which
+    no therapist applies. jacobians: (N, 3, 6, 10).
+    """
+    jac = np.asarray(jacobians, dtype=np.float64)
+    tau = np.asarray(tau, dtype=np.float64)
+    n = tau.shape[0]
+    scale = np.tile(np.array([1.0] * 3 + [torque_length_m] * 3), N_SENSORS)
+    a = np.swapaxes(jac.reshape(n, N_SENSORS * 6, N_JOINTS), 1, 2) * scale  # (N, 10, 18)
+    if n == 0:
+        return np.zeros((0, N_JOINTS))
+    u, sv, _ = np.linalg.svd(a, full_matrices=False)  # u: (N, 10, 10)
+    keep = sv >= rcond * sv[:, :1]
+    coeff = np.einsum("nji,nj->ni", u, tau) * keep
+    return np.einsum("nji,ni->nj", u, coeff)
 
 
 def cuff_gravity(rotations: np.ndarray, cuffs: tuple[CuffParameters, ...] = DEFAULT_CUFFS,

@@ -614,3 +614,14 @@ def test_cli_number_lists_from_arbitrary_text(text: str) -> None:
             assert "\n" not in str(exc)
             continue
         assert all(np.isfinite(np.ravel(values)))
+
+
+def test_the_three_cuffs_span_all_ten_joint_torques():
+    # regression: with the clavicle pivot on the trunk axis the stacked Jacobian had rank 9
+    # (trunk_rotation and clavicle_protraction torques always equal)
+    body = UpperBodyModel.from_anthropometrics(height=1.70, mass=65.0)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        q = rng.uniform(body.lower_limits, body.upper_limits)
+        stacked = body.jacobians(q).reshape(18, 10)
+        assert np.linalg.matrix_rank(stacked, tol=1e-6) == 10
