@@ -19,6 +19,17 @@ from daq.samples import ImuSample, WrenchSample
 GRID_HZ = 100.0
 TRACKER_GAP_NS = 250_000_000
 """The longest silence of a tracker inside a window (a held orientation may be reused that long)."""
+WRENCH_GAP_NS = 250_000_000
+"""The longest silence of a sensor inside a window (empty grid bins take the previous bin's mean)."""
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of True in a 1-D boolean array."""
+    best = run = 0
+    for flag in flags:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
 
 
 class LabStreams:
@@ -143,7 +154,11 @@ class LabStreams:
                     q = self._quats[s.name]
                     if not q or q[-1][0] < since_ns:
                         t = self.config.xsens.tracker_for(s.name)
-                        out.append(f"tracker {t.name!r} (port {t.port}) sends no orientation")
+                        driver = next((d for d in self.trackers if d.name == t.name), None)
+                        last = driver.errors[-1] if driver is not None and driver.errors else None
+                        out.append(
+                            f"tracker {t.name!r} (port {t.port}) sends no orientation" + (f" ({last})" if last else "")
+                        )
         return out
 
     def wait_for_data(self, timeout_s: float = 3.0) -> None:
@@ -186,10 +201,11 @@ class LabStreams:
             keep = (idx >= 0) & (idx < n)
             counts = np.bincount(idx[keep], minlength=n)
             empty = counts == 0
-            if np.mean(empty) > 0.5:
+            gap_ns = _longest_run(empty) * dt_ns
+            if gap_ns > WRENCH_GAP_NS or np.all(empty):
                 raise CalibrationError(
-                    f"acquisition: sensor {s!r} delivered samples in only {int(np.sum(~empty))} of {n} "
-                    f"{1000 / self.rate_hz:g} ms bins of the last {seconds:g} s (frames lost, or a stalled sensor)"
+                    f"acquisition: sensor {s!r} was silent for {gap_ns / 1e9:.2f} s in the last {seconds:g} s "
+                    f"(more than {WRENCH_GAP_NS / 1e9:g} s: frames lost, or a stalled sensor)"
                 )
             sums = np.zeros((n, 6))
             np.add.at(sums, idx[keep], v[keep])

@@ -21,18 +21,24 @@ POSE_TOLERANCE_DEG = 25.0
 
 
 class Operator:
-    """Talks to whoever runs the procedure. Interactive: waits for Enter at each prompt and redraws
-    one live readout line; non-interactive: prints the prompts and a readout at most once a second."""
+    """Talks to whoever runs the procedure. Interactive: waits for Enter at each prompt. The live
+    readout redraws one line on a terminal (`live`, default: when `out` is a terminal or the operator
+    is interactive); otherwise it is printed at most once a second."""
 
     def __init__(
         self,
         interactive: bool,
         out: TextIO | None = None,
         read_line: Callable[[], str] | None = None,
+        live: bool | None = None,
     ) -> None:
         self.interactive = interactive
         self.out = out if out is not None else sys.stdout
         self.read_line = read_line if read_line is not None else sys.stdin.readline
+        if live is None:
+            isatty = getattr(self.out, "isatty", None)
+            live = interactive or bool(isatty is not None and isatty())
+        self.live = live
         self._live = False
         self._last_readout_ns = 0
 
@@ -52,7 +58,7 @@ class Operator:
             print(text, file=self.out, flush=True)
 
     def readout(self, verdict: Stillness) -> None:
-        if self.interactive:
+        if self.live:
             self.out.write("\r" + verdict.readout() + "   ")
             self.out.flush()
             self._live = True
@@ -76,13 +82,25 @@ def capture_bias(
     compensation: Compensation | None,
     thresholds: StillnessThresholds = DEFAULT_THRESHOLDS,
     still_timeout_s: float = 60.0,
+    attempts: int = 3,
 ) -> BiasCapture:
-    """Wait until the wearer is still, record `seconds`, and average it (refused if they moved)."""
+    """Wait until the wearer is still, record `seconds`, and average it (refused if they moved).
+
+    A recording with a stream gap is taken again (up to `attempts`); movement is never retried: the
+    refusal goes to the operator, who decides."""
     operator.prompt("Bias capture: the wearer relaxes and holds still, cuffs on, nobody touching them")
     operator.say(f"waiting for stillness (windows of {thresholds.window_s:g} s)...")
     streams.wait_until_still(thresholds, still_timeout_s, operator.readout)
-    operator.say(f"still: recording {seconds:g} s")
-    w, q = streams.record(seconds)
+    for attempt in range(1, attempts + 1):
+        operator.say(f"still: recording {seconds:g} s")
+        try:
+            w, q = streams.record(seconds)
+            break
+        except CalibrationError as exc:  # a stream paused during the recording: wait and record again
+            if attempt == attempts:
+                raise
+            operator.say(f"{exc}; again ({attempt}/{attempts})")
+            streams.wait_until_still(thresholds, still_timeout_s, operator.readout)
     return stationary_bias(w, q, streams.sensors, streams.rate_hz, compensation, thresholds)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import can
@@ -154,3 +155,19 @@ def test_readdressing_a_factory_sensor_takes_effect_after_a_power_cycle() -> Non
     finally:
         dev.shutdown()
         host.shutdown()
+
+
+def test_a_tracker_whose_port_does_not_open_is_named_with_the_reason() -> None:
+    lab = SimLab(seed=16)
+    trackers = lab.config.xsens.trackers
+    broken = dataclasses.replace(trackers[2], port="/dev/nonexistent-rhhi-tty")
+    config = dataclasses.replace(
+        lab.config, xsens=dataclasses.replace(lab.config.xsens, trackers=(trackers[0], trackers[1], broken))
+    )
+    with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), LabStreams(config) as streams:
+        streams.open()
+        streams.start_streaming()
+        with pytest.raises(CalibrationError, match=r"tracker 'forearm' \(port /dev/nonexistent-rhhi-tty\) sends no "
+                                                   r"orientation \(.*could not open port") as info:
+            streams.wait_for_data(timeout_s=1.5)
+    assert "sensor" not in str(info.value).split("no data within")[1].split("tracker")[0]
