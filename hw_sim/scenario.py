@@ -757,8 +757,8 @@ def generate_trial(
     nominal = nominal_task_postures(spec, var)
     wanted = therapist_torques(body, params, kin.q, kin.qdot, nominal_path(spec, var), nominal, mass, holding)
     # The therapist acts only through the three cuffs: the ground truth is the part of the
-    # policy's torque that cuff wrenches can apply (all of it but the component along the
-    # body model's collinear trunk-rotation / clavicle-protraction pair).
+    # policy's torque that cuff wrenches of a plausible size can apply (not, e.g., trunk
+    # rotation against clavicle protraction, whose axes are 2.5 cm apart).
     tau = reachable_torques(np.asarray(body.jacobians(kin.q)), wanted)
     return Trial(
         pair=pair.index,
