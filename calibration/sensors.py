@@ -85,6 +85,19 @@ def check_sensors(bus: Any, config: LabConfig, apply: bool = True) -> tuple[list
     return reports, errors
 
 
+def ids_from_reply(arbitration_id: int, data: bytes, command_id: int) -> tuple[int, int, int] | None:
+    """(command, TX1, TX2) if this frame is the TX1 of a read-IDs reply of the sensor on `command_id`,
+    else None (any other frame on the bus is ignored)."""
+    from daq.devices.rft80 import CMD_READ_IDS
+
+    # TX1 of the reply: D1 = 0x05, then the current command, TX1, TX2 IDs; it is sent on that TX1 ID
+    if len(data) != 8 or data[0] != CMD_READ_IDS or data[1] != command_id or arbitration_id != data[2]:
+        return None
+    if len({data[1], data[2], data[3]}) != 3 or 0 in (data[2], data[3]):
+        return None
+    return data[1], data[2], data[3]
+
+
 def discover_ids(bus: Any, command_id: int, timeout_s: float = 0.5) -> tuple[int, int, int]:
     """Ask the sensor listening on `command_id` for its IDs (read-IDs reply), whatever its TX IDs are."""
     import can
@@ -97,10 +110,9 @@ def discover_ids(bus: Any, command_id: int, timeout_s: float = 0.5) -> tuple[int
         msg = bus.recv(max(0.0, deadline - time.monotonic()))
         if msg is None:
             break
-        data = bytes(msg.data)
-        # TX1 of the reply: D1 = 0x05, then the current command, TX1, TX2 IDs
-        if len(data) == 8 and data[0] == CMD_READ_IDS and data[1] == command_id and msg.arbitration_id == data[2]:
-            return data[1], data[2], data[3]
+        ids = ids_from_reply(msg.arbitration_id, bytes(msg.data), command_id)
+        if ids is not None:
+            return ids
     raise CalibrationError(
         f"re-address: no sensor answers on command ID 0x{command_id:02X} within {timeout_s:g} s "
         f"(factory default 0x{FACTORY_IDS[0]:02X}; is it alone on the bus and powered?)"

@@ -8,13 +8,15 @@ import io
 import can
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from calibration.acquire import LabStreams
 from calibration.bias import compensation_from_calibration, stationary_bias
 from calibration.errors import CalibrationError, CaptureRefused
 from calibration.gravity import default_poses
 from calibration.guided import Operator, capture_bias, identify_gravity
-from calibration.sensors import check_sensors, readdress
+from calibration.sensors import check_sensors, ids_from_reply, readdress
 from calibration.stillness import StillnessThresholds
 from daq import clock
 from daq.calibration_file import Calibration
@@ -171,3 +173,14 @@ def test_a_tracker_whose_port_does_not_open_is_named_with_the_reason() -> None:
                                                    r"orientation \(.*could not open port") as info:
             streams.wait_for_data(timeout_s=1.5)
     assert "sensor" not in str(info.value).split("no data within")[1].split("tracker")[0]
+
+
+@given(arb=st.integers(0, 0x7FF), data=st.binary(max_size=8), command_id=st.integers(1, 255))
+def test_only_a_read_ids_reply_of_the_asked_sensor_is_taken_for_its_ids(arb, data, command_id) -> None:
+    ids = ids_from_reply(arb, data, command_id)
+    if ids is not None:
+        assert ids[0] == command_id and arb == ids[1] and len(set(ids)) == 3
+        assert data[:4] == bytes([0x05, *ids]) and len(data) == 8
+    reply = bytes([0x05, command_id, 0x21, 0x22, 0, 0, 0, 0])
+    if command_id not in (0x21, 0x22):
+        assert ids_from_reply(0x21, reply, command_id) == (command_id, 0x21, 0x22)
