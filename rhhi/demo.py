@@ -456,9 +456,9 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
         result.notes.append(note)
         _say(f"      note: {note}")
         source = "recorded trial replayed into the Predictor consumer (the live daemon run was unusable)"
-        receiver, capture, predictor, truth_at = replay_recorded_trial(result.session, replay_label, model_path,
-                                                                       frames)
-        reply = None
+        receiver, capture, predictor, truth_at, replay_path = replay_recorded_trial(
+            result.session, replay_label, model_path, frames, out)
+        reply = {"path": str(replay_path)}
         valid = [d for d in receiver.datagrams if not d.flags & INVALID_FLAGS]
     replay: dict[str, Any] = {
         "variation": replay_label, "source": source, "datagrams": len(receiver.datagrams), "valid": len(valid),
@@ -503,10 +503,12 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
     evaluation["replay_arrays"] = holder
 
 
-def replay_recorded_trial(session_path: Path, label: str, model_path: Path, frames: Any) -> tuple[Any, ...]:
-    """The first recorded trial of `label`, tick by tick, into a Predictor (UDP to a loopback receiver).
+def replay_recorded_trial(session_path: Path, label: str, model_path: Path, frames: Any,
+                          out_dir: Path) -> tuple[Any, ...]:
+    """The first recorded trial of `label`, tick by tick at 100 Hz, into a Predictor (UDP to a loopback receiver).
 
-    Returns (receiver, capture, predictor, ground_truth(t_ns)).
+    Writes out_dir/replay.mcap (/interaction, /events, /ground_truth/tau, /prediction/<learner>).
+    Returns (receiver, capture, predictor, ground_truth(t_ns), mcap path).
     """
     import dataclasses
 
@@ -515,7 +517,7 @@ def replay_recorded_trial(session_path: Path, label: str, model_path: Path, fram
     from daq.config import PredictionConfig
     from daq.consumers import ConsumerSet
     from daq.predict import Predictor
-    from daq.recording import read_session
+    from daq.recording import SessionWriter, read_session
     from daq.samples import InteractionSample
 
     session = read_session(session_path, raw=False)
@@ -523,25 +525,37 @@ def replay_recorded_trial(session_path: Path, label: str, model_path: Path, fram
     receiver = _Receiver()
     receiver.start()
     capture = _Capture()
-    predictor = Predictor(dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.port))
-    fan = ConsumerSet([capture, predictor])
-    predictor.handle({"cmd": "model.load", "path": str(model_path),
-                      "frames": {"q": frames.q.tolist(), "qdot": frames.qdot.tolist(), "variation": label}})
-    fan.event("trial.start", int(trial.t_ns[0]) - 1, {"variation": label, "repetition": trial.repetition})
-    start = time.perf_counter()
-    for i, t_ns in enumerate(trial.t_ns):
-        due = start + i * 0.01  # at the daemon's 100 Hz
-        now = time.perf_counter()
-        if due > now:
-            time.sleep(due - now)
-        fan.interaction(InteractionSample(t_ns=int(t_ns), q=trial.q[i].copy(), qdot=trial.qdot[i].copy(),
-                                          tau=trial.tau[i].copy(), wrenches=trial.wrenches[i].copy()))
-    fan.event("trial.stop", int(trial.t_ns[-1]) + 1, {})
-    time.sleep(0.2)
-    receiver.close()
-    predictor.close()
+    path = out_dir / "replay.mcap"
+    meta = {**session.metadata, "notes": f"rhhi demo: trial {trial.index} of {session_path} replayed on-line"}
+    with SessionWriter(path, meta) as writer:
+        predictor = Predictor(dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.port),
+                              recorder=writer)
+        fan = ConsumerSet([capture, predictor])
+        predictor.handle({"cmd": "model.load", "path": str(model_path),
+                          "frames": {"q": frames.q.tolist(), "qdot": frames.qdot.tolist(), "variation": label}})
+        start_ns = int(trial.t_ns[0]) - 1
+        writer.write_event("trial.start", start_ns, variation=label, repetition=trial.repetition)
+        fan.event("trial.start", start_ns, {"variation": label, "repetition": trial.repetition})
+        start = time.perf_counter()
+        for i, t_ns in enumerate(trial.t_ns):
+            due = start + i * 0.01  # at the daemon's 100 Hz
+            now = time.perf_counter()
+            if due > now:
+                time.sleep(due - now)
+            sample = InteractionSample(t_ns=int(t_ns), q=trial.q[i].copy(), qdot=trial.qdot[i].copy(),
+                                       tau=trial.tau[i].copy(), wrenches=trial.wrenches[i].copy())
+            fan.interaction(sample)
+            writer.write_interaction(sample)
+            if trial.tau_true is not None:
+                writer.write_ground_truth(int(t_ns), trial.tau_true[i])
+        stop_ns = int(trial.t_ns[-1]) + 1
+        fan.event("trial.stop", stop_ns, {})
+        writer.write_event("trial.stop", stop_ns)
+        time.sleep(0.2)
+        receiver.close()
+        predictor.close()
     truth = {int(t): trial.tau_true[i] for i, t in enumerate(trial.t_ns)}
-    return receiver, capture, predictor, lambda t_ns: truth.get(int(t_ns), np.full(10, np.nan))
+    return receiver, capture, predictor, lambda t_ns: truth.get(int(t_ns), np.full(10, np.nan)), path
 
 
 def replay_duration_s() -> float:
