@@ -1,4 +1,4 @@
-"""`rhhi learners list|check` and `rhhi train`: inspect learner plugins and fit a model from session files."""
+"""`rhhi learners list|check`, `rhhi train`, `rhhi evaluate`: inspect plugins, fit a model, run the protocol."""
 
 from __future__ import annotations
 
@@ -290,6 +290,34 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- rhhi evaluate
+
+
+def parse_learner_names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names or len(set(names)) != len(names):
+        raise PluginError(f"--learners {text!r}: expected a comma-separated list of distinct learner names")
+    return names
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from learners.evaluation import parse_learner_params
+    from learners.report import run_evaluate
+
+    _quiet_registry()
+    learners = parse_learner_names(args.learners)
+    params = parse_learner_params(args.param, learners)
+    pairs = [p.strip() for p in args.pairs.split(",") if p.strip()] if args.pairs else None
+    if args.workers < 1:
+        raise LearnerError(f"--workers {args.workers}: expected a positive number of workers")
+    out = run_evaluate(args.sessions, args.out, learners, params, seed=args.seed, workers=args.workers,
+                       dask_address=args.dask, pairs=pairs, progress=not args.no_progress)
+    t = out["timings"]
+    print(f"{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
+          f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}")
+    return 0
+
+
 # --------------------------------------------------------------------------- registration
 
 
@@ -340,9 +368,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     train.set_defaults(func=cmd_train)
 
+    ev = subparsers.add_parser(
+        "evaluate", help="run the study's evaluation protocol on session files and write a report",
+        description="From every session file (.mcap) under SESSIONS_DIR: aligned datasets per pair and task, "
+                    "then for each learner 6 generalisation combinations x 4 Monte Carlo samplings per "
+                    "pair-task (fits), each scored on its held-out and unseen trials (epsilon, delta_peak, "
+                    "coverage), the RM-ANOVA and post-hoc tests, tables, figures and report.md in REPORT_DIR. "
+                    "Resumes from REPORT_DIR/partial.jsonl after an interruption. See docs/evaluation.md.",
+    )
+    ev.add_argument("sessions", metavar="SESSIONS_DIR", help="directory of session files (searched recursively)")
+    ev.add_argument("--out", required=True, metavar="REPORT_DIR", help="where the report is written")
+    ev.add_argument("--learners", default="tpgmm,lut", metavar="NAME,NAME",
+                    help="learners to evaluate, registry names (default tpgmm,lut)")
+    ev.add_argument("--param", action="append", metavar="LEARNER.KEY=VALUE", default=[],
+                    help="a learner constructor parameter, e.g. tpgmm.n_components=3 (VALUE as for `rhhi train`); "
+                         "repeat for several")
+    ev.add_argument("--workers", type=int, default=1, metavar="N", help="parallel fits with joblib (default 1)")
+    ev.add_argument("--dask", default=None, metavar="ADDRESS",
+                    help="run the fits on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786) instead")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the DTW references and samplings (default 0)")
+    ev.add_argument("--pairs", default=None, metavar="P,P", help="only these pairs (as in the session metadata)")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    ev.set_defaults(func=cmd_evaluate)
+
 
 __all__ = [
     "USER_ERRORS",
+    "cmd_evaluate",
     "demonstrations_from_sessions",
     "fit_with_progress",
     "parse_param",

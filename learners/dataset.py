@@ -304,7 +304,7 @@ def process_session_trials(session: Any, notes: list[str]) -> list[ProcessedTria
     raw = RawReprocessor(session) if use_raw else None
     if not use_raw:
         why = "no raw device topics" if not has_raw_topics(session) else "no attached calibration"
-        notes.append(f"{Path(session.path).name}: {why}; used the recorded /interaction ({PROCESSING_INTERACTION})")
+        notes.append(f"{Path(session.path).name}: {why}; processed the recorded /interaction instead")
     out: list[ProcessedTrial | tuple[Any, str]] = []
     for trial in session.trials:
         where = f"trial {trial.index} (repetition {trial.repetition})"
@@ -446,7 +446,7 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
         variations[label] = align_variation(trials, label, levels[label], seed, pair, task)
     return PairTaskDataset(pair=pair, persona=persona, task=task, source=str(session.path), factors=factors,
                            variations=variations, excluded=excluded, notes=notes,
-                           processing=PROCESSING_RAW if not any("used the recorded" in n for n in notes)
+                           processing=PROCESSING_RAW if not any("recorded /interaction instead" in n for n in notes)
                            else PROCESSING_INTERACTION)
 
 

@@ -139,6 +139,23 @@ def reconstruct(learner: Any, ds: PairTaskDataset, label: str, repetition: int) 
 def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str, list[dict[str, Any]]]:
     """Fit one model and score its held-out and unseen trials: (task key, result rows)."""
     ds = dataset if dataset is not None else _load_dataset(task.dataset_path)
+    with _one_blas_thread():
+        return task.key, _fit_and_score(ds, task)
+
+
+def _one_blas_thread() -> Any:
+    """One BLAS/OpenMP thread per fit: the parallelism is across fits, and a reduction split over
+    another number of threads rounds differently, so results would depend on --workers."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
+
+
+def _fit_and_score(ds: PairTaskDataset, task: FitTask) -> list[dict[str, Any]]:
     learner = fit_learner(ds, task.method, task.params, task.combination, task.sampling)
     rows = []
     for label in task.combination.train:
@@ -147,7 +164,7 @@ def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str,
     for label in task.combination.unseen:
         for rep in ds.variations[label].repetitions:
             rows.append(_score_row(ds, task, "generalisation", label, rep, reconstruct(learner, ds, label, rep)))
-    return task.key, rows
+    return rows
 
 
 def therapist_reference(datasets: Iterable[PairTaskDataset]) -> list[dict[str, Any]]:

@@ -1,0 +1,397 @@
+"""`rhhi evaluate`: the whole protocol from session files to the study's tables, figures and a report.md.
+
+Writes into REPORT_DIR (see docs/evaluation.md for every column):
+
+* ``results.csv`` — one row per trial evaluation (learners.evaluation.COLUMNS);
+* ``therapist.csv`` — each aligned repetition scored against its own variation's band (the reference);
+* ``summary.csv`` — per persona, method and case: mean, SD, median of the participant means;
+* ``anova.csv`` / ``posthoc.csv`` — the study's table layout: one row per measure and case, the
+  RM-ANOVA's SS, df1, df2, MS, F, p per source; the Holm-corrected post-hoc T, df, p per contrast;
+  ``anova_long.csv``, ``posthoc_long.csv``, ``normality.csv``, ``excluded.csv`` — the same in full;
+* ``reconstruction.png`` — the therapist's band and each learner's τ̂ for one unseen trial;
+* ``outcomes.png`` — the outcome measures per persona, method and case, the therapist's own as reference;
+* ``report.md`` — everything together; ``datasets/`` — the cached aligned datasets;
+  ``partial.jsonl`` — the fits done so far (a rerun resumes from it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learners.dataset import PairTaskDataset
+from learners.evaluation import natural_key
+
+JOINT_LABELS = ("trunk flexion", "trunk lateral", "trunk rotation", "clavicle protraction", "clavicle elevation",
+                "shoulder flexion", "shoulder abduction", "shoulder rotation", "elbow flexion", "forearm pronation")
+MEASURE_LABELS = {"epsilon": "ε", "delta_peak": "Δτ_peak", "coverage": "C (%)"}
+SOURCES = ("persona", "method", "persona * method")
+
+
+def _stars(p: float) -> str:
+    if not isinstance(p, float | int) or math.isnan(p):
+        return ""
+    return "***" if p < 0.001 else "**" if p < 0.01 else "*" if p < 0.05 else ""
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if isinstance(value, float | np.floating):
+        if math.isnan(value):
+            return "-"
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown_table(frame: Any, float_digits: int = 3) -> str:
+    """A pandas DataFrame as a GitHub markdown table."""
+    cols = [str(c) for c in frame.columns]
+    lines = ["| " + " | ".join(cols) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
+    for row in frame.itertuples(index=False):
+        lines.append("| " + " | ".join(_fmt(v, float_digits) for v in row) + " |")
+    return "\n".join(lines)
+
+
+def anova_wide(anova: Any) -> Any:
+    """The RM-ANOVA as in the study's table: one row per measure and case; SS, df1, df2, MS, F, p per source."""
+    import pandas as pd
+
+    rows = []
+    if len(anova):
+        for (measure, case), g in anova.groupby(["measure", "case"], sort=False):
+            row: dict[str, Any] = {"measure": measure, "case": case}
+            for source in SOURCES:
+                s = g[g["Source"] == source]
+                for col, name in (("SS", "SS"), ("ddof1", "df1"), ("ddof2", "df2"), ("MS", "MS"), ("F", "F"),
+                                  ("p", "p")):
+                    row[f"{source} {name}"] = float(s[col].iloc[0]) if len(s) else np.nan
+                row[f"{source} sig"] = _stars(row[f"{source} p"])
+                row[f"{source} correction"] = str(s["correction"].iloc[0]) if len(s) else ""
+            rows.append(row)
+    frame = pd.DataFrame(rows)
+    if len(frame):
+        order = {m: i for i, m in enumerate(MEASURE_LABELS)}
+        frame = frame.sort_values(["measure", "case"], key=lambda c: c.map(order) if c.name == "measure"
+                                  else c.map({"validation": 0, "generalisation": 1})).reset_index(drop=True)
+    return frame
+
+
+def posthoc_wide(posthoc: Any) -> Any:
+    """Holm-corrected post-hoc tests as in the study's table: T, df, p per contrast; '-' where not run."""
+    import pandas as pd
+
+    if not len(posthoc):
+        return pd.DataFrame()
+    labels: list[str] = []
+
+    def label(r: Any) -> str:
+        within = ""
+        if r["Contrast"] == "persona * method":
+            within = f" in {r.get('persona', '')}"
+            name = f"method {r['A']}-{r['B']}{within}"
+        else:
+            name = f"{r['Contrast']} {r['A']}-{r['B']}"
+        return name
+
+    ph = posthoc.copy()
+    ph["label"] = [label(r) for _, r in ph.iterrows()]
+    for name in ph["label"]:
+        if name not in labels:
+            labels.append(name)
+    labels.sort(key=lambda s: (not s.startswith("persona"), natural_key(s)))
+    rows = []
+    for (measure, case), g in ph.groupby(["measure", "case"], sort=False):
+        row: dict[str, Any] = {"measure": measure, "case": case}
+        for name in labels:
+            s = g[g["label"] == name]
+            row[f"{name} T"] = float(s["T"].iloc[0]) if len(s) else np.nan
+            row[f"{name} df"] = float(s["dof"].iloc[0]) if len(s) else np.nan
+            row[f"{name} p"] = float(s["p_corr"].iloc[0]) if len(s) else np.nan
+            row[f"{name} sig"] = _stars(row[f"{name} p"])
+        rows.append(row)
+    order = {m: i for i, m in enumerate(MEASURE_LABELS)}
+    frame = pd.DataFrame(rows)
+    return frame.sort_values(["measure", "case"], key=lambda c: c.map(order) if c.name == "measure"
+                             else c.map({"validation": 0, "generalisation": 1})).reset_index(drop=True)
+
+
+def summary_table(results: Any, therapist: Any) -> Any:
+    """Per persona, method and case: mean, SD, median of the participant means (n = pairs); therapist rows too."""
+    import pandas as pd
+
+    from learners.stats import MEASURES, participant_means
+
+    means = participant_means(results, MEASURES)
+    parts = [means]
+    if len(therapist):
+        ref = therapist.groupby(["pair", "persona"], as_index=False)[list(MEASURES)].mean()
+        ref["method"] = "therapist"
+        ref["case"] = "reference"
+        parts.append(ref)
+    allm = pd.concat(parts, ignore_index=True)
+    rows = []
+    for (persona, method, case), g in allm.groupby(["persona", "method", "case"]):
+        row: dict[str, Any] = {"persona": persona, "method": method, "case": case, "n": int(len(g))}
+        for m in MEASURES:
+            row[f"{m} mean"] = float(g[m].mean())
+            row[f"{m} sd"] = float(g[m].std(ddof=1)) if len(g) > 1 else np.nan
+            row[f"{m} median"] = float(g[m].median())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------- figures
+
+
+def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequence[str],
+                           params: Mapping[str, Mapping[str, Any]], seed: int) -> dict[str, Any] | None:
+    """One unseen trial: the first dataset's combination 0, sampling 0, first unseen variation, first repetition.
+
+    Returns {dataset, variation, repetition, band, tau_true, tau_hat: {learner: (J, 10)}} or None.
+    """
+    from learners.evaluation import fit_learner, reconstruct
+    from learners.protocol import generalisation_combinations, monte_carlo_samplings
+
+    for ds in sorted(datasets, key=lambda d: (natural_key(d.pair), d.task)):
+        combos = generalisation_combinations(ds.levels())
+        if not combos:
+            continue
+        combo = combos[0]
+        sampling = monte_carlo_samplings(combo, ds.repetitions(), 4, seed)[0]
+        label = combo.unseen[0]
+        var = ds.variations[label]
+        rep = var.repetitions[0]
+        tau_hat = {}
+        for name in learners:
+            learner = fit_learner(ds, name, params.get(name, {}), combo, sampling)
+            tau_hat[name] = reconstruct(learner, ds, label, rep)
+        return {"dataset": ds, "variation": label, "repetition": rep, "band": var.band(),
+                "tau_true": var.demo(rep).tau, "tau_hat": tau_hat}
+    return None
+
+
+def plot_reconstruction(example: Mapping[str, Any], path: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    band = example["band"]
+    spread = (band.hi - band.lo).max(axis=0) + np.abs(band.mid).max(axis=0)
+    dofs = sorted(np.argsort(spread)[-4:].tolist())
+    t = np.linspace(0.0, 1.0, band.n_samples)
+    fig, axes = plt.subplots(2, len(dofs), figsize=(3.6 * len(dofs), 6), sharex=True, squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for col, d in enumerate(dofs):
+        for row in range(2):
+            ax = axes[row][col]
+            ax.fill_between(t, band.lo[:, d], band.hi[:, d], color="0.8", label="therapist band")
+            ax.plot(t, band.mid[:, d], "k:", lw=1.2, label="mid-range")
+            if row == 1:
+                for k, (name, tau_hat) in enumerate(example["tau_hat"].items()):
+                    ax.plot(t, tau_hat[:, d], color=colours[k % len(colours)], lw=1.4, label=name)
+            ax.set_title(JOINT_LABELS[d] if row == 0 else f"{JOINT_LABELS[d]}: reconstructions", fontsize=9)
+            if col == 0:
+                ax.set_ylabel("τ (N·m)")
+            if row == 1:
+                ax.set_xlabel("normalised time")
+    axes[1][0].legend(fontsize=8, loc="best")
+    ds = example["dataset"]
+    fig.suptitle(f"pair {ds.pair}, {ds.persona} {ds.task}, unseen variation {example['variation']}, "
+                 f"repetition {example['repetition']}", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
+    """Box plots of the participant means per persona: per method, validation and generalisation; therapist."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from learners.stats import MEASURES, participant_means
+
+    means = participant_means(results, MEASURES)
+    ref = therapist.groupby(["pair", "persona"], as_index=False)[list(MEASURES)].mean() if len(therapist) else None
+    personas = sorted(means["persona"].unique(), key=natural_key)
+    methods = sorted(means["method"].unique())
+    cases = ("validation", "generalisation")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(1, len(MEASURES), figsize=(5 * len(MEASURES), 4.2), squeeze=False)
+    width = 0.8 / (len(methods) * 2 + 1)
+    for ax, measure in zip(axes[0], MEASURES, strict=True):
+        for i, persona in enumerate(personas):
+            slot = 0
+            if ref is not None:
+                vals = ref.loc[ref["persona"] == persona, measure].to_numpy()
+                if vals.size:
+                    ax.boxplot([vals], positions=[i - 0.4 + width / 2], widths=width * 0.9, patch_artist=True,
+                               boxprops={"facecolor": "0.85"}, medianprops={"color": "k"}, showfliers=True)
+            for case in cases:
+                for k, method in enumerate(methods):
+                    slot += 1
+                    vals = means.loc[(means["persona"] == persona) & (means["method"] == method)
+                                     & (means["case"] == case), measure].to_numpy()
+                    if not vals.size:
+                        continue
+                    pos = i - 0.4 + width / 2 + slot * width
+                    ax.boxplot([vals], positions=[pos], widths=width * 0.9, patch_artist=True,
+                               boxprops={"facecolor": colours[k % len(colours)],
+                                         "alpha": 1.0 if case == "validation" else 0.5,
+                                         "hatch": "" if case == "validation" else "//"},
+                               medianprops={"color": "k"})
+        ax.set_xticks(range(len(personas)))
+        ax.set_xticklabels(personas)
+        ax.set_title(MEASURE_LABELS[measure])
+        if measure != "coverage":
+            ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+    handles = [plt.Rectangle((0, 0), 1, 1, color="0.85", label="therapist (own variability)")]
+    for k, method in enumerate(methods):
+        handles.append(plt.Rectangle((0, 0), 1, 1, color=colours[k % len(colours)], label=f"{method} validation"))
+        handles.append(plt.Rectangle((0, 0), 1, 1, color=colours[k % len(colours)], alpha=0.5, hatch="//",
+                                     label=f"{method} generalisation"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------- the command
+
+
+def run_evaluate(
+    sessions: str | Path,
+    out: str | Path,
+    learners: Sequence[str] = ("tpgmm", "lut"),
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    dask_address: str | None = None,
+    pairs: Sequence[str] | None = None,
+    progress: bool = True,
+    datasets: Sequence[tuple[str, PairTaskDataset]] | None = None,
+) -> dict[str, Any]:
+    """Datasets (cached in out/datasets), the protocol (resumable), statistics, tables, figures, report.md.
+
+    datasets: already built (cache path, dataset) pairs instead of reading `sessions`.
+    Returns {"results": DataFrame, "analysis": learners.stats.Analysis, "paths": {name: Path}, ...}.
+    """
+    import pandas as pd
+
+    from learners.dataset import build_datasets, session_files
+    from learners.evaluation import evaluate, therapist_reference, write_results
+    from learners.stats import analyse
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = {name: dict((params or {}).get(name, {})) for name in learners}
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if datasets is None:
+        files = session_files(sessions)
+        built = build_datasets(files, seed=seed, cache_dir=out / "datasets", workers=workers, progress=progress)
+    else:
+        built = list(datasets)
+    if pairs:
+        wanted = {str(p) for p in pairs}
+        built = [(p, ds) for p, ds in built if ds.pair in wanted]
+        if not built:
+            from learners.errors import DatasetError
+
+            raise DatasetError(f"--pairs {','.join(pairs)}: no session of these pairs in {sessions}")
+    timings["datasets_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    rows = evaluate(built, out, learners, params, seed, workers, dask_address, progress)
+    timings["fits_s"] = time.perf_counter() - t1
+    n_fits = len({(r["pair"], r["task"], r["method"], r["combination"], r["sampling"]) for r in rows})
+    paths: dict[str, Path] = {"results": write_results(rows, out / "results.csv")}
+    results = pd.read_csv(paths["results"])
+    results["pair"] = results["pair"].astype(str)
+    ds_list = [ds for _, ds in built]
+    therapist = pd.DataFrame(therapist_reference(ds_list))
+    therapist.to_csv(out / "therapist.csv", index=False, float_format="%.10g")
+    paths["therapist"] = out / "therapist.csv"
+    analysis = analyse(results)
+    anova, posthoc = anova_wide(analysis.anova), posthoc_wide(analysis.posthoc)
+    summary = summary_table(results, therapist)
+    for name, frame in (("summary", summary), ("anova", anova), ("posthoc", posthoc),
+                        ("anova_long", analysis.anova), ("posthoc_long", analysis.posthoc),
+                        ("normality", analysis.normality), ("excluded", analysis.excluded)):
+        frame.to_csv(out / f"{name}.csv", index=False, float_format="%.10g")
+        paths[name] = out / f"{name}.csv"
+    example = reconstruction_example(ds_list, learners, params, seed)
+    if example is not None:
+        paths["reconstruction"] = plot_reconstruction(example, out / "reconstruction.png")
+    paths["outcomes"] = plot_outcomes(results, therapist, out / "outcomes.png")
+    timings["total_s"] = time.perf_counter() - t0
+    info = {"learners": list(learners), "params": params, "seed": seed, "workers": workers,
+            "dask": dask_address, "n_fits": n_fits, "timings": timings}
+    paths["report"] = write_markdown(out / "report.md", ds_list, results, analysis, anova, posthoc, summary,
+                                     example, info)
+    return {"results": results, "analysis": analysis, "anova": anova, "posthoc": posthoc, "summary": summary,
+            "paths": paths, "n_fits": n_fits, "timings": timings, "datasets": ds_list}
+
+
+def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any, analysis: Any, anova: Any,
+                   posthoc: Any, summary: Any, example: Mapping[str, Any] | None, info: Mapping[str, Any]) -> Path:
+    lines = ["# Evaluation report", ""]
+    lines += [f"Learners: {', '.join(info['learners'])}; parameters: "
+              + ("; ".join(f"{k} {v}" for k, v in info["params"].items() if v) or "defaults")
+              + f"; seed {info['seed']}; workers {info['workers']}"
+              + (f"; dask {info['dask']}" if info["dask"] else ""), ""]
+    t = info["timings"]
+    lines += [f"{len(datasets)} pair-task datasets, {info['n_fits']} fits, {len(results)} trial evaluations. "
+              f"Time: datasets {t['datasets_s']:.0f} s, fits {t['fits_s']:.0f} s, total {t['total_s']:.0f} s.", ""]
+    counts = results.groupby(["method", "case"]).size().reset_index(name="evaluations")
+    lines += ["Evaluations per method and case:", "", markdown_table(counts), ""]
+    excluded = [(ds.key, label, reason) for ds in datasets for label, reason in sorted(ds.excluded.items())]
+    lines += ["## Datasets", ""]
+    procs = sorted({ds.processing for ds in datasets})
+    lines += [f"Processing: {'; '.join(procs)}.", ""]
+    if excluded:
+        lines += ["Excluded variations:", ""] + [f"- {k}: `{label}` — {reason}" for k, label, reason in excluded]
+    else:
+        lines += ["No variation was excluded (every one had at least 4 usable trials)."]
+    notes = [f"- {ds.key}: {n}" for ds in datasets for n in ds.notes]
+    if notes:
+        lines += ["", "Notes:", ""] + notes[:50] + ([f"- … {len(notes) - 50} more"] if len(notes) > 50 else [])
+    lines += ["", "## Repeated-measures ANOVA (persona × method)", ""]
+    if len(anova):
+        show = anova[["measure", "case"] + [c for c in anova.columns
+                                            if c.split(" ")[-1] in ("SS", "df1", "df2", "MS", "F", "p", "sig")]]
+        lines += [markdown_table(show), ""]
+        lines += ["p is Greenhouse–Geisser corrected where Mauchly's test rejects sphericity "
+                  "(see anova_long.csv, columns correction, p_spher).", ""]
+    else:
+        lines += ["No ANOVA could be run (it needs at least 3 complete participants).", ""]
+    lines += ["## Post-hoc tests (Holm-corrected, paired)", ""]
+    lines += [markdown_table(posthoc) if len(posthoc) else "None.", ""]
+    if len(analysis.excluded):
+        lines += ["Participants left out of an analysis:", "", markdown_table(analysis.excluded), ""]
+    lines += ["## Summary (participant means)", "", markdown_table(summary), ""]
+    lines += ["## Figures", ""]
+    if example is not None:
+        ds = example["dataset"]
+        lines += ["![reconstruction](reconstruction.png)", "",
+                  f"The therapist's band (grey) and mid-range (dotted) for pair {ds.pair}, {ds.task}, unseen "
+                  f"variation {example['variation']}, repetition {example['repetition']}, with each learner's "
+                  f"reconstruction (combination 0, sampling 0).", ""]
+    lines += ["![outcomes](outcomes.png)", "",
+              "Participant means per persona: each method in validation (solid) and generalisation (hatched); "
+              "grey: the therapist's own repetitions scored against their band.", ""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+__all__ = ["anova_wide", "plot_outcomes", "plot_reconstruction", "posthoc_wide", "reconstruction_example",
+           "run_evaluate", "summary_table", "write_markdown"]
