@@ -18,6 +18,8 @@ from daq.processing import Compensation
 
 POSE_TOLERANCE_DEG = 25.0
 """A held pose further than this from the prompted one is reported (the fit uses what the tracker saw)."""
+NEW_POSE_DEG = 20.0
+"""A cuff counts as moved on to the next pose once its up direction turned this far from the last pose."""
 
 
 class Operator:
@@ -116,6 +118,56 @@ def held_angle_deg(pose: Pose, gravity_sensor: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(np.dot(up, pose.up), -1.0, 1.0))))
 
 
+def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (deg) between matching rows of two (S, 3) arrays of vectors."""
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+
+
+def wait_for_new_pose(
+    streams: LabStreams,
+    operator: Operator,
+    pose: Pose,
+    previous_gravity: np.ndarray,
+    timeout_s: float,
+    poll_s: float = 0.2,
+) -> None:
+    """Block until every cuff has left the previous pose (up direction turned by NEW_POSE_DEG or more)
+    or is near the prompted one, so a pose is never recorded twice; CalibrationError after timeout_s.
+
+    previous_gravity: (S, 3) mean gravity in each sensor frame at the previous pose."""
+    deadline = clock.monotonic_ns() + int(timeout_s * 1e9)
+    target = -np.asarray(pose.up, dtype=np.float64)
+    last_note = 0
+    while True:
+        try:
+            _, q = streams.window(0.05)
+        except CalibrationError:  # a stream paused: keep waiting
+            q = None
+        if q is not None:
+            g = measure_pose(np.zeros(q.shape[:2] + (6,)), q[-1:]).gravity_sensor  # (S, 3)
+            turned = _angles_deg(g, previous_gravity)
+            near = _angles_deg(g, np.broadcast_to(target, g.shape))
+            waiting = [
+                name for i, name in enumerate(streams.sensors)
+                if turned[i] < NEW_POSE_DEG and near[i] > POSE_TOLERANCE_DEG
+            ]  # fmt: skip
+            if not waiting:
+                return
+            now = clock.monotonic_ns()
+            if now - last_note >= 2_000_000_000:
+                last_note = now
+                operator.say(f"waiting for {', '.join(waiting)} to be turned to the new pose ({pose.name} up)")
+            if now > deadline:
+                raise CalibrationError(
+                    f"pose {pose.name} up: {', '.join(waiting)} still in the previous pose after {timeout_s:g} s"
+                )
+        elif clock.monotonic_ns() > deadline:
+            raise CalibrationError(f"pose {pose.name} up: no orientation data for {timeout_s:g} s")
+        clock.sleep(poll_s)
+
+
 def identify_gravity(
     streams: LabStreams,
     operator: Operator,
@@ -141,6 +193,8 @@ def identify_gravity(
         operator.prompt(f"pose {k}/{len(poses)}: {pose.instruction}")
         if on_pose is not None:
             on_pose(pose)
+        if measurements:
+            wait_for_new_pose(streams, operator, pose, measurements[-1].gravity_sensor, still_timeout_s)
         for attempt in range(1, attempts + 1):
             streams.wait_until_still(thresholds, still_timeout_s, operator.readout)
             try:

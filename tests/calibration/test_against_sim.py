@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import threading
 
 import can
 import numpy as np
@@ -184,3 +185,27 @@ def test_only_a_read_ids_reply_of_the_asked_sensor_is_taken_for_its_ids(arb, dat
     reply = bytes([0x05, command_id, 0x21, 0x22, 0, 0, 0, 0])
     if command_id not in (0x21, 0x22):
         assert ids_from_reply(0x21, reply, command_id) == (command_id, 0x21, 0x22)
+
+
+def test_a_pose_is_not_recorded_before_the_cuffs_have_left_the_previous_one(quiet) -> None:
+    """Non-interactive: the rig turns the cuffs 1 s after each prompt; the procedure waits for it."""
+    lab = SimLab(seed=17)
+    timers: list[threading.Timer] = []
+
+    def late(pose) -> None:
+        timer = threading.Timer(1.0, lab.wearer.hold, args=([pose.rotation(0.4)] * 3,))
+        timers.append(timer)
+        timer.start()
+
+    lab.wearer.hold([default_poses(4)[0].rotation(0.4)] * 3)
+    try:
+        with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), streams_for(lab) as streams:
+            fits = identify_gravity(streams, quiet, default_poses(4), seconds_per_pose=0.4, thresholds=FAST,
+                                    on_pose=late)  # fmt: skip
+    finally:
+        for timer in timers:
+            timer.cancel()
+    assert "to be turned to the new pose (+x axis up)" in quiet.out.getvalue()
+    assert "held away from the prompted pose" not in quiet.out.getvalue()
+    for name, cuff in zip(SENSORS, TRUE_CUFFS, strict=True):
+        assert fits[name].mass_kg == pytest.approx(cuff.mass_kg, rel=0.01)
