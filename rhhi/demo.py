@@ -262,111 +262,139 @@ def subsample(demo: Any, step: int) -> Any:
                          variation=demo.variation, repetition=demo.repetition, meta=demo.meta)
 
 
-def stage_dataset(result: DemoResult, settings: DemoSettings) -> dict[str, list[Any]]:
-    from learners.dataset import dataset_from_file
+def stage_dataset(result: DemoResult, settings: DemoSettings) -> Any:
+    """The session's aligned PairTaskDataset, every `subsample`-th aligned sample kept."""
+    import dataclasses
+
+    from learners.dataset import VariationData, dataset_from_file
 
     _say("[2/5] dataset: zero-phase processing, segmentation at the task points, DTW alignment, [0, 1] time")
     t0 = time.perf_counter()
     ds = dataset_from_file(result.session, seed=SEED)
     if len(ds.variations) < 6:
         raise LearnerError(f"{result.session}: only {len(ds.variations)} usable variations ({ds.excluded})")
-    by_variation = {label: [subsample(d, settings.subsample) for d in v.demos] for label, v in ds.variations.items()}
+    variations = {
+        label: VariationData(v.label, v.levels, v.reference, tuple(subsample(d, settings.subsample) for d in v.demos))
+        for label, v in ds.variations.items()
+    }
+    ds = dataclasses.replace(ds, variations=variations)
     result.timings_s["dataset"] = time.perf_counter() - t0
-    sizes = ", ".join(f"{label} J={demos[0].n_samples}" for label, demos in sorted(by_variation.items()))
-    _say(f"      {len(ds.variations)} variations × 4 repetitions ({ds.processing}); every "
+    sizes = ", ".join(f"{label} J={v.demos[0].n_samples}" for label, v in sorted(variations.items()))
+    _say(f"      {len(variations)} variations × 4 repetitions ({ds.processing}); every "
          f"{settings.subsample}th aligned sample kept: {sizes} ({result.timings_s['dataset']:.0f} s)")
     result.notes.extend(ds.notes)
-    by_variation["__levels__"] = ds.levels()  # type: ignore[assignment]
-    return by_variation
+    return ds
+
+
+def _params(name: str, k: int | None, k_range: tuple[int, int]) -> dict[str, Any]:
+    if name != "tpgmm":
+        return {}
+    params: dict[str, Any] = {"tol": 1e-3, "max_iter": 100}
+    params.update({"n_components": k} if k is not None else {"k_range": list(k_range)})
+    return params
 
 
 def _fit(name: str, demos: list[Any], k: int | None, k_range: tuple[int, int]) -> Any:
     from learners.frames import store_task_frames
     from learners.registry import create_learner
 
-    if name == "tpgmm":
-        params = {"tol": 1e-3, "max_iter": 100}
-        params.update({"n_components": k} if k is not None else {"k_range": list(k_range)})
-        learner = create_learner("tpgmm", **params)
-    else:
-        learner = create_learner(name)
+    learner = create_learner(name, **_params(name, k, k_range))
     learner.fit(demos)
     store_task_frames(learner, demos)
     return learner
 
 
-def _score(learner: Any, frames: Any, demo: Any, band: Any) -> dict[str, float]:
-    from learners.metrics import outcome_measures
+def evaluation_rows(ds: Any, combos: list[Any], n_samplings: int, params: dict[str, dict[str, Any]],
+                    progress: bool) -> tuple[list[dict[str, Any]], str]:
+    """Scored trials of the study's protocol restricted to `combos` and the first n_samplings samplings.
 
-    tau_hat = learner.reproduce(frames).predict(demo.q, demo.qdot)
-    return outcome_measures(tau_hat, band).dof_mean()
-
-
-def stage_train_evaluate(result: DemoResult, settings: DemoSettings, data: dict[str, Any], first_variation: str,
-                         progress: bool) -> dict[str, Any]:
-    import numpy as np
+    Uses learners.evaluation (plan_fits / run_fit: the study's own fits and scoring) when it is
+    installed; otherwise the same protocol written out here. Returns (rows, which was used).
+    """
     from tqdm import tqdm
 
-    from learners.base import TaskFrames
-    from learners.metrics import therapist_band
-    from learners.protocol import generalisation_combinations, monte_carlo_samplings
+    wanted = {c.index for c in combos}
+    try:
+        from learners.evaluation import plan_fits, run_fit
+    except ImportError:
+        plan_fits = run_fit = None
+    rows: list[dict[str, Any]] = []
+    if plan_fits is not None:
+        tasks = [t for t in plan_fits([("", ds)], ["tpgmm", "lut"], params, SEED)
+                 if t.combination.index in wanted and t.sampling.index < n_samplings]
+        for task in tqdm(tasks, desc="evaluation fits", unit="fit", file=sys.stderr, disable=not progress):
+            rows.extend(run_fit(task, ds)[1])
+        return rows, "learners.evaluation"
+    from learners.metrics import outcome_measures
+    from learners.protocol import monte_carlo_samplings
+    from learners.registry import create_learner
 
-    levels = data.pop("__levels__")
-    combos = generalisation_combinations(levels)
+    for combo in combos:
+        for sampling in monte_carlo_samplings(combo, ds.repetitions(), 4, SEED)[:n_samplings]:
+            for method in ("tpgmm", "lut"):
+                demos = [d for label in combo.train for d in ds.variations[label].demos
+                         if d.repetition != sampling.held_out[label]]
+                learner = create_learner(method, **params.get(method, {})).fit(demos)
+                cases = [("validation", label, sampling.held_out[label]) for label in combo.train]
+                cases += [("generalisation", label, r) for label in combo.unseen
+                          for r in ds.variations[label].repetitions]
+                for case, label, rep in cases:
+                    var = ds.variations[label]
+                    demo = var.demo(rep)
+                    tau_hat = learner.reproduce(var.frames()).predict(demo.q, demo.qdot)
+                    rows.append({"method": method, "case": case, "combination": combo.index,
+                                 "sampling": sampling.index, "variation": label, "repetition": rep,
+                                 **outcome_measures(tau_hat, var.band()).dof_mean()})
+    return rows, "rhhi.demo (learners.evaluation is not installed)"
+
+
+def stage_train_evaluate(result: DemoResult, settings: DemoSettings, ds: Any, first_variation: str,
+                         progress: bool) -> dict[str, Any]:
+    from learners.protocol import generalisation_combinations
+
+    combos = generalisation_combinations(ds.levels())
     combo = next((c for c in combos if first_variation in c.unseen), combos[0])
     train_labels, unseen = list(combo.train), list(combo.unseen)
     lo, hi = settings.k_range
     k_text = f"K = {lo}" if settings.quick else f"K by BIC over {lo}..{hi}"
     _say(f"[3/5] training TP-GMM ({k_text}) and LUT on {', '.join(train_labels)}; unseen: {', '.join(unseen)}")
     t0 = time.perf_counter()
-    train = [d for label in train_labels for d in data[label]]
+    train = [d for label in train_labels for d in ds.variations[label].demos]
     models_dir = result.out / "models"
     fitted = {}
     for name in ("tpgmm", "lut"):
-        k = settings.k_range[0] if settings.quick else None
-        learner = _fit(name, train, k, settings.k_range)
-        learner.provenance.update({"pair": str(PAIR), "task": TASK, "variations": train_labels,
+        learner = _fit(name, train, settings.k_range[0] if settings.quick else None, settings.k_range)
+        learner.provenance.update({"pair": ds.pair, "task": ds.task, "variations": train_labels,
                                    "session": str(result.session), "subsample": settings.subsample})
         fitted[name] = learner
         result.models[name] = learner.save(models_dir / f"{name}.npz")
     k_chosen = fitted["tpgmm"].model.n_components
     result.timings_s["train"] = time.perf_counter() - t0
-    _say(f"      TP-GMM K = {k_chosen}; models in {models_dir} ({result.timings_s['train']:.0f} s)")
+    _say(f"      TP-GMM K = {k_chosen}; models in {models_dir} ({result.timings_s['train']:.1f} s)")
 
-    _say(f"[4/5] evaluating: generalisation on the {len(unseen)} unseen variations, validation on held-out trials "
-         f"({settings.n_samplings} Monte Carlo samplings)")
+    evaluated = [combo] if settings.quick else combos
+    _say(f"[4/5] evaluating ({len(evaluated)} generalisation combination(s) × {settings.n_samplings} Monte Carlo "
+         f"samplings × 2 learners; TP-GMM at K = {k_chosen}): validation on held-out trials, generalisation on "
+         f"the unseen variations")
     t0 = time.perf_counter()
-    bands = {label: therapist_band(np.stack([d.tau for d in demos])) for label, demos in data.items()}
-    rows: list[dict[str, Any]] = []
-    predictions: dict[str, Any] = {}
-    for name, learner in fitted.items():
-        for label in unseen:
-            frames = TaskFrames.mean_of(data[label])
-            for demo in data[label]:
-                rows.append({"method": name, "split": "generalisation", "variation": label,
-                             "repetition": demo.repetition, **_score(learner, frames, demo, bands[label])})
-            predictions[name] = (label, data[label][0], learner.reproduce(frames).predict(data[label][0].q,
-                                                                                           data[label][0].qdot))
-    samplings = monte_carlo_samplings(combo, {label: [d.repetition for d in data[label]] for label in train_labels},
-                                      n_samplings=4, seed=SEED)[: settings.n_samplings]
-    jobs = [(name, s) for s in samplings for name in ("tpgmm", "lut")]
-    for name, sampling in tqdm(jobs, desc="validation fits", unit="fit", file=sys.stderr, disable=not progress):
-        kept = [d for label in train_labels for d in data[label] if d.repetition != sampling.held_out[label]]
-        learner = _fit(name, kept, k_chosen if name == "tpgmm" else None, settings.k_range)
-        for label in train_labels:
-            held = next(d for d in data[label] if d.repetition == sampling.held_out[label])
-            frames = TaskFrames.mean_of([d for d in data[label] if d.repetition != held.repetition])
-            rows.append({"method": name, "split": "validation", "variation": label,
-                         "repetition": held.repetition, **_score(learner, frames, held, bands[label])})
+    params = {"tpgmm": _params("tpgmm", k_chosen, settings.k_range), "lut": {}}
+    rows, used = evaluation_rows(ds, evaluated, settings.n_samplings, params, progress)
+    if not used.startswith("learners.evaluation"):
+        result.notes.append(f"evaluation: {used}")
     result.timings_s["evaluate"] = time.perf_counter() - t0
     result.table = summarise(rows)
-    (result.out / "results.json").write_text(json.dumps({"per_trial": rows, "summary": result.table,
-                                                         "train": train_labels, "unseen": unseen,
-                                                         "tpgmm_k": k_chosen}, indent=1))
+    (result.out / "results.json").write_text(json.dumps(
+        {"per_trial": rows, "summary": result.table, "evaluated_by": used, "tpgmm_k": k_chosen,
+         "combinations": [{"train": list(c.train), "unseen": list(c.unseen)} for c in evaluated]},
+        indent=1, default=float))
     print_table(result.table)
-    _say(f"      ({len(rows)} scored trials, {result.timings_s['evaluate']:.0f} s)")
-    return {"fitted": fitted, "unseen": unseen, "bands": bands, "predictions": predictions, "data": data,
-            "rows": rows, "k": k_chosen}
+    _say(f"      ({len(rows)} scored trials by {used}, {result.timings_s['evaluate']:.1f} s)")
+    predictions = {}
+    for name, learner in fitted.items():
+        var = ds.variations[unseen[-1]]
+        demo = var.demos[0]
+        predictions[name] = (unseen[-1], demo, learner.reproduce(var.frames()).predict(demo.q, demo.qdot))
+    return {"fitted": fitted, "unseen": unseen, "ds": ds, "predictions": predictions, "rows": rows, "k": k_chosen}
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -376,7 +404,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     table = []
     for split in ("validation", "generalisation"):
         for method in ("tpgmm", "lut"):
-            sel = [r for r in rows if r["method"] == method and r["split"] == split]
+            sel = [r for r in rows if r["method"] == method and r["case"] == split]
             if not sel:
                 continue
             entry: dict[str, Any] = {"method": method, "split": split, "n": len(sel)}
@@ -410,11 +438,10 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
     from daq.control import ControlClient
     from daq.predict import install_predictor
     from daq.prediction_output import INVALID_FLAGS
-    from learners.base import TaskFrames
     from learners.registry import load_model
 
     model_path = result.models["tpgmm"]
-    frames = TaskFrames.mean_of(evaluation["data"][replay_label])
+    frames = evaluation["ds"].variations[replay_label].frames()
     _say(f"[5/5] on-line: replaying the first trial of unseen variation {replay_label!r} through the daemon "
          f"with {model_path.name} loaded (model.load over the control socket, the variation's task frames)")
     t0 = time.perf_counter()
@@ -607,7 +634,7 @@ def stage_figures(result: DemoResult, evaluation: dict[str, Any]) -> None:
     # 2. an unseen trial: the therapist's band and both reconstructions
     preds = evaluation["predictions"]
     label, demo, _ = preds["tpgmm"]
-    band = evaluation["bands"][label]
+    band = evaluation["ds"].variations[label].band()
     fig, axes = plt.subplots(len(PLOT_DOFS), 1, figsize=(8, 7), sharex=True)
     for ax, dof in zip(axes, PLOT_DOFS, strict=True):
         ax.fill_between(demo.t, band.lo[:, dof], band.hi[:, dof], color="0.85", label="therapist band")
@@ -657,9 +684,9 @@ def run_demo(out: str | Path, quick: bool = False, speed: float | None = None, p
     result.out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     stage_record(result, settings, progress)
-    data = stage_dataset(result, settings)
+    ds = stage_dataset(result, settings)
     first_variation = first_variation_label(result.session)
-    evaluation = stage_train_evaluate(result, settings, data, first_variation, progress)
+    evaluation = stage_train_evaluate(result, settings, ds, first_variation, progress)
     replay_label = first_variation if first_variation in evaluation["unseen"] else evaluation["unseen"][0]
     stage_replay(result, settings, evaluation, replay_label, progress)
     stage_figures(result, evaluation)
