@@ -417,6 +417,21 @@ def test_arbitrary_frames_parameters_parse_or_raise_prediction_error(value):
         assert np.isfinite(frames.q).all()
 
 
+@given(_json | st.dictionaries(st.text(max_size=6), _json | st.fixed_dictionaries({"q": _rows, "qdot": _rows}),
+                               max_size=3))
+@settings(max_examples=300)
+def test_arbitrary_task_frames_in_a_model_provenance_load_or_raise_model_file_error(value):
+    from learners.errors import ModelFileError
+
+    try:
+        found = stored_task_frames({"task_frames": value}, "m.npz: provenance")
+    except ModelFileError as exc:
+        assert str(exc).startswith("m.npz: provenance: task_frames") and "\n" not in str(exc)
+    else:
+        assert value is None or isinstance(value, dict)
+        assert all(isinstance(f, TaskFrames) and f.q.shape[1] == 10 for f in found.values())
+
+
 def test_frames_from_a_control_line_round_trip_through_json():
     frames = TaskFrames(q=np.arange(30.0).reshape(3, 10) / 10, qdot=np.ones((3, 10)))
     parsed = parse_frames(json.loads(json.dumps({**frames_to_json(frames), "variation": "far/internal"})))
