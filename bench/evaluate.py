@@ -22,6 +22,11 @@ import sys
 import time
 from pathlib import Path
 
+# bench/learners.py would shadow the `learners` package: drop this script's directory from the path
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -285,6 +285,22 @@ def _iter_dask(tasks: Sequence[FitTask], datasets: Mapping[str, PairTaskDataset]
         client.close()
 
 
+def check_learners(learners: Sequence[str], params: Mapping[str, Mapping[str, Any]] | None
+                   ) -> dict[str, dict[str, Any]]:
+    """Fail early, in one line, on an unknown learner or parameter: {learner: params} for every learner."""
+    from learners.registry import available_learners, create_learner
+
+    installed = available_learners()
+    unknown = [name for name in learners if name not in installed]
+    if unknown:
+        raise PluginError(f"--learners: unknown learner(s) {', '.join(unknown)} "
+                          f"(available: {', '.join(sorted(installed)) or 'none'})")
+    out = {name: dict((params or {}).get(name, {})) for name in learners}
+    for name in learners:
+        create_learner(name, **out[name])
+    return out
+
+
 def evaluate(
     datasets: Sequence[tuple[str, PairTaskDataset]],
     out_dir: str | Path,
@@ -301,21 +317,10 @@ def evaluate(
     datasets: (cache path, dataset) — with a cache path the workers load the dataset from it,
     else it is sent with each fit. on_fit(key) is called after each fit is recorded.
     """
-    from learners.registry import available_learners
-
     learners = list(learners)
-    installed = available_learners()
-    unknown = [name for name in learners if name not in installed]
-    if unknown:
-        raise PluginError(f"--learners: unknown learner(s) {', '.join(unknown)} "
-                          f"(available: {', '.join(sorted(installed)) or 'none'})")
     if workers < 1:
         raise LearnerError(f"--workers {workers}: expected a positive number of workers")
-    params = {name: dict((params or {}).get(name, {})) for name in learners}
-    for name in learners:  # bad parameters fail now, in one line, not in a worker
-        from learners.registry import create_learner
-
-        create_learner(name, **params[name])
+    params = check_learners(learners, params)
     if not datasets:
         raise DatasetError("evaluate: no datasets")
     tasks = plan_fits(datasets, learners, params, seed)
@@ -367,6 +372,7 @@ __all__ = [
     "COLUMNS",
     "DEFAULT_LEARNERS",
     "FitTask",
+    "check_learners",
     "evaluate",
     "fit_learner",
     "parse_learner_params",

@@ -294,7 +294,13 @@ def run_evaluate(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    params = {name: dict((params or {}).get(name, {})) for name in learners}
+    from learners.evaluation import check_learners
+
+    if workers < 1:
+        from learners.errors import LearnerError
+
+        raise LearnerError(f"--workers {workers}: expected a positive number of workers")
+    params = check_learners(learners, params)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if datasets is None:

@@ -77,7 +77,7 @@ def cohort_session(pair_index: int, persona: str = "P1", drop: tuple[tuple[str, 
     )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _trials(pair_index: int, persona: str):
     from hw_sim import scenario as sc
 
@@ -85,7 +85,7 @@ def _trials(pair_index: int, persona: str):
     return sc.generate_task(pair, persona, sc.patient_body(pair))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cohort_dataset(pair_index: int, persona: str = "P1") -> PairTaskDataset:
     return dataset_from_session(cohort_session(pair_index, persona), seed=0)
 
