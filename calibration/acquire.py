@@ -17,9 +17,9 @@ from daq.errors import DaqError
 from daq.samples import ImuSample, WrenchSample
 
 GRID_HZ = 100.0
-TRACKER_GAP_NS = 250_000_000
+TRACKER_GAP_NS = 500_000_000
 """The longest silence of a tracker inside a window (a held orientation may be reused that long)."""
-WRENCH_GAP_NS = 250_000_000
+WRENCH_GAP_NS = 500_000_000
 """The longest silence of a sensor inside a window (empty grid bins take the previous bin's mean)."""
 
 
