@@ -8,10 +8,11 @@ It may override `counters()` to add its own figures.
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
+
+from daq import clock
 
 Sink = Callable[[Any], None]
 
@@ -26,7 +27,7 @@ class StaleWatch:
     def __init__(self, timeout_s: float) -> None:
         self.timeout_ns = int(timeout_s * 1e9)
         self.last_ns: int | None = None
-        self.started_ns = time.monotonic_ns()
+        self.started_ns = clock.monotonic_ns()
         self.stale = False
         self.stale_events = 0
         self.recoveries = 0
@@ -74,7 +75,7 @@ class Device:
             if self._running:
                 return
             self._running = True
-            self.watch.reset(time.monotonic_ns())
+            self.watch.reset(clock.monotonic_ns())
         self._start()
 
     def stop(self) -> None:

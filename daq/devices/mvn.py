@@ -5,13 +5,13 @@ from __future__ import annotations
 import socket
 import struct
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from daq import clock
 from daq.devices.base import Device
 from daq.errors import DeviceError, MvnFormatError
 from daq.samples import PoseSample
@@ -252,13 +252,13 @@ class MvnReceiver(Device):
             try:
                 data = sock.recv(65535)
             except TimeoutError:
-                self.watch.check(time.monotonic_ns())
+                self.watch.check(clock.monotonic_ns())
                 continue
             except OSError as exc:
                 self.note_error(f"MVN receiver: {exc}")
                 self._stop_event.wait(0.05)
                 continue
-            now = time.monotonic_ns()
+            now = clock.monotonic_ns()
             try:
                 self.feed(data, now)
             except Exception as exc:  # noqa: BLE001 - a sink error must not stop acquisition

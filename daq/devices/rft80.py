@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -11,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from daq import clock
 from daq.devices.base import Device
 from daq.errors import CanFrameError, DeviceError, DeviceTimeout
 from daq.samples import WrenchSample
@@ -383,7 +383,7 @@ class Rft80Driver(Device):
     def start_streaming(self) -> None:
         self._pending = None
         self.streaming_wanted = True
-        self.watch.reset(time.monotonic_ns())
+        self.watch.reset(clock.monotonic_ns())
         self._send(CMD_START_FT)
 
     def stop_streaming(self) -> None:
@@ -509,7 +509,7 @@ class Rft80Bus(Device):
         class _Rft80Listener(can.Listener):
             def on_message_received(self, msg: can.Message) -> None:
                 try:
-                    owner.on_message(msg, time.monotonic_ns())
+                    owner.on_message(msg, clock.monotonic_ns())
                 except Exception as exc:  # noqa: BLE001 - a sink error must not stop the notifier
                     owner.dropped["handler_error"] += 1
                     owner.note_error(f"RFT80 frame handling: {type(exc).__name__}: {exc}")
@@ -522,7 +522,7 @@ class Rft80Bus(Device):
 
     def supervise(self, now_ns: int | None = None) -> None:
         """Stale checks and stream restarts of every sensor (the reader thread calls it every 5 ms)."""
-        now = time.monotonic_ns() if now_ns is None else now_ns
+        now = clock.monotonic_ns() if now_ns is None else now_ns
         for d in self.drivers.values():
             d.supervise(now, self.restart_interval_ns)
 
@@ -539,7 +539,7 @@ class Rft80Bus(Device):
                 self.dropped["receive_error"] += 1
                 self._stop_event.wait(0.05)
                 continue
-            now = time.monotonic_ns()
+            now = clock.monotonic_ns()
             if msg is not None:
                 try:
                     self.on_message(msg, now)

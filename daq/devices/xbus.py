@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from daq import clock
 from daq.devices.base import Device
 from daq.errors import DeviceError, DeviceTimeout, XbusFormatError
 from daq.samples import ImuSample
@@ -584,9 +585,9 @@ class XbusTrackerDriver(Device):
                     self._open()
                     self.configure()
                     self.connected = True
-                    self.watch.reset(time.monotonic_ns())
+                    self.watch.reset(clock.monotonic_ns())
                 data = self._read()
-                now = time.monotonic_ns()
+                now = clock.monotonic_ns()
                 for msg in self.parser.feed(data):
                     self.handle_message(msg, now)
                 self.watch.check(now)
@@ -595,7 +596,7 @@ class XbusTrackerDriver(Device):
                     # port open but no data for long: the tracker left measurement mode; start it again
                     self.drop("silent_reconfigure")
                     self.configure()
-                    self.watch.reset(time.monotonic_ns())
+                    self.watch.reset(clock.monotonic_ns())
             except _Reconfigure:
                 self.drop("device_reset")
                 try:
@@ -612,7 +613,7 @@ class XbusTrackerDriver(Device):
         self.port_errors += 1
         self.note_error(f"tracker {self.name} on {self.port}: {type(exc).__name__}: {exc}")
         self._close()
-        self.watch.check(time.monotonic_ns())
+        self.watch.check(clock.monotonic_ns())
         self._stop_event.wait(self.reopen_interval_s)
 
     def counters(self) -> dict[str, Any]:
