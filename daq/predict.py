@@ -509,12 +509,13 @@ class Predictor(Consumer):
 
 
 def install_predictor(daemon: Any, model: str | Path | None = None, frames: Any = None, *, udp: bool = True,
-                      lsl: bool = False) -> Predictor:
+                      lsl: bool = False, overrun_tolerance: int = 0) -> Predictor:
     """Plug a Predictor into a daq.daemon.Daemon (its config.prediction, its recorder); load `model` if given.
 
     What ``rhhi daq run --model FILE`` does; raises PredictionError (a DaqError: exit status 2) for a bad model.
     """
-    predictor = Predictor(daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl)
+    predictor = Predictor(daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl,
+                          overrun_tolerance=overrun_tolerance)
     if model is not None:
         try:
             predictor.load(model, frames)

@@ -45,6 +45,7 @@ PAIR = 1
 TASK = "cup"
 SEED = 0
 PLOT_DOFS = (5, 6, 8)  # shoulder flexion, shoulder abduction, elbow flexion
+OVERRUN_TOLERANCE = 3
 
 
 @dataclass(frozen=True)
@@ -453,7 +454,8 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
     holder: dict[str, Any] = {}
 
     def load(daemon: Any, socket_path: Path) -> None:
-        holder["predictor"] = install_predictor(daemon)
+        # this host is shared: a few late steps in a row only zero their own ticks (counted, reported)
+        holder["predictor"] = install_predictor(daemon, overrun_tolerance=OVERRUN_TOLERANCE)
         with ControlClient(socket_path) as client:
             reply = client.request("model.load", path=str(model_path),
                                    frames={"q": frames.q.tolist(), "qdot": frames.qdot.tolist(),
@@ -461,7 +463,7 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
         if not reply.get("ok"):
             raise DaqError(f"model.load refused: {reply.get('error')}")
 
-    duration = replay_duration_s()
+    duration, expected_ticks = replay_duration_s()
     source = "daemon + simulated lab (live)"
     try:
         reply, _, lab = run_simulated_daemon(out, settings.replay_speed, duration, progress=progress,
@@ -476,10 +478,12 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
         receiver.close()
     predictor = holder.get("predictor")
     valid = [d for d in receiver.datagrams if not d.flags & INVALID_FLAGS]
-    if predictor is None or len(valid) < 10 or not all(d.t_ns in capture.q for d in valid):
-        note = (f"replay: the live daemon run gave {len(valid)} on-line predictions{failure} (its simulated "
-                f"session did not play the trial); replayed the recorded trial's ticks through the Predictor "
-                f"consumer instead")
+    if predictor is None or len(valid) < expected_ticks // 2 or not all(d.t_ns in capture.q for d in valid):
+        state = "" if predictor is None else f", predictor {predictor.state}"
+        if predictor is not None and predictor.disabled_reason:
+            state += f": {predictor.disabled_reason}"
+        note = (f"replay: the live daemon run gave {len(valid)} on-line predictions of a {expected_ticks}-tick "
+                f"trial{failure}{state}; replayed the recorded trial's ticks through the Predictor consumer instead")
         result.notes.append(note)
         _say(f"      note: {note}")
         source = "recorded trial replayed into the Predictor consumer (the live daemon run was unusable)"
@@ -525,8 +529,10 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
     if lat:
         _say(f"      latency tick → datagram sent: p50 {lat['p50']:.0f} µs, p99 {lat['p99']:.0f} µs "
              f"(learner step p50 {step.get('p50', float('nan')):.0f} µs, p99 {step.get('p99', float('nan')):.0f} µs)")
-    if replay["predictor"].get("safety_stops"):
-        _say(f"      safety stop: {replay['predictor'].get('disabled_reason')}")
+    counters = replay["predictor"]
+    _say(f"      steps over the step budget: {counters.get('overruns', 0)} "
+         f"(tolerated: {OVERRUN_TOLERANCE} in a row); safety stops: {counters.get('safety_stops', 0)}"
+         + (f" ({counters.get('disabled_reason')})" if counters.get("disabled_reason") else ""))
     evaluation["replay_arrays"] = holder
 
 
@@ -556,7 +562,7 @@ def replay_recorded_trial(session_path: Path, label: str, model_path: Path, fram
     meta = {**session.metadata, "notes": f"rhhi demo: trial {trial.index} of {session_path} replayed on-line"}
     with SessionWriter(path, meta) as writer:
         predictor = Predictor(dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.port),
-                              recorder=writer)
+                              recorder=writer, overrun_tolerance=OVERRUN_TOLERANCE)
         fan = ConsumerSet([capture, predictor])
         predictor.handle({"cmd": "model.load", "path": str(model_path),
                           "frames": {"q": frames.q.tolist(), "qdot": frames.qdot.tolist(), "variation": label}})
@@ -585,16 +591,17 @@ def replay_recorded_trial(session_path: Path, label: str, model_path: Path, fram
     return receiver, capture, predictor, lambda t_ns: truth.get(int(t_ns), np.full(10, np.nan)), path
 
 
-def replay_duration_s() -> float:
-    """Clock seconds from the scripted session's start to just after its first trial ends."""
+def replay_duration_s() -> tuple[float, int]:
+    """Clock seconds from the scripted session's start to just after its first trial ends; that trial's ticks."""
     from hw_sim import cohort
     from hw_sim import scenario as sc
 
     pair = sc.make_pair(SEED, PAIR)
     spec = sc.task_spec("P1")
     session = cohort.build_session(pair, spec.persona, sc.patient_body(pair))
+    start = next(index for index, kind, _ in session.events if kind == "trial.start")
     stop = next(index for index, kind, _ in session.events if kind == "trial.stop")
-    return float(session.t_s[stop]) + 0.5
+    return float(session.t_s[stop]) + 0.5, int(stop - start)
 
 
 # --------------------------------------------------------------------------- figures
