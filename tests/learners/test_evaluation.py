@@ -161,11 +161,12 @@ def oracle(make_plugin) -> str:
 
 
 def test_protocol_counts_are_exact(tmp_path: Path) -> None:
-    """2 pairs x 1 task x lut: 6 combinations x 4 samplings = 24 fits per pair-task; 12 rows per fit."""
+    """2 pairs x 1 task x 1 learner: 6 combinations x 4 samplings = 24 fits per pair-task; 12 rows per fit."""
     datasets = cohort_datasets(2)
-    tasks = plan_fits(datasets, ["lut"])
+    assert len(plan_fits(datasets, ["lut", "tpgmm"])) == 2 * 2 * 24
+    tasks = plan_fits(datasets, ["tpgmm"])
     assert len(tasks) == 2 * 24
-    rows = evaluate(datasets, tmp_path, ["lut"])
+    rows = evaluate(datasets, tmp_path, ["tpgmm"], {"tpgmm": FAST_TPGMM})
     frame = pd.DataFrame(rows)
     assert list(frame.columns) == COLUMNS
     per_fit = frame.groupby(["pair", "combination", "sampling"]).size()
@@ -210,7 +211,8 @@ def test_mid_range_reconstruction_scores_zero_and_full_coverage(tmp_path: Path, 
 def test_same_results_with_workers_and_resume(tmp_path: Path) -> None:
     datasets = cohort_datasets(1)
     params = {"tpgmm": FAST_TPGMM}
-    one = evaluate(datasets, tmp_path / "w1", ["lut", "tpgmm"], params, workers=1)
+    learners = ["tpgmm"]  # the one of the two whose arithmetic goes through BLAS
+    one = evaluate(datasets, tmp_path / "w1", learners, params, workers=1)
     write_results(one, tmp_path / "w1.csv")
 
     # interrupted after 5 fits: the partial file keeps them, plus a torn line
@@ -228,20 +230,20 @@ def test_same_results_with_workers_and_resume(tmp_path: Path) -> None:
         return on_fit
 
     with pytest.raises(Stop):
-        evaluate(datasets, tmp_path / "w2", ["lut", "tpgmm"], params, workers=2, on_fit=stop_after(5))
+        evaluate(datasets, tmp_path / "w2", learners, params, workers=2, on_fit=stop_after(5))
     assert len(read_partial(tmp_path / "w2")) == 5
     with open(tmp_path / "w2" / PARTIAL, "a") as fh:
-        fh.write('{"fit": "1/reach_cup/lut/c9/s9", "rows": [')  # a write cut short
+        fh.write('{"fit": "1/reach_cup/tpgmm/c9/s9", "rows": [')  # a write cut short
     done = []
-    two = evaluate(datasets, tmp_path / "w2", ["lut", "tpgmm"], params, workers=2, on_fit=done.append)
-    assert len(done) == 48 - 5  # only the missing fits ran
+    two = evaluate(datasets, tmp_path / "w2", learners, params, workers=2, on_fit=done.append)
+    assert len(done) == 24 - 5  # only the missing fits ran
     write_results(two, tmp_path / "w2.csv")
     assert (tmp_path / "w1.csv").read_bytes() == (tmp_path / "w2.csv").read_bytes()
     lines = (tmp_path / "w2" / PARTIAL).read_text().splitlines()
-    assert len(lines) == 48 and all(json.loads(line)["rows"] for line in lines)
+    assert len(lines) == 24 and all(json.loads(line)["rows"] for line in lines)
     # a rerun does nothing; other settings are refused
     again = []
-    evaluate(datasets, tmp_path / "w2", ["lut", "tpgmm"], params, workers=1, on_fit=again.append)
+    evaluate(datasets, tmp_path / "w2", learners, params, workers=1, on_fit=again.append)
     assert again == []
     with pytest.raises(LearnerError, match="other settings"):
         evaluate(datasets, tmp_path / "w2", ["lut"], {}, workers=1)
@@ -250,11 +252,12 @@ def test_same_results_with_workers_and_resume(tmp_path: Path) -> None:
 def test_dask_local_cluster_gives_the_same_results(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     datasets = cohort_datasets(1)
-    local = evaluate(datasets, tmp_path / "local", ["lut"], workers=1)
+    params = {"tpgmm": FAST_TPGMM}
+    local = evaluate(datasets, tmp_path / "local", ["tpgmm"], params, workers=1)
     write_results(local, tmp_path / "local.csv")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, host="127.0.0.1",
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
-        remote = evaluate(datasets, tmp_path / "dask", ["lut"], dask_address=cluster.scheduler_address)
+        remote = evaluate(datasets, tmp_path / "dask", ["tpgmm"], params, dask_address=cluster.scheduler_address)
     write_results(remote, tmp_path / "dask.csv")
     assert (tmp_path / "local.csv").read_bytes() == (tmp_path / "dask.csv").read_bytes()
 
@@ -264,10 +267,11 @@ def test_excluded_variation_shrinks_the_protocol(tmp_path: Path) -> None:
     ds = dataset_from_session(session, seed=0)
     assert "far/none" in ds.excluded and "2 usable" in ds.excluded["far/none"]
     assert len(ds.variations) == 5
-    tasks = plan_fits([("", ds)], ["lut"])
+    tasks = plan_fits([("", ds)], ["tpgmm"])
     # without far/none: the unseen pairs differing in both factors that avoid it
     assert len(tasks) == 4 * 4
-    rows = pd.DataFrame(evaluate([("", ds)], tmp_path, ["lut"]))
+    rows = pd.DataFrame(evaluate([("", ds)], tmp_path, ["tpgmm"], {"tpgmm": FAST_TPGMM}))
+    assert len(rows) == 4 * 4 * (3 + 8)  # 3 training variations: 3 held out + 8 unseen per fit
     assert "far/none" not in set(rows["variation"])
 
 
