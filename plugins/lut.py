@@ -12,16 +12,17 @@ start in the filter's steady state for the first looked-up torque, so a step
 after reset through a trial equals predict over it.
 
 State (model file arrays): samples (M, 20) [q, q̇], torques (M, 10),
-sample_rate_hz (1,). The KD-tree is rebuilt on load.
+sample_rate_hz (1,). The search structures are rebuilt on load.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
-from scipy.spatial import cKDTree
 
 from learners.base import (
     N_DOF,
@@ -52,68 +53,247 @@ def estimate_sample_rate(demos: Sequence[Demonstration]) -> float:
 
 
 _SHAPE = (N_DOF,)
+_BLOCK = 16  # stored samples per block of the on-line search (consecutive samples of one trajectory)
+_SLACK = 1e-10  # relative margin of the pruning bounds: rounding never prunes a possible nearest sample
+_FAR = 1e300  # squared norms beyond this may overflow: a scaled scan instead
+_QUERY_CHUNK = 128  # queries per block of the batch search
+
+
+def _filter_state_space(sos: np.ndarray) -> np.ndarray:
+    """The cascade of second-order sections as one state update M (2S+1, 2S+1).
+
+    [y, z'] = M @ [u, z] with u the input and z the sections' direct-form-II-
+    transposed states stacked (z_s0, z_s1 per section, as scipy's sosfilt keeps them).
+    """
+    n_sec = sos.shape[0]
+    n = 2 * n_sec + 1
+    rows = np.zeros((n, n))
+    inp = np.zeros(n)
+    inp[0] = 1.0  # the input u, as a row over [u, z]
+    for s, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        e0, e1 = np.zeros(n), np.zeros(n)
+        e0[1 + 2 * s], e1[2 + 2 * s] = 1.0, 1.0
+        out = b0 * inp + e0
+        rows[1 + 2 * s] = b1 * inp - a1 * out + e1
+        rows[2 + 2 * s] = b2 * inp - a2 * out
+        inp = out
+    rows[0] = inp
+    return rows
+
+
+class NearestSample:
+    """Exact nearest stored sample by Euclidean distance, for one query at a time or a batch.
+
+    The stored samples (M, F) are cut into blocks of consecutive samples (pieces
+    of a trajectory, thin tubes in (q, q̇)), each with its centre and radius. A
+    query computes its distance to every centre in one matrix-vector product,
+    keeps the blocks whose nearest possible member (centre distance − radius) is
+    not farther than a known upper bound — the distance to a hint, on-line the
+    previous query's nearest sample, since queries move little from one tick to
+    the next — and compares the kept blocks' samples exactly. Unlike a KD-tree in
+    20 dimensions, the cost stays small for queries far from every stored sample.
+
+    The answer is the argmin of the squared distance computed by `_sqdist` over
+    the kept samples, the lowest index among equal distances, whatever the hint:
+    the pruning margins keep every sample that could tie. `nearest` (a batch)
+    takes the KD-tree's nearest where the second nearest is clearly farther and
+    asks `nearest_one` otherwise, so both give the same index for every query.
+    """
+
+    def __init__(self, samples: np.ndarray, block: int = _BLOCK) -> None:
+        X = np.asarray(samples, dtype=np.float64)
+        m, f = X.shape
+        self.n_samples, self.n_features, self.block = m, f, int(block)
+        self.center = X.mean(axis=0)
+        Xc = X - self.center  # centred: smaller norms, smaller rounding in the bounds
+        # blocks of `block` consecutive samples, also cut where one sample jumps far from the last
+        # (the start of another trajectory), so a block stays a thin piece of one trajectory
+        step = np.sqrt(((Xc[1:] - Xc[:-1]) ** 2).sum(axis=1))
+        jump = np.flatnonzero(step > 10.0 * np.median(step)) + 1 if m > 2 else np.zeros(0, dtype=np.intp)
+        bounds = np.unique(np.concatenate([[0, m], jump]))
+        starts = np.concatenate([np.arange(a, b, self.block) for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
+        ends = np.append(starts[1:], m)
+        nb = starts.size
+        padded = np.full((nb, self.block, f), np.inf)  # padding is infinitely far from every query
+        index = np.full((nb, self.block), -1, dtype=np.intp)  # stored index of each block slot
+        centres = np.empty((nb, f))
+        radii = np.empty(nb)
+        for b, (a, e) in enumerate(zip(starts, ends, strict=True)):
+            members = Xc[a:e]
+            padded[b, : e - a] = members
+            index[b, : e - a] = np.arange(a, e)
+            centres[b] = members.mean(axis=0)
+            radii[b] = np.sqrt(((members - centres[b]) ** 2).sum(axis=1)).max()
+        self._blocks = padded
+        self._slot_index = index.reshape(-1)
+        self._data = Xc
+        radii = radii * (1.0 + _SLACK) + 1e-300
+        cn = np.einsum("bf,bf->b", centres, centres)
+        # one product gives, per block, |x − c|² − r² minus a rounding allowance (the allowance
+        # for |x|² is taken off the other side): keep the block when that is ≤ U² + 2 U r − |x|²
+        self._bound = np.asfortranarray(  # column-major: the faster matrix-vector product here
+            np.hstack([-2.0 * centres, (cn * (1.0 - _SLACK) - radii**2)[:, None]])
+        )
+        self._radii = radii
+        self._bound_t = np.ascontiguousarray(self._bound[:, :f].T)  # (F, nb) for the batch
+        self._bound_c = np.ascontiguousarray(self._bound[:, f])
+        self._r2 = radii**2
+        self._xa = np.empty(f + 1)
+        self._xa[f] = 1.0
+        self._x = self._xa[:f]
+        self._y = np.empty(nb)
+        self._t = np.empty(nb)
+
+    def searcher(self) -> NearestSample:
+        """A view of the same blocks with its own scratch buffers (one per reproducer or thread)."""
+        other = copy.copy(self)
+        other._xa = self._xa.copy()
+        other._x = other._xa[: self.n_features]
+        other._y = np.empty_like(self._y)
+        other._t = np.empty_like(self._t)
+        return other
+
+    def nearest_one(self, x: np.ndarray, hint: int = -1) -> int:
+        """Index of the stored sample nearest to x (F,); `hint` a stored index likely near (or −1)."""
+        xc = self._x
+        np.subtract(x, self.center, out=xc)
+        return self._nearest_centred(hint)
+
+    def _nearest_centred(self, hint: int) -> int:
+        """The search for the query already centred in self._x; −1 when it is not finite."""
+        xc = self._x
+        xn = float(np.dot(xc, xc))
+        if not xn <= _FAR:  # NaN, inf, or so large that squared distances may overflow
+            return self._far_nearest(xc) if np.isfinite(xc).all() else -1
+        y = self._y
+        np.dot(self._bound, self._xa, out=y)
+        if hint < 0:
+            hint = int(self._slot_index[int(np.argmin(y + self._r2)) * self.block])  # nearest centre's block
+        d = self._data[hint] - xc
+        u = math.sqrt(float(np.dot(d, d))) * (1.0 + _SLACK) + 1e-300
+        t = self._t
+        np.multiply(self._radii, 2.0 * u, out=t)
+        y -= t
+        keep = np.flatnonzero(y <= u * u - xn * (1.0 - _SLACK))
+        diff = self._blocks.take(keep, axis=0)
+        diff -= xc
+        dist = _sqdist(diff)
+        j = int(dist.argmin())
+        if not dist.item(j) <= _FAR:  # stored samples beyond ±1e150
+            return self._far_nearest(xc)
+        return int(self._slot_index[int(keep[j // self.block]) * self.block + j % self.block])
+
+    def _far_nearest(self, xc: np.ndarray) -> int:
+        """Nearest stored sample to a query so far away that squared distances overflow (a scan, rare)."""
+        scale = float(np.abs(xc).max())
+        data = self._data
+        return int(np.argmin(((data / scale - xc / scale) ** 2).sum(axis=1)))
+
+    def nearest(self, X: np.ndarray) -> np.ndarray:
+        """Indices (N,) of the stored samples nearest to the rows of X (N, F): the same search, vectorised."""
+        Xc = np.asarray(X, dtype=np.float64) - self.center
+        out = np.empty(Xc.shape[0], dtype=np.intp)
+        for a in range(0, Xc.shape[0], _QUERY_CHUNK):
+            out[a : a + _QUERY_CHUNK] = self._nearest_chunk(Xc[a : a + _QUERY_CHUNK])
+        return out
+
+    def _nearest_chunk(self, Xc: np.ndarray) -> np.ndarray:
+        n, bs = Xc.shape[0], self.block
+        out = np.empty(n, dtype=np.intp)
+        big = np.abs(Xc).max(axis=1)
+        far = ~(big <= _FAR**0.5 / 8.0)
+        for i in np.flatnonzero(far):
+            out[i] = self._far_nearest(Xc[i])
+        rows = np.flatnonzero(~far)
+        if rows.size == 0:
+            return out
+        x = Xc[rows]
+        xn = np.einsum("nf,nf->n", x, x)
+        y = x @ self._bound_t
+        y += self._bound_c
+        # the upper bound: the nearest member of the block with the nearest centre
+        first = self._blocks[np.argmin(y + self._r2, axis=1)] - x[:, None, :]
+        u = np.sqrt(_sqdist(first).min(axis=1)) * (1.0 + _SLACK) + 1e-300
+        y -= (2.0 * u)[:, None] * self._radii[None, :]
+        qi, bi = np.nonzero(y <= (u * u - xn * (1.0 - _SLACK))[:, None])
+        diff = self._blocks[bi]
+        diff -= x[qi][:, None, :]
+        dist = _sqdist(diff)  # (pairs, B)
+        arg = dist.argmin(axis=1)
+        best = dist[np.arange(arg.size), arg]
+        starts = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])  # every query keeps ≥ 1 block
+        low = np.minimum.reduceat(best, starts)
+        win = np.flatnonzero(best == low[np.repeat(np.arange(starts.size), np.diff(np.r_[starts, qi.size]))])
+        # the first winning pair of each query: lowest block, then lowest member
+        _, first_win = np.unique(qi[win], return_index=True)
+        pick = win[first_win]
+        found = self._slot_index[bi[pick] * bs + arg[pick]]
+        lost = ~(low <= _FAR)
+        for j in np.flatnonzero(lost):  # stored samples beyond ±1e150
+            found[j] = self._far_nearest(x[j])
+        out[rows] = found
+        return out
+
+
+def _sqdist(diff: np.ndarray) -> np.ndarray:
+    """Squared norms (nb, B) of the differences diff (nb, B, F): the one formula both search paths use."""
+    return np.einsum("ijk,ijk->ij", diff, diff)
 
 
 class LutReproducer(Reproducer):
     """Nearest-neighbour torque through a causal Butterworth low-pass."""
 
-    def __init__(self, tree: cKDTree, torques: np.ndarray, sos: np.ndarray) -> None:
-        self._tree = tree
+    def __init__(self, index: NearestSample, torques: np.ndarray, sos: np.ndarray) -> None:
+        self._index = index
         self._torques = torques
         self._sos = sos
         self._zi = sosfilt_zi(sos)  # (n_sections, 2), unit-step steady state
-        self._b = [tuple(float(v) for v in sec[:3]) for sec in sos]
-        self._a = [tuple(float(v) for v in sec[4:6]) for sec in sos]
-        self._state: list[list[np.ndarray]] | None = None
+        self._ss = _filter_state_space(sos)
+        n = self._ss.shape[0]
+        self._v = np.empty((n, N_DOF))  # [u (1, 10); z (2S, 10)]
+        self._w = np.empty((n, N_DOF))
+        self._started = False
+        self._hint = -1
         self._x = np.empty(2 * N_DOF)
-
-    def _lookup(self, X: np.ndarray) -> np.ndarray:
-        _, idx = self._tree.query(X, k=1)
-        lost = idx == self._torques.shape[0]
-        if np.any(lost):
-            idx[lost] = [self._far_nearest(x) for x in X[lost]]
-        return self._torques[idx]
-
-    def _far_nearest(self, x: np.ndarray) -> int:
-        """Nearest stored sample to a query so far away that squared distances overflow (a scan, rare)."""
-        scale = float(np.abs(x).max())
-        return int(np.argmin(((self._tree.data / scale - x / scale) ** 2).sum(axis=1)))
 
     def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         q, qdot = check_kinematics(q, qdot)
-        raw = self._lookup(np.hstack([q, qdot]))
+        raw = self._torques[self._index.nearest(np.hstack([q, qdot]))]
         zi = self._zi[:, :, None] * raw[0][None, None, :]
         out, _ = sosfilt(self._sos, raw, axis=0, zi=zi)
         return out
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-        x = self._x
+        index = self._index
+        xc = index._x
         # fast path for the usual float64 (10,) arrays; anything else goes through check_sample
         if type(q) is np.ndarray and type(qdot) is np.ndarray and q.shape == _SHAPE and qdot.shape == _SHAPE:
-            x[:N_DOF] = q
-            x[N_DOF:] = qdot
-            if not np.isfinite(x).all():
-                check_sample(q, qdot)  # raises the contract's one-line error
+            np.subtract(q, index.center[:N_DOF], out=xc[:N_DOF])
+            np.subtract(qdot, index.center[N_DOF:], out=xc[N_DOF:])
         else:
             q, qdot = check_sample(q, qdot)
-            x[:N_DOF] = q
-            x[N_DOF:] = qdot
-        _, i = self._tree.query(x, k=1)
-        if i == self._torques.shape[0]:
-            i = self._far_nearest(x)
-        y = self._torques[i]
-        if self._state is None:
-            self._state = [[self._zi[s, 0] * y, self._zi[s, 1] * y] for s in range(len(self._b))]
-        # direct form II transposed, the arithmetic of scipy's sosfilt, section by section
-        for (b0, b1, b2), (a1, a2), z in zip(self._b, self._a, self._state, strict=True):
-            out = b0 * y + z[0]
-            z[0] = b1 * y - a1 * out + z[1]
-            z[1] = b2 * y - a2 * out
-            y = out
+            np.subtract(q, index.center[:N_DOF], out=xc[:N_DOF])
+            np.subtract(qdot, index.center[N_DOF:], out=xc[N_DOF:])
+        i = index._nearest_centred(self._hint)
+        if i < 0:
+            check_sample(q, qdot)  # NaN or inf: raises the contract's one-line error
+        self._hint = i
+        v = self._v
+        v[0] = self._torques[i]
+        if not self._started:
+            v[1:] = (self._zi.reshape(-1, 1) * v[0][None]).reshape(-1, N_DOF)
+            self._started = True
+        # the same sections as predict's sosfilt, as one state update (agrees to rounding):
+        # w = [y, z'] and the next input goes where y was, so the buffers swap
+        w = self._w
+        np.dot(self._ss, v, out=w)
+        y = w[0].copy()
+        self._v, self._w = w, v
         return y
 
     def reset(self) -> None:
-        self._state = None
+        self._started = False
+        self._hint = -1
 
 
 class Lut(Learner):
@@ -127,11 +307,11 @@ class Lut(Learner):
         self._samples: np.ndarray | None = None
         self._torques: np.ndarray | None = None
         self._rate_hz: float | None = None
-        self._tree: cKDTree | None = None
+        self._index: NearestSample | None = None
 
     @property
     def is_fitted(self) -> bool:
-        return self._tree is not None
+        return self._index is not None
 
     @property
     def sample_rate_hz(self) -> float:
@@ -152,7 +332,7 @@ class Lut(Learner):
         self._samples = np.ascontiguousarray(samples, dtype=np.float64)
         self._torques = np.ascontiguousarray(torques, dtype=np.float64)
         self._rate_hz = float(rate_hz)
-        self._tree = cKDTree(self._samples)
+        self._index = NearestSample(self._samples)
         self._sos()  # validate the filter parameters against the rate now
 
     def fit(self, demos: Sequence[Demonstration]) -> Lut:
@@ -170,8 +350,8 @@ class Lut(Learner):
     def reproduce(self, frames: TaskFrames) -> LutReproducer:
         del frames  # the LUT does not use task frames
         self._require_fitted()
-        assert self._tree is not None and self._torques is not None
-        return LutReproducer(self._tree, self._torques, self._sos())
+        assert self._index is not None and self._torques is not None
+        return LutReproducer(self._index.searcher(), self._torques, self._sos())
 
     def get_state(self) -> dict[str, np.ndarray]:
         self._require_fitted()

@@ -12,7 +12,7 @@ from scipy.signal import butter, sosfilt, sosfilt_zi
 from learners.base import Demonstration, TaskFrames
 from learners.errors import DemonstrationError
 from learners.testing import synthetic_demonstrations
-from plugins.lut import Lut, estimate_sample_rate
+from plugins.lut import Lut, NearestSample, estimate_sample_rate
 
 
 @pytest.fixture(scope="module")
@@ -81,3 +81,34 @@ def test_step_accepts_valid_samples_and_rejects_others(demos, q):
         assert q.shape != (10,) or not np.all(np.isfinite(q))
     else:
         assert q.shape == (10,) and np.all(np.isfinite(q)) and np.all(np.isfinite(tau))
+
+
+def test_nearest_sample_is_exact_for_ties_far_queries_and_any_hint():
+    rng = np.random.default_rng(3)
+    path = np.cumsum(rng.normal(0.0, 0.02, size=(300, 20)), axis=0)  # one trajectory in (q, q̇)
+    samples = np.vstack([path, path[50:120], path + 0.3])  # rows 300..369 repeat 50..119: exact ties
+    queries = np.vstack([
+        path[::7] + rng.normal(0.0, 0.01, size=path[::7].shape),  # near the stored trajectory
+        path[::11] + 2.0,  # far from every stored sample
+        samples[310:320],  # stored twice: the lower index wins
+        rng.normal(0.0, 5.0, size=(20, 20)),
+    ])
+    want = np.argmin(((queries[:, None, :] - samples[None]) ** 2).sum(axis=2), axis=1)  # a plain scan
+    index = NearestSample(samples)
+    assert np.array_equal(index.nearest(queries), want)
+    search, hint = index.searcher(), -1
+    for x, w in zip(queries, want, strict=True):
+        got = search.nearest_one(x, hint)
+        assert got == w
+        assert search.nearest_one(x, int(rng.integers(samples.shape[0]))) == w  # any hint, same answer
+        hint = got
+
+
+def test_step_and_predict_pick_the_same_sample_among_duplicates(demos):
+    d = demos[0]
+    twice = [d, Demonstration(t=d.t, q=d.q, qdot=d.qdot, tau=d.tau + 1.0, task_points=d.task_points)]
+    rep = Lut().fit(twice).reproduce(TaskFrames.from_demonstration(d))
+    batch = rep.predict(d.q, d.qdot)
+    online = np.stack([rep.step(a, b) for a, b in zip(d.q, d.qdot, strict=True)])
+    assert np.allclose(batch, online, rtol=0, atol=1e-12)
+    assert np.allclose(rep.predict(d.q[:1].repeat(80, axis=0), d.qdot[:1].repeat(80, axis=0)), d.tau[0], atol=1e-9)
