@@ -361,6 +361,38 @@ def test_wrong_number_of_task_frames_for_tpgmm_is_a_safety_stop_not_a_crash(mode
     assert all(d.flags & out.FLAG_DISABLED and d.flags & out.FLAG_ERROR for d in receive(receiver, 2))
 
 
+# --------------------------------------------------------------------------- in the daemon
+
+
+def test_the_daemon_routes_model_commands_to_the_installed_predictor(model_files, demos, receiver, tmp_path):
+    daemon_module = pytest.importorskip("daq.daemon")
+    from daq.config import load_config
+    from daq.predict import install_predictor
+
+    config = load_config(None)
+    config = dataclasses.replace(config, prediction=config_for(receiver))
+    daemon = daemon_module.Daemon(config, out_dir=tmp_path)
+    try:
+        with pytest.raises(PredictionError, match="no such model file"):
+            install_predictor(daemon, tmp_path / "missing.npz")  # what --model does with a bad path
+        predictor = install_predictor(daemon)
+        assert daemon.predictor is predictor and predictor in daemon.consumers.consumers
+        reply = daemon.handle({"cmd": "model.load", "path": str(model_files["lut"])})
+        assert reply["learner"] == "lut"
+        with pytest.raises(ControlError, match="no such model file"):
+            daemon.handle({"cmd": "model.load", "path": str(tmp_path / "nope.npz")})
+        demo = next(d for d in demos if d.variation == "C")
+        daemon.consumers.event("trial.start", T0_NS, {"variation": "C", "repetition": 1})
+        samples = ticks(demo.q, demo.qdot)
+        for sample in samples:
+            daemon.consumers.interaction(sample)
+        got = receive(receiver, len(samples))
+        assert all(d.valid for d in got) and daemon.consumers.counters()["failures"] == {}
+        assert daemon.handle({"cmd": "model.unload"}) == {"unloaded": "lut"}
+    finally:
+        daemon.stop()
+
+
 # --------------------------------------------------------------------------- codecs and parsers
 
 
