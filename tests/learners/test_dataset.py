@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daq.recording import SessionWriter, split_trials
+from daq.recording import Event, Session, SessionWriter, split_trials
 from learners.dataset import (
     MIN_REPETITIONS,
     PairTaskDataset,
@@ -114,3 +114,49 @@ def test_offline_filter_is_zero_phase() -> None:
     assert np.allclose(qf[mid], q[mid], atol=1e-3)  # 0.5 Hz passes a 10 Hz low-pass without lag
     expected = 2 * np.pi * 0.5 * np.cos(2 * np.pi * 0.5 * (t + 0.005))  # forward difference: half-step ahead
     assert np.allclose(qdot[mid, 0], expected[mid], atol=0.02)
+
+
+def test_raw_topics_with_calibration_are_reprocessed() -> None:
+    """A cohort session with its raw device topics and a calibration of its cuffs: τ from the raw wrenches."""
+    from daq.calibration_file import Calibration
+    from hw_sim import cohort
+    from hw_sim import scenario as sc
+    from hw_sim import wrenches as wr
+    from learners.dataset import PROCESSING_RAW, process_session_trials
+
+    pair = sc.make_pair(0, 1)
+    body = sc.patient_body(pair)
+    sim = cohort.build_session(pair, "P1", body)
+    t_ns = sim.t_ns
+    keep = t_ns <= t_ns[0] + 40 * 10**9  # the first variation (bias capture and its four trials)
+    seg_q, _, _ = cohort.mvn_pose_arrays(body, sim.q[keep])
+    ids = sorted(seg_q)
+    pose = {"t_ns": t_ns[keep], "segment_ids": np.array(ids), "quaternions": np.stack([seg_q[i] for i in ids], 1)}
+    quats = cohort.quaternions_from_rotations(sim.rotations[keep])
+    wrench = {n: {"t_ns": t_ns[keep], "wrench": sim.readings.wrench[keep, s]} for s, n in enumerate(wr.SENSOR_NAMES)}
+    imu = {n: {"t_ns": t_ns[keep], "quaternion": quats[:, s]} for s, n in enumerate(wr.SENSOR_NAMES)}
+    cal = Calibration()
+    for cuff, name in zip(sim.model.cuffs, wr.SENSOR_NAMES, strict=True):
+        cal = cal.with_gravity(name, cuff.mass_kg, cuff.com_m, np.zeros(6))
+    events = [Event(kind, int(t_ns[i]), fields) for i, kind, fields in sim.events if keep[i]]
+    interaction = {"t_ns": t_ns[keep], "q": sim.q[keep], "qdot": sim.qdot[keep], "tau": sim.tau[keep],
+                   "wrenches": sim.wrenches[keep]}
+    truth = {"t_ns": t_ns[keep], "tau": sim.tau_true[keep]}
+    session = Session(
+        path="memory:raw", metadata=sim.metadata, metadata_records={}, wall_minus_monotonic_ns=0,
+        attachments={"calibration.toml": cal.to_toml().encode()}, events=events, interaction=interaction,
+        interaction_missing=[], wrench=wrench, imu=imu, pose=pose, predictions={}, ground_truth=truth,
+        diagnostics=[], tf_count=0, message_counts={}, schemas={},
+        trials=split_trials(events, interaction, None, truth),
+    )
+    notes: list[str] = []
+    processed = process_session_trials(session, notes)
+    assert notes == [] and len(processed) == 4
+    for tr, trial in zip(processed, session.trials, strict=True):
+        first = int(trial.task_points[np.argsort(trial.task_point_ids)][0])
+        true = trial.tau_true[first:]
+        err = np.sqrt(np.mean((tr.tau - true) ** 2))
+        assert err < 0.1 * np.sqrt(np.mean(true ** 2))  # filters, sensor noise and bias drift only
+        assert np.allclose(tr.q, trial.q[first:], atol=0.02)  # q from the MVN segments, filtered
+    ds = dataset_from_session(session)
+    assert ds.processing == PROCESSING_RAW and len(ds.excluded) == 0 and len(ds.variations) == 1
