@@ -188,12 +188,13 @@ def test_only_a_read_ids_reply_of_the_asked_sensor_is_taken_for_its_ids(arb, dat
 
 
 def test_a_pose_is_not_recorded_before_the_cuffs_have_left_the_previous_one(quiet) -> None:
-    """Non-interactive: the rig turns the cuffs 1 s after each prompt; the procedure waits for it."""
+    """Non-interactive: the rig turns the cuffs 2 s after each prompt; the procedure waits for it."""
     lab = SimLab(seed=17)
     timers: list[threading.Timer] = []
 
     def late(pose) -> None:
-        timer = threading.Timer(1.0, lab.wearer.hold, args=([pose.rotation(0.4)] * 3,))
+        # 2 s: long enough that even a loaded machine checks the pose before the rig turns it
+        timer = threading.Timer(2.0, lab.wearer.hold, args=([pose.rotation(0.4)] * 3,))
         timers.append(timer)
         timer.start()
 
