@@ -62,7 +62,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=10.0, help="session length in minutes (default 10)")
     parser.add_argument("--sensor-rate", type=int, default=1000, help="RFT80 output rate, Hz (default 1000)")
+    parser.add_argument("--switch-interval-ms", type=float, default=None,
+                        help="sys.setswitchinterval for the process (default: Python's 5 ms)")
     args = parser.parse_args()
+    if args.switch_interval_ms is not None:
+        sys.setswitchinterval(args.switch_interval_ms / 1000)
 
     from daq.calibration_file import NO_CALIBRATION
     from daq.config import load_config
@@ -95,10 +99,10 @@ def main() -> int:
             reply = client.request("session.start", pair="1", persona="P1", task="reach_cup")
             assert reply["ok"], reply
             sent0, cpu0 = lab.sent_counts(), thread_cpu_s()
+            received0 = _received(daemon)
             rusage0, wall0 = os.times(), time.monotonic()
             ticks0 = daemon.diagnostics.ticks
             lat0 = len(daemon.diagnostics.latencies_ns)
-            received0 = _received(daemon)
             client.request("trial.start", variation="close/external", repetition=1)
             last = time.monotonic()
             while time.monotonic() - wall0 < seconds:
@@ -117,9 +121,11 @@ def main() -> int:
             reply = client.request("session.stop")
         daemon.stop()
     sim_cpu = daemon_cpu = 0.0
+    per_thread: dict[str, float] = {}
     for tid, cpu in cpu1.items():
         used = cpu - cpu0.get(tid, 0.0)
-        name = _thread_names.get(tid, "")
+        name = _thread_names.get(tid, f"thread {tid}")
+        per_thread[name] = per_thread.get(name, 0.0) + used
         if name.startswith(SIM_THREADS):
             sim_cpu += used
         else:
@@ -128,14 +134,20 @@ def main() -> int:
     lat = np.array(daemon.diagnostics.latencies_ns[lat0:], dtype=np.float64) / 1e6
     size = Path(reply["path"]).stat().st_size
     print(f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz")
-    print(f"ticks: {ticks} ({ticks / wall:.2f} Hz)")
-    print("frames received vs sent (samples; sent counted by the simulators over the same window):")
+    print(f"ticks: {ticks} ({ticks / wall:.2f} Hz); emitted by the bounded wait with a stream missing: "
+          f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %)")
+    print("samples received vs sent (RFT80: the whole run, the simulators stopped and the bus drained first;")
+    print("trackers and MVN: the measured window, +-1 in flight at its edges):")
     for key in sorted(sent1):
-        s = sent1[key] - sent0.get(key, 0)
-        r = received1.get(key, 0) - received0.get(key, 0)
+        if key.startswith("rft/"):
+            s, r = sent1[key], received1[key]
+        else:
+            s, r = sent1[key] - sent0.get(key, 0), received1.get(key, 0) - received0.get(key, 0)
         print(f"  {key:16s} sent {s:8d}  received {r:8d}  lost {s - r:6d}")
     print(f"CPU, daemon threads: {100 * daemon_cpu / wall:.1f} % of one core  (target < 35 %)")
     print(f"CPU, simulators' threads: {100 * sim_cpu / wall:.1f} %;  whole process: {100 * process_cpu / wall:.1f} %")
+    print("  by thread: " + ", ".join(f"{n} {100 * c / wall:.1f} %"
+                                     for n, c in sorted(per_thread.items(), key=lambda x: -x[1]) if c / wall > 0.002))
     print(f"tick latency (ms, real): p50 {np.percentile(lat, 50):.3f}  p99 {np.percentile(lat, 99):.3f}  "
           f"max {lat.max():.3f}  (target p99 <= 2 ms; n = {lat.size})")
     print(f"baseline: the same chain called directly, median {baseline_latency_us():.0f} µs per tick")

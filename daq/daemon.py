@@ -145,6 +145,7 @@ class Daemon:
         self.control: ControlServer | None = None
         self._thread: threading.Thread | None = None
         self._mvn_joints_seen = False
+        self._last_push_ns: dict[str, int] = {}
         self.session_path: Path | None = None
         self.last_session: dict[str, Any] | None = None
         self.pose_errors = 0
@@ -300,8 +301,11 @@ class Daemon:
     def _push(self, stream: str, t_ns: int, value: np.ndarray, arrival_ns: int) -> None:
         self.resampler.push(stream, t_ns, value, arrival_ns)
         nxt = self.resampler.next_tick_ns()
-        if nxt is not None and t_ns >= nxt:
+        # wake the processing thread when this stream first passes the pending tick (a 1000 Hz stream
+        # waiting for a 100 Hz one would otherwise wake it ten times per tick for nothing)
+        if nxt is not None and t_ns >= nxt and self._last_push_ns.get(stream, -1) < nxt:
             self._wake.set()
+        self._last_push_ns[stream] = t_ns
 
     def _on_wrench(self, sample: WrenchSample) -> None:
         self.consumers.raw(sample)
@@ -601,7 +605,7 @@ class Daemon:
             "ticks": self.diagnostics.ticks,
             "stale": sorted(n for n, c in _stale_map(self.device_counters()).items() if c),
             "missing_at_start": list(self.missing),
-            "prediction": self.predictor is not None,
+            "prediction": None if self.predictor is None else _predictor_status(self.predictor),
         }
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -665,6 +669,11 @@ class Daemon:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _predictor_status(predictor: Any) -> Any:
+    status = getattr(predictor, "status", None)
+    return status() if callable(status) else True
 
 
 def _stale_map(devices: Mapping[str, Any]) -> dict[str, bool]:

@@ -53,6 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--allow-missing", action="store_true",
                      help="start even if a device does not answer (a warning, and a gap in its stream)")
     run.add_argument("--socket", metavar="PATH", help="control socket path (default: the config's control.socket_path)")
+    run.add_argument("--model", metavar="FILE",
+                     help="a learner model file to predict with on-line (daq.predict; also `rhhi daq ctl model.load`)")
     sim = run.add_argument_group("simulation (--simulate)")
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
     sim.add_argument("--duration", type=float, metavar="S",
@@ -163,6 +165,7 @@ def _run(args: argparse.Namespace) -> int:
 
         daemon = Daemon(config, calibration, out_dir, allow_missing=args.allow_missing,
                         calibration_path=calibration_path)  # fmt: skip
+        _install_model(daemon, args.model)
         _install_stop(daemon, stop_reason)
         daemon.start()
         try:
@@ -198,6 +201,7 @@ def _run_simulated(
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
             daemon = Daemon(sim_config, calibration, out_dir, allow_missing=args.allow_missing,
                             ground_truth=getattr(lab, "ground_truth_tau", None), simulated=True)  # fmt: skip
+            _install_model(daemon, args.model)
             _install_stop(daemon, stop_reason)
             daemon.start()
             try:
@@ -213,6 +217,19 @@ def _run_simulated(
     if stop_reason:
         return 130 if stop_reason[0] == "SIGINT" else 143
     return 0
+
+
+def _install_model(daemon: Any, model: str | None) -> None:
+    """Plug on-line prediction in (with `model` loaded, if given)."""
+    if model is None:
+        return
+    from daq.predict import install_predictor
+
+    try:
+        install_predictor(daemon, model)
+    except BaseException:
+        daemon.stop()
+        raise
 
 
 def _install_stop(daemon: Any, stop_reason: list[str]) -> None:
