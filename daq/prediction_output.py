@@ -39,7 +39,7 @@ DATAGRAM_SIZE = DATAGRAM.size  # 116
 FLAG_CLAMPED = 1 << 0  # at least one joint was clipped to its configured limit
 FLAG_DISABLED = 1 << 1  # prediction is in a safety stop (τ̂ = 0) until `prediction.enable`
 FLAG_NAN = 1 << 2  # the learner returned NaN/inf (latched while disabled)
-FLAG_OVERRUN = 1 << 3  # the learner's step took longer than its budget (latched while disabled)
+FLAG_OVERRUN = 1 << 3  # the learner's step took longer than its budget (τ̂ = 0; latched while disabled)
 FLAG_NO_MODEL = 1 << 4  # no model is loaded (τ̂ = 0)
 FLAG_ERROR = 1 << 5  # the learner's step raised (latched while disabled)
 FLAG_IDLE = 1 << 6  # a model is loaded but no trial is running (τ̂ = 0)
@@ -62,8 +62,9 @@ FLAG_NAMES: dict[int, str] = {
 KNOWN_FLAGS = 0
 for _bit in FLAG_NAMES:
     KNOWN_FLAGS |= _bit
-# τ̂ is the learner's (possibly clamped) output only when none of these is set
-INVALID_FLAGS = FLAG_DISABLED | FLAG_NO_MODEL | FLAG_IDLE | FLAG_NO_FRAMES | FLAG_BAD_INPUT
+# τ̂ is the learner's (possibly clamped) output only when none of these is set (else it is 0)
+INVALID_FLAGS = (FLAG_DISABLED | FLAG_NAN | FLAG_OVERRUN | FLAG_NO_MODEL | FLAG_ERROR | FLAG_IDLE | FLAG_NO_FRAMES
+                 | FLAG_BAD_INPUT)
 
 
 def flag_names(flags: int) -> list[str]:

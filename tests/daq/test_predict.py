@@ -329,8 +329,9 @@ def test_tolerated_overruns_zero_only_their_own_tick(receiver):
     q = np.zeros((4, 10))
     for s in ticks(q, q):
         predictor.on_interaction(s)
-    flags = [d.flags for d in receive(receiver, 4)]
-    assert flags == [0, 0, out.FLAG_OVERRUN, out.FLAG_DISABLED | out.FLAG_OVERRUN]
+    got = receive(receiver, 4)
+    assert [d.flags for d in got] == [0, 0, out.FLAG_OVERRUN, out.FLAG_DISABLED | out.FLAG_OVERRUN]
+    assert [d.valid for d in got] == [True, True, False, False] and not got[2].tau_hat.any()
     assert predictor.overruns == 2 and predictor.trips == 1
 
 
