@@ -19,6 +19,7 @@ scatter plus per-segment corrections.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -783,33 +784,49 @@ class GMR:
             np.diagonal(chol, axis1=-2, axis2=-1)
         ).sum(axis=1)
         self.whitened_mean = np.einsum("ki,kij->kj", mu_i, self.whiten)  # (K, I)
-        # one stacked matrix for the single-sample path: [W_1ᵀ; …; W_Kᵀ; A_1; …; A_K] (K·I + K·O, I)
+        # inputs are augmented with a trailing 1 so one product also subtracts the whitened means
+        # and adds the offsets: x_a = [x, 1] (I+1,)
+        w_aug = np.concatenate([self.whiten, -self.whitened_mean[:, None, :]], axis=1)  # (K, I+1, I)
+        a_aug = np.concatenate([np.swapaxes(self.regression, -1, -2), self.offset[:, None, :]], axis=1)  # (K, I+1, O)
+        # batch path: (n, I+1) @ (I+1, K·I) gives z − Wμ for every component; regression per active component
+        self._wflat = np.ascontiguousarray(w_aug.transpose(1, 0, 2).reshape(ni + 1, k * ni))
+        self._ablocks = np.ascontiguousarray(a_aug.transpose(1, 0, 2))  # (I+1, K, O)
+        self._aflat = self._ablocks.reshape(ni + 1, k * no)
+        # single-sample path: one (K·I + K·O, I+1) matrix-vector product
         self._stack = np.ascontiguousarray(
-            np.concatenate([np.swapaxes(self.whiten, -1, -2).reshape(k * ni, ni), self.regression.reshape(k * no, ni)])
+            np.concatenate([self._wflat.T, self._aflat.T])
         )
-        self._wflat = np.ascontiguousarray(self.whiten.transpose(1, 0, 2).reshape(ni, k * ni))
-        self._aflat = np.ascontiguousarray(self.regression.transpose(2, 0, 1).reshape(ni, k * no))
+        self._xa = np.ones(ni + 1)
+        self._x = self._xa[:ni]
         self._y = np.empty(k * (ni + no))
         self._z = self._y[: k * ni].reshape(k, ni)
         self._t = self._y[k * ni :].reshape(k, no)
         self._q = np.empty(k)
         self._mean_w = self.whitened_mean.copy()
-        self._ones = np.ones(ni)
-        self._chunk = 512  # rows per block: the intermediates stay in cache
+        self._chunk = 256  # rows per block: the intermediates stay in cache
 
     def predict(self, X_in: Any) -> np.ndarray:
-        """Conditional means for X_in (N, I) -> (N, O)."""
+        """Conditional means for X_in (N, I) -> (N, O).
+
+        Per block of rows: the whitened differences for all K components in one
+        product, the log-sum-exp responsibilities, then the regression only for the
+        components whose weight reaches e⁻⁸⁰ of the largest for some row of the
+        block (the others change no digit of a float64 result).
+        """
         X = np.asarray(X_in, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.n_in:
             raise GMMError(f"GMR.predict: expected X_in (N, {self.n_in}), got {X.shape}")
         n, k, ni, no = X.shape[0], self.n_components, self.n_in, self.n_out
         out = np.empty((n, no))
-        for a in range(0, n, self._chunk):
-            x = X[a : a + self._chunk]
-            z = (x @ self._wflat).reshape(-1, k, ni)
-            z -= self._mean_w
-            np.square(z, out=z)
-            logw = z @ self._ones  # (n, K) squared Mahalanobis distances; faster than sum(axis=2)
+        chunk = self._chunk
+        xa = np.ones((min(n, chunk), ni + 1))
+        for a in range(0, n, chunk):
+            x = X[a : a + chunk]
+            m = x.shape[0]
+            xb = xa[:m]
+            xb[:, :ni] = x
+            z = (xb @ self._wflat).reshape(m, k, ni)
+            logw = np.einsum("nki,nki->nk", z, z)  # squared Mahalanobis distances
             logw *= -0.5
             logw += self.log_norm
             top = logw.max(axis=1, keepdims=True)
@@ -818,40 +835,51 @@ class GMR:
                 logw[far] = self._far_log_weights(x[far])
                 top[far, 0] = logw[far].max(axis=1)
             logw -= top
+            active = np.flatnonzero(logw.max(axis=0) > -80.0)
+            if active.size < k:
+                logw = logw[:, active]
+                amat = self._ablocks[:, active].reshape(ni + 1, active.size * no)
+            else:
+                amat = self._aflat
             np.exp(logw, out=logw)
-            logw /= logw.sum(axis=1, keepdims=True)
-            t = (x @ self._aflat).reshape(-1, k, no)
-            t += self.offset
-            np.matmul(logw[:, None, :], t, out=out[a : a + self._chunk, None, :])
+            t = (xb @ amat).reshape(m, -1, no)
+            res = np.einsum("nk,nko->no", logw, t)
+            res /= logw.sum(axis=1, keepdims=True)
+            out[a : a + m] = res
         return out
 
     def _far_log_weights(self, x: np.ndarray) -> np.ndarray:
         """Log weights (n, K) for inputs x (n, I) so far out that squared distances overflow (rare)."""
-        z = (x @ self._wflat).reshape(-1, self.n_components, self.n_in) - self._mean_w
+        xa = np.hstack([x, np.ones((x.shape[0], 1))])
+        z = (xa @ self._wflat).reshape(-1, self.n_components, self.n_in)
         scale = np.abs(z).max(axis=(1, 2), keepdims=True)
         # the ratio of Mahalanobis distances decides; compare them in units of the largest
         return -((z / scale) ** 2).sum(axis=2) * 1e300
 
     def predict_one(self, x: np.ndarray) -> np.ndarray:
         """Conditional mean for one input x (I,) -> (O,). Reuses internal buffers; returns a new array."""
+        self._x[:] = x
+        return self._predict_loaded()
+
+    def _predict_loaded(self) -> np.ndarray:
+        """predict_one for the input already in self._x; NaN out for a NaN/inf input."""
         y = self._y
-        np.dot(self._stack, x, out=y)
-        z = self._z
-        z -= self._mean_w
-        np.square(z, out=z)
+        np.dot(self._stack, self._xa, out=y)
         q = self._q
-        np.sum(z, axis=1, out=q)
+        np.einsum("ki,ki->k", self._z, self._z, out=q)
         q *= -0.5
         q += self.log_norm
         top = q.max()
-        if not np.isfinite(top):
-            q[:] = self._far_log_weights(x[None])[0]
+        if not math.isfinite(top):
+            if not np.isfinite(self._x).all():
+                return np.full(self.n_out, np.nan)
+            q[:] = self._far_log_weights(self._x[None])[0]
             top = q.max()
         q -= top
         np.exp(q, out=q)
-        t = self._t
-        t += self.offset
-        return np.dot(q, t) / q.sum()
+        out = np.dot(q, self._t)
+        out /= q.sum()
+        return out
 
 
 __all__ = [

@@ -24,6 +24,7 @@ State (model file arrays): priors (K,), means (K, P, 30), covariances
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -69,25 +70,26 @@ class TpGmmReproducer(Reproducer):
 
     def __init__(self, gmr: GMR) -> None:
         self._gmr = gmr
-        self._x = np.empty(2 * N_DOF)
 
     def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         q, qdot = check_kinematics(q, qdot)
         return self._gmr.predict(np.hstack([q, qdot]))
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-        x = self._x
+        gmr = self._gmr
+        x = gmr._x  # the regressor's own input buffer: no copy in between
         # fast path for the usual float64 (10,) arrays; anything else goes through check_sample
         if type(q) is np.ndarray and type(qdot) is np.ndarray and q.shape == _SHAPE and qdot.shape == _SHAPE:
             x[:N_DOF] = q
             x[N_DOF:] = qdot
-            if not np.isfinite(x).all():
-                check_sample(q, qdot)  # raises the contract's one-line error
         else:
             q, qdot = check_sample(q, qdot)
             x[:N_DOF] = q
             x[N_DOF:] = qdot
-        return self._gmr.predict_one(x)
+        tau = gmr._predict_loaded()
+        if not math.isfinite(tau[0]):
+            check_sample(q, qdot)  # NaN or inf in: raises the contract's one-line error
+        return tau
 
     def reset(self) -> None:
         """GMR keeps no on-line state."""
