@@ -162,10 +162,85 @@ def bench_sendto(n: int = 2000) -> float:
     return float(np.percentile(lat, 50))
 
 
+class _Stamp:
+    """A daemon consumer ahead of the predictor: when each InteractionSample reached the consumers."""
+
+    name = "bench-stamp"
+
+    def __init__(self) -> None:
+        self.t = 0
+
+    def on_interaction(self, sample) -> None:
+        self.t = time.perf_counter_ns()
+
+    def on_raw(self, sample) -> None: ...
+    def on_event(self, kind, host_ns, fields) -> None: ...
+    def on_diagnostics(self, host_ns, diagnostics) -> None: ...
+    def close(self) -> None: ...
+
+
+class _Collect(_Stamp):
+    """After the predictor: sample handed to the consumers → its datagram sent, for predicted ticks."""
+
+    name = "bench-collect"
+
+    def __init__(self, stamp: _Stamp, predictor) -> None:
+        super().__init__()
+        self.stamp, self.predictor, self.latencies_us = stamp, predictor, []
+
+    def on_interaction(self, sample) -> None:
+        last = self.predictor.last
+        if last is not None and last[2] & out.INVALID_FLAGS == 0:
+            self.latencies_us.append((self.predictor.last_sent_timer_ns - self.stamp.t) / 1e3)
+
+
+def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duration_s: float) -> None:
+    """The running daemon on the simulated lab at speed 1 (full sensor rate), `learner` loaded by model.load."""
+    import tempfile
+
+    from daq.control import ControlClient
+    from daq.predict import install_predictor
+    from learners.frames import frames_to_json
+    from rhhi.demo import run_simulated_daemon
+
+    model = learner.save(os.path.join(folder, f"{name}.npz"))
+    stamp = _Stamp()
+    holder = {}
+    receiver = Receiver()
+    receiver.start()
+
+    def load(daemon, socket_path) -> None:
+        predictor = install_predictor(daemon, overrun_tolerance=10**9)
+        collect = _Collect(stamp, predictor)
+        daemon.consumers.add(collect)
+        holder.update(predictor=predictor, collect=collect, daemon=daemon)
+        with ControlClient(socket_path) as client:
+            reply = client.request("model.load", path=str(model), frames=frames_to_json(frames))
+        assert reply.get("ok"), reply
+
+    with tempfile.TemporaryDirectory() as out_dir:
+        run_simulated_daemon(__import__("pathlib").Path(out_dir), 1.0, duration_s, progress=False,
+                             before_script=load, consumers=(stamp,), prediction_port=receiver.port)
+    receiver.stop.set()
+    receiver.join()
+    lat = np.array(holder["collect"].latencies_us)
+    predictor = holder["predictor"]
+    diag = np.array(getattr(holder["daemon"].diagnostics, "latencies_ns", []) or [0]) / 1e3
+    if lat.size == 0:
+        print(f"  {name:6s} in the daemon: no predicted ticks ({predictor.counters()})")
+        return
+    print(f"  {name:6s} in the daemon, sample → datagram sent {pct(lat)}   ({lat.size} predicted ticks, "
+          f"{len(receiver.sequences)} datagrams, {predictor.overruns} late steps; the daemon's own last input → "
+          f"sample p50 {np.percentile(diag, 50):.0f} µs)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds of 100 Hz ticks per learner")
     parser.add_argument("--quick", action="store_true", help="3 s per learner")
+    parser.add_argument("--daemon", action="store_true",
+                        help="also measure in the running daemon on the simulated lab at full sensor rate "
+                             "(speed 1, the first trial of the scripted session)")
     args = parser.parse_args()
     seconds = 3.0 if args.quick else args.seconds
     train, unseen, what = cohort_demos()
@@ -177,6 +252,17 @@ def main() -> None:
     bench_sendto()
     results = {name: bench_learner(name, learner, unseen, seconds) for name, learner in (("tpgmm", tpgmm),
                                                                                           ("lut", lut))}
+    if args.daemon:
+        import tempfile
+
+        from rhhi.demo import replay_duration_s
+
+        duration, _ = replay_duration_s()
+        print(f"\nin the running daemon (simulated lab, speed 1, {duration:.1f} s of the scripted session; the "
+              f"unseen variation's frames applied to its first trial)")
+        with tempfile.TemporaryDirectory() as folder:
+            for name, learner in (("tpgmm", tpgmm), ("lut", lut)):
+                bench_in_daemon(name, learner, TaskFrames.mean_of(unseen), folder, duration)
     for name, r in results.items():
         verdict = "meets" if r["p99"] <= 1000.0 else "MISSES"
         print(f"  {name}: p99 {r['p99']:.1f} µs {verdict} the 1 ms target; Predictor/bare at p50 "

@@ -202,6 +202,7 @@ class Predictor(Consumer):
         self._n_step = 0
         self._n_send = 0
         self.last: tuple[int, np.ndarray, int] | None = None  # (t_ns, tau_hat, flags) of the latest tick
+        self.last_sent_timer_ns = 0  # timer() when the latest datagram had been sent (for benches)
 
     # -- model loading (control thread) ------------------------------------------------------------
     def load(self, path: str | Path, frames: Any = None) -> dict[str, Any]:
@@ -423,6 +424,7 @@ class Predictor(Consumer):
             datagram = out.encode_datagram(seq, sample.t_ns, clock.monotonic_ns(), tau, flags)
             self.udp.send(datagram)
             sent = self.timer() - t_start
+            self.last_sent_timer_ns = t_start + sent
             self._send_ns[self._n_send % _LATENCY_WINDOW] = sent
             self._n_send += 1
         self.last = (sample.t_ns, tau, flags)
