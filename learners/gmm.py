@@ -698,6 +698,7 @@ def select_tpgmm(
     warm_start: bool = False,
     search_step: int = 1,
     progress: Callable[[int, float], None] | None = None,
+    refit_max_iter: int | None = None,
 ) -> tuple[TPGMM, dict[int, float]]:
     """Fit one TP-GMM per K in `k_range` and keep the lowest BIC; returns (model, {K: BIC}).
 
@@ -705,7 +706,8 @@ def select_tpgmm(
     (fewer EM iterations; a different local optimum than an independent fit).
     `search_step`: run the search on every `search_step`-th sample of each
     demonstration (BIC on that subset), then refit the chosen K on all samples
-    starting from the subset's solution. `progress(K, bic)` is called after each K.
+    starting from the subset's solution, for at most `refit_max_iter` EM
+    iterations (default `max_iter`). `progress(K, bic)` is called after each K.
     """
     ks = sorted({int(k) for k in k_range})
     if not ks or ks[0] < 1:
@@ -739,7 +741,8 @@ def select_tpgmm(
         raise GMMError(f"k_range: no K in {ks} fits {n} samples")
     if search is not data:
         start = (best.priors, best.means, best.covariances)
-        res = _em(data, best.n_components, tol, max_iter, reg_covar, start, rng)
+        refit_iter = max_iter if refit_max_iter is None else int(refit_max_iter)
+        res = _em(data, best.n_components, tol, refit_iter, reg_covar, start, rng)
         refit = TPGMM(res.priors, res.means, res.covariances)
         refit.fit_info = dict(res.info, bic_search=best.fit_info["bic"], search_step=int(search_step))
         best = refit

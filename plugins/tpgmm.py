@@ -9,9 +9,11 @@ Parameters (constructor keywords, all JSON values):
     init: "time" (default: K equal phase bins of each demonstration, as Calinon's
         reference implementation) or "kmeans++";
     search_step: the BIC search runs on every `search_step`-th sample of each
-        demonstration (default 4; 1 = all samples), then the chosen K is refit
+        demonstration (default 8; 1 = all samples), then the chosen K is refit
         on all samples from the search's solution (bench/learners.py shows the
         held-out error against the all-samples search);
+    refit_max_iter: EM iterations of that refit at most (default 10: it starts
+        from the search's solution, so a few iterations settle it);
     random_state: int seed (default 0, so fits are reproducible).
 
 Progress: set the attribute ``progress`` (not a parameter) to a callable
@@ -109,12 +111,14 @@ class TpGmm(Learner):
         tol: float = 1e-4,
         max_iter: int = 300,
         init: str = "time",
-        search_step: int = 4,
+        search_step: int = 8,
+        refit_max_iter: int = 10,
         random_state: int = 0,
     ) -> None:
         super().__init__(
             n_components=n_components, k_range=list(k_range), reg_covar=reg_covar, tol=tol,
-            max_iter=max_iter, init=init, search_step=search_step, random_state=random_state,
+            max_iter=max_iter, init=init, search_step=search_step, refit_max_iter=refit_max_iter,
+            random_state=random_state,
         )
         self._model: TPGMM | None = None
         self._bics: dict[int, float] | None = None
@@ -157,6 +161,12 @@ class TpGmm(Learner):
             return 1
         return step
 
+    def _refit_max_iter(self) -> int:
+        n = self.params.get("refit_max_iter", 10)
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise DemonstrationError(f"tpgmm: refit_max_iter: expected a positive int, got {n!r}")
+        return n
+
     def fit(self, demos: Sequence[Demonstration]) -> TpGmm:
         demos = check_demonstrations(demos)
         data = demonstrations_as_frames(demos)
@@ -165,7 +175,7 @@ class TpGmm(Learner):
             model, bics = select_tpgmm(
                 data, self._k_values(), tol=p["tol"], max_iter=p["max_iter"], reg_covar=p["reg_covar"],
                 init=p["init"], random_state=p["random_state"], progress=self.progress,
-                search_step=self._search_step(),
+                search_step=self._search_step(), refit_max_iter=self._refit_max_iter(),
             )
         except GMMError as exc:
             raise DemonstrationError(f"tpgmm: fit: {exc}") from exc
