@@ -109,7 +109,7 @@ def bench_tpgmm_fit(
     fast = learner.model
     t_plain, plain = timed(lambda: TpGmm(search_step=1).fit(train).model, 1)
     e_fast, e_plain = heldout_rmse(fast, held), heldout_rmse(plain, held)
-    print(f"  tpgmm defaults (search on every 4th sample, refit on all)  median {t_fast:6.2f} s  "
+    print(f"  tpgmm defaults (search on every 8th sample, refit ≤ 10 it.) median {t_fast:6.2f} s  "
           f"K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m")
     print(f"  plain fit (search on all samples, search_step=1)           {t_plain:13.2f} s  "
           f"K = {plain.n_components:2d}  held-out RMSE {e_plain:.4f} N·m")
@@ -164,15 +164,26 @@ def bench_step(learner: TpGmm, train: list[Demonstration], held: list[Demonstrat
 
 
 def bench_batch(learner: TpGmm, train: list[Demonstration], held: list[Demonstration], repeats: int) -> None:
+    from scipy.spatial import cKDTree
+
     frames = TaskFrames.mean_of(held)
     tp = learner.reproduce(frames)
     lut = Lut().fit(train).reproduce(frames)
     q = np.concatenate([d.q for d in train])
     qd = np.concatenate([d.qdot for d in train])
-    print(f"\n[4] batch predict over {q.shape[0]} samples")
-    for name, rep in (("tpgmm predict", tp), ("lut predict", lut)):
-        t, _ = timed(lambda rep=rep: rep.predict(q, qd), repeats)
-        print(f"  {name:26s} median {t * 1e3:7.1f} ms  = {q.shape[0] / t / 1e6:5.2f} million samples/s")
+    hq = np.concatenate([d.q for d in held])
+    hqd = np.concatenate([d.qdot for d in held])
+    tree = cKDTree(np.hstack([q, qd]))
+    print(f"\n[4] batch predict over the {q.shape[0]} training samples and the {hq.shape[0]} unseen-variation samples")
+    for name, fn, n in (
+        ("tpgmm predict (training)", lambda: tp.predict(q, qd), q.shape[0]),
+        ("tpgmm predict (unseen)", lambda: tp.predict(hq, hqd), hq.shape[0]),
+        ("lut predict (training)", lambda: lut.predict(q, qd), q.shape[0]),
+        ("lut predict (unseen)", lambda: lut.predict(hq, hqd), hq.shape[0]),
+        ("cKDTree.query (unseen)", lambda: tree.query(np.hstack([hq, hqd]), k=1), hq.shape[0]),
+    ):
+        t, _ = timed(fn, repeats)
+        print(f"  {name:26s} median {t * 1e3:7.1f} ms  = {n / t / 1e6:5.2f} million samples/s")
 
 
 def main() -> None:

@@ -189,6 +189,20 @@ def test_gmr_equals_closed_form_and_plain_conditional():
     assert np.allclose(g1.regress(X, i, o), closed, rtol=0, atol=1e-9)
 
 
+def test_gmr_regression_over_only_the_weighted_components_equals_the_plain_conditional():
+    # well separated components along a path: a block of rows gives weight to one or two of them
+    rng = np.random.default_rng(4)
+    f, k = 5, 8
+    means = np.column_stack([np.arange(k) * 3.0, rng.normal(size=(k, f - 1))])
+    gmm = GMM(np.full(k, 1.0 / k), means, np.stack([_random_spd(rng, f) * 0.2 for _ in range(k)]))
+    i, o = np.array([0, 1, 2]), np.array([3, 4])
+    path = np.column_stack([np.linspace(-1.0, 3.0 * k, 700), rng.normal(0.0, 0.5, size=(700, 2))])
+    reg = gmm.gmr(i, o)
+    want = np.stack([_plain_conditional(gmm, x, i, o) for x in path])
+    assert np.allclose(reg.predict(path), want, rtol=0, atol=1e-9)  # several blocks of rows
+    assert np.allclose(np.stack([reg.predict_one(x) for x in path]), want, rtol=0, atol=1e-9)
+
+
 def test_gmr_far_from_every_component_stays_finite():
     gmm = GMM(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [1.0, 1.0]]), np.tile(np.eye(2) * 1e-3, (2, 1, 1)))
     reg = GMR(gmm, [0], [1])
