@@ -135,7 +135,8 @@ def main() -> int:
     size = Path(reply["path"]).stat().st_size
     print(f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz")
     print(f"ticks: {ticks} ({ticks / wall:.2f} Hz); emitted by the bounded wait with a stream missing: "
-          f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %)")
+          f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %); missing by stream: "
+          f"{daemon.diagnostics.missing_ticks}")
     print("samples received vs sent (RFT80: the whole run, the simulators stopped and the bus drained first;")
     print("trackers and MVN: the measured window, +-1 in flight at its edges):")
     for key in sorted(sent1):

@@ -40,6 +40,7 @@ class Diagnostics:
         self._keep = keep_latencies
         self.ticks = 0
         self.tick_overruns = 0
+        self.stalls = 0  # times the tick thread itself ran late (a starved process)
         self._last_ns: int | None = None
         self._last_samples = dict(self.samples)
         self._last_ticks = 0
@@ -115,6 +116,7 @@ class Diagnostics:
                     "max": round(float(lat.max()) / 1e6, 3),
                 },
                 "tick_overruns": self.tick_overruns,
+                "stalls": self.stalls,
                 "devices": dict(devices),
             }
         if extra:
