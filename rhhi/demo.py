@@ -201,35 +201,59 @@ def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, 
     return result, daemon, lab
 
 
-def usable_session(path: Path) -> str | None:
-    """None when the session has 6 × 4 trials with task points and samples; else why not."""
+def usable_session(path: Path, n_trials: int = 24) -> str | None:
+    """None when the session has `n_trials` trials with task points and samples; else why not."""
     from daq.recording import read_session
 
     session = read_session(path, raw=False)
     good = [t for t in session.trials if t.t_ns.size >= 10 and t.task_points.size >= 2]
-    if len(good) < 24:
+    if len(good) < n_trials:
         return (f"{len(good)} of {len(session.trials)} recorded trials have samples and task-point marks "
                 f"({session.message_counts.get('/interaction', 0)} /interaction ticks)")
     return None
 
 
+def first_variation_end_s() -> float:
+    """Clock seconds from the scripted session's start to just after its first variation's last trial."""
+    from hw_sim import cohort
+    from hw_sim import scenario as sc
+
+    pair = sc.make_pair(SEED, PAIR)
+    session = cohort.build_session(pair, sc.task_spec("P1").persona, sc.patient_body(pair))
+    stops = [index for index, kind, _ in session.events if kind == "trial.stop"]
+    return float(session.t_s[stops[sc.REPETITIONS - 1]]) + 0.5
+
+
 def stage_record(result: DemoResult, settings: DemoSettings, progress: bool) -> None:
     out = result.out / "session"
     out.mkdir(parents=True, exist_ok=True)
-    _say(f"[1/5] recording pair {PAIR}, task {TASK}: 6 variations × 4 repetitions through the daemon on the "
-         f"simulated lab (speed ×{settings.speed:g})")
+    if settings.quick:
+        _say(f"[1/5] recording pair {PAIR}, task {TASK} through the daemon on the simulated lab "
+             f"(speed ×{settings.speed:g}; --quick: the first variation's 4 trials only, the 6 × 4 session "
+             f"for learning is written by hw_sim.cohort)")
+    else:
+        _say(f"[1/5] recording pair {PAIR}, task {TASK}: 6 variations × 4 repetitions through the daemon on the "
+             f"simulated lab (speed ×{settings.speed:g})")
     t0 = time.perf_counter()
     reason = None
+    duration = first_variation_end_s() if settings.quick else None
     try:
-        reply, _, _ = run_simulated_daemon(out, settings.speed, None, progress=progress)
+        reply, _, _ = run_simulated_daemon(out, settings.speed, duration, progress=progress)
         path = Path(reply["path"]) if reply and reply.get("path") else None
-        reason = "the daemon returned no session file" if path is None else usable_session(path)
+        needed = 4 if settings.quick else 24
+        reason = "the daemon returned no session file" if path is None else usable_session(path, needed)
     except Exception as exc:  # the daemon is one stage; the rest of the study can still be shown
         path, reason = None, f"{type(exc).__name__}: {exc}"
-    if reason is None:
+    if reason is None and not settings.quick:
         result.session, result.session_source = path, "daemon + simulated lab"
     else:
-        note = f"the daemon's session was not usable ({reason}); wrote the same scripted session with hw_sim.cohort"
+        if reason is None:
+            note = f"--quick: the daemon recorded the first variation's 4 trials usably ({path})"
+            source = "hw_sim.cohort (--quick)"
+        else:
+            note = (f"the daemon's session was not usable ({reason}); wrote the same scripted session with "
+                    f"hw_sim.cohort")
+            source = "hw_sim.cohort (the daemon's recording was unusable)"
         result.notes.append(note)
         _say(f"      note: {note}")
         from hw_sim import cohort
@@ -240,7 +264,7 @@ def stage_record(result: DemoResult, settings: DemoSettings, progress: bool) -> 
         body = sc.patient_body(pair)
         session = cohort.build_session(pair, spec.persona, body)
         result.session = cohort.write_session(session, out / cohort.session_filename(PAIR, spec), body)
-        result.session_source = "hw_sim.cohort (the daemon's recording was unusable)"
+        result.session_source = source
     result.timings_s["record"] = time.perf_counter() - t0
     _say(f"      {result.session} ({result.session.stat().st_size / 1e6:.1f} MB, "
          f"{result.timings_s['record']:.0f} s)")
@@ -728,7 +752,7 @@ def print_outputs(result: DemoResult) -> None:
         _say(f"  figure              {path}")
     _say(f"  summary             {result.out / 'summary.json'}")
     for note in result.notes:
-        if note.startswith(("the daemon", "replay")):
+        if note.startswith(("the daemon", "replay", "--quick")):
             _say(f"  note: {note}")
     _say("open an MCAP in Foxglove: https://app.foxglove.dev (or Foxglove desktop) > Open local file > the .mcap;")
     _say("  add a Plot panel with /interaction.tau[8] and /prediction/tpgmm.tau_hat[8] (elbow flexion),")
