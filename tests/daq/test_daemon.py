@@ -232,6 +232,42 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Captu
     assert "--simulate" in capsys.readouterr().out
 
 
+def test_missing_devices_are_one_clear_error_or_with_allow_missing_warnings(tmp_path: Path) -> None:
+    from hw_sim.lab import free_udp_port
+
+    cfg = lab_config(tmp_path)
+    cfg = dataclasses.replace(
+        cfg,
+        can=dataclasses.replace(cfg.can, interface="virtual", channel=f"nobody-{id(cfg)}"),
+        xsens=dataclasses.replace(
+            cfg.xsens,
+            trackers=tuple(dataclasses.replace(t, port=str(tmp_path / f"no-{t.name}")) for t in cfg.xsens.trackers),
+            mvn=dataclasses.replace(cfg.xsens.mvn, port=free_udp_port()),
+        ),
+    )
+    daemon = Daemon(cfg, out_dir=tmp_path, startup_timeout_s=1.0)
+    with pytest.raises(DaqError) as err:
+        daemon.start()
+    text = str(err.value)
+    assert text.startswith("start-up: ") and "--allow-missing" in text and "\n" not in text
+    for name in ("RFT80 clavicle", "RFT80 forearm", "tracker upper_arm", "MVN stream"):
+        assert name in text
+    daemon.stop()
+    daemon = Daemon(cfg, out_dir=tmp_path, startup_timeout_s=1.0, allow_missing=True)
+    daemon.start()
+    try:
+        status = daemon.handle({"cmd": "status"})
+        assert len(status["missing_at_start"]) == 7 and status["state"] == "idle"
+        assert len(daemon.warnings) == 7
+        reply = daemon.handle({"cmd": "session.start", "pair": "1", "persona": "P1", "task": "reach_cup"})
+        assert Path(reply["path"]).parent == tmp_path
+        assert daemon.handle({"cmd": "session.stop"})["recording_error"] is None
+    finally:
+        daemon.stop()
+    s = read_session(reply["path"])
+    assert len(s.metadata["missing_at_start"]) == 7 and s.interaction["t_ns"].shape[0] == 0
+
+
 def test_quaternions_to_matrices_matches_a_known_rotation() -> None:
     half = np.sqrt(0.5)
     rot = quaternions_to_matrices(np.array([[half, 0.0, 0.0, half], [1.0, 0.0, 0.0, 0.0]]))
