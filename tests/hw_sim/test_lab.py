@@ -1,4 +1,4 @@
-"""hw_sim.lab.SimulatedLab: the scripted operator steps, the rewritten configuration, the sources and the ground truth."""
+"""hw_sim.lab.SimulatedLab: the scripted operator steps, the rewritten configuration, the sources, the ground truth."""
 
 from __future__ import annotations
 
