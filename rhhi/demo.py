@@ -6,7 +6,8 @@ Stages (each prints its progress):
    the daemon (daq.daemon.Daemon) on the simulated lab (hw_sim.lab.SimulatedLab,
    accelerated); if the daemon's file has no usable trials, the cohort writer
    (hw_sim.cohort, the same scripted session written directly) stands in, and
-   the demo says so;
+   the demo says so (with --quick the daemon records only the first
+   variation's four trials, checked, and the cohort writer gives the session);
 2. **dataset**: learners.dataset — zero-phase processing, segmentation, DTW
    alignment, [0, 1] time (subsampled for the demo's fitting speed);
 3. **train** TP-GMM (K by BIC; fixed K with --quick) and LUT on four
