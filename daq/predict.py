@@ -2,7 +2,7 @@
 
 `Predictor` is one more consumer of the daemon's stream (daq.consumers). It
 holds a fitted learner, loaded from a model file (control command
-``model.load {path, frames?}``, or `install_predictor(daemon, path)` at start-up), and on each
+``model.load {path, frames?}``, or ``rhhi daq run --model FILE`` through `install_predictor`), and on each
 ``trial.start`` event conditions it (``learner.reproduce(TaskFrames)``) on the
 task frames of the trial's variation:
 
