@@ -125,6 +125,7 @@ class NearestSample:
             centres[b] = members.mean(axis=0)
             radii[b] = np.sqrt(((members - centres[b]) ** 2).sum(axis=1)).max()
         self._blocks = padded
+        self._rows = padded.reshape(nb, self.block * f)  # a block per row: gathers and subtracts faster
         self._slot_index = index.reshape(-1)
         self._data = Xc
         radii = radii * (1.0 + _SLACK) + 1e-300
@@ -142,6 +143,8 @@ class NearestSample:
         self._xa[f] = 1.0
         self._x = self._xa[:f]
         self._y = np.empty(nb)
+        self._xt = np.empty(self.block * f)  # the query repeated once per block slot
+        self._xt_slots = self._xt.reshape(self.block, f)
         self._t = np.empty(nb)
 
     def searcher(self) -> NearestSample:
@@ -151,6 +154,8 @@ class NearestSample:
         other._x = other._xa[: self.n_features]
         other._y = np.empty_like(self._y)
         other._t = np.empty_like(self._t)
+        other._xt = np.empty_like(self._xt)
+        other._xt_slots = other._xt.reshape(self.block, self.n_features)
         return other
 
     def nearest_one(self, x: np.ndarray, hint: int = -1) -> int:
@@ -174,10 +179,11 @@ class NearestSample:
         t = self._t
         np.multiply(self._radii, 2.0 * u, out=t)
         y -= t
-        keep = np.flatnonzero(y <= u * u - xn * (1.0 - _SLACK))
-        diff = self._blocks.take(keep, axis=0)
-        diff -= xc
-        dist = _sqdist(diff)
+        keep = (y <= u * u - xn * (1.0 - _SLACK)).nonzero()[0]
+        diff = self._rows.take(keep, axis=0)
+        np.copyto(self._xt_slots, xc)
+        diff -= self._xt
+        dist = _sqdist(diff.reshape(keep.size, self.block, self.n_features))
         j = int(dist.argmin())
         if not dist.item(j) <= _FAR:  # stored samples beyond ±1e150
             return self._far_nearest(xc)
