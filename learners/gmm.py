@@ -30,7 +30,7 @@ from learners.errors import LearnerError
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 _TINY = 10.0 * np.finfo(np.float64).eps
-_CHUNK = 512  # rows per block of the fused EM pass: its second moments stay in cache
+_CHUNK = 256  # rows per block of the fused EM pass: its second moments stay in cache
 _MAX_ABS = 1e100  # second moments of larger values overflow float64
 
 
@@ -507,14 +507,14 @@ def _em_pass(
     la = np.einsum("kpfg,kspg->kspf", prec, a)
     eta2 = -2.0 * la.sum(axis=2).transpose(1, 2, 0)  # (S, F, K)
     kappa = np.einsum("kspf,kspf->sk", a, la) - 2.0 * const[None]  # (S, K), folds the constants in
-    lamw = np.ascontiguousarray((lam[:, st.iu[0], st.iu[1]] * st.tri_w).T)  # (T, K)
+    lamw = np.ascontiguousarray(lam[:, st.iu[0], st.iu[1]] * st.tri_w)  # (K, T)
     acc = _Accumulator(st, k)
     total = 0.0
     outer = st.outer  # read once per pass; each block is reused from cache by the M statistics
     for a0, b0, pieces in st.chunks:
         x = st.x[a0:b0]
         o = outer[a0:b0]
-        q = o @ lamw
+        q = (lamw @ o.T).T  # (n, K); BLAS is faster with this operand order for K ≪ T
         for s, r0, r1 in pieces:
             q[r0:r1] += x[r0:r1] @ eta2[s]
             q[r0:r1] += kappa[s]
