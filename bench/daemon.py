@@ -64,9 +64,22 @@ def main() -> int:
     parser.add_argument("--sensor-rate", type=int, default=1000, help="RFT80 output rate, Hz (default 1000)")
     parser.add_argument("--switch-interval-ms", type=float, default=None,
                         help="sys.setswitchinterval for the process (default: Python's 5 ms)")
+    parser.add_argument("--split", action="store_true",
+                        help="run the simulators in another process (CAN over python-can udp_multicast inside a "
+                             "private network namespace made with `unshare -n`: needs root or user namespaces), "
+                             "so the figures are the daemon's alone")
+    parser.add_argument("--sim-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.switch_interval_ms is not None:
         sys.setswitchinterval(args.switch_interval_ms / 1000)
+    if args.sim_child:
+        return sim_child(args)
+    if args.split and os.environ.get("RHHI_BENCH_NETNS") != "1":
+        import subprocess
+
+        setup = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
+        env = {**os.environ, "RHHI_BENCH_NETNS": "1"}
+        return subprocess.call(["unshare", "-n", "sh", "-c", setup, sys.executable, __file__, *sys.argv[1:]], env=env)
 
     from daq.calibration_file import NO_CALIBRATION
     from daq.config import load_config
@@ -82,15 +95,26 @@ def main() -> int:
         control=dataclasses.replace(cfg.control, socket_path=tmp / "ctl.sock"),
     )
     # The whole session has ~4 min of timeline; past its end the simulators hold the last posture and load.
-    lab = SimulatedLab(cfg, speed=1.0, pair=1, task="cup", duration_s=None)
-    sim_cfg = lab.start()
+    import contextlib
+
+    from daq import clock
+
+    if args.split:
+        lab = ChildLab(args.sensor_rate)
+        sim_cfg = lab.configure(cfg)
+        context = contextlib.nullcontext()
+        ground_truth = None
+    else:
+        lab = SimulatedLab(cfg, speed=1.0, pair=1, task="cup", duration_s=None)
+        sim_cfg = lab.start()
+        context = clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed)
+        ground_truth = lab.ground_truth_tau
     cal = NO_CALIBRATION
     for sensor, (mass, com) in lab.cuff_gravity().items():
         cal = cal.with_gravity(sensor, mass, com, [0.0] * 6)
-    from daq import clock
 
-    with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
-        daemon = Daemon(sim_cfg, cal, tmp / "sessions", ground_truth=lab.ground_truth_tau, simulated=True)
+    with context:
+        daemon = Daemon(sim_cfg, cal, tmp / "sessions", ground_truth=ground_truth, simulated=True)
         daemon.start()
         from daq.control import ControlClient
 
@@ -133,7 +157,9 @@ def main() -> int:
     process_cpu = (rusage1.user + rusage1.system - rusage0.user - rusage0.system)
     lat = np.array(daemon.diagnostics.latencies_ns[lat0:], dtype=np.float64) / 1e6
     size = Path(reply["path"]).stat().st_size
-    print(f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz")
+    where = "in another process (--split)" if args.split else "in this process"
+    print(f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz; "
+          f"simulators {where}")
     print(f"ticks: {ticks} ({ticks / wall:.2f} Hz); emitted by the bounded wait with a stream missing: "
           f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %); missing by stream: "
           f"{daemon.diagnostics.missing_ticks}")
@@ -157,6 +183,88 @@ def main() -> int:
 
 
 _thread_names: dict[int, str] = {}
+
+
+def _sim_config(sensor_rate: int):
+    from daq.config import load_config
+
+    cfg = load_config()
+    return dataclasses.replace(
+        cfg, sensors=tuple(dataclasses.replace(s, output_rate_hz=sensor_rate, filter_hz=None) for s in cfg.sensors)
+    )
+
+
+def sim_child(args) -> int:
+    """--split's other process: the simulators on udp_multicast, ptys and UDP; answers report/stop on stdin."""
+    import json
+
+    from hw_sim.lab import SimulatedLab
+
+    lab = SimulatedLab(_sim_config(args.sensor_rate), speed=1.0, pair=1, task="cup", can_interface="udp_multicast")
+    cfg = lab.start()
+    lab.script()
+    info = {
+        "can_channel": cfg.can.channel,
+        "ports": {t.name: t.port for t in cfg.xsens.trackers},
+        "mvn_port": cfg.xsens.mvn.port,
+        "subject": [cfg.subject.height_m, cfg.subject.mass_kg],
+        "cuffs": {k: [m, c.tolist()] for k, (m, c) in lab.cuff_gravity().items()},
+    }
+    print(json.dumps(info), flush=True)
+    for line in sys.stdin:
+        if line.strip() == "stop":
+            lab.stop()
+            print(json.dumps(lab.sent_counts()), flush=True)
+            return 0
+        print(json.dumps(lab.sent_counts()), flush=True)
+    lab.stop()
+    return 0
+
+
+class ChildLab:
+    """The simulated lab in a child process (what `--split` runs), with SimulatedLab's calls the bench uses."""
+
+    def __init__(self, sensor_rate: int) -> None:
+        import json
+        import subprocess
+
+        self._json = json
+        self.proc = subprocess.Popen([sys.executable, __file__, "--sim-child", "--sensor-rate", str(sensor_rate)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.info = json.loads(self.proc.stdout.readline())
+        self._final: dict[str, int] | None = None
+
+    def configure(self, cfg):
+        i = self.info
+        return dataclasses.replace(
+            cfg,
+            can=dataclasses.replace(cfg.can, interface="udp_multicast", channel=i["can_channel"]),
+            xsens=dataclasses.replace(
+                cfg.xsens,
+                trackers=tuple(dataclasses.replace(t, port=i["ports"][t.name]) for t in cfg.xsens.trackers),
+                mvn=dataclasses.replace(cfg.xsens.mvn, port=i["mvn_port"]),
+            ),
+            subject=dataclasses.replace(cfg.subject, height_m=i["subject"][0], mass_kg=i["subject"][1]),
+        )
+
+    def cuff_gravity(self):
+        return {k: (m, np.array(c)) for k, (m, c) in self.info["cuffs"].items()}
+
+    def script(self):
+        return []  # the child fixed its own timeline
+
+    def _ask(self, line: str) -> dict[str, int]:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return self._json.loads(self.proc.stdout.readline())
+
+    def sent_counts(self) -> dict[str, int]:
+        return self._final if self._final is not None else self._ask("report")
+
+    def stop(self) -> None:
+        if self._final is None:
+            self._final = self._ask("stop")
+            self.proc.wait(timeout=30)
 
 
 def _received(daemon) -> dict[str, int]:

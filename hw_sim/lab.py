@@ -76,6 +76,8 @@ class SimulatedLab:
     speed: clock seconds per real second. faults: a LabFaults (or a mapping with
     its fields). duration_s: cut the scripted session after this many clock
     seconds (its open trial and the session are then stopped), None for all of it.
+    can_interface: "virtual" (the daemon in this process) or "udp_multicast" (the daemon in
+    another process of the same private network namespace: see hw_sim.rft80.open_udp_multicast_bus).
     """
 
     def __init__(
@@ -88,7 +90,11 @@ class SimulatedLab:
         task: str = "cup",
         faults: LabFaults | Mapping[str, Any] | None = None,
         duration_s: float | None = None,
+        can_interface: str = "virtual",
     ) -> None:
+        if can_interface not in ("virtual", "udp_multicast"):
+            raise SimError(f"SimulatedLab: can_interface: expected 'virtual' or 'udp_multicast', got {can_interface!r}")
+        self.can_interface = can_interface
         if duration_s is not None and not duration_s > 0:
             raise SimError(f"SimulatedLab: duration_s: expected > 0 s, got {duration_s!r}")
         self.config = config
@@ -189,8 +195,14 @@ class SimulatedLab:
                 raise SimError("SimulatedLab: already started")
             self._started = True
         cfg = self.config
-        channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
-        self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        if self.can_interface == "udp_multicast":
+            from hw_sim.rft80 import UDP_MULTICAST_CHANNEL, open_udp_multicast_bus
+
+            channel = UDP_MULTICAST_CHANNEL
+            self._bus = open_udp_multicast_bus()
+        else:
+            channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
+            self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         sensors = []
         for k, s in enumerate(cfg.sensors):
             sensors.append(
@@ -220,7 +232,7 @@ class SimulatedLab:
         return dataclasses.replace(
             cfg,
             name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
-            can=dataclasses.replace(cfg.can, interface="virtual", channel=channel),
+            can=dataclasses.replace(cfg.can, interface=self.can_interface, channel=channel),
             xsens=dataclasses.replace(
                 cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host="127.0.0.1", port=port)
             ),
