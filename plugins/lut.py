@@ -139,7 +139,10 @@ class NearestSample:
         self._bound_t = np.ascontiguousarray(self._bound[:, :f].T)  # (F, nb) for the batch
         self._bound_c = np.ascontiguousarray(self._bound[:, f])
         self._r2 = radii**2
-        self._xa = np.empty(f + 1)
+        # the on-line test in one product: [−2c, const, r, 1] · [x, 1, −2U, −s] ≤ 0 keeps a block
+        self._bound_ext = np.asfortranarray(np.hstack([self._bound, radii[:, None], np.ones((nb, 1))]))
+        self._norms = np.einsum("mf,mf->m", Xc, Xc)  # |p|² of every stored (centred) sample
+        self._xa = np.empty(f + 3)
         self._xa[f] = 1.0
         self._x = self._xa[:f]
         self._y = np.empty(nb)
@@ -171,15 +174,19 @@ class NearestSample:
         if not xn <= _FAR:  # NaN, inf, or so large that squared distances may overflow
             return self._far_nearest(xc) if np.isfinite(xc).all() else -1
         y = self._y
-        np.dot(self._bound, self._xa, out=y)
+        xa = self._xa
+        f = self.n_features
         if hint < 0:
+            np.dot(self._bound, xa[: f + 1], out=y)
             hint = int(self._slot_index[int(np.argmin(y + self._r2)) * self.block])  # nearest centre's block
-        d = self._data[hint] - xc
-        u = math.sqrt(float(np.dot(d, d))) * (1.0 + _SLACK) + 1e-300
-        t = self._t
-        np.multiply(self._radii, 2.0 * u, out=t)
-        y -= t
-        keep = (y <= u * u - xn * (1.0 - _SLACK)).nonzero()[0]
+        # U ≥ |x − p_hint|, from |p|² − 2 p·x + |x|² with an allowance for its rounding
+        pn = float(self._norms[hint])
+        u2 = pn - 2.0 * float(np.dot(self._data[hint], xc)) + xn
+        u = math.sqrt(max(u2, 0.0) * (1.0 + _SLACK) + _SLACK * (pn + xn)) + 1e-300
+        xa[f + 1] = -2.0 * u
+        xa[f + 2] = xn * (1.0 - _SLACK) - u * u
+        np.dot(self._bound_ext, xa, out=y)
+        keep = (y <= 0.0).nonzero()[0]
         diff = self._rows.take(keep, axis=0)
         np.copyto(self._xt_slots, xc)
         diff -= self._xt
