@@ -135,7 +135,9 @@ def demonstrations_from_sessions(
     NOTE: this uses the recorded trials as they are (the on-line processed
     q, q̇, τ on the 100 Hz grid, time in s from the trial's start). The paper's
     off-line processing (zero-phase filtering, DTW alignment, [0, 1] time) is
-    learners.dataset's job; `rhhi train` will switch to it once it exists.
+    learners.dataset's, which `rhhi evaluate` uses; `rhhi train` has not been
+    switched to it yet (it would need variation levels in every session, which
+    training itself does not).
     Raises DatasetError (or daq's RecordingError for unreadable files).
     """
     import numpy as np
