@@ -323,6 +323,12 @@ def evaluate(
     params = check_learners(learners, params)
     if not datasets:
         raise DatasetError("evaluate: no datasets")
+    sources: dict[str, str] = {}
+    for _, ds in datasets:
+        if ds.key in sources:
+            raise DatasetError(f"{ds.source}: pair {ds.pair!r} task {ds.task!r} is also in {sources[ds.key]}; "
+                               f"one session file per pair and task")
+        sources[ds.key] = ds.source
     tasks = plan_fits(datasets, learners, params, seed)
     if not tasks:
         raise DatasetError("evaluate: no fits to run (every pair-task has fewer than two usable variations "

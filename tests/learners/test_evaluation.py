@@ -275,6 +275,14 @@ def test_excluded_variation_shrinks_the_protocol(tmp_path: Path) -> None:
     assert "far/none" not in set(rows["variation"])
 
 
+def test_two_files_of_one_pair_and_task_are_refused(tmp_path: Path) -> None:
+    from learners.errors import DatasetError
+
+    ds = cohort_dataset(1)
+    with pytest.raises(DatasetError, match="one session file per pair and task"):
+        evaluate([("", ds), ("", ds)], tmp_path, ["tpgmm"], {"tpgmm": FAST_TPGMM})
+
+
 def test_learner_params_parse_and_errors() -> None:
     assert parse_learner_params(["tpgmm.n_components=3", "lut.cutoff_hz=2.5"], ["tpgmm", "lut"]) == {
         "tpgmm": {"n_components": 3}, "lut": {"cutoff_hz": 2.5}}
