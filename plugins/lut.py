@@ -109,7 +109,8 @@ class NearestSample:
         # blocks of `block` consecutive samples, also cut where one sample jumps far from the last
         # (the start of another trajectory), so a block stays a thin piece of one trajectory
         step = np.sqrt(((Xc[1:] - Xc[:-1]) ** 2).sum(axis=1))
-        jump = np.flatnonzero(step > 10.0 * np.median(step)) + 1 if m > 2 else np.zeros(0, dtype=np.intp)
+        moving = step[step > 0]  # a dwell (repeated samples) must not make every motion a jump
+        jump = np.flatnonzero(step > 10.0 * np.median(moving)) + 1 if moving.size > 1 else np.zeros(0, dtype=np.intp)
         bounds = np.unique(np.concatenate([[0, m], jump]))
         starts = np.concatenate([np.arange(a, b, self.block) for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
         ends = np.append(starts[1:], m)
