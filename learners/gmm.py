@@ -32,6 +32,7 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 _TINY = 10.0 * np.finfo(np.float64).eps
 _CHUNK = 256  # rows per block of the fused EM pass: its second moments stay in cache
 _MAX_ABS = 1e100  # second moments of larger values overflow float64
+_NEGLIGIBLE = -80.0  # GMR: log weights this far below a row's largest change no digit of the mean
 
 
 class GMMError(LearnerError):
@@ -793,6 +794,7 @@ class GMR:
         a_aug = np.concatenate([np.swapaxes(self.regression, -1, -2), self.offset[:, None, :]], axis=1)  # (K, I+1, O)
         # batch path: (n, I+1) @ (I+1, K·I) gives z − Wμ for every component; regression per active component
         self._wflat = np.ascontiguousarray(w_aug.transpose(1, 0, 2).reshape(ni + 1, k * ni))
+        self._wflat_half = self._wflat * np.sqrt(0.5)  # its squared norms are −log N up to constants
         self._ablocks = np.ascontiguousarray(a_aug.transpose(1, 0, 2))  # (I+1, K, O)
         self._aflat = self._ablocks.reshape(ni + 1, k * no)
         # single-sample path: one (K·I + K·O, I+1) matrix-vector product
@@ -806,7 +808,7 @@ class GMR:
         self._t = self._y[k * ni :].reshape(k, no)
         self._q = np.empty(k)
         self._mean_w = self.whitened_mean.copy()
-        self._chunk = 256  # rows per block: the intermediates stay in cache
+        self._chunk = 512  # rows per block (256–1024 measure alike; fewer blocks, fewer numpy calls)
 
     def predict(self, X_in: Any) -> np.ndarray:
         """Conditional means for X_in (N, I) -> (N, O).
@@ -828,17 +830,19 @@ class GMR:
             m = x.shape[0]
             xb = xa[:m]
             xb[:, :ni] = x
-            z = (xb @ self._wflat).reshape(m, k, ni)
-            logw = np.einsum("nki,nki->nk", z, z)  # squared Mahalanobis distances
-            logw *= -0.5
-            logw += self.log_norm
+            z = (xb @ self._wflat_half).reshape(m, k, ni)
+            logw = np.einsum("nki,nki->nk", z, z)  # half the squared Mahalanobis distances
+            np.subtract(self.log_norm, logw, out=logw)
             top = logw.max(axis=1, keepdims=True)
             far = ~np.isfinite(top[:, 0])
             if np.any(far):
                 logw[far] = self._far_log_weights(x[far])
                 top[far, 0] = logw[far].max(axis=1)
             logw -= top
-            active = np.flatnonzero(logw.max(axis=0) > -80.0)
+            active = np.flatnonzero(logw.max(axis=0) > _NEGLIGIBLE)
+            if active.size == 1:  # one component carries the whole block: its regression is the mean
+                np.dot(xb, self._ablocks[:, active[0]], out=out[a : a + m])
+                continue
             if active.size < k:
                 logw = logw[:, active]
                 amat = self._ablocks[:, active].reshape(ni + 1, active.size * no)
