@@ -201,6 +201,11 @@ def test_gmr_regression_over_only_the_weighted_components_equals_the_plain_condi
     want = np.stack([_plain_conditional(gmm, x, i, o) for x in path])
     assert np.allclose(reg.predict(path), want, rtol=0, atol=1e-9)  # several blocks of rows
     assert np.allclose(np.stack([reg.predict_one(x) for x in path]), want, rtol=0, atol=1e-9)
+    # rows near one of two far-apart components only: a block carried by that component alone
+    two = GMM(np.array([0.5, 0.5]), np.vstack([means[0], means[0] + 100.0]), gmm.covariances[:2])
+    near = means[0, i] + rng.normal(0.0, 0.3, size=(600, 3))
+    want_near = np.stack([_plain_conditional(two, x, i, o) for x in near])
+    assert np.allclose(two.gmr(i, o).predict(near), want_near, rtol=0, atol=1e-9)
 
 
 def test_gmr_far_from_every_component_stays_finite():
