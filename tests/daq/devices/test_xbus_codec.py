@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import struct
 from pathlib import Path
@@ -14,7 +15,19 @@ from hypothesis import strategies as st
 from daq.devices import xbus
 from daq.errors import XbusFormatError
 
-FIXTURES = Path("/work/shared/fixtures/xbus")
+
+def _find_fixtures() -> Path:
+    """The real Xbus captures: $RHHI_XBUS_FIXTURES, or shared/ beside the repository (as CI lays it out)."""
+    repo = Path(__file__).resolve().parents[3]
+    candidates = [os.environ.get("RHHI_XBUS_FIXTURES"), repo.parent / "shared" / "fixtures" / "xbus",
+                  Path("/work/shared/fixtures/xbus")]  # fmt: skip
+    for candidate in candidates:
+        if candidate and Path(candidate).is_dir():
+            return Path(candidate)
+    return repo.parent / "shared" / "fixtures" / "xbus"
+
+
+FIXTURES = _find_fixtures()
 CAPTURES = [f"mti-{i}" for i in range(1, 6)]
 # the Go library that wrote the golden files spells a few names differently from Xsens
 GOLDEN_NAMES = {
@@ -24,7 +37,10 @@ GOLDEN_NAMES = {
     "GNSSSatInfo": "GnssSatInfo",
 }
 
-pytestmark = pytest.mark.skipif(not FIXTURES.is_dir(), reason="shared Xbus fixtures not present")
+if not FIXTURES.is_dir() and os.environ.get("CI"):
+    # in CI the ground truth must be there: a silent skip would hide a broken parser
+    raise RuntimeError(f"Xbus fixtures not found at {FIXTURES} (set RHHI_XBUS_FIXTURES)")
+pytestmark = pytest.mark.skipif(not FIXTURES.is_dir(), reason=f"Xbus fixtures not found at {FIXTURES}")
 
 
 def golden_blocks(path: Path) -> list[list[tuple[str, list[str]]]]:
