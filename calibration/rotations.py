@@ -4,43 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from daq.rotations import matrix_to_quat
+from daq.rotations import quat_to_matrix as _quat_to_matrix
+
+__all__ = ["angles_from_mean_deg", "matrix_to_quat", "quat_to_matrix", "rotation_taking"]
+
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) w-x-y-z -> rotations (..., 3, 3); the input is normalised first."""
-    q = np.asarray(quat, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
-
-
-def matrix_to_quat(rot: np.ndarray) -> np.ndarray:
-    """A rotation (3, 3) -> unit quaternion (4,) w-x-y-z with w >= 0 (Shepperd's method)."""
-    r = np.asarray(rot, dtype=np.float64)
-    trace = np.trace(r)
-    if trace > 0:
-        s = 2.0 * np.sqrt(1.0 + trace)
-        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s])
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
-        q = np.empty(4)
-        q[0] = (r[k, j] - r[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (r[j, i] + r[i, j]) / s
-        q[1 + k] = (r[k, i] + r[i, k]) / s
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
+    """Quaternions (..., 4) w-x-y-z, normalised first -> rotations (..., 3, 3)."""
+    return _quat_to_matrix(quat, normalise=True)
 
 
 def rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 
 from daq.errors import BodyModelError
+from daq.rotations import matrix_to_quat as _matrix_to_quat
+from daq.rotations import quat_to_matrix as _quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES
 
 JOINT_NAMES: tuple[str, ...] = (
@@ -259,78 +261,6 @@ def _decompose(R: np.ndarray, sequence: str) -> np.ndarray:
 
 def _group_sequence(group: str) -> str:
     return "".join(JOINT_AXES[i] for i in JOINT_GROUPS[group])
-
-
-def _quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Unit quaternion (..., 4) w-x-y-z -> rotation (..., 3, 3)."""
-    w, x, y, z = np.moveaxis(quat, -1, 0)
-    out = np.empty(quat.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
-
-
-def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Rotation (..., 3, 3) -> unit quaternion (..., 4) w-x-y-z with w >= 0.
-
-    Computes all four candidate forms and keeps, per matrix, the one with the largest pivot,
-    so it stays accurate near 180° (Shepperd's method).
-    """
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    candidates = np.stack(
-        [
-            np.stack(
-                [
-                    1 + m00 + m11 + m22,
-                    R[..., 2, 1] - R[..., 1, 2],
-                    R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 1, 0] - R[..., 0, 1],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 2, 1] - R[..., 1, 2],
-                    1 + m00 - m11 - m22,
-                    R[..., 0, 1] + R[..., 1, 0],
-                    R[..., 0, 2] + R[..., 2, 0],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 0, 1] + R[..., 1, 0],
-                    1 - m00 + m11 - m22,
-                    R[..., 1, 2] + R[..., 2, 1],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 1, 0] - R[..., 0, 1],
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 1, 2] + R[..., 2, 1],
-                    1 - m00 - m11 + m22,
-                ],
-                axis=-1,
-            ),
-        ],
-        axis=-2,
-    )  # (..., 4 candidates, 4)
-    pivot = np.argmax(
-        np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=-1), axis=-1
-    )
-    quat = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
-    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    return np.where(quat[..., :1] < 0, -quat, quat)
 
 
 def _rotation_power(R: np.ndarray, t: float) -> np.ndarray:

@@ -49,6 +49,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from daq.errors import RecordingError
+from daq.rotations import matrix_to_quat
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
 
 __all__ = [
@@ -446,26 +447,6 @@ def encode_interaction(sample: InteractionSample) -> bytes:
     return _encode_interaction_values(sample.t_ns, values, sample.missing)
 
 
-def _quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (4,) unit quaternion [w, x, y, z] (Shepperd's method: stable for every angle)."""
-    m = np.asarray(R, dtype=float)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    quat = np.array(q)
-    return quat / np.linalg.norm(quat)
-
-
 @dataclass(frozen=True, slots=True)
 class Transform:
     """One frame transform for /tf: child pose in the parent frame.
@@ -482,7 +463,7 @@ class Transform:
 def tf_from_poses(poses: Mapping[str, tuple[np.ndarray, np.ndarray]], parent: str = "world") -> list[Transform]:
     """Turn `{frame: (R (3, 3) parent<-frame, p (3,) m)}` (e.g. `UpperBodyModel.segment_poses(q)`) into transforms."""
     return [
-        Transform(parent, name, np.asarray(p, dtype=float).reshape(3), _quat_wxyz_from_matrix(R))
+        Transform(parent, name, np.asarray(p, dtype=float).reshape(3), matrix_to_quat(R))
         for name, (R, p) in poses.items()
     ]
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from daq.rotations import matrix_to_quat
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
 from hw_sim.errors import SimError
@@ -188,26 +189,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
 
 def quaternions_from_rotations(rot: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) [w, x, y, z], w >= 0."""
-    r = np.asarray(rot, dtype=np.float64)
-    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
-    # Each candidate is the largest component of its own branch; pick per sample the best one.
-    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    best = np.argmax(cand, axis=-1)
-    out = np.empty(r.shape[:-2] + (4,))
-    s = np.sqrt(np.maximum(np.take_along_axis(cand, best[..., None], -1)[..., 0], 1e-300)) * 2.0
-    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
-    s21, s02, s10 = r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 0] + r[..., 0, 1]
-    branches = [
-        np.stack([s / 4, d21 / s, d02 / s, d10 / s], -1),
-        np.stack([d21 / s, s / 4, s10 / s, s02 / s], -1),
-        np.stack([d02 / s, s10 / s, s / 4, s21 / s], -1),
-        np.stack([d10 / s, s02 / s, s21 / s, s / 4], -1),
-    ]
-    for k, value in enumerate(branches):
-        mask = best == k
-        out[mask] = value[mask]
-    out *= np.where(out[..., :1] < 0, -1.0, 1.0)
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return matrix_to_quat(rot)
 
 
 def session_filename(pair: int, spec: sc.TaskSpec) -> str:
