@@ -119,7 +119,8 @@ class Daemon:
         self.simulated = simulated
         self.recorder = recorder or Recorder()
         self.consumers = ConsumerSet([self.recorder, *consumers])
-        self.predictor: Any = None  # daq.predict plugs in here (a Consumer with handle(request) -> dict)
+        # daq.predict's Predictor (a Consumer with handle(request) -> dict); start() installs an idle one if none
+        self.predictor: Any = None
         self.state = SessionState()
         self.sensors = config.sensors_by_frame()  # frame order: rows of the (3, 6) wrench array
         self.trackers = []
@@ -214,6 +215,12 @@ class Daemon:
         except BaseException:
             self._stop_devices()
             raise
+        if self.predictor is None:
+            # always there, idle (τ̂ = 0 flagged no_model) until model.load: the control socket can load,
+            # unload and re-enable a model at any time, and a robot controller gets its heartbeat
+            from daq.predict import install_predictor
+
+            install_predictor(self)
         self._next_diag_ns: int | None = None
         self._tick_index = 0
         self._thread = threading.Thread(target=self._process_loop, name="rhhi-processing", daemon=True)
@@ -467,7 +474,7 @@ class Daemon:
             self.request_stop()
             return {"stopping": True}
         if cmd.startswith("model.") or cmd == "prediction.enable":
-            if self.predictor is None:
+            if self.predictor is None:  # only before start(), or after set_predictor(None)
                 raise ControlError(f"{cmd}: on-line prediction is not available (no predictor is installed)")
             return self.predictor.handle(request)
         if cmd == "bias.capture":
@@ -642,8 +649,11 @@ class Daemon:
 
     def set_predictor(self, predictor: Any) -> None:
         """Plug in on-line prediction: a Consumer that also answers model.* requests via handle()."""
+        if predictor is self.predictor:
+            return
         if self.predictor is not None:
             self.consumers.remove(self.predictor)
+            self.predictor.close()  # its UDP socket
         self.predictor = predictor
         if predictor is not None:
             self.consumers.add(predictor)

@@ -51,10 +51,16 @@ def simulated_calibration(lab: Any) -> Any:
 
 
 def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any = None, t0_s: float | None = None,
-                during: Any = None) -> dict[str, Any]:
-    """A scripted session on SimulatedLab (found through the entry point) with the clock installed."""
+                during: Any = None, prediction: Any = None) -> dict[str, Any]:
+    """A scripted session on SimulatedLab (found through the entry point) with the clock installed.
+
+    prediction: a daq.config.PredictionConfig instead of the lab's (where the datagrams go).
+    """
     lab_class = load_provider("lab")
-    lab = lab_class(lab_config(tmp_path), speed=speed, pair=1, task="cup", duration_s=duration_s, faults=faults)
+    cfg = lab_config(tmp_path)
+    if prediction is not None:
+        cfg = dataclasses.replace(cfg, prediction=prediction)
+    lab = lab_class(cfg, speed=speed, pair=1, task="cup", duration_s=duration_s, faults=faults)
     sim_config = lab.start()
     try:
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
@@ -311,7 +317,7 @@ def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
     return {
         "replies": replies, "status": status, "ticks_advanced": daemon.diagnostics.ticks - ticks_before,
         "ctl_status": main(["daq", "ctl", "--socket", path, "status"]),
-        "ctl_refused": main(["daq", "ctl", "--socket", path, "model.unload"]),
+        "ctl_refused": main(["daq", "ctl", "--socket", path, "prediction.enable"]),  # no model loaded
     }  # fmt: skip
 
 
@@ -375,3 +381,96 @@ def test_a_tracker_that_vanishes_and_returns_is_a_gap_a_reconfiguration_and_a_cl
     assert s.diagnostics[-1][1]["clock_resets"].get("imu/upper_arm", 0) >= 1
     q = s.imu["upper_arm"]["t_ns"]
     assert np.all(np.diff(q) >= 0) and np.max(np.diff(q)) > 0.9e9  # reception times; one read may hold several
+
+
+# -------------------------------------------------------------------------- on-line prediction over the socket
+def _fresh_datagrams(sock: socket.socket, n: int) -> list[Any]:
+    """The next n prediction datagrams after dropping whatever was queued."""
+    from daq.prediction_output import decode_datagram
+
+    sock.setblocking(False)
+    try:
+        while True:
+            sock.recv(4096)
+    except BlockingIOError:
+        pass
+    sock.setblocking(True)
+    sock.settimeout(5.0)
+    return [decode_datagram(sock.recv(4096)) for _ in range(n)]
+
+
+def _load_a_model_over_the_socket(receiver: socket.socket, model_path: Path, frames: dict[str, Any]) -> Any:
+    """`during` for run_session: model.load / prediction.enable / model.unload while the daemon runs."""
+    from daq.control import ControlClient
+
+    def during(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        with ControlClient(cfg.control.socket_path, timeout_s=30.0) as client:
+            out["status_before"] = client.request("status")
+            out["idle_datagrams"] = _fresh_datagrams(receiver, 5)
+            out["enable_without_model"] = client.request("prediction.enable")
+            out["load"] = client.request("model.load", path=str(model_path), frames=frames)
+            while daemon.state.trial is None and not daemon.stop_requested:
+                lab.clock.sleep(0.05 * lab.speed)
+            lab.clock.sleep(1.0 * lab.speed)
+            out["trial_datagrams"] = _fresh_datagrams(receiver, 50)
+            out["status_in_trial"] = client.request("status")
+            while daemon.state.trial is not None and not daemon.stop_requested:
+                lab.clock.sleep(0.05 * lab.speed)
+            out["unload"] = client.request("model.unload")
+            out["after_unload"] = _fresh_datagrams(receiver, 3)
+        return out
+
+    return during
+
+
+@pytest.fixture(scope="module")
+def predicting_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A session whose daemon was started without --model: a LUT is loaded over the control socket."""
+    from daq.config import PredictionConfig
+    from learners.frames import frames_to_json, store_task_frames, task_frames_by_variation
+    from learners.registry import create_learner
+    from learners.testing import synthetic_demonstrations
+
+    tmp = tmp_path_factory.mktemp("predicting")
+    demos = synthetic_demonstrations(variations=("A",), n_repetitions=2, n_samples=120, seed=3)
+    learner = create_learner("lut").fit(demos)
+    store_task_frames(learner, demos)
+    model_path = learner.save(tmp / "lut.npz")
+    # the session's variation is not one the model was trained on: frames without a variation apply to it
+    frames = frames_to_json(task_frames_by_variation(demos)["A"])
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as receiver:
+        receiver.bind(("127.0.0.1", 0))
+        receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        prediction = dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.getsockname()[1],
+                                         torque_limits_nm=(1e6,) * 10, step_budget_ms=1000.0)
+        result = run_session(tmp, duration_s=15.0, speed=SPEED, prediction=prediction,
+                             during=_load_a_model_over_the_socket(receiver, model_path, frames))
+    result["session"] = read_session(result["path"])
+    return result
+
+
+def test_a_daemon_started_without_a_model_loads_one_over_the_control_socket(
+    predicting_session: dict[str, Any],
+) -> None:
+    from daq import prediction_output as out
+
+    during = predicting_session["during"]
+    # idle but there: status says so and the controller gets its no_model heartbeat, in the documented layout
+    assert during["status_before"]["ok"] and during["status_before"]["prediction"]["state"] == "no_model"
+    assert all(d.flags & out.FLAG_NO_MODEL and not d.valid for d in during["idle_datagrams"])
+    assert all(np.all(d.tau_hat == 0) for d in during["idle_datagrams"])
+    assert not during["enable_without_model"]["ok"] and "no model is loaded" in during["enable_without_model"]["error"]
+    assert during["load"]["ok"] and during["load"]["learner"] == "lut"
+    assert during["status_in_trial"]["prediction"]["state"] == "predicting"
+    trial = during["trial_datagrams"]
+    assert np.all(np.diff([d.sequence for d in trial]) > 0)
+    valid = [d for d in trial if d.valid]
+    assert len(valid) >= 45  # a starved host may emit a tick with a stream missing (still valid) or none
+    assert any(np.any(d.tau_hat != 0) for d in valid)
+    assert during["unload"]["ok"] and during["unload"]["unloaded"] == "lut"
+    assert all(d.flags & out.FLAG_NO_MODEL for d in during["after_unload"])
+    # the recording has the model's predictions for the session's ticks, and the load/unload events
+    s = predicting_session["session"]
+    assert s.predictions["lut"]["tau_hat"].shape[1] == 10 and s.predictions["lut"]["t_ns"].shape[0] > 500
+    assert "model.unload" in [e.kind for e in s.events]
