@@ -16,6 +16,12 @@ then its repetitions with task points, 1 s rests between) and plays it on one
 * one `MvnStreamer` on loopback UDP (a free port), joint angles and segment
   orientations from ``daq.body.mvn_joint_angles_from_q`` / ``mvn_segments_from_q``.
 
+`hold_pose({sensor: R world<-sensor})` is a static-pose mode for the cuff
+gravity calibration (`rhhi calibrate gravity --simulate`): while held, each
+tracker reports that orientation and each sensor reads only its cuff's weight
+plus its constant zero offset and noise (no interaction, no drifting bias);
+`hold_pose(None)` resumes the scenario.
+
 `script()` fixes the timeline's origin on the clock and returns the operator's
 steps (session.start, bias.capture at the start of each still window,
 trial.start / mark / trial.stop, session.stop); `ground_truth_tau(t_ns)` is
@@ -130,6 +136,9 @@ class SimulatedLab:
         self.mvn = None
         self._started = False
         self._lock = threading.Lock()
+        # Static-pose mode (hold_pose): per frame the held load (6,) and quaternion (4,), None = the scenario.
+        # Swapped as one tuple, so a reader thread never sees a load and an orientation of different poses.
+        self._held: tuple[np.ndarray, np.ndarray] | None = None
         # Made last, so the clock reads ~0 once the lab exists (fault intervals are in clock time).
         self.clock = SimClock(speed=self.speed)
 
@@ -162,7 +171,9 @@ class SimulatedLab:
         load = self._load[:, frame]
 
         def source(t: float) -> np.ndarray:
-            return self._interp(load, t) + rng.normal(0.0, 1.0, 6) * noise_sd
+            held = self._held
+            base = self._interp(load, t) if held is None else held[0][frame]
+            return base + rng.normal(0.0, 1.0, 6) * noise_sd
 
         return source
 
@@ -170,6 +181,9 @@ class SimulatedLab:
         quats = self._quats[:, frame]
 
         def source(t: float) -> np.ndarray:
+            held = self._held
+            if held is not None:
+                return held[1][frame]
             q = self._interp(quats, t)
             return q / np.linalg.norm(q)
 
@@ -322,6 +336,39 @@ class SimulatedLab:
         """Clock seconds the (cut) scripted session lasts from t0."""
         full = float(self.session.t_s[-1])
         return full if self.duration_s is None else min(full, self.duration_s)
+
+    # -- static poses (cuff gravity calibration) --------------------------------------------------
+    def hold_pose(self, rotations: Mapping[str, np.ndarray] | None) -> None:
+        """Rest every cuff, off the arm, in an orientation: {sensor name: (3, 3) world<-sensor}; None resumes.
+
+        While held, tracker k reports rotations[its sensor] and sensor k reads its cuff's weight
+        in that orientation (cuff_gravity()) plus its constant zero offset (the first variation's
+        bias offset, without drift) plus the usual white noise. Every configured sensor must be given.
+        """
+        if rotations is None:
+            self._held = None
+            return
+        names = [s.name for s in self.config.sensors]
+        missing = [n for n in names if n not in rotations]
+        unknown = sorted(set(rotations) - set(names))
+        if missing or unknown:
+            raise SimError(f"SimulatedLab.hold_pose: expected a rotation for each of {names}; "
+                           f"missing {missing}, unknown {unknown}")  # fmt: skip
+        rot = np.tile(np.eye(3), (len(wr.SENSOR_NAMES), 1, 1))
+        for s in self.config.sensors:
+            r = np.asarray(rotations[s.name], dtype=np.float64)
+            if r.shape != (3, 3) or not np.all(np.isfinite(r)) or not np.allclose(r @ r.T, np.eye(3), atol=1e-6):
+                raise SimError(f"SimulatedLab.hold_pose: {s.name}: expected a (3, 3) rotation matrix, got {r!r}")
+            rot[self._frame_index[s.frame]] = r
+        weight = wr.cuff_gravity(rot[None], self.session.model.cuffs)[0]  # (3, 6) in each sensor frame
+        offset = self.session.biases[0].offset  # (3, 6) the sensors' zero offsets
+        quats = cohort.quaternions_from_rotations(rot)  # (3, 4)
+        self._held = (weight + offset, quats)
+
+    def held_offsets(self) -> dict[str, np.ndarray]:
+        """{sensor name: (6,) N, N·m}: the constant zero offset each sensor reads on top of a held pose."""
+        offset = self.session.biases[0].offset
+        return {s.name: offset[self._frame_index[s.frame]].copy() for s in self.config.sensors}
 
     # -- ground truth ----------------------------------------------------------------------------
     def cuff_gravity(self) -> dict[str, tuple[float, np.ndarray]]:

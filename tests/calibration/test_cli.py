@@ -29,8 +29,18 @@ def register_pose_provider(directory: Path) -> Path:
     info = directory / "calibtest_provider-0.dist-info"
     info.mkdir(parents=True)
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: calibtest-provider\nVersion: 0\n")
-    (info / "entry_points.txt").write_text("[rhhi.simulators]\ncalibtest = tests.calibration.simlab:PoseProvider\n")
+    (info / "entry_points.txt").write_text(
+        "[rhhi.simulators]\ncalibtest = tests.calibration.simlab:PoseProvider\n"
+        "calibtest-no-poses = tests.calibration.test_cli:ProviderWithoutPoses\n"
+    )
     return directory
+
+
+class ProviderWithoutPoses:
+    """A simulated-hardware provider without a static-pose mode (no hold_pose): gravity must refuse it."""
+
+    def __init__(self, config, **_ignored) -> None:
+        raise AssertionError("calibrate gravity must refuse this provider before starting it")
 
 
 def test_bias_with_the_simulated_lab_writes_every_sensor_for_the_variation(tmp_path, capsys) -> None:
@@ -61,6 +71,33 @@ def test_gravity_non_interactive_prints_each_prompt_and_writes_the_cuffs(tmp_pat
     cal = load_calibration(out)
     assert list(cal.cuffs) == ["forearm"]  # --sensor: only that cuff is stored
     assert cal.cuff_mass_kg("forearm") == pytest.approx(TRUE_CUFFS[2].mass_kg, rel=0.01)
+
+
+def test_gravity_with_the_default_lab_simulator_recovers_its_cuffs(tmp_path, capsys) -> None:
+    """hw_sim.lab.SimulatedLab.hold_pose turns every cuff to each prompted pose; the fit finds its cuffs."""
+    from daq.config import load_config
+    from hw_sim.lab import SimulatedLab
+
+    out = tmp_path / "cal.toml"
+    argv = ["calibrate", "gravity", "--simulate", "--non-interactive", "--poses", "6", "--seconds", "0.5",
+            "--still-window", "0.5", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "[####################] 6/6" in printed and "held away from the prompted pose" not in printed
+    cal = load_calibration(out)
+    lab = SimulatedLab(load_config(None), seed=0, duration_s=1.0)  # the same seed's cuffs and offsets
+    for name, (mass, com) in lab.cuff_gravity().items():
+        assert cal.cuff_mass_kg(name) == pytest.approx(mass, rel=0.01)
+        np.testing.assert_allclose(cal.cuff_com_m(name), com, atol=2e-3)  # m
+        np.testing.assert_allclose(cal.offset(name), lab.held_offsets()[name], atol=0.05)
+
+
+def test_gravity_refuses_a_simulator_without_a_static_pose_mode(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.syspath_prepend(str(register_pose_provider(tmp_path / "site")))
+    argv = ["calibrate", "gravity", "--simulate", "--simulator", "calibtest-no-poses", "--non-interactive"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "has no hold_pose()" in err and err.count("\n") == 0
 
 
 def test_bias_via_daemon_sends_bias_capture_on_the_control_socket(tmp_path, capsys) -> None:
@@ -96,7 +133,6 @@ def test_bias_via_daemon_sends_bias_capture_on_the_control_socket(tmp_path, caps
     [
         (["calibrate", "bias", "--simulate"], "--variation: expected the variation"),
         (["calibrate", "gravity", "--poses", "2", "--simulate"], "--poses: expected 4-14 poses, got 2"),
-        (["calibrate", "gravity", "--simulate", "--non-interactive", "--poses", "4"], "has no hold_pose()"),
         (["calibrate", "bias", "--simulate", "--simulator", "nosuch", "--variation", "V1"], "no provider named"),
         (["calibrate", "bias", "--config", "/nonexistent/lab.toml", "--variation", "V1"], "/nonexistent/lab.toml"),
     ],

@@ -130,3 +130,34 @@ def test_bad_arguments_are_sim_errors() -> None:
         SimulatedLab(load_config(), duration_s=0.0)
     with pytest.raises(SimError):
         SimulatedLab(load_config(), pair=0)
+
+
+def test_a_held_pose_reads_only_the_cuff_weight_and_offset_until_released() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from daq.body import cuff_gravity_wrench
+
+    lab = SimulatedLab(load_config(), pair=1, task="cup", duration_s=20.0)
+    lab.script(t0=0.0)
+    t = 12.0  # inside a trial: interaction torque and a drifted bias, were the scenario playing
+    names = [s.name for s in lab.config.sensors]
+    frames = {s.name: ("clavicle", "upper_arm", "forearm").index(s.frame) for s in lab.config.sensors}
+    rotations = {n: Rotation.from_euler("xyz", [0.3 * k, -1.1, 2.0 + k]).as_matrix() for k, n in enumerate(names)}
+    lab.hold_pose(rotations)
+    cuffs, offsets = lab.cuff_gravity(), lab.held_offsets()
+    for name in names:
+        frame = frames[name]
+        mass, com = cuffs[name]
+        expected = cuff_gravity_wrench(rotations[name], mass, com) + offsets[name]
+        source = lab._wrench_source(frame)
+        draws = np.array([source(t + k * 1e-3) for k in range(2000)])
+        assert np.allclose(draws.mean(axis=0), expected, atol=5 * lab.session.model.noise_sd / np.sqrt(2000))
+        quat = lab._orientation_source(frame)(t)
+        assert np.allclose(quat, cohort.quaternions_from_rotations(rotations[name]), atol=1e-12)
+    lab.hold_pose(None)  # the scenario again
+    i = int(round(t / 0.01))
+    assert np.allclose(lab._orientation_source(1)(t), cohort.quaternions_from_rotations(lab.session.rotations[i, 1]))
+    with pytest.raises(SimError, match="missing \\['forearm'\\]"):
+        lab.hold_pose({n: np.eye(3) for n in names[:2]})
+    with pytest.raises(SimError, match="rotation matrix"):
+        lab.hold_pose({n: 2 * np.eye(3) for n in names})
