@@ -133,91 +133,42 @@ def run_lab(
     mvn_rate_hz: int = 100,
     stop: object | None = None,
     on_ready: object | None = None,
-    can_bus: object | None = None,
 ) -> dict[str, int]:
     """Run the simulated hardware of `config` (a daq.config.LabConfig) until `duration_s` simulated
     seconds pass, `stop` (a threading.Event) is set, or Ctrl-C.
 
-    on_ready({tracker name: pty path}) is called once everything streams. can_bus: a python-can bus
-    to serve instead of opening the configured one. Returns counts of what was sent.
+    A hw_sim.lab.SimulatedLab serving what the configuration names (its CAN bus, its MVN address),
+    the subject's height and mass from the configuration, the session repeated.
+    on_ready({tracker name: pty path}) is called once everything streams. Returns counts of what was sent.
     """
-    import dataclasses
     import threading
 
-    import can
-
-    from hw_sim import cohort as co
-    from hw_sim import scenario as sc
-    from hw_sim.clock import SimClock
-    from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus, open_udp_multicast_bus
-    from hw_sim.wrenches import SENSOR_NAMES
-    from hw_sim.xsens import MvnStreamer, SimulatedXbusTracker
+    from hw_sim.lab import SimulatedLab
 
     cfg: Any = config
-    spec = dataclasses.replace(sc.make_pair(seed, pair), height_m=cfg.subject.height_m,
-                               mass_kg=cfg.subject.mass_kg)
-    body = sc.patient_body(spec)
-    sources = co.SessionSources(co.build_session(spec, task, body), body)
-    clock = SimClock(speed=speed)
-    stop_event = stop if stop is not None else threading.Event()
-
-    def wrench_source(index: int) -> Any:  # one closure per sensor
-        return lambda t: sources.wrench(index, t)
-
-    def orientation_source(index: int) -> Any:
-        return lambda t: sources.orientation(index, t)
-
-    owns_bus = can_bus is None
-    if can_bus is None:
-        if cfg.can.interface == "udp_multicast":
-            # the channel is the multicast group when it is an address, else the simulator's default
-            is_group = cfg.can.channel.count(".") == 3 or ":" in cfg.can.channel
-            can_bus = open_udp_multicast_bus(cfg.can.channel) if is_group else open_udp_multicast_bus()
-        else:
-            try:
-                can_bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel)
-            except (OSError, can.CanError, ValueError) as exc:
-                raise SimError(f"{cfg.source}: can: cannot open {cfg.can.interface}:{cfg.can.channel} ({exc})") from exc
-    sensors = []
-    for sensor in cfg.sensors:
-        index = SENSOR_NAMES.index(sensor.frame)
-        sensors.append(SimulatedRft80(
-            None, *sensor.can_ids, wrench_source=wrench_source(index), clock=clock,
-            serial=f"SIM{pair:02d}{index + 1:03d}", force_divider=sensor.force_divider,
-            torque_divider=sensor.torque_divider,
-        ))
-    rft_bus = SimulatedRft80Bus(can_bus, sensors, clock)
-    trackers: dict[str, SimulatedXbusTracker] = {}
-    for tracker in cfg.xsens.trackers:
-        index = SENSOR_NAMES.index(cfg.sensor(tracker.sensor).frame)
-        trackers[tracker.name] = SimulatedXbusTracker(orientation_source(index), clock=clock,
-                                                      device_id=0x0380_0000 + index + 1, rate_hz=tracker.rate_hz)
-    mvn = MvnStreamer(sources.pose, host=cfg.xsens.mvn.host, port=cfg.xsens.mvn.port, rate_hz=mvn_rate_hz,
-                      clock=clock, character_id=cfg.xsens.mvn.character_id)
+    stop_event: Any = stop if stop is not None else threading.Event()
+    lab = SimulatedLab(
+        cfg, speed=speed, seed=seed, pair=pair, task=task, can_interface="config",
+        mvn_address=(cfg.xsens.mvn.host, cfg.xsens.mvn.port), mvn_rate_hz=mvn_rate_hz,
+        subject=(cfg.subject.height_m, cfg.subject.mass_kg), repeat=True,
+    )  # fmt: skip
     try:
-        rft_bus.start()
-        for t in trackers.values():
-            t.start()
-        mvn.start()
+        reached = lab.start()
+        lab.start_timeline()
         if on_ready is not None:
-            on_ready({name: t.port for name, t in trackers.items()})  # type: ignore[operator]
-        end = None if duration_s is None else clock.now() + duration_s
+            on_ready({t.name: t.port for t in reached.xsens.trackers})  # type: ignore[operator]
+        end = None if duration_s is None else lab.clock.now() + duration_s
         try:
-            while not stop_event.is_set():  # type: ignore[attr-defined]
-                if end is not None and clock.now() >= end:
+            while not stop_event.is_set():
+                if end is not None and lab.clock.now() >= end:
                     break
-                stop_event.wait(0.05)  # type: ignore[attr-defined]
+                stop_event.wait(0.05)
         except KeyboardInterrupt:
             pass
     finally:
-        mvn.close()
-        for t in trackers.values():
-            t.close()
-        rft_bus.stop()
-        if owns_bus:
-            can_bus.shutdown()
+        lab.stop()
     return {
-        "can_frames": sum(s.stats.frames_sent for s in sensors),
-        "xbus_packets": sum(t.packets_sent for t in trackers.values()),
-        "mvn_datagrams": mvn.datagrams_sent,
+        "can_frames": sum(s.stats.frames_sent for s in lab.rft80_bus.sensors) if lab.rft80_bus else 0,
+        "xbus_packets": sum(t.packets_sent for t in lab.trackers.values()),
+        "mvn_datagrams": lab.mvn.datagrams_sent if lab.mvn is not None else 0,
     }

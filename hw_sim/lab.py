@@ -75,6 +75,22 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def _open_configured_bus(cfg: Any) -> Any:
+    """The CAN bus a lab configuration names, for simulated sensors (SimError naming the file if it cannot open)."""
+    import can
+
+    from hw_sim.rft80 import open_udp_multicast_bus
+
+    if cfg.can.interface == "udp_multicast":
+        # the channel is the multicast group when it is an address, else the simulator's default group
+        is_group = cfg.can.channel.count(".") == 3 or ":" in cfg.can.channel
+        return open_udp_multicast_bus(cfg.can.channel) if is_group else open_udp_multicast_bus()
+    try:
+        return can.Bus(interface=cfg.can.interface, channel=cfg.can.channel)
+    except (OSError, can.CanError, ValueError) as exc:
+        raise SimError(f"{cfg.source}: can: cannot open {cfg.can.interface}:{cfg.can.channel} ({exc})") from exc
+
+
 class SimulatedLab:
     """The lab's hardware, simulated for one pair (1-based) and task (cup|spoon|jug or P1..P3).
 
@@ -82,8 +98,15 @@ class SimulatedLab:
     speed: clock seconds per real second. faults: a LabFaults (or a mapping with
     its fields). duration_s: cut the scripted session after this many clock
     seconds (its open trial and the session are then stopped), None for all of it.
-    can_interface: "virtual" (the daemon in this process) or "udp_multicast" (the daemon in
-    another process of the same private network namespace: see hw_sim.rft80.open_udp_multicast_bus).
+    can_interface: "virtual" (the daemon in this process), "udp_multicast" (the daemon in
+    another process of the same private network namespace: see hw_sim.rft80.open_udp_multicast_bus),
+    or "config": serve the bus the configuration names (its [can] interface and channel; a daemon
+    in another process reading the same file finds the sensors there).
+    mvn_address: (host, port) to stream MVN to (default: a free loopback port, written into the
+    returned configuration); mvn_rate_hz: 60, 100 or 240.
+    subject: (height_m, mass_kg) of the patient instead of the pair's own (the body model of the
+    session and of session.start). repeat: after the (cut) timeline's end, play it again from its
+    start, endlessly (`rhhi sim run`); otherwise its last sample holds.
     """
 
     def __init__(
@@ -97,10 +120,20 @@ class SimulatedLab:
         faults: LabFaults | Mapping[str, Any] | None = None,
         duration_s: float | None = None,
         can_interface: str = "virtual",
+        mvn_address: tuple[str, int] | None = None,
+        mvn_rate_hz: int = 100,
+        subject: tuple[float, float] | None = None,
+        repeat: bool = False,
     ) -> None:
-        if can_interface not in ("virtual", "udp_multicast"):
-            raise SimError(f"SimulatedLab: can_interface: expected 'virtual' or 'udp_multicast', got {can_interface!r}")
+        if can_interface not in ("virtual", "udp_multicast", "config"):
+            raise SimError(f"SimulatedLab: can_interface: expected 'virtual', 'udp_multicast' or 'config', "
+                           f"got {can_interface!r}")  # fmt: skip
+        if mvn_rate_hz not in (60, 100, 240):
+            raise SimError(f"SimulatedLab: mvn_rate_hz: expected 60, 100 or 240, got {mvn_rate_hz!r}")
         self.can_interface = can_interface
+        self.mvn_address = mvn_address
+        self.mvn_rate_hz = int(mvn_rate_hz)
+        self.repeat = bool(repeat)
         if duration_s is not None and not duration_s > 0:
             raise SimError(f"SimulatedLab: duration_s: expected > 0 s, got {duration_s!r}")
         self.config = config
@@ -115,6 +148,9 @@ class SimulatedLab:
         self.faults = faults
         self.duration_s = duration_s
         self.pair = sc.make_pair(self.seed, self.pair_index)
+        if subject is not None:
+            height_m, mass_kg = (float(v) for v in subject)
+            self.pair = dataclasses.replace(self.pair, height_m=height_m, mass_kg=mass_kg)
         self.spec = sc.task_spec(self.task)
         self.body = sc.patient_body(self.pair)
         self.session = cohort.build_session(self.pair, self.spec.persona, self.body)
@@ -150,9 +186,12 @@ class SimulatedLab:
 
     def _position(self, t: float) -> float:
         """Fractional sample index of clock time t (held at the ends; sample 0 until script())."""
-        if self._t0 is None:
+        if self._t0 is None or t <= self._t0:
             return 0.0
-        return min(max((t - self._t0) / sc.DT_S, 0.0), self._n - 1.0)
+        x = (t - self._t0) / sc.DT_S
+        if self.repeat:
+            return x % self._n  # the last sample holds for one tick, then the start again
+        return min(x, self._n - 1.0)
 
     def _interp(self, series: np.ndarray, t: float) -> np.ndarray:
         x = self._position(t)
@@ -209,11 +248,15 @@ class SimulatedLab:
                 raise SimError("SimulatedLab: already started")
             self._started = True
         cfg = self.config
-        if self.can_interface == "udp_multicast":
+        interface = self.can_interface
+        if interface == "udp_multicast":
             from hw_sim.rft80 import UDP_MULTICAST_CHANNEL, open_udp_multicast_bus
 
             channel = UDP_MULTICAST_CHANNEL
             self._bus = open_udp_multicast_bus()
+        elif interface == "config":
+            interface, channel = cfg.can.interface, cfg.can.channel
+            self._bus = _open_configured_bus(cfg)
         else:
             channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
             self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -239,16 +282,16 @@ class SimulatedLab:
             sim.start()
             self.trackers[t.name] = sim
             trackers.append(dataclasses.replace(t, port=sim.port))
-        port = free_udp_port()
-        self.mvn = MvnStreamer(self._pose_source, host="127.0.0.1", port=port, rate_hz=100,
-                               clock=self.clock, faults=self.faults.mvn)
+        host, port = self.mvn_address or ("127.0.0.1", free_udp_port())
+        self.mvn = MvnStreamer(self._pose_source, host=host, port=int(port), rate_hz=self.mvn_rate_hz,
+                               clock=self.clock, faults=self.faults.mvn, character_id=cfg.xsens.mvn.character_id)
         self.mvn.start()
         return dataclasses.replace(
             cfg,
             name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
-            can=dataclasses.replace(cfg.can, interface=self.can_interface, channel=channel),
+            can=dataclasses.replace(cfg.can, interface=interface, channel=channel),
             xsens=dataclasses.replace(
-                cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host="127.0.0.1", port=port)
+                cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host=host, port=int(port))
             ),
             subject=dataclasses.replace(
                 cfg.subject, height_m=float(self.pair.height_m), mass_kg=float(self.pair.mass_kg)
@@ -274,6 +317,11 @@ class SimulatedLab:
         self.stop()
 
     # -- what the operator does ------------------------------------------------------------------
+    def start_timeline(self, t0: float | None = None) -> float:
+        """Fix the clock time (s) of the timeline's first sample (default: LEAD_S from now); returns it."""
+        self._t0 = self.clock.now() + LEAD_S if t0 is None else float(t0)
+        return self._t0
+
     def script(self, t0: float | None = None) -> list[ScriptStep]:
         """Fix the timeline's origin (default: LEAD_S from now) and return the operator's steps.
 
@@ -281,8 +329,7 @@ class SimulatedLab:
         BIAS_CAPTURE_S before the session's own bias.capture events; a capture that would
         not end before duration_s is left out.
         """
-        self._t0 = self.clock.now() + LEAD_S if t0 is None else float(t0)
-        t0_s = self._t0
+        t0_s = self.start_timeline(t0)
         s = self.session
         end = None if self.duration_s is None else self.duration_s
         n_bias = int(round(cohort.BIAS_CAPTURE_S * sc.RATE_HZ))

@@ -161,3 +161,15 @@ def test_a_held_pose_reads_only_the_cuff_weight_and_offset_until_released() -> N
         lab.hold_pose({n: np.eye(3) for n in names[:2]})
     with pytest.raises(SimError, match="rotation matrix"):
         lab.hold_pose({n: 2 * np.eye(3) for n in names})
+
+
+def test_a_repeating_lab_plays_its_timeline_again_and_a_subject_rescales_the_pair() -> None:
+    lab = SimulatedLab(load_config(), pair=1, task="cup", duration_s=10.0, repeat=True, subject=(1.62, 55.0))
+    assert (lab.pair.height_m, lab.pair.mass_kg) == (1.62, 55.0)
+    t0 = lab.start_timeline(100.0)
+    period = lab._n * 0.01
+    for t in (t0 + 3.21, t0 + 7.5):
+        assert np.allclose(lab.ground_truth_tau(int(round((t + 2 * period) * 1e9))),
+                           lab.ground_truth_tau(int(round(t * 1e9))), atol=1e-6)
+    with pytest.raises(SimError, match="can_interface"):
+        SimulatedLab(load_config(), can_interface="socketcan")
