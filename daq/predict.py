@@ -74,7 +74,7 @@ def parse_frames(value: Any, where: str = "model.load: frames") -> CommandFrames
         raise PredictionError(f"{where}: expected an object with q, qdot (and optionally variation)")
     unknown = sorted(str(k) for k in value if k not in ("q", "qdot", "variation"))
     if unknown:
-        raise PredictionError(f"{where}: unknown field(s) {', '.join(unknown)}; expected q, qdot, variation")
+        raise PredictionError(f"{where}: unknown field(s) {', '.join(map(repr, unknown))}; expected q, qdot, variation")
     variation = value.get("variation")
     if variation is not None and not isinstance(variation, str):
         raise PredictionError(f"{where}: variation: expected a string, got {type(variation).__name__}")
