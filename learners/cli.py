@@ -287,6 +287,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         "trained_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "rhhi_version": rhhi_version,
     }
+    # the daemon conditions a loaded model on a training variation's task frames at trial.start
+    from learners.frames import store_task_frames
+
+    store_task_frames(learner, demos)
     out = learner.save(args.out)
     print(f"wrote {out} ({learner.name}, {len(demos)} demonstrations)")
     return 0
