@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from daq.rotations import quat_to_matrix
 from learners.alignment import align_repetitions, aligned_task_points
 from learners.base import N_DOF, Demonstration, TaskFrames
 from learners.errors import DatasetError, DemonstrationError
@@ -230,17 +231,6 @@ def _interp_columns(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarr
     return out.reshape((t_new.shape[0],) + x.shape[1:])
 
 
-def _quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) w-x-y-z -> rotation matrices (..., 3, 3)."""
-    q = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
 class RawReprocessor:
     """Reprocess trials from a session's raw device topics with its attached calibration (state: body model)."""
 
@@ -286,8 +276,9 @@ class RawReprocessor:
         q_raw = np.asarray(q_from_mvn_segments(quats)).reshape(-1, N_DOF)
         wrenches = np.stack([_interp_columns(t, s.wrench[n]["t_ns"].astype(np.float64), s.wrench[n]["wrench"])
                              for n in self.sensors], axis=1)
-        rotations = np.stack([_quat_to_matrix(_interp_columns(t, s.imu[n]["t_ns"].astype(np.float64),
-                                                              s.imu[n]["quaternion"])) for n in self.sensors], axis=1)
+        # linearly interpolated quaternions are no longer unit: re-normalised before the conversion
+        quats = [_interp_columns(t, s.imu[n]["t_ns"].astype(np.float64), s.imu[n]["quaternion"]) for n in self.sensors]
+        rotations = np.stack([quat_to_matrix(qn, normalise=True) for qn in quats], axis=1)
         bias = self.biases.get(str(trial.variation))
         out = process_offline(self.body, q_raw, wrenches, rotations, bias, self.compensation)
         return out.q, out.qdot, out.tau
