@@ -654,6 +654,10 @@ class Daemon:
         if self.predictor is not None:
             self.consumers.remove(self.predictor)
             self.predictor.close()  # its UDP socket
+            if predictor is not None and hasattr(predictor, "sequence"):
+                # the datagram sequence counts from daemon start (docs/prediction.md): a controller must
+                # not take a replaced predictor for a restart or a gap
+                predictor.sequence = max(predictor.sequence, getattr(self.predictor, "sequence", 0))
         self.predictor = predictor
         if predictor is not None:
             self.consumers.add(predictor)

@@ -474,3 +474,19 @@ def test_a_daemon_started_without_a_model_loads_one_over_the_control_socket(
     s = predicting_session["session"]
     assert s.predictions["lut"]["tau_hat"].shape[1] == 10 and s.predictions["lut"]["t_ns"].shape[0] > 500
     assert "model.unload" in [e.kind for e in s.events]
+
+
+def test_a_replaced_predictor_carries_on_the_datagram_sequence(tmp_path: Path) -> None:
+    from daq.predict import install_predictor
+
+    daemon = Daemon(lab_config(tmp_path), out_dir=tmp_path)
+    try:
+        first = install_predictor(daemon, udp=False)
+        first.sequence = 41  # 41 datagrams sent so far
+        second = install_predictor(daemon, udp=False)
+        assert daemon.predictor is second and second.sequence == 41  # no restart from 0: no false gap
+        assert first not in daemon.consumers.consumers and daemon.consumers.consumers.count(second) == 1
+        daemon.set_predictor(second)  # the same one again: still there once
+        assert daemon.consumers.consumers.count(second) == 1
+    finally:
+        daemon.stop()
