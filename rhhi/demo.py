@@ -47,6 +47,12 @@ TASK = "cup"
 SEED = 0
 PLOT_DOFS = (5, 6, 8)  # shoulder flexion, shoulder abduction, elbow flexion
 OVERRUN_TOLERANCE = 3
+# The simulated lab and the daemon share one process (one GIL), and every × of clock speed multiplies
+# the data rates: at the lab's 500 Hz sensors the pair keeps up only near ×1 on a shared 2-core host
+# (at ×4 ticks lag by seconds, bias captures see no data and trials record empty). The 100 Hz grid
+# needs no more than 100 Hz wrenches, and at 100 Hz the pair needs ~35 % of a core per × of speed.
+SIM_SENSOR_RATE_HZ = 100
+SIM_SPEED = 2.0
 
 
 @dataclass(frozen=True)
@@ -63,9 +69,10 @@ class DemoSettings:
     @classmethod
     def make(cls, quick: bool, speed: float | None = None) -> DemoSettings:
         if quick:
-            return cls(quick=True, speed=speed or 8.0, subsample=8, k_range=(3, 3), n_samplings=2,
-                       replay_speed=4.0)
-        return cls(quick=False, speed=speed or 4.0, subsample=4, k_range=(2, 8), n_samplings=4, replay_speed=2.0)
+            return cls(quick=True, speed=speed or SIM_SPEED, subsample=8, k_range=(3, 3), n_samplings=2,
+                       replay_speed=SIM_SPEED)
+        return cls(quick=False, speed=speed or SIM_SPEED, subsample=4, k_range=(2, 8), n_samplings=4,
+                   replay_speed=SIM_SPEED)
 
 
 @dataclass
@@ -169,6 +176,9 @@ def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, 
     from daq.hardware import load_provider
 
     config = load_config(None)
+    config = dataclasses.replace(
+        config, sensors=tuple(dataclasses.replace(s, output_rate_hz=SIM_SENSOR_RATE_HZ) for s in config.sensors)
+    )
     sock_dir = Path(tempfile.mkdtemp(prefix="rhhi-demo-"))  # short and private: never another daemon's socket
     config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=sock_dir / "daq.sock"))
     if prediction_port is not None:
@@ -782,7 +792,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                       help="shortened mode for CI: fixed K, coarser subsampling, fewer validation samplings, "
                            "faster simulation")
     demo.add_argument("--speed", type=float, default=None, metavar="X",
-                      help="simulated seconds per real second while recording (default 4, 8 with --quick)")
+                      help=f"simulated seconds per real second while recording (default {SIM_SPEED:g}; the "
+                           f"simulated sensors run at {SIM_SENSOR_RATE_HZ} Hz; much faster and this host "
+                           "cannot keep up, and the demo falls back to the cohort writer)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
 
