@@ -40,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             "examples:\n"
-            "  rhhi daq run --simulate --duration 60 --speed 4 --out recordings\n"
+            "  rhhi daq run --simulate --duration 60 --speed 2 --sensor-rate 100 --out recordings\n"
             "  rhhi daq run --config lab.toml --calibration calibration.toml --out /data/sessions\n"
             "  rhhi daq ctl status"
         ),
@@ -61,7 +61,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="cut the scripted session after S simulated seconds; only trials that finish inside are "
                           "played (the first ends ~14.5 s in; default: the whole session, ~4 min)")
     sim.add_argument("--speed", type=float, default=1.0, metavar="X",
-                     help="simulated seconds per real second (default 1; 2-5 is fine on a laptop)")
+                     help="simulated seconds per real second (default 1). The simulators share this process, "
+                          "and every x of speed multiplies the data rates: at the config's 500 Hz sensors stay "
+                          "near 1; with --sensor-rate 100, about 2 on a shared 2-core host")
+    sim.add_argument("--sensor-rate", type=int, metavar="HZ",
+                     help="the simulated RFT80s' output rate instead of the config's (10, 20, 50, 100, 200, 333, "
+                          "500 or 1000; the 100 Hz grid needs no more than 100)")
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
     sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
     sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
@@ -145,9 +150,18 @@ def _run(args: argparse.Namespace) -> int:
     if args.socket:
         config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if not args.simulate:
-        for flag in ("duration",):
+        for flag in ("duration", "sensor_rate"):
             if getattr(args, flag) is not None:
-                raise DaqError(f"--{flag}: only with --simulate")
+                raise DaqError(f"--{flag.replace('_', '-')}: only with --simulate")
+    if args.sensor_rate is not None:
+        from daq.devices.rft80 import OUTPUT_RATES_HZ
+
+        rates = sorted({int(r) for r in OUTPUT_RATES_HZ.values()})
+        if args.sensor_rate not in rates:
+            raise DaqError(f"--sensor-rate: expected one of the RFT80's rates {rates} Hz, got {args.sensor_rate}")
+        config = dataclasses.replace(
+            config, sensors=tuple(dataclasses.replace(s, output_rate_hz=args.sensor_rate) for s in config.sensors)
+        )
     if args.duration is not None and not args.duration > 0:
         raise DaqError(f"--duration: expected a number of seconds > 0, got {args.duration}")
     if not args.speed > 0:

@@ -228,6 +228,10 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Captu
     assert main(["daq", "run", "--duration", "5"]) == 2
     assert "only with --simulate" in capsys.readouterr().err
     assert main(["daq", "run", "--simulate", "--speed", "0"]) == 2
+    assert main(["daq", "run", "--sensor-rate", "100"]) == 2
+    assert "--sensor-rate: only with --simulate" in capsys.readouterr().err
+    assert main(["daq", "run", "--simulate", "--sensor-rate", "123"]) == 2
+    assert "expected one of the RFT80's rates" in capsys.readouterr().err
     assert main(["daq", "ctl", "--socket", str(tmp_path / "none.sock"), "mark", "task_point"]) == 2
     assert "expected key=value" in capsys.readouterr().err
     assert main(["daq", "run", "--model", str(tmp_path / "nope.npz"), "--socket", str(tmp_path / "s.sock")]) == 2
