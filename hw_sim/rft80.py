@@ -12,6 +12,7 @@ import numpy as np
 from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 from hw_sim.faults import Rft80Faults, interval_index
+from hw_sim.threads import GuardedThreadMixin
 
 # Protocol constants, written from /work/shared/protocols/rft80-can.md (not imported from daq,
 # so that a mistake on the daemon side cannot hide behind the same mistake here).
@@ -485,7 +486,7 @@ class SimulatedRft80:
             return min(deadlines) if deadlines else None
 
 
-class _BusRunner:
+class _BusRunner(GuardedThreadMixin):
     """The thread that serves one bus for one or more sensors: requests in, frames out."""
 
     MAX_WAIT_REAL_S = 0.02
@@ -521,20 +522,6 @@ class _BusRunner:
                 if arb_id in (s.ids.tx1, s.ids.tx2):
                     s.stats.frames_sent += 1
                     break
-
-    error: BaseException | None = None
-    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
-
-    def _guarded_run(self) -> None:
-        try:
-            self._run()
-        except Exception as exc:  # a failing source must not end the device silently
-            self.error = exc
-
-    def _raise_error(self) -> None:
-        if self.error is not None:
-            exc, self.error = self.error, None
-            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
 
     def _run(self) -> None:
         max_lag = self.MAX_LAG_REAL_S * self.clock.speed

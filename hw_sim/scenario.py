@@ -42,6 +42,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from daq.body import JOINT_NAMES  # the joint order of q everywhere
 from hw_sim.errors import SimError
 from hw_sim.wrenches import reachable_torques
 
@@ -61,19 +62,6 @@ RATE_HZ = 100
     ELBOW_FLEXION,
     FOREARM_PRONATION,
 ) = range(N_JOINTS)
-
-JOINT_NAMES = (
-    "trunk_flexion",
-    "trunk_lateral",
-    "trunk_rotation",
-    "clavicle_protraction",
-    "clavicle_elevation",
-    "shoulder_flexion",
-    "shoulder_abduction",
-    "shoulder_rotation",
-    "elbow_flexion",
-    "forearm_pronation",
-)
 
 # spawn_key tags, so the streams of one pair never collide.
 _KEY_PAIR = 0

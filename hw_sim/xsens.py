@@ -20,6 +20,7 @@ import numpy as np
 from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 from hw_sim.faults import MvnFaults, XbusFaults, interval_index
+from hw_sim.threads import GuardedThreadMixin
 
 # Xbus protocol constants, written from /work/shared/protocols/xsens.md (not imported from daq).
 PREAMBLE = 0xFA
@@ -217,7 +218,7 @@ def accept_output_configuration(
     return accepted, rate_hz
 
 
-class SimulatedXbusTracker:
+class SimulatedXbusTracker(GuardedThreadMixin):
     """One Xsens tracker on a pseudo-terminal, speaking Xbus like a USB serial device.
 
     orientation_source(t_sim) -> (4,) w-x-y-z, world(ENU)<-sensor: the scenario's physics
@@ -487,20 +488,6 @@ class SimulatedXbusTracker:
             self._power_up(now)
         return inside
 
-    error: BaseException | None = None
-    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
-
-    def _guarded_run(self) -> None:
-        try:
-            self._run()
-        except Exception as exc:  # a failing source must not end the device silently
-            self.error = exc
-
-    def _raise_error(self) -> None:
-        if self.error is not None:
-            exc, self.error = self.error, None
-            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
-
     def _run(self) -> None:
         max_lag = MAX_LAG_REAL_S * self.clock.speed
         while not self._stop.is_set():
@@ -672,7 +659,7 @@ _STANDARD_PAIRS = tuple((p, c) for _n, p, c in MVN_STANDARD_JOINTS)
 _STANDARD_INDEX = {pc: i for i, pc in enumerate(_STANDARD_PAIRS)}
 
 
-class MvnStreamer:
+class MvnStreamer(GuardedThreadMixin):
     """Sends MVN network-streaming datagrams (`02` segment poses, `20` joint angles) over UDP.
 
     pose_source(t_sim) -> (segment quaternions {segment ID: (4,) w-x-y-z},
@@ -833,20 +820,6 @@ class MvnStreamer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-    error: BaseException | None = None
-    """What ended the simulator thread, if it failed (re-raised by `stop`)."""
-
-    def _guarded_run(self) -> None:
-        try:
-            self._run()
-        except Exception as exc:  # a failing source must not end the device silently
-            self.error = exc
-
-    def _raise_error(self) -> None:
-        if self.error is not None:
-            exc, self.error = self.error, None
-            raise SimError(f"{type(self).__name__}: the simulator thread failed: {exc!r}") from exc
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
