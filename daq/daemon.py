@@ -33,6 +33,7 @@ from daq.control import ControlServer, SessionState
 from daq.diagnostics import Diagnostics
 from daq.errors import ControlError, DaqError, DeviceError
 from daq.recorder import Recorder
+from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
 from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec
 
@@ -43,18 +44,8 @@ GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on 
 
 
 def quaternions_to_matrices(quats: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) w-x-y-z → rotation matrices (..., 3, 3)."""
-    q = np.asarray(quats, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    """Quaternions (..., 4) w-x-y-z, normalised first → rotation matrices (..., 3, 3)."""
+    return quat_to_matrix(quats, normalise=True)
 
 
 class _MappedClock:
