@@ -269,10 +269,15 @@ class RawReprocessor:
         s = self.session
         t = trial.t_ns.astype(np.float64)
         pose = s.pose
-        seg_t = pose["t_ns"].astype(np.float64)
+        # a row whose segments never arrived (only the joint-angle datagram of that sample) is NaN: skip it
+        good = np.all(np.isfinite(pose["quaternions"]), axis=(1, 2))
+        if np.count_nonzero(good) < 2:
+            raise DatasetError(f"{s.path}: /xsens/mvn/pose: fewer than 2 samples with every segment's quaternion")
+        seg_t = pose["t_ns"][good].astype(np.float64)
+        seg_q = pose["quaternions"][good]
         quats = {}
         for k, sid in enumerate(pose["segment_ids"].tolist()):
-            quats[int(sid)] = _interp_columns(t, seg_t, pose["quaternions"][:, k])
+            quats[int(sid)] = _interp_columns(t, seg_t, seg_q[:, k])
         q_raw = np.asarray(q_from_mvn_segments(quats)).reshape(-1, N_DOF)
         wrenches = np.stack([_interp_columns(t, s.wrench[n]["t_ns"].astype(np.float64), s.wrench[n]["wrench"])
                              for n in self.sensors], axis=1)
