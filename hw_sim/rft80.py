@@ -499,16 +499,13 @@ class _BusRunner(GuardedThreadMixin):
         self.sensors = list(sensors)
         self.clock = clock
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._guarded_run, name="SimulatedRft80", daemon=True)
         self.send_errors = 0
 
     def start(self) -> None:
-        self._thread.start()
+        self._start_thread("SimulatedRft80")
 
     def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self._raise_error()
+        self._join_thread()
 
     def _send(self, frames: list[Frame]) -> None:
         for arb_id, data in frames:

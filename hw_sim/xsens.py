@@ -340,15 +340,10 @@ class SimulatedXbusTracker(GuardedThreadMixin):
             return
         self._stop.clear()
         self._power_up(self.clock.now())
-        self._thread = threading.Thread(target=self._guarded_run, name="SimulatedXbusTracker", daemon=True)
-        self._thread.start()
+        self._start_thread("SimulatedXbusTracker")
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        self._raise_error()
+        self._join_thread()
 
     def close(self) -> None:
         """Stop and remove the port."""
@@ -798,15 +793,10 @@ class MvnStreamer(GuardedThreadMixin):
             return
         self._stop.clear()
         self.start_time = self.clock.now()
-        self._thread = threading.Thread(target=self._guarded_run, name="MvnStreamer", daemon=True)
-        self._thread.start()
+        self._start_thread("MvnStreamer")
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        self._raise_error()
+        self._join_thread()
 
     def close(self) -> None:
         try:
