@@ -7,7 +7,12 @@ Two jobs, kept apart:
   transport delay that is never negative and jitters upward (USB polling, OS
   scheduling, CAN arbitration), so the estimate follows the *lower envelope*
   of the pairs: a line through the minima of time bins, which the jitter
-  cannot pull up. Drift (``rate`` ≠ 1) comes from the slope of that line.
+  cannot pull up. Drift (``rate`` ≠ 1) comes from the slope of that line,
+  bounded by ``max_drift`` (crystals drift by less than 1e-4): a receive
+  queue that fills while a reader falls behind raises every delay for a
+  while, and a free slope would take that for the device clock running
+  slow (a slope of 1.45 was seen) and stamp samples up to a second late.
+  ``DeviceClock`` adds counter unwrapping and restart detection on top.
 * ``GridResampler`` holds recent samples per stream and emits grid ticks
   (Δt = 1 / rate_hz) once every stream has data past the tick, or once a
   bounded wait has expired (the late streams are then named in ``missing``
@@ -63,12 +68,19 @@ class ClockMapper:
     ``add(device_s, host_ns)`` feeds one observation; ``to_host_ns(device_s)``
     maps. Until ``min_pairs`` observations exist the offset alone is used.
     The fit is over the last ``window`` observations, split into ``bins``
-    bins whose minima of (host − device) form the lower envelope.
+    bins whose minima of (host − device) form the lower envelope; its slope
+    (the drift) is clipped to ±``max_drift``, so a queueing episode can move
+    the mapping by at most ``max_drift`` × the window's duration.
     """
 
-    def __init__(self, window: int = 4000, bins: int = 16, min_pairs: int = 32, refit_every: int = 50) -> None:
+    def __init__(
+        self, window: int = 4000, bins: int = 16, min_pairs: int = 32, refit_every: int = 50, max_drift: float = 2e-4
+    ) -> None:
         if bins < 2 or window < bins or min_pairs < 2:
             raise DaqError("ClockMapper: expected window >= bins >= 2 and min_pairs >= 2")
+        if not 0.0 <= max_drift < 0.1:
+            raise DaqError(f"ClockMapper: max_drift: expected 0 <= max_drift < 0.1, got {max_drift!r}")
+        self._max_slope = max_drift * 1e9  # ns of host per s of device
         self._device = deque(maxlen=window)
         self._host = deque(maxlen=window)
         self._bins = bins
@@ -110,7 +122,8 @@ class ClockMapper:
                 xs.append(d[k])
                 ys.append(resid[k])
         if len(xs) >= 2 and xs[-1] - xs[0] > 0:
-            slope, intercept = np.polyfit(np.asarray(xs), np.asarray(ys), 1)
+            slope, _ = np.polyfit(np.asarray(xs), np.asarray(ys), 1)
+            slope = float(np.clip(slope, -self._max_slope, self._max_slope))
             # the envelope line must stay below every observation
             intercept = float(np.min(resid - slope * d))
             self.rate = 1.0 + slope / 1e9
@@ -127,6 +140,45 @@ class ClockMapper:
             raise DaqError("ClockMapper: no observation yet; call add() first")
         d = float(device_s) - self._origin_device
         return int(round(self._origin_host + self.offset_ns + d * self.rate * 1e9))
+
+
+class DeviceClock:
+    """A device's own clock mapped onto the host clock; starts afresh when the device's clock restarts.
+
+    bits: the width of a wrapping integer counter (Xbus SampleTimeFine: 32), or None for a clock
+    that does not wrap (a CAN interface's timestamp in seconds). ticks_per_s: counter ticks per
+    second (1 for seconds). jump_ns: a sample mapped further than this before its own arrival means
+    the device clock restarted (power cycle, reconfiguration, a second source); a sample is never
+    mapped after its arrival.
+    """
+
+    def __init__(self, jump_ns: int, bits: int | None = None, ticks_per_s: float = 1.0) -> None:
+        if jump_ns <= 0 or ticks_per_s <= 0:
+            raise DaqError("DeviceClock: expected jump_ns > 0 and ticks_per_s > 0")
+        self.bits, self.ticks_per_s, self.jump_ns = bits, float(ticks_per_s), int(jump_ns)
+        self.resets = 0
+        self._restart()
+
+    def _restart(self) -> None:
+        self._unwrap = None if self.bits is None else CounterUnwrapper(self.bits)
+        self.mapper = ClockMapper()
+
+    def _device_s(self, value: float) -> float:
+        ticks = value if self._unwrap is None else self._unwrap.unwrap(int(value))
+        return ticks / self.ticks_per_s
+
+    def host_ns(self, value: float, arrival_ns: int) -> int:
+        """The host time of a sample whose device clock read `value` and which arrived at `arrival_ns`."""
+        device_s = self._device_s(value)
+        self.mapper.add(device_s, arrival_ns)
+        t = self.mapper.to_host_ns(device_s)
+        if t > arrival_ns + self.jump_ns // 100 or arrival_ns - t > self.jump_ns:
+            self.resets += 1
+            self._restart()
+            device_s = self._device_s(value)
+            self.mapper.add(device_s, arrival_ns)
+            t = self.mapper.to_host_ns(device_s)
+        return min(t, int(arrival_ns))
 
 
 def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
@@ -213,7 +265,7 @@ class GridResampler:
     ``push(name, t_ns, value)`` adds a sample (t_ns already on the host
     clock); ``poll(now_ns)`` returns the ticks that are ready. The grid starts
     at the first multiple of the period after the first sample of any stream.
-    Thread-safe: drivers push from their threads, the processing loop polls.
+    Thread-safe: drivers push from their threads without waiting on the processing loop's poll.
     """
 
     def __init__(self, streams: Iterable[StreamSpec], rate_hz: float = 100.0, max_wait_s: float = 0.05) -> None:
@@ -225,8 +277,12 @@ class GridResampler:
         self.period_ns = int(round(1e9 / rate_hz))
         self.max_wait_ns = int(max_wait_s * 1e9)
         self._streams = {s.name: _Stream(s) for s in specs}
+        # push() appends to a per-stream inbox (deque appends are atomic) and poll() drains them: the
+        # readers never wait on the lock poll holds while it builds a batch of ticks
+        self._inboxes: dict[str, deque] = {s.name: deque() for s in specs}
         self._next_tick: int | None = None
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # poll against poll
+        self._first_lock = threading.Lock()  # the first push that fixes the grid
         self.ticks_emitted = 0
         self.ticks_with_missing = 0
         self.late_samples = 0
@@ -236,18 +292,32 @@ class GridResampler:
         return tuple(self._streams)
 
     def push(self, name: str, t_ns: int, value: np.ndarray, arrival_ns: int | None = None) -> None:
-        stream = self._streams.get(name)
-        if stream is None:
+        """Queue one sample; never waits for `poll` (the readers must not queue behind the tick thread)."""
+        inbox = self._inboxes.get(name)
+        if inbox is None:
             raise DaqError(f"GridResampler: unknown stream {name!r}; expected one of {sorted(self._streams)}")
-        with self._lock:
-            if stream.times and t_ns <= stream.times[-1]:
-                self.late_samples += 1  # out of order or repeated: interpolation needs monotone time
-                return
-            stream.times.append(int(t_ns))
-            stream.values.append(np.asarray(value, dtype=np.float64))
-            stream.arrivals.append(int(t_ns if arrival_ns is None else arrival_ns))
-            if self._next_tick is None:
-                self._next_tick = (int(t_ns) // self.period_ns + 1) * self.period_ns
+        t = int(t_ns)
+        inbox.append((t, np.asarray(value, dtype=np.float64), t if arrival_ns is None else int(arrival_ns)))
+        if self._next_tick is None:
+            with self._first_lock:
+                if self._next_tick is None:
+                    self._next_tick = (t // self.period_ns + 1) * self.period_ns
+
+    def _drain(self) -> None:
+        """Move queued samples into the streams (poll's thread only, under poll's lock)."""
+        for name, inbox in self._inboxes.items():
+            stream = self._streams[name]
+            times, values, arrivals = stream.times, stream.values, stream.arrivals
+            last = times[-1] if times else None
+            while inbox:
+                t, value, arrival = inbox.popleft()
+                if last is not None and t <= last:
+                    self.late_samples += 1  # out of order or repeated: interpolation needs monotone time
+                    continue
+                times.append(t)
+                values.append(value)
+                arrivals.append(arrival)
+                last = t
 
     def next_tick_ns(self) -> int | None:
         return self._next_tick
@@ -255,6 +325,7 @@ class GridResampler:
     def poll(self, now_ns: int) -> list[Tick]:
         ticks: list[Tick] = []
         with self._lock:
+            self._drain()
             while self._next_tick is not None:
                 t = self._next_tick
                 late = tuple(n for n, s in self._streams.items() if not s.times or s.times[-1] < t)
@@ -283,6 +354,8 @@ class GridResampler:
         return ticks
 
     def counters(self) -> Mapping[str, int]:
+        with self._lock:
+            self._drain()
         return {
             "ticks_emitted": self.ticks_emitted,
             "ticks_with_missing": self.ticks_with_missing,

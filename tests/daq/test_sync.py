@@ -100,3 +100,62 @@ def test_grid_resampler_counts_out_of_order_samples_and_rejects_unknown_streams(
     assert rs.counters()["late_samples"] == 1
     with pytest.raises(DaqError, match="unknown stream"):
         rs.push("zzz", 20, np.array([0.0]))
+
+
+def test_clock_mapper_does_not_take_a_filling_receive_queue_for_drift():
+    """A reader that falls 0.8 s behind and catches up again: the mapping stays on the true clock."""
+    n = 6000
+    device_s = np.arange(n) * 0.01
+    true_host_ns = 7e12 + device_s * 1e9
+    backlog_s = np.interp(device_s, [0, 10, 18, 24, 60], [0, 0, 0.8, 0, 0])  # fills for 8 s, drains in 6
+    arrival_ns = true_host_ns + 300_000 + backlog_s * 1e9
+    mapper = ClockMapper()
+    errors = []
+    for d, h, t in zip(device_s, arrival_ns, true_host_ns, strict=True):
+        mapper.add(d, int(h))
+        errors.append(mapper.to_host_ns(d) - (t + 300_000))
+    assert abs(mapper.rate - 1.0) <= 2e-4
+    assert max(abs(e) for e in errors) < 10_000_000  # 10 ms; a free slope stamped samples 0.3-0.65 s late
+
+
+def test_device_clock_restarts_when_the_device_clock_does_and_never_maps_after_arrival():
+    from daq.sync import DeviceClock
+
+    dc = DeviceClock(jump_ns=2_000_000_000, bits=32, ticks_per_s=1000.0)
+    host0 = 1_000_000_000_000
+    mapped = [dc.host_ns(k * 10, host0 + k * 10_000_000 + 1_000_000) for k in range(300)]
+    assert all(m <= host0 + k * 10_000_000 + 1_000_000 for k, m in enumerate(mapped))
+    assert dc.resets == 0
+    later = host0 + 300 * 10_000_000
+    t = dc.host_ns(5, later)  # the counter started again from 0 (a device restart)
+    assert dc.resets == 1
+    assert abs(t - later) < 1_000_000
+
+
+def test_a_push_never_waits_for_a_poll_in_progress():
+    import threading
+    import time
+
+    rs = GridResampler([StreamSpec("a")], rate_hz=100)
+    rs.push("a", 1_000_000, np.array([0.0]))
+    with rs._lock:  # the tick thread in the middle of a batch
+        done = threading.Event()
+        threading.Thread(target=lambda: (rs.push("a", 2_000_000, np.array([1.0])), done.set()), daemon=True).start()
+        assert done.wait(5.0), "push blocked on the poll lock"
+    time.sleep(0)
+    ticks = rs.poll(100_000_000)
+    assert ticks and ticks[0].values["a"] is not None
+
+
+def test_bias_capture_takes_only_the_ticks_inside_its_window():
+    from daq.bias_capture import BiasCapture
+
+    cap = BiasCapture(start_ns=1_000_000_000, seconds=0.5)
+    for k in range(50, 170):  # 0.5 s .. 1.7 s at 100 Hz: ticks before the request are offered too
+        t = k * 10_000_000
+        if cap.wants(t):
+            cap.offer(t, np.full((3, 6), 1.0 if t < 1_000_000_000 else 2.0))
+    values = cap.wait(0.0)
+    assert values is not None and values.shape == (50, 3, 6)
+    assert np.all(values == 2.0)
+    assert BiasCapture(0, 1.0).wait(0.01) is None  # no tick at all: no bias
