@@ -7,7 +7,11 @@ to `_on_wrench` / `_on_imu` / `_on_pose`, which pass them to the consumers
 `InteractionSample` through `OnlineProcessor` and fans it out; the control
 server's threads run `handle(request)`. Device clocks with a counter (Xbus
 SampleTimeFine, MVN time code) are mapped onto the host clock with a
-`ClockMapper`; the RFT80 has none, so its reception time is its time.
+`DeviceClock`; the RFT80 has no counter, so the CAN frame's own timestamp
+(the interface's: kernel or adapter receive time, or a simulator's sample
+time) is mapped the same way. A sample is never timed by when a reader
+thread got round to it: a reader that falls behind would otherwise give a
+wrench the cuff orientation of a later moment.
 
 Timeouts that guard against a busy host (stale streams, the grid's bounded
 wait, tracker silence) are in clock time and scaled by the installed clock's
@@ -28,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from daq import clock
+from daq.bias_capture import BiasCapture
 from daq.consumers import Consumer, ConsumerSet
 from daq.control import ControlServer, SessionState
 from daq.diagnostics import Diagnostics
@@ -35,42 +40,19 @@ from daq.errors import ControlError, DaqError, DeviceError
 from daq.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
-from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec
+from daq.sync import DeviceClock, GridResampler, StreamSpec
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
 TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
+CATCH_UP_TIMEOUT_S = 10.0  # how long a closing session waits for the processing to catch up (real seconds)
+STALL_ALLOWANCE_MAX_S = 0.5  # at most this much of a host stall is forgiven the streams (real seconds)
 GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
 
 def quaternions_to_matrices(quats: np.ndarray) -> np.ndarray:
     """Quaternions (..., 4) w-x-y-z, normalised first → rotation matrices (..., 3, 3)."""
     return quat_to_matrix(quats, normalise=True)
-
-
-class _MappedClock:
-    """A device counter (seconds after unwrapping) mapped onto the host clock; restarts when the device's clock does."""
-
-    def __init__(self, bits: int, ticks_per_s: float, jump_ns: int) -> None:
-        self.bits, self.ticks_per_s, self.jump_ns = bits, ticks_per_s, jump_ns
-        self.unwrap = CounterUnwrapper(bits)
-        self.mapper = ClockMapper()
-        self.resets = 0
-
-    def host_ns(self, ticks: int, host_ns: int) -> int:
-        device_s = self.unwrap.unwrap(ticks) / self.ticks_per_s
-        self.mapper.add(device_s, host_ns)
-        t = self.mapper.to_host_ns(device_s)
-        # A mapped time after its own arrival, or far before it, means the device clock restarted
-        # (power cycle, reconfiguration): start the mapping afresh from this sample.
-        if t > host_ns + self.jump_ns // 100 or host_ns - t > self.jump_ns:
-            self.resets += 1
-            self.unwrap = CounterUnwrapper(self.bits)
-            self.mapper = ClockMapper()
-            device_s = self.unwrap.unwrap(ticks) / self.ticks_per_s
-            self.mapper.add(device_s, host_ns)
-            t = self.mapper.to_host_ns(device_s)
-        return t
 
 
 class Daemon:
@@ -124,7 +106,9 @@ class Daemon:
         self.missing: list[str] = []
         self.warnings: list[str] = []
         self._cmd_lock = threading.Lock()
-        self._capture: dict[str, Any] | None = None
+        self._capture: BiasCapture | None = None
+        self._processed = threading.Condition()  # notified after every tick handled
+        self._processed_ns = -1  # grid time of the last tick handled
         self._stop_requested = threading.Event()
         self._stop_processing = threading.Event()
         self._wake = threading.Event()
@@ -200,8 +184,9 @@ class Daemon:
         self.resampler = GridResampler(specs, cfg.processing.rate_hz, max_wait_s)
         self.diagnostics = Diagnostics(self.resampler.stream_names, clock.speed())
         jump_ns = int(2e9 * self.speed)
-        self._imu_clocks = {t.name: _MappedClock(32, 10_000.0, jump_ns) for t in self.trackers if t is not None}
-        self._mvn_clock = _MappedClock(32, 1000.0, jump_ns)
+        self._imu_clocks = {t.name: DeviceClock(jump_ns, 32, 10_000.0) for t in self.trackers if t is not None}
+        self._mvn_clock = DeviceClock(jump_ns, 32, 1000.0)
+        self._wrench_clocks = {s.name: DeviceClock(jump_ns) for s in self.sensors}
         try:
             self._start_devices()
         except BaseException:
@@ -215,6 +200,7 @@ class Daemon:
             install_predictor(self)
         self._next_diag_ns: int | None = None
         self._tick_index = 0
+        self._processed_ns = -1
         self._thread = threading.Thread(target=self._process_loop, name="rhhi-processing", daemon=True)
         self._thread.start()
         self.control = ControlServer(cfg.control.socket_path, self.handle)
@@ -310,7 +296,14 @@ class Daemon:
         self.consumers.raw(sample)
         stream = f"w/{sample.sensor}"
         self.diagnostics.sample(stream, sample.overload)
-        self._push(stream, sample.host_ns, sample.wrench, sample.host_ns)
+        t = sample.host_ns
+        mapped = self._wrench_clocks.get(sample.sensor)
+        if mapped is not None and sample.bus_time_s:
+            resets = mapped.resets
+            t = mapped.host_ns(sample.bus_time_s, sample.host_ns)
+            if mapped.resets != resets:
+                self.diagnostics.clock_reset(stream)
+        self._push(stream, t, sample.wrench, sample.host_ns)
 
     def _on_imu(self, sample: ImuSample) -> None:
         self.consumers.raw(sample)
@@ -377,20 +370,22 @@ class Daemon:
         starved by the host (this loop ran again much later than its own timeout), the readers' data is
         sitting in the OS buffers, so the stall is not held against the streams; the allowance is
         dropped as soon as the grid has caught up, so a stream that is really late still expires
-        after the configured wait.
+        after the configured wait. The allowance is capped (`STALL_ALLOWANCE_MAX_S`, clock time): a
+        process starved over and over without catching up must not postpone the bounded wait for good.
         """
         rs = self.resampler
         max_wait_ns = rs.max_wait_ns
         speed = clock.speed()
         period_ns = rs.period_ns
         stall_limit_ns = int(0.025e9 * speed)  # the loop's own timeout is at most 20 ms (real)
+        stall_cap_ns = int(STALL_ALLOWANCE_MAX_S * 1e9 * speed)
         stalled_ns = 0
         last_ns = clock.monotonic_ns()
         while not self._stop_processing.is_set():
             self._wake.clear()
             now = clock.monotonic_ns()
             if now - last_ns > stall_limit_ns:
-                stalled_ns += now - last_ns - stall_limit_ns
+                stalled_ns = min(stalled_ns + now - last_ns - stall_limit_ns, stall_cap_ns)
                 self.diagnostics.stalls += 1
             last_ns = now
             ticks = rs.poll(now - stalled_ns)
@@ -405,6 +400,9 @@ class Daemon:
                 except Exception as exc:  # a bug in one tick must not stop acquisition
                     self.tick_errors += 1
                     self._warn(f"tick {tick.t_ns}: {type(exc).__name__}: {exc}")
+                with self._processed:
+                    self._processed_ns = tick.t_ns
+                    self._processed.notify_all()
             nxt = rs.next_tick_ns()
             if nxt is None:
                 timeout = 0.01
@@ -424,10 +422,8 @@ class Daemon:
         processor = self.processor
         sample = processor.step(tick.t_ns, q, wrenches, rot, missing=tick.missing)
         capture = self._capture
-        if capture is not None and not capture["done"].is_set():
-            capture["values"].append(processor.gravity_compensated(wrenches, rot))
-            if len(capture["values"]) >= capture["needed"]:
-                capture["done"].set()
+        if capture is not None and capture.wants(tick.t_ns):
+            capture.offer(tick.t_ns, processor.gravity_compensated(wrenches, rot))
         self.consumers.interaction(sample)
         latency = None if tick.missing else clock.monotonic_ns() - tick.last_arrival_ns
         for gap in self.diagnostics.tick(tick.t_ns, tick.missing, latency):
@@ -503,10 +499,28 @@ class Daemon:
             self.state.apply(request)
             return reply
 
-    def _event(self, kind: str, **fields: Any) -> int:
-        now = clock.monotonic_ns()
+    def _event(self, kind: str, t_ns: int | None = None, **fields: Any) -> int:
+        now = clock.monotonic_ns() if t_ns is None else t_ns
         self.consumers.event(kind, now, fields)
         return now
+
+    def _catch_up(self, t_ns: int) -> bool:
+        """Wait until the processing thread has handled the ticks up to t_ns (True), or it cannot (False).
+
+        A session must not close on ticks still being processed: on a busy host the processing runs
+        behind the devices (seconds, at times), and closing at once loses the end of the last trial.
+        The wait is bounded: every tick is due at the latest its grid time plus the bounded wait.
+        """
+        target = t_ns - self.resampler.period_ns
+        thread = self._thread
+        deadline = time.monotonic() + CATCH_UP_TIMEOUT_S
+        with self._processed:
+            while self._processed_ns < target:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or thread is None or not thread.is_alive() or self._stop_processing.is_set():
+                    return False
+                self._processed.wait(min(remaining, 0.1))
+        return True
 
     def _session_path(self, pair: str, task: str) -> Path:
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -577,10 +591,14 @@ class Daemon:
 
     def _close_session(self, reason: str | None) -> dict[str, Any]:
         extra = {} if reason is None else {"reason": reason}
+        now = clock.monotonic_ns()
+        if not self._catch_up(now):
+            self._warn(f"session closed before processing caught up (ticks up to {self._processed_ns} ns, "
+                       f"stop at {now} ns)")  # fmt: skip
         if self.state.trial is not None:
-            self._event("trial.stop", **extra)
+            self._event("trial.stop", t_ns=now, **extra)
         self.emit_diagnostics()  # the last record: counts up to the end of the file
-        self._event("session.stop", **extra)
+        self._event("session.stop", t_ns=now, **extra)
         done = self.recorder.close_session()
         self.last_session = done
         self.session_path = None
@@ -593,13 +611,12 @@ class Daemon:
                 raise ControlError("bias.capture: a bias capture is already running")
             self.state.check(request)
             variation = request.get("variation") or self.state.variation
-            capture = {"needed": max(1, int(round(seconds * self.settings.rate_hz))), "values": [],
-                       "done": threading.Event(), "start_ns": clock.monotonic_ns()}  # fmt: skip
+            capture = BiasCapture(clock.monotonic_ns(), seconds)
             self._capture = capture
         try:
-            if not capture["done"].wait(seconds / clock.speed() + 5.0):
+            values = capture.wait(seconds / clock.speed() + 5.0)  # (n, 3, 6)
+            if values is None:
                 raise ControlError(f"bias.capture: no data for {seconds} s (are the sensors streaming?)")
-            values = np.array(capture["values"][: capture["needed"]])  # (n, 3, 6)
         finally:
             with self._cmd_lock:
                 self._capture = None
@@ -625,7 +642,7 @@ class Daemon:
             except (DaqError, OSError) as exc:
                 self._warn(f"bias of {variation} not saved to {self.calibration_path}: {exc}")
         self._event("bias.capture", variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
-                    samples=int(len(values)), start_ns=capture["start_ns"])  # fmt: skip
+                    samples=int(len(values)), start_ns=capture.start_ns)  # fmt: skip
         return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
 
     def status(self) -> dict[str, Any]:
@@ -699,6 +716,8 @@ class Daemon:
         self._stopped = True
         if self.control is not None:
             self.control.stop()
+        if self.state.session is not None and self._thread is not None:
+            self._catch_up(clock.monotonic_ns())  # the devices' last second is still being processed
         self._stop_devices()
         self._stop_processing.set()
         self._wake.set()

@@ -86,7 +86,8 @@ def _open_configured_bus(cfg: Any) -> Any:
         is_group = cfg.can.channel.count(".") == 3 or ":" in cfg.can.channel
         return open_udp_multicast_bus(cfg.can.channel) if is_group else open_udp_multicast_bus()
     try:
-        return can.Bus(interface=cfg.can.interface, channel=cfg.can.channel)
+        extra = {"preserve_timestamps": True} if cfg.can.interface == "virtual" else {}
+        return can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, **extra)
     except (OSError, can.CanError, ValueError) as exc:
         raise SimError(f"{cfg.source}: can: cannot open {cfg.can.interface}:{cfg.can.channel} ({exc})") from exc
 
@@ -259,7 +260,10 @@ class SimulatedLab:
             self._bus = _open_configured_bus(cfg)
         else:
             channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
-            self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+            # preserve_timestamps: the frames keep the simulators' sample times (the daemon's clock
+            # base when the simulated clock is installed), as a timestamping CAN interface gives them
+            self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False,
+                                preserve_timestamps=True)  # fmt: skip
         sensors = []
         for k, s in enumerate(cfg.sensors):
             sensors.append(

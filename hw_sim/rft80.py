@@ -410,7 +410,7 @@ class SimulatedRft80:
             self._streaming = True
             self._tick_period = 1.0 / self.rate_hz
             self._next_tick_t = t
-            return self._stream_due(t)
+            return [frame for _, frame in self._stream_due(t)]
         if cmd == CMD_STOP_FT:
             self._streaming = False
             self._next_tick_t = None
@@ -439,8 +439,9 @@ class SimulatedRft80:
         # 0x06 / 0x07 (baud rate) exist on the UART variant only; everything else is unknown.
         return self._set_result(cmd, ERR_UNSUPPORTED)
 
-    def _stream_due(self, now: float, max_lag_s: float = float("inf")) -> list[Frame]:
-        frames: list[Frame] = []
+    def _stream_due(self, now: float, max_lag_s: float = float("inf")) -> list[tuple[float, Frame]]:
+        """(sample time, frame) of every streamed frame due by `now`."""
+        frames: list[tuple[float, Frame]] = []
         if not self._streaming or self._next_tick_t is None:
             return frames
         if now - self._next_tick_t > max_lag_s:
@@ -450,7 +451,8 @@ class SimulatedRft80:
             self.stats.missed_ticks += missed
         while self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
             if interval_index(self._next_tick_t, self.faults.silences) is None:
-                frames.extend(self._ft_sample(CMD_START_FT, self._next_tick_t))
+                t = self._next_tick_t
+                frames.extend((t, f) for f in self._ft_sample(CMD_START_FT, t))
             else:
                 self._skip_ticks(1)
                 continue
@@ -467,6 +469,10 @@ class SimulatedRft80:
 
     def poll(self, now: float, max_lag_s: float = float("inf")) -> list[Frame]:
         """Frames due by simulated time `now` (streamed samples), honouring silences."""
+        return [frame for _, frame in self.poll_timed(now, max_lag_s)]
+
+    def poll_timed(self, now: float, max_lag_s: float = float("inf")) -> list[tuple[float, Frame]]:
+        """As `poll`, each frame with the simulated time its sample was taken."""
         with self._lock:
             if self._silent(now):
                 if self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
@@ -507,9 +513,11 @@ class _BusRunner(GuardedThreadMixin):
     def stop(self) -> None:
         self._join_thread()
 
-    def _send(self, frames: list[Frame]) -> None:
-        for arb_id, data in frames:
-            msg = can.Message(arbitration_id=arb_id, data=data, is_extended_id=False, dlc=len(data))
+    def _send(self, frames: list[tuple[float, Frame]]) -> None:
+        """Send frames, each stamped with its sample's simulated time (seconds): what a CAN interface
+        that timestamps on the wire would give, and what a bus opened with preserve_timestamps keeps."""
+        for t, (arb_id, data) in frames:
+            msg = can.Message(timestamp=t, arbitration_id=arb_id, data=data, is_extended_id=False, dlc=len(data))
             try:
                 self.bus.send(msg)
             except can.CanError:
@@ -525,7 +533,7 @@ class _BusRunner(GuardedThreadMixin):
         while not self._stop.is_set():
             now = self.clock.now()
             for sensor in self.sensors:
-                self._send(sensor.poll(now, max_lag))
+                self._send(sensor.poll_timed(now, max_lag))
             deadlines = [d for d in (s.next_deadline() for s in self.sensors) if d is not None]
             wait = self.MAX_WAIT_REAL_S
             if deadlines:
@@ -539,7 +547,7 @@ class _BusRunner(GuardedThreadMixin):
                     t = self.clock.now()
                     for sensor in self.sensors:
                         if sensor.accepts(msg.arbitration_id):
-                            self._send(sensor.handle_request(bytes(msg.data), t))
+                            self._send([(t, f) for f in sensor.handle_request(bytes(msg.data), t)])
                 try:
                     msg = self.bus.recv(timeout=0.0)
                 except can.CanError:

@@ -814,6 +814,7 @@ class MvnStreamer(GuardedThreadMixin):
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
         t0 = self.start_time if self.start_time is not None else self.clock.now()
+        self.stream_t0 = t0  # sample k is the scenario at t0 + k / rate_hz (simulated seconds)
         k = 0
         max_lag = MAX_LAG_REAL_S * self.clock.speed
         while not self._stop.is_set():

@@ -16,6 +16,7 @@ import dataclasses
 import io
 import itertools
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -108,9 +109,12 @@ def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
         def ground_truth(t_ns: int) -> Any:
             return lab.ground_truth_tau(t_ns - offset_ns)
 
+    timing: dict[str, list[float]] = {"wrench": [], "pose": []}
     try:
         with installed:
             daemon = Daemon(sim_config, calibration, tmp / "sessions", ground_truth=ground_truth, simulated=True)
+            if on_sim_clock:
+                probe_timing(daemon, lab, timing)
             daemon.start()
             try:
                 reply = run_script(daemon, lab, sim_config.control.socket_path, progress=False)
@@ -121,7 +125,33 @@ def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
     finally:
         lab.stop()
     session = read_session(Path((reply or final)["path"]))
-    return {"lab": lab, "session": session}
+    return {"lab": lab, "session": session, "timing": timing, "on_sim_clock": on_sim_clock}
+
+
+def probe_timing(daemon: Daemon, lab: Any, timing: dict[str, list[float]]) -> None:
+    """Record, for every wrench and MVN sample the daemon pushes onto its grid, the time it was given minus the
+    time the simulator took it (seconds): the frame's sample time for the RFT80, t0 + k / rate for MVN sample k."""
+    current = threading.local()
+    on_wrench, on_pose, push = daemon._on_wrench, daemon._on_pose, daemon._push
+
+    def wrench(sample: Any) -> None:
+        current.truth_ns = None if sample.bus_time_s is None else sample.bus_time_s * 1e9
+        current.kind = "wrench"
+        on_wrench(sample)
+
+    def pose(sample: Any) -> None:
+        t0 = getattr(lab.mvn, "stream_t0", None)
+        current.truth_ns = None if t0 is None else (t0 + sample.sample_counter / lab.mvn.rate_hz) * 1e9
+        current.kind = "pose"
+        on_pose(sample)
+
+    def pushed(stream: str, t_ns: int, value: Any, arrival_ns: int) -> None:
+        truth = getattr(current, "truth_ns", None)
+        if truth is not None and (stream.startswith("w/") or stream == "q"):
+            timing[current.kind].append((t_ns - truth) / 1e9)
+        push(stream, t_ns, value, arrival_ns)
+
+    daemon._on_wrench, daemon._on_pose, daemon._push = wrench, pose, pushed  # type: ignore[method-assign]
 
 
 def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
@@ -134,6 +164,10 @@ def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
         np.array([np.interp(t, truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T
     )
     inside = np.isin(t, trial.t_ns)
+    assert inside.sum() > 100, (
+        f"the trial holds {len(trial.t_ns)} ticks, {int(inside.sum())} of them in /interaction; events: "
+        + ", ".join(f"{e.kind}@{(e.t_ns - t[0]) / 1e9:.2f}" for e in s.events)
+    )
     err = trial.tau - tau_true[inside]
     return np.sqrt((err**2).mean(axis=0)), float(np.sqrt((tau_true[inside] ** 2).mean()))
 
@@ -169,3 +203,24 @@ def test_with_the_calibration_tau_is_the_ground_truth_and_without_it_is_not(runs
           f"|tau| RMS {size:.3f} N·m")  # fmt: skip
     assert size > 10 * total_with  # the recovered torque is the truth to a tenth of its size or better
     assert total_without > 3 * total_with  # the cuffs' weight is not in the session's own bias capture
+
+
+def test_wrenches_and_poses_are_timed_by_when_they_were_sampled_not_by_when_they_were_read(
+    runs: dict[str, Any],
+) -> None:
+    """At SPEED 2 the readers fall behind at times (one GIL for simulators and daemon); the grid must not care.
+
+    Before the fix (wrenches stamped on arrival, a free-slope MVN clock fit) the wrench delay had a median of
+    84-934 ms in bad runs and MVN samples were stamped 0.3-0.65 s late.
+    """
+    for key in ("with", "without"):
+        run = runs[key]
+        if not run["on_sim_clock"]:
+            pytest.skip("the drivers do not stamp with daq.clock: no simulated time base to compare with")
+        for kind, errors in run["timing"].items():
+            err = np.abs(np.asarray(errors))
+            assert err.size > 100, f"{key}: too few {kind} samples probed ({err.size})"
+            median, p95 = float(np.median(err)), float(np.percentile(err, 95))
+            print(f"{key}: {kind} timing error median {median * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms, n {err.size}")
+            assert median < 0.005, f"{key}: {kind} samples timed {median * 1e3:.1f} ms off (median)"
+            assert p95 < 0.020, f"{key}: {kind} samples timed {p95 * 1e3:.1f} ms off (95th percentile)"
