@@ -1,7 +1,7 @@
 """Benchmark of `rhhi evaluate`: the full protocol on the synthetic 14-pair cohort with both learners.
 
 Generates the cohort once (hw_sim.cohort.write_cohort) if COHORT_DIR has no session files, then runs
-learners.report.run_evaluate with --workers N into a fresh report directory (no resume, unless
+learners.evaluation.run_evaluate with --workers N into a fresh report directory (no resume, unless
 --resume), and prints: dataset-building time, fit time, total, seconds per fit, and an in-process
 baseline (the median time of one fit of each learner in this process, times the number of fits:
 what a serial run would take). Prints the ANOVA table at the end.
@@ -41,9 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from learners.dataset import PairTaskDataset
-    from learners.evaluation import fit_learner
+    from learners.evaluation import fit_learner, run_evaluate
     from learners.protocol import generalisation_combinations, monte_carlo_samplings
-    from learners.report import markdown_table, run_evaluate
+    from learners.report import markdown_table
 
     cohort = Path(args.cohort)
     if not list(cohort.glob("*.mcap")):

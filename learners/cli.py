@@ -9,42 +9,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from learners.errors import DatasetError, LearnerError, PluginError
+from learners.errors import DatasetError, LearnerError
+from learners.params import parse_learner_names, parse_learner_params, parse_params, parse_variations
 
 USER_ERRORS: tuple[type[BaseException], ...] = (LearnerError,)
 
 
 # --------------------------------------------------------------------------- parsing helpers
-
-
-def parse_param(text: str) -> tuple[str, Any]:
-    """`key=value` -> (key, value); value is a JSON literal when it parses as one, else the string."""
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not key.isidentifier():
-        raise PluginError(f"--param {text!r}: expected key=value with a parameter name as key")
-    try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw  # bare words such as kmeans++ stay strings
-    return key, value
-
-
-def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
-    params: dict[str, Any] = {}
-    for item in items or ():
-        key, value = parse_param(item)
-        if key in params:
-            raise PluginError(f"--param {key}: given twice")
-        params[key] = value
-    return params
-
-
-def parse_variations(text: str) -> list[str]:
-    variations = [v.strip() for v in text.split(",") if v.strip()]
-    if not variations:
-        raise DatasetError(f"--variations {text!r}: expected a comma-separated list of variation labels")
-    return variations
 
 
 def _quiet_registry() -> None:
@@ -299,16 +270,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- rhhi evaluate
 
 
-def parse_learner_names(text: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names or len(set(names)) != len(names):
-        raise PluginError(f"--learners {text!r}: expected a comma-separated list of distinct learner names")
-    return names
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from learners.evaluation import parse_learner_params
-    from learners.report import run_evaluate
+    from learners.evaluation import run_evaluate
 
     _quiet_registry()
     learners = parse_learner_names(args.learners)
@@ -403,7 +366,5 @@ __all__ = [
     "cmd_evaluate",
     "demonstrations_from_sessions",
     "fit_with_progress",
-    "parse_param",
-    "parse_params",
     "register",
 ]

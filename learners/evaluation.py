@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import json
 import os
-import re
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +47,7 @@ from learners.base import N_DOF
 from learners.dataset import PairTaskDataset
 from learners.errors import DatasetError, LearnerError, PluginError
 from learners.metrics import outcome_measures
+from learners.params import natural_key
 from learners.protocol import Combination, Sampling, generalisation_combinations, monte_carlo_samplings
 
 DEFAULT_LEARNERS = ("tpgmm", "lut")
@@ -71,11 +72,6 @@ class FitTask:
     params: Mapping[str, Any]
     combination: Combination
     sampling: Sampling
-
-
-def natural_key(text: Any) -> tuple:
-    """Sort key treating digit runs as numbers ("2" < "10")."""
-    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", str(text)))
 
 
 def plan_fits(
@@ -233,22 +229,30 @@ def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[st
     return done, open(partial, "a", encoding="utf-8")
 
 
-def parse_learner_params(items: Sequence[str] | None, learners: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """`learner.key=value` items -> {learner: {key: value}}; PluginError for another learner or a bad item."""
-    from learners.cli import parse_param
+def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequence[str],
+                           params: Mapping[str, Mapping[str, Any]], seed: int) -> dict[str, Any] | None:
+    """One unseen trial: the first dataset's combination 0, sampling 0, first unseen variation, first repetition.
 
-    out: dict[str, dict[str, Any]] = {name: {} for name in learners}
-    for item in items or ():
-        name, dot, rest = item.partition(".")
-        if not dot or not name:
-            raise PluginError(f"--param {item!r}: expected learner.key=value (e.g. tpgmm.n_components=3)")
-        if name not in out:
-            raise PluginError(f"--param {item!r}: learner {name!r} is not evaluated (--learners {','.join(learners)})")
-        key, value = parse_param(rest)
-        if key in out[name]:
-            raise PluginError(f"--param {name}.{key}: given twice")
-        out[name][key] = value
-    return out
+    Returns {dataset, variation, repetition, band, tau_true, tau_hat: {learner: (J, 10)}} or None.
+    """
+    from learners.protocol import generalisation_combinations, monte_carlo_samplings
+
+    for ds in sorted(datasets, key=lambda d: (natural_key(d.pair), d.task)):
+        combos = generalisation_combinations(ds.levels())
+        if not combos:
+            continue
+        combo = combos[0]
+        sampling = monte_carlo_samplings(combo, ds.repetitions(), 4, seed)[0]
+        label = combo.unseen[0]
+        var = ds.variations[label]
+        rep = var.repetitions[0]
+        tau_hat = {}
+        for name in learners:
+            learner = fit_learner(ds, name, params.get(name, {}), combo, sampling)
+            tau_hat[name] = reconstruct(learner, ds, label, rep)
+        return {"dataset": ds, "variation": label, "repetition": rep, "band": var.band(),
+                "tau_true": var.demo(rep).tau, "tau_hat": tau_hat}
+    return None
 
 
 def _iter_local(tasks: Sequence[FitTask], datasets: Mapping[str, PairTaskDataset], workers: int):
@@ -374,6 +378,93 @@ def write_results(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     return path
 
 
+# ---------------------------------------------------------------------- the command
+
+
+def run_evaluate(
+    sessions: str | Path,
+    out: str | Path,
+    learners: Sequence[str] = ("tpgmm", "lut"),
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    dask_address: str | None = None,
+    pairs: Sequence[str] | None = None,
+    progress: bool = True,
+    datasets: Sequence[tuple[str, PairTaskDataset]] | None = None,
+) -> dict[str, Any]:
+    """Datasets (cached in out/datasets), the protocol (resumable), statistics, tables, figures, report.md.
+
+    datasets: already built (cache path, dataset) pairs instead of reading `sessions`.
+    Returns {"results": DataFrame, "analysis": learners.stats.Analysis, "paths": {name: Path}, ...}.
+    """
+    import pandas as pd
+
+    from learners.dataset import build_datasets, session_files
+    from learners.report import (
+        anova_wide,
+        plot_outcomes,
+        plot_reconstruction,
+        posthoc_wide,
+        summary_table,
+        write_markdown,
+    )
+    from learners.stats import analyse
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if workers < 1:
+        from learners.errors import LearnerError
+
+        raise LearnerError(f"--workers {workers}: expected a positive number of workers")
+    params = check_learners(learners, params)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if datasets is None:
+        files = session_files(sessions)
+        built = build_datasets(files, seed=seed, cache_dir=out / "datasets", workers=workers, progress=progress)
+    else:
+        built = list(datasets)
+    if pairs:
+        wanted = {str(p) for p in pairs}
+        built = [(p, ds) for p, ds in built if ds.pair in wanted]
+        if not built:
+            from learners.errors import DatasetError
+
+            raise DatasetError(f"--pairs {','.join(pairs)}: no session of these pairs in {sessions}")
+    timings["datasets_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    rows = evaluate(built, out, learners, params, seed, workers, dask_address, progress)
+    timings["fits_s"] = time.perf_counter() - t1
+    n_fits = len({(r["pair"], r["task"], r["method"], r["combination"], r["sampling"]) for r in rows})
+    paths: dict[str, Path] = {"results": write_results(rows, out / "results.csv")}
+    results = pd.read_csv(paths["results"])
+    results["pair"] = results["pair"].astype(str)
+    ds_list = [ds for _, ds in built]
+    therapist = pd.DataFrame(therapist_reference(ds_list))
+    therapist.to_csv(out / "therapist.csv", index=False, float_format="%.10g")
+    paths["therapist"] = out / "therapist.csv"
+    analysis = analyse(results)
+    anova, posthoc = anova_wide(analysis.anova), posthoc_wide(analysis.posthoc)
+    summary = summary_table(results, therapist)
+    for name, frame in (("summary", summary), ("anova", anova), ("posthoc", posthoc),
+                        ("anova_long", analysis.anova), ("posthoc_long", analysis.posthoc),
+                        ("normality", analysis.normality), ("excluded", analysis.excluded)):
+        frame.to_csv(out / f"{name}.csv", index=False, float_format="%.10g")
+        paths[name] = out / f"{name}.csv"
+    example = reconstruction_example(ds_list, learners, params, seed)
+    if example is not None:
+        paths["reconstruction"] = plot_reconstruction(example, out / "reconstruction.png")
+    paths["outcomes"] = plot_outcomes(results, therapist, out / "outcomes.png")
+    timings["total_s"] = time.perf_counter() - t0
+    info = {"learners": list(learners), "params": params, "seed": seed, "workers": workers,
+            "dask": dask_address, "n_fits": n_fits, "timings": timings}
+    paths["report"] = write_markdown(out / "report.md", ds_list, results, analysis, anova, posthoc, summary,
+                                     example, info)
+    return {"results": results, "analysis": analysis, "anova": anova, "posthoc": posthoc, "summary": summary,
+            "paths": paths, "n_fits": n_fits, "timings": timings, "datasets": ds_list}
+
+
 __all__ = [
     "COLUMNS",
     "DEFAULT_LEARNERS",
@@ -381,7 +472,8 @@ __all__ = [
     "check_learners",
     "evaluate",
     "fit_learner",
-    "parse_learner_params",
+    "reconstruction_example",
+    "run_evaluate",
     "plan_fits",
     "read_partial",
     "reconstruct",

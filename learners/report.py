@@ -1,4 +1,4 @@
-"""`rhhi evaluate`: the whole protocol from session files to the study's tables, figures and a report.md.
+"""Rendering of `rhhi evaluate`'s outputs: tables, figures and report.md (the computing is in learners.evaluation).
 
 Writes into REPORT_DIR (see docs/evaluation.md for every column):
 
@@ -17,7 +17,6 @@ Writes into REPORT_DIR (see docs/evaluation.md for every column):
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from learners.dataset import PairTaskDataset
-from learners.evaluation import natural_key
+from learners.params import natural_key
 
 JOINT_LABELS = ("trunk flexion", "trunk lateral", "trunk rotation", "clavicle protraction", "clavicle elevation",
                 "shoulder flexion", "shoulder abduction", "shoulder rotation", "elbow flexion", "forearm pronation")
@@ -147,33 +146,6 @@ def summary_table(results: Any, therapist: Any) -> Any:
 # ---------------------------------------------------------------------- figures
 
 
-def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequence[str],
-                           params: Mapping[str, Mapping[str, Any]], seed: int) -> dict[str, Any] | None:
-    """One unseen trial: the first dataset's combination 0, sampling 0, first unseen variation, first repetition.
-
-    Returns {dataset, variation, repetition, band, tau_true, tau_hat: {learner: (J, 10)}} or None.
-    """
-    from learners.evaluation import fit_learner, reconstruct
-    from learners.protocol import generalisation_combinations, monte_carlo_samplings
-
-    for ds in sorted(datasets, key=lambda d: (natural_key(d.pair), d.task)):
-        combos = generalisation_combinations(ds.levels())
-        if not combos:
-            continue
-        combo = combos[0]
-        sampling = monte_carlo_samplings(combo, ds.repetitions(), 4, seed)[0]
-        label = combo.unseen[0]
-        var = ds.variations[label]
-        rep = var.repetitions[0]
-        tau_hat = {}
-        for name in learners:
-            learner = fit_learner(ds, name, params.get(name, {}), combo, sampling)
-            tau_hat[name] = reconstruct(learner, ds, label, rep)
-        return {"dataset": ds, "variation": label, "repetition": rep, "band": var.band(),
-                "tau_true": var.demo(rep).tau, "tau_hat": tau_hat}
-    return None
-
-
 def plot_reconstruction(example: Mapping[str, Any], path: str | Path) -> Path:
     import matplotlib
 
@@ -269,85 +241,6 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
 # ---------------------------------------------------------------------- the command
 
 
-def run_evaluate(
-    sessions: str | Path,
-    out: str | Path,
-    learners: Sequence[str] = ("tpgmm", "lut"),
-    params: Mapping[str, Mapping[str, Any]] | None = None,
-    seed: int = 0,
-    workers: int = 1,
-    dask_address: str | None = None,
-    pairs: Sequence[str] | None = None,
-    progress: bool = True,
-    datasets: Sequence[tuple[str, PairTaskDataset]] | None = None,
-) -> dict[str, Any]:
-    """Datasets (cached in out/datasets), the protocol (resumable), statistics, tables, figures, report.md.
-
-    datasets: already built (cache path, dataset) pairs instead of reading `sessions`.
-    Returns {"results": DataFrame, "analysis": learners.stats.Analysis, "paths": {name: Path}, ...}.
-    """
-    import pandas as pd
-
-    from learners.dataset import build_datasets, session_files
-    from learners.evaluation import evaluate, therapist_reference, write_results
-    from learners.stats import analyse
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    from learners.evaluation import check_learners
-
-    if workers < 1:
-        from learners.errors import LearnerError
-
-        raise LearnerError(f"--workers {workers}: expected a positive number of workers")
-    params = check_learners(learners, params)
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    if datasets is None:
-        files = session_files(sessions)
-        built = build_datasets(files, seed=seed, cache_dir=out / "datasets", workers=workers, progress=progress)
-    else:
-        built = list(datasets)
-    if pairs:
-        wanted = {str(p) for p in pairs}
-        built = [(p, ds) for p, ds in built if ds.pair in wanted]
-        if not built:
-            from learners.errors import DatasetError
-
-            raise DatasetError(f"--pairs {','.join(pairs)}: no session of these pairs in {sessions}")
-    timings["datasets_s"] = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    rows = evaluate(built, out, learners, params, seed, workers, dask_address, progress)
-    timings["fits_s"] = time.perf_counter() - t1
-    n_fits = len({(r["pair"], r["task"], r["method"], r["combination"], r["sampling"]) for r in rows})
-    paths: dict[str, Path] = {"results": write_results(rows, out / "results.csv")}
-    results = pd.read_csv(paths["results"])
-    results["pair"] = results["pair"].astype(str)
-    ds_list = [ds for _, ds in built]
-    therapist = pd.DataFrame(therapist_reference(ds_list))
-    therapist.to_csv(out / "therapist.csv", index=False, float_format="%.10g")
-    paths["therapist"] = out / "therapist.csv"
-    analysis = analyse(results)
-    anova, posthoc = anova_wide(analysis.anova), posthoc_wide(analysis.posthoc)
-    summary = summary_table(results, therapist)
-    for name, frame in (("summary", summary), ("anova", anova), ("posthoc", posthoc),
-                        ("anova_long", analysis.anova), ("posthoc_long", analysis.posthoc),
-                        ("normality", analysis.normality), ("excluded", analysis.excluded)):
-        frame.to_csv(out / f"{name}.csv", index=False, float_format="%.10g")
-        paths[name] = out / f"{name}.csv"
-    example = reconstruction_example(ds_list, learners, params, seed)
-    if example is not None:
-        paths["reconstruction"] = plot_reconstruction(example, out / "reconstruction.png")
-    paths["outcomes"] = plot_outcomes(results, therapist, out / "outcomes.png")
-    timings["total_s"] = time.perf_counter() - t0
-    info = {"learners": list(learners), "params": params, "seed": seed, "workers": workers,
-            "dask": dask_address, "n_fits": n_fits, "timings": timings}
-    paths["report"] = write_markdown(out / "report.md", ds_list, results, analysis, anova, posthoc, summary,
-                                     example, info)
-    return {"results": results, "analysis": analysis, "anova": anova, "posthoc": posthoc, "summary": summary,
-            "paths": paths, "n_fits": n_fits, "timings": timings, "datasets": ds_list}
-
-
 def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any, analysis: Any, anova: Any,
                    posthoc: Any, summary: Any, example: Mapping[str, Any] | None, info: Mapping[str, Any]) -> Path:
     lines = ["# Evaluation report", ""]
@@ -399,5 +292,5 @@ def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any
     return path
 
 
-__all__ = ["anova_wide", "plot_outcomes", "plot_reconstruction", "posthoc_wide", "reconstruction_example",
-           "run_evaluate", "summary_table", "write_markdown"]
+__all__ = ["anova_wide", "markdown_table", "plot_outcomes", "plot_reconstruction", "posthoc_wide", "summary_table",
+           "write_markdown"]

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 from daq.recording import SessionWriter
 from learners import registry
 from learners.base import Demonstration
-from learners.cli import demonstrations_from_sessions, parse_param
+from learners.cli import demonstrations_from_sessions
 from learners.errors import PluginError
+from learners.params import parse_param
 from learners.testing import synthetic_demonstrations
 from rhhi.cli import main
 

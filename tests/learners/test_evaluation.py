@@ -18,11 +18,11 @@ from learners.evaluation import (
     COLUMNS,
     PARTIAL,
     evaluate,
-    parse_learner_params,
     plan_fits,
     read_partial,
     write_results,
 )
+from learners.params import parse_learner_params
 
 T0_NS = 1_000_000_000_000
 DT_NS = 10_000_000
