@@ -2,7 +2,7 @@
 
 Run:  .venv/bin/python bench/predict.py [--seconds 20] [--quick]
 
-Where it is measured: on the `daq.predict.Predictor` consumer fed at a real
+Where it is measured: on the `learners.online.Predictor` consumer fed at a real
 100 Hz (ticks paced by time.perf_counter, as the daemon's processing thread
 hands them over), with a receiver on 127.0.0.1 checking that every datagram
 arrives in order. Latency = `on_interaction` entry → `sendto` returned (the
@@ -35,11 +35,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from daq import prediction_output as out  # noqa: E402
 from daq.config import PredictionConfig  # noqa: E402
-from daq.predict import Predictor  # noqa: E402
 from daq.samples import InteractionSample  # noqa: E402
 from learners.base import Demonstration, TaskFrames  # noqa: E402
+from learners.online import Predictor  # noqa: E402
+from learners.online import output as out  # noqa: E402
 from learners.registry import create_learner  # noqa: E402
 
 
@@ -199,8 +199,8 @@ def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duratio
     import tempfile
 
     from daq.control import ControlClient
-    from daq.predict import install_predictor
     from learners.frames import frames_to_json
+    from learners.online import install_predictor
     from rhhi.demo import run_simulated_daemon
 
     model = learner.save(os.path.join(folder, f"{name}.npz"))

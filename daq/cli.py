@@ -3,27 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+from collections.abc import Sequence
 
+from daq.commands import config, daemon, model, recover
+from daq.commands.daemon import DaemonExtension
 from daq.errors import DaqError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (DaqError,)
 
-# Each module has register(subparsers) and keeps heavy imports inside its handlers.
-SUBCOMMAND_MODULES: tuple[str, ...] = (
-    "daq.commands.model",
-    "daq.commands.config",
-    "daq.commands.recover",
-    "daq.commands.daemon",
-)
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue  # not written yet
-        module.register(subparsers)
+def register(subparsers: argparse._SubParsersAction, daemon_extensions: Sequence[DaemonExtension] = ()) -> None:
+    """Add daq's subcommands; `daemon_extensions` plug other rooms into `rhhi daq run` (see rhhi.cli)."""
+    # each module's register() is cheap: the heavy imports are inside its handlers
+    model.register(subparsers)
+    config.register(subparsers)
+    recover.register(subparsers)
+    daemon.register(subparsers, daemon_extensions)

@@ -11,16 +11,39 @@ from __future__ import annotations
 
 import threading
 import traceback
-from collections.abc import Iterable
-from typing import Any
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Protocol
+
+import numpy as np
 
 from daq.samples import InteractionSample
+
+
+class RecordingSink(Protocol):
+    """What a consumer may contribute to the session's recording.
+
+    The daemon's `daq.recorder.Recorder` implements it (queued: the writes happen on the recorder's
+    thread, only while a session file is open); a `daq.recording.SessionWriter` implements it too
+    (direct), for a consumer used without a daemon.
+    """
+
+    def write_prediction(self, learner: str, t_ns: int, tau_hat: np.ndarray, flags: Sequence[str] = ()) -> None:
+        """τ̂ (10,) of one tick on /prediction/<learner>."""
+
+    def write_event(self, kind: str, host_ns: int, /, **fields: Any) -> None:
+        """An entry on /events (e.g. prediction.disabled)."""
+
+    def write_diagnostics(self, host_ns: int, diagnostics: Mapping[str, Any]) -> None:
+        """An entry on /diagnostics."""
 
 
 class Consumer:
     """Base of a consumer: override what you need; every method is called from the daemon's threads."""
 
     name = "consumer"
+
+    def attach(self, recording: RecordingSink) -> None:
+        """The daemon hands its recording to a consumer it is given (before any sample); default: unused."""
 
     def on_raw(self, sample: Any) -> None:
         """A WrenchSample, ImuSample or PoseSample as it arrived (driver threads)."""
@@ -36,6 +59,23 @@ class Consumer:
 
     def close(self) -> None:
         """The session ends: flush and release."""
+
+
+class ControlledConsumer(Consumer):
+    """A consumer that also answers control requests of its own (on-line prediction: model.load, ...).
+
+    ``handle(request)`` gets the parsed request (daq.control) and returns the reply's fields, or raises
+    daq.errors.ControlError; ``status()`` is what ``status`` reports for it; ``sequence`` is carried over
+    when one replaces another (a robot controller must not see a restart of the datagram count).
+    """
+
+    sequence = 0
+
+    def handle(self, request: Mapping[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def status(self) -> Any:
+        return True
 
 
 class ConsumerSet:

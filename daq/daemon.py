@@ -33,7 +33,7 @@ import numpy as np
 
 from daq import clock
 from daq.bias_capture import BiasCapture
-from daq.consumers import Consumer, ConsumerSet
+from daq.consumers import Consumer, ConsumerSet, ControlledConsumer
 from daq.control import ControlServer, SessionState
 from daq.diagnostics import Diagnostics
 from daq.errors import ControlError, DaqError, DeviceError
@@ -91,9 +91,13 @@ class Daemon:
         self.ground_truth = ground_truth
         self.simulated = simulated
         self.recorder = recorder or Recorder()
-        self.consumers = ConsumerSet([self.recorder, *consumers])
-        # daq.predict's Predictor (a Consumer with handle(request) -> dict); start() installs an idle one if none
-        self.predictor: Any = None
+        extra = list(consumers)
+        for consumer in extra:
+            consumer.attach(self.recorder)
+        self.consumers = ConsumerSet([self.recorder, *extra])
+        # on-line prediction: a Consumer that also answers model.* and prediction.enable (set_predictor);
+        # the rhhi console script plugs learners.online's Predictor in, daq knows only this interface
+        self.predictor: ControlledConsumer | None = None
         self.state = SessionState()
         self.sensors = config.sensors_by_frame()  # frame order: rows of the (3, 6) wrench array
         self.trackers = []
@@ -192,12 +196,6 @@ class Daemon:
         except BaseException:
             self._stop_devices()
             raise
-        if self.predictor is None:
-            # always there, idle (τ̂ = 0 flagged no_model) until model.load: the control socket can load,
-            # unload and re-enable a model at any time, and a robot controller gets its heartbeat
-            from daq.predict import install_predictor
-
-            install_predictor(self)
         self._next_diag_ns: int | None = None
         self._tick_index = 0
         self._processed_ns = -1
@@ -435,11 +433,11 @@ class Daemon:
             if self.ground_truth is not None:
                 tau = self.ground_truth(tick.t_ns)
                 if tau is not None:
-                    self.recorder.submit("write_ground_truth", tick.t_ns, tau)
+                    self.recorder.write_ground_truth(tick.t_ns, tau)
             if self._tick_index % TF_EVERY_TICKS == 0:
                 from daq.recording import tf_from_poses
 
-                self.recorder.submit("write_tf", tick.t_ns, tf_from_poses(self.body.segment_poses(sample.q)))
+                self.recorder.write_tf(tick.t_ns, tf_from_poses(self.body.segment_poses(sample.q)))
         self._tick_index += 1
         if self._next_diag_ns is None:
             self._next_diag_ns = tick.t_ns + 1_000_000_000
@@ -664,7 +662,7 @@ class Daemon:
             "ticks": self.diagnostics.ticks,
             "stale": sorted(n for n, c in _stale_map(self.device_counters()).items() if c),
             "missing_at_start": list(self.missing),
-            "prediction": None if self.predictor is None else _predictor_status(self.predictor),
+            "prediction": None if self.predictor is None else self.predictor.status(),
         }
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -680,19 +678,20 @@ class Daemon:
         """Block until a stop is requested (True) or the timeout passes (False)."""
         return self._stop_requested.wait(timeout_s)
 
-    def set_predictor(self, predictor: Any) -> None:
-        """Plug in on-line prediction: a Consumer that also answers model.* requests via handle()."""
+    def set_predictor(self, predictor: ControlledConsumer | None) -> None:
+        """Plug in on-line prediction: a Consumer that also answers model.* requests via handle() (None: none)."""
         if predictor is self.predictor:
             return
         if self.predictor is not None:
             self.consumers.remove(self.predictor)
             self.predictor.close()  # its UDP socket
-            if predictor is not None and hasattr(predictor, "sequence"):
+            if predictor is not None:
                 # the datagram sequence counts from daemon start (docs/prediction.md): a controller must
                 # not take a replaced predictor for a restart or a gap
-                predictor.sequence = max(predictor.sequence, getattr(self.predictor, "sequence", 0))
+                predictor.sequence = max(predictor.sequence, self.predictor.sequence)
         self.predictor = predictor
         if predictor is not None:
+            predictor.attach(self.recorder)
             self.consumers.add(predictor)
 
     def _stop_devices(self) -> None:
@@ -737,11 +736,6 @@ class Daemon:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-
-
-def _predictor_status(predictor: Any) -> Any:
-    status = getattr(predictor, "status", None)
-    return status() if callable(status) else True
 
 
 def _stale_map(devices: Mapping[str, Any]) -> dict[str, bool]:

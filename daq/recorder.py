@@ -13,9 +13,11 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from daq.consumers import Consumer
 from daq.errors import RecordingError
@@ -86,8 +88,8 @@ class Recorder(Consumer):
     def recording(self) -> bool:
         return self._active and self.error is None
 
-    def submit(self, method: str, *args: Any) -> None:
-        """Queue one SessionWriter call (e.g. "write_ground_truth", t_ns, tau)."""
+    def _submit(self, method: str, *args: Any, **kwargs: Any) -> None:
+        """Queue one SessionWriter call for the writer thread (nothing while no session file is open)."""
         if not self._active:
             return
         if self.error is not None:
@@ -96,32 +98,50 @@ class Recorder(Consumer):
         if self._queue.qsize() >= self.max_queue:
             self.queue_drops += 1
             return
-        self._queue.put((method, args))
+        self._queue.put((method, args, kwargs))
+
+    # -- RecordingSink (daq.consumers): what the daemon and its consumers add to the recording ------
+    def write_prediction(self, learner: str, t_ns: int, tau_hat: np.ndarray, flags: Sequence[str] = ()) -> None:
+        self._submit("write_prediction", learner, t_ns, np.array(tau_hat, dtype=np.float64), list(flags))
+
+    def write_event(self, kind: str, host_ns: int, /, **fields: Any) -> None:
+        self._submit("write_event", kind, host_ns, **fields)
+
+    def write_diagnostics(self, host_ns: int, diagnostics: Mapping[str, Any]) -> None:
+        self._submit("write_diagnostics", host_ns, diagnostics)
+
+    def write_ground_truth(self, t_ns: int, tau: np.ndarray) -> None:
+        """The simulator's true τ (simulation only) on /ground_truth/tau."""
+        self._submit("write_ground_truth", t_ns, tau)
+
+    def write_tf(self, host_ns: int, transforms: Any) -> None:
+        """The body model's segment poses on /tf (daq.recording.tf_from_poses)."""
+        self._submit("write_tf", host_ns, transforms)
 
     # -- Consumer ----------------------------------------------------------------------------------
     def on_raw(self, sample: Any) -> None:
         if isinstance(sample, WrenchSample):
             self._count(f"/rft/{sample.sensor}/wrench")
-            self.submit("write_wrench", sample)
+            self._submit("write_wrench", sample)
         elif isinstance(sample, ImuSample):
             self._count(f"/xsens/imu/{sample.tracker}")
-            self.submit("write_imu", sample)
+            self._submit("write_imu", sample)
         elif isinstance(sample, PoseSample):
             self._count("/xsens/mvn/pose")
-            self.submit("write_pose", sample)
+            self._submit("write_pose", sample)
 
     def _count(self, topic: str) -> None:
         if self._active:
             self.handed[topic] = self.handed.get(topic, 0) + 1
 
     def on_interaction(self, sample: InteractionSample) -> None:
-        self.submit("write_interaction", sample)
+        self._submit("write_interaction", sample)
 
     def on_event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
-        self.submit("_event", kind, host_ns, fields)
+        self.write_event(kind, host_ns, **fields)
 
     def on_diagnostics(self, host_ns: int, diagnostics: dict[str, Any]) -> None:
-        self.submit("write_diagnostics", host_ns, diagnostics)
+        self.write_diagnostics(host_ns, diagnostics)
 
     def close(self) -> None:
         if self._writer is not None:
@@ -158,18 +178,14 @@ class Recorder(Consumer):
                     self._control(item[1])
                     item[2].set()
                 elif self._writer is not None:
-                    self._write(kind, item[1])
+                    self._write(kind, item[1], item[2])
             now = time.monotonic()
             if self._writer is not None and now - last_flush_check > 0.1:
                 last_flush_check = now
                 self._guard(self._writer.flush_if_due)
 
-    def _write(self, method: str, args: tuple) -> None:
-        if method == "_event":
-            kind, host_ns, fields = args
-            self._guard(self._writer.write_event, kind, host_ns, **fields)
-        else:
-            self._guard(getattr(self._writer, method), *args)
+    def _write(self, method: str, args: tuple, kwargs: dict[str, Any]) -> None:
+        self._guard(getattr(self._writer, method), *args, **kwargs)
         self.written += 1
 
     def _guard(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:

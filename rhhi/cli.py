@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from rhhi import __version__
 
 # A registry that is data: the modules that contribute subcommands. Each has
-# `register(subparsers)` (cheap: no heavy imports at module level) and
+# `register(subparsers, **wiring)` (cheap: no heavy imports at module level) and
 # `USER_ERRORS`, the exception classes that mean "bad input" (exit status 2).
 COMMAND_MODULES: tuple[str, ...] = (
     "daq.cli",
@@ -19,6 +19,15 @@ COMMAND_MODULES: tuple[str, ...] = (
     "learners.cli",
     "rhhi.demo",
 )
+
+
+def _wiring(module: str) -> dict[str, object]:
+    """What this package plugs into a room's commands from rooms it must not import (DESIGN.md)."""
+    if module == "daq.cli":
+        from rhhi.wiring import OnlinePrediction
+
+        return {"daemon_extensions": (OnlinePrediction(),)}
+    return {}
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
@@ -34,13 +43,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], 
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     user_errors: list[type[BaseException]] = []
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue  # a contributor not written yet
-        module.register(subparsers)
+        module = importlib.import_module(name)
+        module.register(subparsers, **_wiring(name))
         user_errors.extend(getattr(module, "USER_ERRORS", ()))
     return parser, tuple(user_errors)
 

@@ -139,7 +139,7 @@ class _Receiver(threading.Thread):
 
     def run(self) -> None:
         from daq.errors import ProtocolError
-        from daq.prediction_output import decode_datagram
+        from learners.online.output import decode_datagram
 
         while not self._halt.is_set():
             try:
@@ -472,8 +472,8 @@ def stage_replay(result: DemoResult, settings: DemoSettings, evaluation: dict[st
     import numpy as np
 
     from daq.control import ControlClient
-    from daq.predict import install_predictor
-    from daq.prediction_output import INVALID_FLAGS
+    from learners.online import install_predictor
+    from learners.online.output import INVALID_FLAGS
     from learners.registry import load_model
 
     model_path = result.models["tpgmm"]
@@ -584,9 +584,9 @@ def replay_recorded_trial(session_path: Path, label: str, model_path: Path, fram
 
     from daq.config import PredictionConfig
     from daq.consumers import ConsumerSet
-    from daq.predict import Predictor
     from daq.recording import SessionWriter, read_session
     from daq.samples import InteractionSample
+    from learners.online import Predictor
 
     session = read_session(session_path, raw=False)
     trial = next(t for t in session.trials if str(t.variation) == label and t.t_ns.size)

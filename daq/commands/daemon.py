@@ -3,17 +3,37 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import threading
-from typing import Any
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 
 from daq.errors import ControlError, DaqError
+
+if TYPE_CHECKING:
+    from daq.calibration_file import Calibration
+    from daq.config import LabConfig
+    from daq.daemon import Daemon
 
 TASKS = ("cup", "spoon", "jug")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+class DaemonExtension(Protocol):
+    """What the console script plugs into `rhhi daq run` from rooms daq does not know (on-line prediction).
+
+    ``add_arguments`` adds its flags to the run parser; ``prepare`` sets the daemon up before it starts
+    (e.g. ``daemon.set_predictor(...)``) and raises a DaqError for bad input.
+    """
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def prepare(self, daemon: Daemon, args: argparse.Namespace) -> None: ...
+
+
+def register(subparsers: argparse._SubParsersAction, extensions: Sequence[DaemonExtension] = ()) -> None:
     parser = subparsers.add_parser(
         "daq",
         help="the lab PC daemon (run) and its control client (ctl)",
@@ -53,8 +73,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--allow-missing", action="store_true",
                      help="start even if a device does not answer (a warning, and a gap in its stream)")
     run.add_argument("--socket", metavar="PATH", help="control socket path (default: the config's control.socket_path)")
-    run.add_argument("--model", metavar="FILE",
-                     help="a learner model file to predict with on-line (daq.predict; also `rhhi daq ctl model.load`)")
+    for extension in extensions:
+        extension.add_arguments(run)
     sim = run.add_argument_group("simulation (--simulate)")
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
     sim.add_argument("--duration", type=float, metavar="S",
@@ -71,7 +91,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
     sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
-    run.set_defaults(func=_run)
+    run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
 
     ctl = actions.add_parser(
         "ctl",
@@ -138,7 +158,7 @@ def _ctl(args: argparse.Namespace) -> int:
 
 
 # -------------------------------------------------------------------------------------------- run
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -> int:
     import dataclasses
     import signal
     from pathlib import Path
@@ -174,12 +194,12 @@ def _run(args: argparse.Namespace) -> int:
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if args.simulate:
-            return _run_simulated(args, config, calibration, out_dir, stop_reason)
+            return _run_simulated(args, config, calibration, out_dir, stop_reason, extensions)
         from daq.daemon import Daemon
 
         daemon = Daemon(config, calibration, out_dir, allow_missing=args.allow_missing,
                         calibration_path=calibration_path)  # fmt: skip
-        _install_model(daemon, args.model)
+        _prepare(daemon, args, extensions)
         _install_stop(daemon, stop_reason)
         daemon.start()
         try:
@@ -198,7 +218,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_simulated(
-    args: argparse.Namespace, config: Any, calibration: Any, out_dir: Any, stop_reason: list[str]
+    args: argparse.Namespace, config: LabConfig, calibration: Calibration, out_dir: Path, stop_reason: list[str],
+    extensions: Sequence[DaemonExtension],
 ) -> int:
     from daq import clock
     from daq.daemon import Daemon
@@ -215,7 +236,7 @@ def _run_simulated(
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
             daemon = Daemon(sim_config, calibration, out_dir, allow_missing=args.allow_missing,
                             ground_truth=getattr(lab, "ground_truth_tau", None), simulated=True)  # fmt: skip
-            _install_model(daemon, args.model)
+            _prepare(daemon, args, extensions)
             _install_stop(daemon, stop_reason)
             daemon.start()
             try:
@@ -233,14 +254,11 @@ def _run_simulated(
     return 0
 
 
-def _install_model(daemon: Any, model: str | None) -> None:
-    """Plug on-line prediction in (with `model` loaded, if given)."""
-    if model is None:
-        return
-    from daq.predict import install_predictor
-
+def _prepare(daemon: Daemon, args: argparse.Namespace, extensions: Sequence[DaemonExtension]) -> None:
+    """Let every extension set the daemon up; a refusal (a bad model file, say) stops it cleanly."""
     try:
-        install_predictor(daemon, model)
+        for extension in extensions:
+            extension.prepare(daemon, args)
     except BaseException:
         daemon.stop()
         raise

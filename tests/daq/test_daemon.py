@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import socket
@@ -22,6 +23,7 @@ from daq.errors import ControlError, DaqError
 from daq.hardware import load_provider
 from daq.processing import StreamingLowpass
 from daq.recording import read_session
+from rhhi.wiring import OnlinePrediction
 
 SENSOR_RATE_HZ = 100  # the lab runs 500-1000 Hz (bench/daemon.py); 100 keeps the tests light on a shared host
 # Real time: the whole simulated lab plus the daemon need ~30 % of a core at speed 1, and the test host is a
@@ -54,7 +56,8 @@ def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any 
                 during: Any = None, prediction: Any = None) -> dict[str, Any]:
     """A scripted session on SimulatedLab (found through the entry point) with the clock installed.
 
-    prediction: a daq.config.PredictionConfig instead of the lab's (where the datagrams go).
+    prediction: a daq.config.PredictionConfig instead of the lab's (where the datagrams go); the daemon
+    then gets the idle Predictor `rhhi daq run` plugs in (rhhi.wiring).
     """
     lab_class = load_provider("lab")
     cfg = lab_config(tmp_path)
@@ -66,6 +69,8 @@ def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any 
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
             daemon = Daemon(sim_config, simulated_calibration(lab), tmp_path / "sessions",
                             ground_truth=lab.ground_truth_tau, simulated=True)
+            if prediction is not None:
+                OnlinePrediction().prepare(daemon, argparse.Namespace(model=None))
             daemon.start()
             try:
                 if t0_s is not None:
@@ -390,7 +395,7 @@ def test_a_tracker_that_vanishes_and_returns_is_a_gap_a_reconfiguration_and_a_cl
 # -------------------------------------------------------------------------- on-line prediction over the socket
 def _fresh_datagrams(sock: socket.socket, n: int) -> list[Any]:
     """The next n prediction datagrams after dropping whatever was queued."""
-    from daq.prediction_output import decode_datagram
+    from learners.online.output import decode_datagram
 
     sock.setblocking(False)
     try:
@@ -457,7 +462,7 @@ def predicting_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
 def test_a_daemon_started_without_a_model_loads_one_over_the_control_socket(
     predicting_session: dict[str, Any],
 ) -> None:
-    from daq import prediction_output as out
+    from learners.online import output as out
 
     during = predicting_session["during"]
     # idle but there: status says so and the controller gets its no_model heartbeat, in the documented layout
@@ -481,7 +486,7 @@ def test_a_daemon_started_without_a_model_loads_one_over_the_control_socket(
 
 
 def test_a_replaced_predictor_carries_on_the_datagram_sequence(tmp_path: Path) -> None:
-    from daq.predict import install_predictor
+    from learners.online import install_predictor
 
     daemon = Daemon(lab_config(tmp_path), out_dir=tmp_path)
     try:

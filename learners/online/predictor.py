@@ -17,7 +17,7 @@ publishes τ̂ — clamped to the configured per-joint limits — to its sinks i
 this order: the UDP datagram for the robot controller first (its latency is
 the one that matters), then the recording (``/prediction/<learner>``), then the
 optional LSL outlet. Outside trials, without a model, or in a safety stop the
-sinks get τ̂ = 0 with the flag bits saying why (daq.prediction_output).
+sinks get τ̂ = 0 with the flag bits saying why (learners.online.output).
 
 Safety: a step that raises, returns a non-finite or mis-shaped value, or takes
 longer than ``step_budget_ms`` (real time) disables prediction: that tick and
@@ -26,10 +26,9 @@ every later one send τ̂ = 0 flagged ``disabled`` plus the cause, a
 acquisition and recording go on untouched. Only the ``prediction.enable``
 command (or loading a model) re-enables it.
 
-Room rule: daq imports only third-party libraries; this module is the one place
-that needs the learner contract, and it imports ``learners.registry`` (and
-``learners.base`` / ``learners.frames``) lazily, inside the model-loading
-functions, never at module import.
+Room rule: this is the learners' side of the daemon (DESIGN.md: prediction leaves daq). daq knows
+only its consumer interface (``daq.consumers.ControlledConsumer``); the top-level ``rhhi`` package
+plugs a Predictor into a daemon (``rhhi daq run``, ``rhhi demo``) with `install_predictor`.
 """
 
 from __future__ import annotations
@@ -39,15 +38,21 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from daq import clock
-from daq import prediction_output as out
-from daq.consumers import Consumer
+from daq.consumers import ControlledConsumer, RecordingSink
 from daq.errors import ControlError, PredictionError
 from daq.samples import N_JOINTS, InteractionSample
+from learners.base import TaskFrames
+from learners.errors import LearnerError
+from learners.frames import stored_task_frames
+from learners.online import output as out
+
+if TYPE_CHECKING:
+    from daq.daemon import Daemon
 
 TRIAL_START = "trial.start"
 TRIAL_STOP = "trial.stop"
@@ -116,37 +121,12 @@ class _Model:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-class _RecordingSink:
-    """Calls into the recording: a daq.recorder.Recorder (queued `submit`) or a SessionWriter (direct)."""
-
-    def __init__(self, target: Any) -> None:
-        self.target = target
-        self._queued = hasattr(target, "submit")
-
-    def prediction(self, learner: str, t_ns: int, tau_hat: np.ndarray, flags: list[str]) -> None:
-        if self._queued:
-            self.target.submit("write_prediction", learner, t_ns, tau_hat.copy(), flags)
-        else:
-            self.target.write_prediction(learner, t_ns, tau_hat, flags)
-
-    def diagnostics(self, host_ns: int, entry: dict[str, Any]) -> None:
-        if self._queued:
-            self.target.submit("write_diagnostics", host_ns, entry)
-        else:
-            self.target.write_diagnostics(host_ns, entry)
-
-    def event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
-        if self._queued:
-            self.target.submit("_event", kind, host_ns, fields)
-        else:
-            self.target.write_event(kind, host_ns, **fields)
-
-
-class Predictor(Consumer):
+class Predictor(ControlledConsumer):
     """The on-line prediction consumer (see the module docstring).
 
     config: a daq.config.PredictionConfig (UDP host/port, torque_limits_nm (10,), step_budget_ms);
-    recorder: a daq.recorder.Recorder or a daq.recording.SessionWriter (or None: not recorded);
+    recorder: a daq.consumers.RecordingSink — a daq.recording.SessionWriter, say (None: the daemon's
+    recorder when the daemon is given this predictor, else not recorded);
     udp: send datagrams to config.host:config.port; lsl: also publish on Lab Streaming Layer
     (needs pylsl; raises PredictionError without it); report: called as report(host_ns, entry)
     with each safety/diagnostics entry (e.g. the daemon's own log); timer: real-time ns
@@ -178,7 +158,7 @@ class Predictor(Consumer):
             raise PredictionError(f"prediction: torque_limits_nm: expected {N_JOINTS} positive limits, got {limits}")
         self.limits_nm = limits
         self.budget_ns = int(float(config.step_budget_ms) * 1e6)
-        self.recording = _RecordingSink(recorder) if recorder is not None else None
+        self.recording: RecordingSink | None = recorder
         self.udp = out.UdpPredictionSender(config.host, config.port) if udp else None
         self.lsl = out.LslOutlets() if lsl else None
         self.report = report
@@ -204,11 +184,15 @@ class Predictor(Consumer):
         self.last: tuple[int, np.ndarray, int] | None = None  # (t_ns, tau_hat, flags) of the latest tick
         self.last_sent_timer_ns = 0  # timer() when the latest datagram had been sent (for benches)
 
+    def attach(self, recording: RecordingSink) -> None:
+        """The daemon's recorder, unless one was given at construction."""
+        if self.recording is None:
+            self.recording = recording
+
     # -- model loading (control thread) ------------------------------------------------------------
     def load(self, path: str | Path, frames: Any = None) -> dict[str, Any]:
         """Load a model file through learners.registry.load_model; returns a summary. Raises PredictionError."""
-        from learners.errors import LearnerError
-        from learners.registry import load_model  # lazily: daq imports learners only here
+        from learners.registry import load_model  # the plugins load only when a model is
 
         command = parse_frames(frames) if frames is not None else None
         try:
@@ -220,10 +204,6 @@ class Predictor(Consumer):
     def use_learner(self, learner: Any, frames: CommandFrames | Mapping[str, Any] | None = None,
                     path: str | None = None) -> dict[str, Any]:
         """Use an already fitted learner object (what `load` does after reading the file)."""
-        from learners.base import TaskFrames
-        from learners.errors import LearnerError
-        from learners.frames import stored_task_frames
-
         if isinstance(frames, Mapping):
             frames = parse_frames(frames)
         where = path or f"learner {getattr(learner, 'name', '?')!r}"
@@ -429,7 +409,7 @@ class Predictor(Consumer):
             self._n_send += 1
         self.last = (sample.t_ns, tau, flags)
         if model is not None and self.recording is not None:
-            self.recording.prediction(model.name, sample.t_ns, tau, out.flag_names(flags))
+            self.recording.write_prediction(model.name, sample.t_ns, tau, out.flag_names(flags))
         if self.lsl is not None:
             self.lsl.push_interaction(sample.q, sample.qdot, sample.tau)
             if model is not None:
@@ -448,12 +428,12 @@ class Predictor(Consumer):
     # -- reporting ---------------------------------------------------------------------------------
     def _emit(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
         if self.recording is not None:
-            self.recording.event(kind, host_ns, fields)
+            self.recording.write_event(kind, host_ns, **fields)
 
     def _note(self, host_ns: int, entry: dict[str, Any], periodic: bool = False) -> None:
         record = {"prediction": entry}
         if self.recording is not None:
-            self.recording.diagnostics(host_ns, record)
+            self.recording.write_diagnostics(host_ns, record)
         if self.report is not None and not periodic:
             self.report(host_ns, record)
 
@@ -510,7 +490,7 @@ class Predictor(Consumer):
         return self.counters()
 
 
-def install_predictor(daemon: Any, model: str | Path | None = None, frames: Any = None, *, udp: bool = True,
+def install_predictor(daemon: Daemon, model: str | Path | None = None, frames: Any = None, *, udp: bool = True,
                       lsl: bool = False, overrun_tolerance: int = 0) -> Predictor:
     """Plug a Predictor into a daq.daemon.Daemon (its config.prediction, its recorder); load `model` if given.
 

@@ -1,4 +1,4 @@
-"""daq.predict / daq.prediction_output: on-line step equals batch predict, every tick's UDP datagram, safety stops."""
+"""learners.online (predictor, output): on-line step equals batch predict, every tick's UDP datagram, safety stops."""
 
 from __future__ import annotations
 
@@ -12,15 +12,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daq import prediction_output as out
 from daq.config import PredictionConfig
 from daq.consumers import Consumer, ConsumerSet
 from daq.errors import ControlError, PredictionError, ProtocolError
-from daq.predict import Predictor, parse_frames
 from daq.recording import SessionWriter, read_session
 from daq.samples import InteractionSample
 from learners.base import Learner, Reproducer, TaskFrames
 from learners.frames import frames_to_json, store_task_frames, stored_task_frames
+from learners.online import output as out
+from learners.online.predictor import Predictor, parse_frames
 from learners.registry import create_learner
 from learners.testing import synthetic_demonstrations
 
@@ -368,7 +368,7 @@ def test_wrong_number_of_task_frames_for_tpgmm_is_a_safety_stop_not_a_crash(mode
 def test_the_daemon_routes_model_commands_to_the_installed_predictor(model_files, demos, receiver, tmp_path):
     daemon_module = pytest.importorskip("daq.daemon")
     from daq.config import load_config
-    from daq.predict import install_predictor
+    from learners.online import install_predictor
 
     config = load_config(None)
     config = dataclasses.replace(config, prediction=config_for(receiver))
