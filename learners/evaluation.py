@@ -142,12 +142,8 @@ def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str,
 def _one_blas_thread() -> Any:
     """One BLAS/OpenMP thread per fit: the parallelism is across fits, and a reduction split over
     another number of threads rounds differently, so results would depend on --workers."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        import contextlib
+    from threadpoolctl import threadpool_limits
 
-        return contextlib.nullcontext()
     return threadpool_limits(limits=1)
 
 

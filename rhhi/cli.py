@@ -30,6 +30,13 @@ def _wiring(module: str) -> dict[str, object]:
     return {}
 
 
+# Packages of an optional extra -> the extra. A command that needs one says which extra to install.
+EXTRAS: dict[str, str] = {
+    "dtaidistance": "study", "pingouin": "study", "pandas": "study", "matplotlib": "study",
+    "joblib": "study", "threadpoolctl": "study", "pylsl": "lsl", "distributed": "dask", "dask": "dask",
+}  # fmt: skip
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
     parser = argparse.ArgumentParser(
         prog="rhhi",
@@ -60,6 +67,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except user_errors as exc:
         print(f"rhhi: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"rhhi: error: {args.command} needs the optional extra {extra!r} ({exc.name} is not installed): "
+              f"pip install 'rhhi[{extra}]'", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rhhi: interrupted", file=sys.stderr)
