@@ -31,10 +31,24 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def imported_modules(path: Path) -> Iterator[tuple[int, str]]:
-    """(line, absolute module name) of every import in the file, at any depth (functions included)."""
+def _runtime_nodes(tree: ast.AST) -> Iterator[ast.AST]:
+    """Every node but those under `if TYPE_CHECKING:` (annotations only, never imported at run time)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            stack.extend(node.orelse)
+            continue
+        yield node
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def imported_modules(path: Path, runtime_only: bool = False) -> Iterator[tuple[int, str]]:
+    """(line, absolute module name) of every import in the file, at any depth (functions included);
+    runtime_only leaves out the imports for type checking alone."""
     package = module_name(path) if path.name == "__init__.py" else module_name(path).rpartition(".")[0]
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    for node in _runtime_nodes(tree) if runtime_only else ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield node.lineno, alias.name
@@ -64,7 +78,7 @@ def test_no_import_circle_between_modules() -> None:
     known = {module_name(p): p for p in sources()}
     graph: dict[str, set[str]] = {m: set() for m in known}
     for name, path in known.items():
-        for _, mod in imported_modules(path):
+        for _, mod in imported_modules(path, runtime_only=True):
             while mod and mod not in known:
                 mod = mod.rpartition(".")[0]
             # a package's __init__ importing its own modules is not a circle with them

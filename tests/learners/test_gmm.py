@@ -8,9 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from learners import gmm as G
 from learners.errors import LearnerError
-from learners.gmm import GMM, GMR, TPGMM, GMMError, ShiftedData, fit_tpgmm, product_of_gaussians
+from learners.gmm import GMM, GMR, TPGMM, GMMError, ShiftedData, fit_tpgmm, gaussians, product_of_gaussians, selection
+from learners.gmm import em as G
 
 
 def _random_spd(rng: np.random.Generator, f: int, scale: float = 1.0) -> np.ndarray:
@@ -102,10 +102,10 @@ def test_joint_e_step_equals_product_of_per_frame_densities():
     priors = np.array([0.2, 0.5, 0.3])
     means = rng.normal(size=(k, p, f))
     covs = np.stack([[_random_spd(rng, f) for _ in range(p)] for _ in range(k)])
-    got = G._e_step_logprob(G._Stats(d), priors, means, covs)
+    got = G.e_step_logprob(G.SecondMoments(d), priors, means, covs)
     frames = d.frames()
     want = np.log(priors) + sum(
-        G.gaussian_log_pdf(frames[j], means[:, j], covs[:, j]) for j in range(p)
+        gaussians.gaussian_log_pdf(frames[j], means[:, j], covs[:, j]) for j in range(p)
     )
     assert np.allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
 
@@ -116,7 +116,7 @@ def test_joint_m_step_equals_weighted_frame_statistics():
     frames = d.frames()
     h = rng.random((d.data.shape[0], 3))
     h /= h.sum(axis=1, keepdims=True)
-    priors, means, covs = G._m_step(G._Stats(d), h, reg_covar=0.0)
+    priors, means, covs = G.m_step(G.SecondMoments(d), h, reg_covar=0.0)
     assert np.allclose(priors, h.mean(axis=0))
     for k in range(3):
         w = h[:, k] / h[:, k].sum()
@@ -134,9 +134,9 @@ def test_fit_tpgmm_from_explicit_frames_matches_shifted_form():
     b = fit_tpgmm(d.frames(), 2, random_state=0)
     assert np.allclose(a.means, b.means, atol=1e-8) and np.allclose(a.covariances, b.covariances, atol=1e-8)
     assert a.score(d) == pytest.approx(a.fit_info["log_likelihood"], abs=1e-9)
-    model, bics = G.select_tpgmm(d, range(1, 4), random_state=0)
+    model, bics = selection.select_tpgmm(d, range(1, 4), random_state=0)
     assert set(bics) == {1, 2, 3} and model.n_components == min(bics, key=bics.get)
-    warm, _ = G.select_tpgmm(d, range(1, 4), random_state=0, warm_start=True)
+    warm, _ = selection.select_tpgmm(d, range(1, 4), random_state=0, warm_start=True)
     assert np.isfinite(warm.score(d))
 
 
@@ -260,28 +260,28 @@ def test_fused_em_pass_equals_the_reference_steps():
     rng = np.random.default_rng(10)
     d = _frame_data(rng, n_seg=5)
     d = ShiftedData(np.tile(d.data, (12, 1)), d.offsets, d.lengths * 12)  # several cache blocks per segment
-    st_ = G._Stats(d)
+    st_ = G.SecondMoments(d)
     assert st_.fused and len(st_.chunks) > 1
     k = 3
     priors = np.array([0.2, 0.5, 0.3])
     means = rng.normal(size=(k, d.n_frames, 4))
     covs = np.stack([[_random_spd(rng, 4) for _ in range(d.n_frames)] for _ in range(k)])
-    ll, stats = G._em_pass(st_, priors, means, covs)
-    logp = G._e_step_logprob(st_, priors, means, covs)
-    norm = G._logsumexp_rows(logp)
+    ll, stats = G.em_pass(st_, priors, means, covs)
+    logp = G.e_step_logprob(st_, priors, means, covs)
+    norm = gaussians.logsumexp_rows(logp)
     assert ll == pytest.approx(norm.mean(), abs=1e-9)
     h = np.exp(logp - norm[:, None])
-    for got, want in zip(G._m_step_from(st_, stats, 1e-6), G._m_step(st_, h, 1e-6), strict=True):
+    for got, want in zip(G.m_step_from(st_, stats, 1e-6), G.m_step(st_, h, 1e-6), strict=True):
         assert np.allclose(got, want, rtol=0, atol=1e-9)
 
 
 def test_subsampled_search_refits_on_all_samples():
     rng = np.random.default_rng(11)
     d = _frame_data(rng)
-    sub = G.subsample(d, 3)
+    sub = selection.subsample(d, 3)
     assert sub.lengths.tolist() == [len(range(0, m, 3)) for m in d.lengths]
     assert np.array_equal(sub.data[: sub.lengths[0]], d.data[: d.lengths[0]][::3])
-    model, bics = G.select_tpgmm(d, range(1, 3), init="time", search_step=3)
+    model, bics = selection.select_tpgmm(d, range(1, 3), init="time", search_step=3)
     assert model.fit_info["search_step"] == 3 and set(bics) == {1, 2}
     assert model.score(d) == pytest.approx(model.fit_info["log_likelihood"], abs=1e-9)
 

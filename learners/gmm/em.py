@@ -1,0 +1,327 @@
+"""The EM core, plain and task-parameterised: second moments, fused E/M passes, k-means++ seeding.
+
+Works on arrays and returns the fitted parameters; the model classes (learners.gmm.models) use it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from learners.gmm.data import ShiftedData
+from learners.gmm.gaussians import CHUNK_ROWS, LOG_2PI, TINY, GMMError, cholesky, logsumexp_rows
+
+
+class SecondMoments:
+    """Per-fit precomputations: centred data, its second moments, segment offsets in centred coordinates."""
+
+    def __init__(self, d: ShiftedData) -> None:
+        self.src = d
+        self.center = d.data.mean(axis=0)
+        self.x = d.data - self.center  # (N, F)
+        n, f = self.x.shape
+        self.n, self.f = n, f
+        self.iu = np.triu_indices(f)
+        self._outer: np.ndarray | None = None
+        self.offsets = d.offsets - self.center  # frame p: x − offsets'
+        self.starts, self.lengths = d.starts, d.lengths
+        self.n_seg = d.lengths.size
+        # weights turning a symmetric matrix's upper triangle into xᵀ M x contributions
+        self.tri_w = np.where(self.iu[0] == self.iu[1], 1.0, 2.0)
+        self.seg_index = None if self.n_seg <= 64 else np.repeat(np.arange(self.n_seg), self.lengths)
+        # chunks of rows for the fused EM pass, each with the segment pieces it holds
+        ends = self.starts + self.lengths
+        self.chunks: list[tuple[int, int, list[tuple[int, int, int]]]] = []
+        for a in range(0, n, CHUNK_ROWS):
+            b = min(a + CHUNK_ROWS, n)
+            first = int(np.searchsorted(ends, a, side="right"))
+            pieces = []
+            s = first
+            while s < self.n_seg and self.starts[s] < b:
+                pieces.append((s, max(int(self.starts[s]), a) - a, min(int(ends[s]), b) - a))
+                s += 1
+            self.chunks.append((a, b, pieces))
+        self.fused = sum(len(c[2]) for c in self.chunks) <= 4 * len(self.chunks)
+
+    @property
+    def outer(self) -> np.ndarray:
+        """Second moments upper(x_i x_iᵀ) (N, F(F+1)/2), computed once per fit on first use."""
+        if self._outer is None:
+            xt = np.ascontiguousarray(self.x.T)  # row gathers of the transpose are contiguous copies
+            self._outer = np.ascontiguousarray((xt[self.iu[0]] * xt[self.iu[1]]).T)
+        return self._outer
+
+    def unpack(self, flat: np.ndarray) -> np.ndarray:
+        """(..., F(F+1)/2) upper triangles -> (..., F, F) symmetric."""
+        out = np.zeros(flat.shape[:-1] + (self.f, self.f))
+        out[..., self.iu[0], self.iu[1]] = flat
+        out[..., self.iu[1], self.iu[0]] = flat
+        return out
+
+    def segment_sums(self, h: np.ndarray) -> np.ndarray:
+        """Σ_{i∈s} h_i for h (N, ...) -> (S, ...)."""
+        return np.add.reduceat(h, self.starts, axis=0)
+
+    def segment_moments(self, h: np.ndarray) -> np.ndarray:
+        """G_sk = Σ_{i∈s} h_ik x_i -> (S, K, F)."""
+        if self.seg_index is None:
+            pairs = zip(self.starts, self.lengths, strict=True)
+            return np.stack([h[a : a + m].T @ self.x[a : a + m] for a, m in pairs])
+        return np.add.reduceat(h[:, :, None] * self.x[:, None, :], self.starts, axis=0)
+
+
+def _precisions(covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Precisions and log-determinants of covariances (..., F, F)."""
+    chol = cholesky(covs, "EM")
+    eye = np.broadcast_to(np.eye(covs.shape[-1]), covs.shape)
+    inv = np.linalg.solve(chol, eye)
+    prec = np.swapaxes(inv, -1, -2) @ inv
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=-1)
+    return prec, logdet
+
+
+def e_step_logprob(st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """log π_k + Σ_p log N(x_i − b_sp | μ_kp, Σ_kp) -> (N, K). means (K, P, F), covs (K, P, F, F).
+
+    Σ_p (x − a_kp)ᵀ Λ_kp (x − a_kp) = xᵀ Λ_k x − 2 xᵀ η_ks + κ_ks with a_ksp = μ_kp + b_sp,
+    Λ_k = Σ_p Λ_kp, η_ks = Σ_p Λ_kp a_ksp, κ_ks = Σ_p a_ksp ᵀ Λ_kp a_ksp.
+    """
+    k, p, f = means.shape
+    prec, logdet = _precisions(covs)  # (K, P, F, F), (K, P)
+    const = np.log(np.maximum(priors, 1e-300)) - 0.5 * (p * f * LOG_2PI + logdet.sum(axis=1))  # (K,)
+    lam = prec.sum(axis=1)  # (K, F, F)
+    a = means[:, None, :, :] + st.offsets[None]  # (K, S, P, F)
+    la = np.einsum("kpfg,kspg->kspf", prec, a)  # Λ_kp a_ksp
+    eta = la.sum(axis=2)  # (K, S, F)
+    kappa = np.einsum("kspf,kspf->ks", a, la)  # (K, S)
+    quad = st.outer @ (lam[:, st.iu[0], st.iu[1]] * st.tri_w).T  # (N, K)
+    if st.seg_index is None:
+        lin = np.empty_like(quad)
+        for s, (a0, m) in enumerate(zip(st.starts, st.lengths, strict=True)):
+            lin[a0 : a0 + m] = st.x[a0 : a0 + m] @ (-2.0 * eta[:, s].T)
+            lin[a0 : a0 + m] += kappa[:, s]
+    else:
+        lin = -2.0 * np.einsum("nf,knf->nk", st.x, eta[:, st.seg_index]) + kappa[:, st.seg_index].T
+    quad += lin
+    quad *= -0.5
+    quad += const
+    return quad
+
+
+def _suff_stats(st: SecondMoments, h: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Sufficient statistics of responsibilities h (N, K): Σh, Σhx, Σh upper(xxᵀ), per-segment Σh, Σhx."""
+    if not st.fused:
+        return (h.sum(axis=0), h.T @ st.x, h.T @ st.outer, st.segment_sums(h), st.segment_moments(h))
+    acc = _Accumulator(st, h.shape[1])
+    outer = st.outer
+    for a, b, pieces in st.chunks:
+        acc.add(h[a:b], st.x[a:b], outer[a:b], pieces)
+    return acc.result()
+
+
+class _Accumulator:
+    def __init__(self, st: SecondMoments, k: int) -> None:
+        self.nk = np.zeros(k)
+        self.sx = np.zeros((k, st.f))
+        self.so = np.zeros((k, st.iu[0].size))
+        self.nks = np.zeros((st.n_seg, k))
+        self.g = np.zeros((st.n_seg, k, st.f))
+
+    def add(self, h: np.ndarray, x: np.ndarray, o: np.ndarray, pieces: list[tuple[int, int, int]]) -> None:
+        hs = h.sum(axis=0)
+        self.nk += hs
+        hx = h.T @ x
+        self.sx += hx
+        self.so += h.T @ o
+        if len(pieces) == 1:
+            s = pieces[0][0]
+            self.nks[s] += hs
+            self.g[s] += hx
+        else:
+            for s, r0, r1 in pieces:
+                self.nks[s] += h[r0:r1].sum(axis=0)
+                self.g[s] += h[r0:r1].T @ x[r0:r1]
+
+    def result(self) -> tuple[np.ndarray, ...]:
+        return self.nk, self.sx, self.so, self.nks, self.g
+
+
+def m_step(st: SecondMoments, h: np.ndarray, reg_covar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Priors (K,), frame means (K, P, F), frame covariances (K, P, F, F) from responsibilities h (N, K)."""
+    return m_step_from(st, _suff_stats(st, h), reg_covar)
+
+
+def m_step_from(
+    st: SecondMoments, stats: tuple[np.ndarray, ...], reg_covar: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The M-step from sufficient statistics (see _suff_stats)."""
+    nk_raw, sx, so, nks, g = stats
+    nk = nk_raw + TINY  # (K,)
+    m = sx / nk[:, None]  # (K, F) centred global means
+    second = st.unpack(so / nk[:, None])  # (K, F, F)
+    scatter = second - m[:, :, None] * m[:, None, :]
+    w = (nks / nk[None]).T  # (K, S)
+    bbar = np.einsum("ks,spf->kpf", w, st.offsets)  # (K, P, F)
+    means = m[:, None, :] - bbar  # frame p coordinates: x − b
+    if st.n_seg > 1:  # one segment: every frame is the same shift, no correction
+        dev = g.transpose(1, 0, 2) - nks.T[:, :, None] * m[:, None, :]  # D_ks (K, S, F)
+        c = st.offsets[None] - bbar[:, None]  # (K, S, P, F)
+        cross = np.einsum("ksf,kspg->kpfg", dev, c) / nk[:, None, None, None]
+        spread = np.einsum("kspf,kspg->kpfg", w[:, :, None, None] * c, c)
+        covs = scatter[:, None] - cross - np.swapaxes(cross, -1, -2) + spread
+    else:
+        covs = np.repeat(scatter[:, None], st.offsets.shape[1], axis=1)
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    idx = np.arange(st.f)
+    covs[..., idx, idx] += reg_covar
+    priors = nk / nk.sum()
+    # frame coordinates need no un-centring: x_raw − b_raw = (x_raw − c) − (b_raw − c)
+    return priors, means, covs
+
+
+def em_pass(
+    st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
+) -> tuple[float, tuple[np.ndarray, ...]]:
+    """One fused E-step and M-statistics pass over cache-sized blocks: (mean log-likelihood, statistics)."""
+    k, p, f = means.shape
+    prec, logdet = _precisions(covs)
+    const = np.log(np.maximum(priors, 1e-300)) - 0.5 * (p * f * LOG_2PI + logdet.sum(axis=1))
+    lam = prec.sum(axis=1)
+    a = means[:, None, :, :] + st.offsets[None]
+    la = np.einsum("kpfg,kspg->kspf", prec, a)
+    eta2 = -2.0 * la.sum(axis=2).transpose(1, 2, 0)  # (S, F, K)
+    kappa = np.einsum("kspf,kspf->sk", a, la) - 2.0 * const[None]  # (S, K), folds the constants in
+    lamw = np.ascontiguousarray(lam[:, st.iu[0], st.iu[1]] * st.tri_w)  # (K, T)
+    acc = _Accumulator(st, k)
+    total = 0.0
+    outer = st.outer  # read once per pass; each block is reused from cache by the M statistics
+    for a0, b0, pieces in st.chunks:
+        x = st.x[a0:b0]
+        o = outer[a0:b0]
+        q = (lamw @ o.T).T  # (n, K); BLAS is faster with this operand order for K ≪ T
+        for s, r0, r1 in pieces:
+            q[r0:r1] += x[r0:r1] @ eta2[s]
+            q[r0:r1] += kappa[s]
+        q *= -0.5  # now log π_k + log Π_p N(...)
+        m = q.max(axis=1, keepdims=True)
+        q -= m
+        np.exp(q, out=q)
+        norm = q.sum(axis=1, keepdims=True)
+        total += float(np.log(norm).sum() + m.sum())
+        q /= norm
+        # responsibilities below 1e-300 would be subnormal numbers, which slow BLAS down tenfold
+        q[q < 1e-300] = 0.0
+        acc.add(q, x, o, pieces)
+    return total / st.n, acc.result()
+
+
+def _kmeanspp_seeds(X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of k k-means++ seeds (greedy, 2 + log k candidates per seed)."""
+    n = X.shape[0]
+    sq = np.einsum("nf,nf->n", X, X)
+    trials = 2 + int(np.log(k))
+    seeds = [int(rng.integers(n))]
+    d2 = np.maximum(sq - 2.0 * X @ X[seeds[0]] + sq[seeds[0]], 0.0)
+    for _ in range(1, k):
+        total = d2.sum()
+        if total <= 0:
+            cand = rng.integers(n, size=trials)
+        else:
+            cand = np.searchsorted(np.cumsum(d2), rng.random(trials) * total)
+            cand = np.minimum(cand, n - 1)
+        dc = np.maximum(sq[None] - 2.0 * X[cand] @ X.T + sq[cand][:, None], 0.0)
+        dc = np.minimum(dc, d2[None])
+        best = int(np.argmin(dc.sum(axis=1)))
+        seeds.append(int(cand[best]))
+        d2 = dc[best]
+    return np.asarray(seeds)
+
+
+def _initial_responsibilities(st: SecondMoments, k: int, init: str, rng: np.random.Generator) -> np.ndarray:
+    n = st.n
+    if init == "time":
+        phase = np.asarray(st.src.time, dtype=np.float64)
+        span = phase.max() - phase.min()
+        labels = np.zeros(n, dtype=np.int64) if span <= 0 else np.minimum(
+            ((phase - phase.min()) / span * k).astype(np.int64), k - 1
+        )
+    elif init == "kmeans++":
+        # distances in the stacked frame space: Σ_p ||x_i − b_sp − (x_j − b_tp)||²
+        if st.n_seg == 1:
+            Z = st.x
+        else:
+            seg = np.repeat(np.arange(st.n_seg), st.lengths)
+            Z = np.concatenate([st.x - st.offsets[seg, p] for p in range(st.offsets.shape[1])], axis=1)
+        seeds = _kmeanspp_seeds(Z, k, rng)
+        sq = np.einsum("nf,nf->n", Z, Z)
+        d = sq[:, None] - 2.0 * Z @ Z[seeds].T + sq[seeds][None]
+        labels = np.argmin(d, axis=1)
+    else:
+        raise GMMError(f"init: expected 'kmeans++' or 'time', got {init!r}")
+    h = np.zeros((n, k))
+    h[np.arange(n), labels] = 1.0
+    return h
+
+
+@dataclass
+class EMResult:
+    priors: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    info: dict[str, Any]
+
+
+def run_em(
+    data: ShiftedData,
+    n_components: int,
+    tol: float,
+    max_iter: int,
+    reg_covar: float,
+    init: str | tuple[np.ndarray, np.ndarray, np.ndarray],
+    random_state: int | np.random.Generator | None,
+    stats: SecondMoments | None = None,
+) -> EMResult:
+    k = int(n_components)
+    if k < 1:
+        raise GMMError(f"n_components: expected ≥ 1, got {n_components}")
+    if data.data.shape[0] < k:
+        raise GMMError(f"n_components: {k} components need at least {k} samples, got {data.data.shape[0]}")
+    if not (tol > 0 and max_iter >= 1 and reg_covar >= 0):
+        raise GMMError(f"EM: expected tol > 0, max_iter ≥ 1, reg_covar ≥ 0, got {tol}, {max_iter}, {reg_covar}")
+    st = stats if stats is not None else SecondMoments(data)
+    rng = np.random.default_rng(random_state)
+    if isinstance(init, tuple):
+        priors, means, covs = (np.asarray(a, dtype=np.float64) for a in init)
+    else:
+        h = _initial_responsibilities(st, k, init, rng)
+        priors, means, covs = m_step(st, h, reg_covar)
+    prev = -np.inf
+    converged = False
+    history = []
+    n_iter = 0
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 (used after the loop)
+        if st.fused:
+            ll, stats = em_pass(st, priors, means, covs)
+        else:
+            logp = e_step_logprob(st, priors, means, covs)
+            norm = logsumexp_rows(logp)
+            ll = float(norm.mean())
+            logp -= norm[:, None]
+            # responsibilities below e^-700 would be subnormal numbers, which slow BLAS down tenfold
+            np.maximum(logp, -700.0, out=logp)
+            np.exp(logp, out=logp)
+            stats = _suff_stats(st, logp)
+        history.append(ll)
+        priors, means, covs = m_step_from(st, stats, reg_covar)
+        if abs(ll - prev) < tol:
+            converged = True
+            break
+        prev = ll
+    # the reported likelihood is the one of the returned parameters
+    if st.fused:
+        final = em_pass(st, priors, means, covs)[0]
+    else:
+        final = float(logsumexp_rows(e_step_logprob(st, priors, means, covs)).mean())
+    info = {"n_iter": n_iter, "converged": converged, "log_likelihood": final, "history": history}
+    return EMResult(priors, means, covs, info)
