@@ -84,7 +84,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
     if body is None:
         body = sc.patient_body(pair)
     trials = sc.generate_task(pair, spec.persona, body)
-    rng = sc.rng_for(pair.seed, _KEY_SENSORS, pair.index, sc._TASK_CODES[spec.persona])
+    rng = sc.rng_for(pair.seed, _KEY_SENSORS, pair.index, sc.TASK_CODES[spec.persona])
     n_bias = int(round(BIAS_CAPTURE_S * sc.RATE_HZ))
     n_rest = int(round(REST_S * sc.RATE_HZ))
     n_lead = int(round(LEAD_IN_S * sc.RATE_HZ))
