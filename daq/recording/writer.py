@@ -1,0 +1,511 @@
+"""SessionWriter: one session to one MCAP file (channels, chunk timing, metadata, attachments), thread-safe.
+
+Log time is the host wall clock (UTC ns) computed as ``monotonic ns +
+offset`` with the offset ``wall - monotonic`` fixed when the writer starts,
+so log times never jump when NTP steps the wall clock; every payload also
+carries ``mono_ns`` (and the device's own counter where it has one).
+
+A chunk is closed (``mcap.writer.Writer.flush``: chunk written, stream
+flushed to the OS) before it would span ``chunk_interval_s`` of log time,
+and at least once per ``chunk_interval_s`` of real time while messages
+arrive, so a daemon killed with SIGKILL loses at most the open chunk: the
+last second (`daq.recording.recover` saves the rest).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from mcap.writer import CompressionType, IndexType, Writer
+
+from daq.errors import RecordingError
+from daq.recording.encode import (
+    FMT_GROUND_TRUTH,
+    FMT_IMU,
+    FMT_PREDICTION,
+    FMT_WRENCH_BLOCK,
+    Transform,
+    compact_json,
+    encode_imu,
+    encode_interaction,
+    encode_interaction_values,
+    encode_pose,
+    encode_tf,
+    encode_wrench_block,
+    finish_payload,
+    vec_format,
+)
+from daq.recording.schema import (
+    DECIMALS_WRENCH,
+    IMU_TOPIC,
+    PREDICTION_TOPIC,
+    PROFILE,
+    SCHEMAS,
+    SESSION_FORMAT_VERSION,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_EVENTS,
+    TOPIC_GROUND_TRUTH,
+    TOPIC_INTERACTION,
+    TOPIC_POSE,
+    TOPIC_TF,
+    WRENCH_TOPIC,
+    divider_metadata,
+)
+from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
+
+
+class SessionWriter:
+    """Write one session to an MCAP file; thread-safe; a context manager.
+
+    path: the .mcap file (created/overwritten). metadata: the session metadata
+    (pair, persona, task, subject {height_m, mass_kg, ...}, sensors, ...), any
+    JSON-able values; written as MCAP metadata records "session" (flattened,
+    readable in Foxglove) and "rhhi.session" (the exact JSON the reader uses).
+    wall_minus_monotonic_ns: the fixed offset log time = monotonic + offset;
+    default: measured now. Offline writers (hw_sim) pass their own so files are
+    reproducible. chunk_interval_s: the longest span of a chunk, in log time
+    and in real time (≤ 1 s keeps the loss of a killed writer under a second).
+    tf_max_rate_hz: /tf is derived from q (recorded in full on /interaction) and
+    only drives Foxglove's 3D panel, so write_tf drops calls closer together than
+    this (None: keep every one).
+    wrench_dividers: {sensor: (force_divider, torque_divider)} of sensors whose
+    WrenchSample.wrench is exactly raw / divider (the RFT80 decoding): their
+    samples with raw counts are written as counts only, the dividers go in the
+    channel metadata and the reader divides. Saves ~180 MB/hour at full rate;
+    without it both counts and N/N·m are written.
+    wrench_block: RFT80 samples per /rft message (10 at 1000 Hz: one message
+    per 10 ms). Per-message overhead (record header, message index) dominated
+    the file at one message per sample; 1 gives one sample per message.
+    Buffered samples are written on flush/close, so a kill loses ≤ 10 ms more.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        metadata: Mapping[str, Any] | None = None,
+        *,
+        wall_minus_monotonic_ns: int | None = None,
+        chunk_interval_s: float = 1.0,
+        chunk_size_bytes: int = 8 << 20,
+        tf_max_rate_hz: float | None = 30.0,
+        wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
+        wrench_block: int = 10,
+    ) -> None:
+        self.path = os.fspath(path)
+        if not chunk_interval_s > 0:
+            raise RecordingError(f"{self.path}: chunk_interval_s: expected > 0, got {chunk_interval_s!r}")
+        if wall_minus_monotonic_ns is None:
+            wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
+        self.wall_minus_monotonic_ns = int(wall_minus_monotonic_ns)
+        self._interval_ns = int(chunk_interval_s * 1e9)
+        self._tf_min_step_ns = 0 if not tf_max_rate_hz else int(1e9 / tf_max_rate_hz)
+        self._tf_due_ns: int | None = None
+        self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
+        if int(wrench_block) < 1:
+            raise RecordingError(f"{self.path}: wrench_block: expected ≥ 1 samples, got {wrench_block!r}")
+        self._wrench_block = int(wrench_block)
+        self._wrench_buffers: dict[str, list[WrenchSample]] = {}
+        self._lock = threading.RLock()
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self.message_counts: dict[str, int] = {}
+        self._chunk_min_ns: int | None = None
+        self._chunk_max_ns = 0
+        self._chunk_opened_real_ns = 0
+        self._closed = False
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
+            self._writer = Writer(
+                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
+            )
+            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{SESSION_FORMAT_VERSION}")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
+        meta = dict(metadata or {})
+        start_wall_ns = time.monotonic_ns() + self.wall_minus_monotonic_ns
+        self.write_metadata(
+            "rhhi.time",
+            {
+                "wall_minus_monotonic_ns": str(self.wall_minus_monotonic_ns),
+                "start_wall_ns": str(start_wall_ns),
+                "start_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_wall_ns / 1e9)),
+                "format_version": SESSION_FORMAT_VERSION,
+                "software_version": _software_version(),
+            },
+        )
+        self.write_metadata("session", _flatten(meta))
+        self.write_metadata("rhhi.session", {"json": compact_json(meta)})
+
+    # -- lifecycle
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; close the file. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._emit_wrench_blocks()
+            self._closed = True
+            try:
+                self._writer.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+            except OSError as exc:
+                raise RecordingError(f"{self.path}: cannot finish the session file: {exc.strerror or exc}") from exc
+            finally:
+                self._file.close()
+
+    def flush(self) -> None:
+        """Close the open chunk now and hand it to the OS (survives SIGKILL of this process)."""
+        with self._lock:
+            self._check_open()
+            self._emit_wrench_blocks()
+            try:
+                self._writer.flush()
+            except OSError as exc:
+                self._fail(exc)
+            self._chunk_min_ns = None
+
+    def flush_if_due(self, now_monotonic_ns: int | None = None) -> bool:
+        """Flush if the open chunk is older than chunk_interval_s of real time (call from a timer)."""
+        now = time.monotonic_ns() if now_monotonic_ns is None else now_monotonic_ns
+        with self._lock:
+            if self._chunk_min_ns is not None and now - self._chunk_opened_real_ns >= self._interval_ns:
+                self.flush()
+                return True
+        return False
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RecordingError(f"{self.path}: the session file is closed")
+
+    def _fail(self, exc: OSError) -> None:
+        # A full disk: stop, keep what is on disk (recover can finish it), say so in one line.
+        self._closed = True
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        raise RecordingError(
+            f"{self.path}: writing failed ({exc.strerror or exc}); recording stopped, "
+            f"what was written can be saved with `rhhi recover {self.path} OUT`"
+        ) from exc
+
+    # -- channels
+
+    def _channel(self, topic: str, schema_name: str, metadata: Mapping[str, str] | None = None) -> int:
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            schema_id = self._schemas.get(schema_name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    name=schema_name, encoding="jsonschema", data=json.dumps(SCHEMAS[schema_name]).encode()
+                )
+                self._schemas[schema_name] = schema_id
+            channel_id = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id, metadata=dict(metadata or {})
+            )
+            self._channels[topic] = channel_id
+            self._sequence[channel_id] = 0
+            self.message_counts[topic] = 0
+        return channel_id
+
+    def _add(
+        self, topic: str, schema_name: str, mono_ns: int, payload: bytes, channel_meta: Mapping[str, str] | None = None
+    ) -> None:
+        log_ns = int(mono_ns) + self.wall_minus_monotonic_ns
+        if log_ns < 0:
+            raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono_ns}")
+        with self._lock:
+            self._check_open()
+            try:
+                channel_id = self._channel(topic, schema_name, channel_meta)
+                lo = self._chunk_min_ns
+                if lo is None:
+                    self._chunk_min_ns = self._chunk_max_ns = log_ns
+                    self._chunk_opened_real_ns = time.monotonic_ns()
+                else:
+                    hi = self._chunk_max_ns
+                    if (
+                        max(hi, log_ns) - min(lo, log_ns) >= self._interval_ns
+                        or time.monotonic_ns() - self._chunk_opened_real_ns >= self._interval_ns
+                    ):
+                        self._writer.flush()
+                        self._chunk_min_ns = self._chunk_max_ns = log_ns
+                        self._chunk_opened_real_ns = time.monotonic_ns()
+                    elif log_ns < lo:
+                        self._chunk_min_ns = log_ns
+                    elif log_ns > hi:
+                        self._chunk_max_ns = log_ns
+                sequence = self._sequence[channel_id] + 1
+                self._sequence[channel_id] = sequence
+                self._writer.add_message(
+                    channel_id=channel_id, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
+                )
+                self.message_counts[topic] += 1
+            except OSError as exc:
+                self._fail(exc)
+
+    # -- per-sample writes (the daemon's consumers)
+
+    def write_wrench(self, sample: WrenchSample) -> None:
+        """One RFT80 sample on /rft/<sensor>/wrench (buffered into blocks of wrench_block samples)."""
+        with self._lock:
+            self._check_open()
+            buffer = self._wrench_buffers.setdefault(sample.sensor, [])
+            if buffer and (buffer[0].raw is None) != (sample.raw is None):
+                self._emit_wrench_block(sample.sensor)  # a block is all counts or all decoded
+                buffer = self._wrench_buffers[sample.sensor]
+            buffer.append(sample)
+            if len(buffer) >= self._wrench_block:
+                self._emit_wrench_block(sample.sensor)
+
+    def _emit_wrench_block(self, sensor: str) -> None:
+        samples = self._wrench_buffers.get(sensor)
+        if not samples:
+            return
+        self._wrench_buffers[sensor] = []
+        dividers = self._dividers.get(sensor)
+        self._add(
+            WRENCH_TOPIC.format(sensor),
+            "rhhi.RftWrench",
+            samples[0].host_ns,
+            encode_wrench_block(samples, decoded=dividers is None),
+            divider_metadata(dividers),
+        )
+
+    def _emit_wrench_blocks(self) -> None:
+        for sensor in list(self._wrench_buffers):
+            self._emit_wrench_block(sensor)
+
+    def write_imu(self, sample: ImuSample) -> None:
+        """One tracker orientation on /xsens/imu/<tracker>."""
+        self._add(IMU_TOPIC.format(sample.tracker), "rhhi.XsensImu", sample.host_ns, encode_imu(sample))
+
+    def write_pose(self, sample: PoseSample) -> None:
+        """One MVN sample on /xsens/mvn/pose."""
+        self._add(TOPIC_POSE, "rhhi.MvnPose", sample.host_ns, encode_pose(sample))
+
+    def write_interaction(self, sample: InteractionSample) -> None:
+        """One 100 Hz tick on /interaction (log time = the grid time)."""
+        self._add(TOPIC_INTERACTION, "rhhi.Interaction", sample.t_ns, encode_interaction(sample))
+
+    def write_prediction(self, learner: str, t_ns: int, tau_hat: np.ndarray, flags: Sequence[str] = ()) -> None:
+        """τ̂ (10,) N·m of `learner` for grid time t_ns on /prediction/<learner>."""
+        values = np.asarray(tau_hat, dtype=float).reshape(N_JOINTS).tolist()
+        payload = finish_payload(FMT_PREDICTION % (t_ns, *values, compact_json(list(flags))))
+        self._add(PREDICTION_TOPIC.format(learner), "rhhi.Prediction", t_ns, payload)
+
+    def write_ground_truth(self, t_ns: int, tau: np.ndarray) -> None:
+        """The simulator's true therapist torques (10,) N·m at t_ns on /ground_truth/tau."""
+        values = np.asarray(tau, dtype=float).reshape(N_JOINTS).tolist()
+        self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", t_ns, finish_payload(FMT_GROUND_TRUTH % (t_ns, *values)))
+
+    def write_event(self, kind: str, host_ns: int, /, **fields: Any) -> None:
+        """An event on /events: kind (EVENT_* constants) at host monotonic ns, with JSON-able fields.
+
+        trial.start takes variation=, repetition=; mark takes index= (the task point).
+        """
+        if "kind" in fields or "mono_ns" in fields:
+            raise RecordingError(f"{self.path}: /events: 'kind' and 'mono_ns' are reserved field names")
+        body = {"kind": str(kind), "mono_ns": int(host_ns), **fields}
+        self._add(TOPIC_EVENTS, "rhhi.Event", host_ns, compact_json(body).encode())
+
+    def write_diagnostics(self, host_ns: int, diagnostics: Mapping[str, Any]) -> None:
+        """A free-form diagnostics dict (rates, drops, parse errors, overloads, latency) on /diagnostics."""
+        body = {**diagnostics, "mono_ns": int(host_ns)}
+        self._add(TOPIC_DIAGNOSTICS, "rhhi.Diagnostics", host_ns, compact_json(body).encode())
+
+    def write_tf(self, host_ns: int, transforms: Iterable[Transform | tuple]) -> None:
+        """Frame transforms (see `tf_from_poses`) as foxglove.FrameTransforms on /tf (rate-limited)."""
+        host_ns = int(host_ns)
+        with self._lock:
+            step, due = self._tf_min_step_ns, self._tf_due_ns
+            if step:
+                if due is not None and due - step <= host_ns < due:
+                    return
+                # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
+                due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
+                self._tf_due_ns = due
+        payload = encode_tf(int(host_ns) + self.wall_minus_monotonic_ns, transforms)
+        self._add(TOPIC_TF, "foxglove.FrameTransforms", host_ns, payload)
+
+    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """An MCAP metadata record (string values), e.g. sensor identities found at start-up."""
+        with self._lock:
+            self._check_open()
+            try:
+                self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            except OSError as exc:
+                self._fail(exc)
+
+    def attach_calibration(self, toml_text: str | bytes, name: str = "calibration.toml") -> None:
+        """Attach the calibration file (TOML text) as it was when the session ran."""
+        data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
+        now = time.time_ns()
+        with self._lock:
+            self._check_open()
+            try:
+                self._writer.add_attachment(
+                    create_time=now, log_time=now, name=name, media_type="application/toml", data=data
+                )
+            except OSError as exc:
+                self._fail(exc)
+
+    # -- bulk writes (offline writers: hw_sim cohort)
+
+    def write_interaction_batch(
+        self,
+        t_ns: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        tau: np.ndarray,
+        wrenches: np.ndarray,
+        missing: Sequence[Sequence[str]] | None = None,
+    ) -> None:
+        """N ticks at once. t_ns: (N,) monotonic ns; q, qdot, tau: (N, 10); wrenches: (N, 3, 6)."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        try:
+            values = np.concatenate(
+                [
+                    np.asarray(q, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(qdot, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(tau, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(wrenches, dtype=float).reshape(n, len(SENSOR_NAMES) * 6),
+                ],
+                axis=1,
+            ).tolist()
+        except ValueError as exc:
+            raise RecordingError(f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
+                                 f"wrenches (N, 3, 6): {exc}") from exc
+        for i, ti in enumerate(t.tolist()):
+            self._add(
+                TOPIC_INTERACTION,
+                "rhhi.Interaction",
+                ti,
+                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ()),
+            )
+
+    def write_ground_truth_batch(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
+        """t_ns: (N,), tau: (N, 10) N·m."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        rows = _rows(self.path, TOPIC_GROUND_TRUTH, tau, t.shape[0], N_JOINTS)
+        for ti, row in zip(t.tolist(), rows, strict=True):
+            self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", ti, finish_payload(FMT_GROUND_TRUTH % (ti, *row)))
+
+    def write_prediction_batch(self, learner: str, t_ns: np.ndarray, tau_hat: np.ndarray) -> None:
+        """t_ns: (N,), tau_hat: (N, 10) N·m."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        topic = PREDICTION_TOPIC.format(learner)
+        rows = _rows(self.path, topic, tau_hat, t.shape[0], N_JOINTS)
+        for ti, row in zip(t.tolist(), rows, strict=True):
+            self._add(topic, "rhhi.Prediction", ti, finish_payload(FMT_PREDICTION % (ti, *row, "[]")))
+
+    def write_wrench_batch(
+        self,
+        sensor: str,
+        host_ns: np.ndarray,
+        wrench: np.ndarray,
+        raw: np.ndarray | None = None,
+        overload: np.ndarray | None = None,
+    ) -> None:
+        """host_ns: (N,), wrench: (N, 6) N/N·m, raw: (N, 6) int counts, overload: (N,) int bits."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        topic = WRENCH_TOPIC.format(sensor)
+        rows = _rows(self.path, topic, wrench, n, 6)
+        raws = []
+        if raw is not None:
+            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
+        ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
+        decoded = self._dividers.get(sensor) is None or raw is None
+        meta = divider_metadata(self._dividers.get(sensor))
+        with self._lock:
+            self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
+        times = t.tolist()
+        for lo in range(0, n, self._wrench_block):
+            hi = min(n, lo + self._wrench_block)
+            wrench_text = ""
+            if decoded:
+                values = [v for row in rows[lo:hi] for v in row]
+                wrench_text = vec_format(len(values), DECIMALS_WRENCH) % tuple(values)
+            payload = finish_payload(
+                FMT_WRENCH_BLOCK
+                % (
+                    ",".join(map(str, times[lo:hi])),
+                    ",".join(["null"] * (hi - lo)),
+                    ",".join(raws[lo:hi]),
+                    wrench_text,
+                    ",".join(map(str, ovl[lo:hi])),
+                )
+            )
+            self._add(topic, "rhhi.RftWrench", times[lo], payload, meta)
+
+    def write_imu_batch(
+        self,
+        tracker: str,
+        host_ns: np.ndarray,
+        quaternion: np.ndarray,
+        packet_counter: np.ndarray | None = None,
+        sample_time_fine: np.ndarray | None = None,
+    ) -> None:
+        """host_ns: (N,), quaternion: (N, 4) [w, x, y, z], counters: (N,) ints."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        topic = IMU_TOPIC.format(tracker)
+        rows = _rows(self.path, topic, quaternion, n, 4)
+        pc = (
+            ["null"] * n
+            if packet_counter is None
+            else [str(v) for v in np.asarray(packet_counter).astype(np.int64).tolist()]
+        )
+        stf = (
+            ["null"] * n
+            if sample_time_fine is None
+            else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
+        )
+        for i, ti in enumerate(t.tolist()):
+            self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
+
+
+def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:
+    try:
+        return np.asarray(values, dtype=float).reshape(n, width).tolist()
+    except ValueError as exc:
+        raise RecordingError(f"{path}: {topic} batch: expected ({n}, {width}) values: {exc}") from exc
+
+
+def _software_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"rhhi {version('rhhi')}, mcap {version('mcap')}"
+    except PackageNotFoundError:
+        return "rhhi (not installed)"
+
+
+def _flatten(meta: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for key, value in meta.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, name + "."))
+        elif isinstance(value, str):
+            out[name] = value
+        else:
+            out[name] = compact_json(value)
+    return out
