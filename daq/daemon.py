@@ -37,6 +37,14 @@ from daq.consumers import Consumer, ConsumerSet, ControlledConsumer
 from daq.control import ControlServer, SessionState
 from daq.diagnostics import Diagnostics
 from daq.errors import ControlError, DaqError, DeviceError
+from daq.events import (
+    EVENT_BIAS_CAPTURE,
+    EVENT_MARK,
+    EVENT_SESSION_START,
+    EVENT_SESSION_STOP,
+    EVENT_TRIAL_START,
+    EVENT_TRIAL_STOP,
+)
 from daq.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
@@ -565,23 +573,23 @@ class Daemon:
             wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
         )  # fmt: skip
         self.session_path = path
-        self._event("session.start", **{k: v for k, v in request.items() if k != "cmd"})
+        self._event(EVENT_SESSION_START, **{k: v for k, v in request.items() if k != "cmd"})
         return {"path": str(path)}
 
     def _cmd_trial_start(self, request: dict[str, Any]) -> dict[str, Any]:
         variation = request["variation"]
         self.processor.set_variation(variation)
         has_bias = self.calibration.has_bias(variation)
-        self._event("trial.start", variation=variation, repetition=request["repetition"], bias_applied=has_bias)
+        self._event(EVENT_TRIAL_START, variation=variation, repetition=request["repetition"], bias_applied=has_bias)
         return {"variation": variation, "repetition": request["repetition"], "bias_applied": has_bias}
 
     def _cmd_mark(self, request: dict[str, Any]) -> dict[str, Any]:
-        t = self._event("mark", index=request["task_point"])
+        t = self._event(EVENT_MARK, index=request["task_point"])
         return {"task_point": request["task_point"], "t_ns": t}
 
     def _cmd_trial_stop(self, request: dict[str, Any]) -> dict[str, Any]:
         trial = dict(self.state.trial or {})
-        self._event("trial.stop")
+        self._event(EVENT_TRIAL_STOP)
         return {"trial": trial, "marks": list(self.state.marks)}
 
     def _cmd_session_stop(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -594,9 +602,9 @@ class Daemon:
             self._warn(f"session closed before processing caught up (ticks up to {self._processed_ns} ns, "
                        f"stop at {now} ns)")  # fmt: skip
         if self.state.trial is not None:
-            self._event("trial.stop", t_ns=now, **extra)
+            self._event(EVENT_TRIAL_STOP, t_ns=now, **extra)
         self.emit_diagnostics()  # the last record: counts up to the end of the file
-        self._event("session.stop", t_ns=now, **extra)
+        self._event(EVENT_SESSION_STOP, t_ns=now, **extra)
         done = self.recorder.close_session()
         self.last_session = done
         self.session_path = None
@@ -639,7 +647,7 @@ class Daemon:
                 saved = str(self.calibration_path)
             except (DaqError, OSError) as exc:
                 self._warn(f"bias of {variation} not saved to {self.calibration_path}: {exc}")
-        self._event("bias.capture", variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
+        self._event(EVENT_BIAS_CAPTURE, variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
                     samples=int(len(values)), start_ns=capture.start_ns)  # fmt: skip
         return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
 

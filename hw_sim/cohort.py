@@ -21,6 +21,14 @@ from typing import Any
 
 import numpy as np
 
+from daq.events import (
+    EVENT_BIAS_CAPTURE,
+    EVENT_MARK,
+    EVENT_SESSION_START,
+    EVENT_SESSION_STOP,
+    EVENT_TRIAL_START,
+    EVENT_TRIAL_STOP,
+)
 from daq.rotations import matrix_to_quat
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
@@ -103,7 +111,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
         n += q.shape[0]
         here = q[-1]
 
-    events.append((0, "session.start", {"pair": str(pair.index), "persona": spec.persona, "task": spec.name}))
+    events.append((0, EVENT_SESSION_START, {"pair": str(pair.index), "persona": spec.persona, "task": spec.name}))
     add(_hold(here, n_lead))
     for var in spec.variations:
         events.append((n, "variation", {"index": var.index, "label": var.label,
@@ -115,24 +123,24 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
         for trial in trials[(var.index - 1) * sc.REPETITIONS : var.index * sc.REPETITIONS]:
             add(_transition(here, trial.q[0], n_rest))
             start = n
-            events.append((start, "trial.start", {
+            events.append((start, EVENT_TRIAL_START, {
                 "variation": var.label, "repetition": trial.repetition, "variation_index": var.index,
                 "levels": trial.levels,
                 "ground_truth_policy": trial.policy.as_dict() if trial.policy is not None else None,
             }))
             for p, k in enumerate(trial.task_points.tolist()):
-                events.append((start + k, "mark", {"index": p}))
+                events.append((start + k, EVENT_MARK, {"index": p}))
             add(trial.q, trial.tau)
-            events.append((n - 1, "trial.stop", {}))
+            events.append((n - 1, EVENT_TRIAL_STOP, {}))
     add(_transition(here, sc.HOME_POSTURE, n_rest))
-    events.append((n - 1, "session.stop", {}))
+    events.append((n - 1, EVENT_SESSION_STOP, {}))
 
     q = np.concatenate(q_parts)
     tau_true = np.concatenate(tau_parts)
     t_s = np.arange(n) * sc.DT_S
     qdot = np.gradient(q, sc.DT_S, axis=0, edge_order=2)
     # Inside trials keep the trials' own velocities (identical to those the ground truth used).
-    trial_starts = [i for i, kind, _ in events if kind == "trial.start"]
+    trial_starts = [i for i, kind, _ in events if kind == EVENT_TRIAL_START]
     for start, trial in zip(trial_starts, trials, strict=True):
         qdot[start : start + trial.n_samples] = trial.qdot
 
@@ -156,7 +164,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
         value = compensated_gravity[a : b + 1].mean(axis=0)
         captured[b + 1 : next_start] = value
         label = spec.variation(v_index).label
-        events.append((b, "bias.capture", {"variation": label, "seconds": BIAS_CAPTURE_S, "bias": value}))
+        events.append((b, EVENT_BIAS_CAPTURE, {"variation": label, "seconds": BIAS_CAPTURE_S, "bias": value}))
     # Until the next capture completes, the previous bias stays subtracted.
     for (_, a, b), prev in zip(bias_windows[1:], bias_windows[:-1], strict=True):
         captured[a : b + 1] = compensated_gravity[prev[1] : prev[2] + 1].mean(axis=0)

@@ -40,6 +40,14 @@ from typing import Any
 
 import numpy as np
 
+from daq.events import (
+    EVENT_BIAS_CAPTURE,
+    EVENT_MARK,
+    EVENT_SESSION_START,
+    EVENT_SESSION_STOP,
+    EVENT_TRIAL_START,
+    EVENT_TRIAL_STOP,
+)
 from hw_sim import cohort
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
@@ -339,37 +347,37 @@ class SimulatedLab:
         n_bias = int(round(cohort.BIAS_CAPTURE_S * sc.RATE_HZ))
         steps: list[ScriptStep] = []
         in_trial = False
-        stops = [float(s.t_s[i]) for i, kind, _ in s.events if kind == "trial.stop"]
+        stops = [float(s.t_s[i]) for i, kind, _ in s.events if kind == EVENT_TRIAL_STOP]
         trial_stop = None
         for index, kind, fields in s.events:
             t = float(s.t_s[index])
-            if kind == "trial.start":
+            if kind == EVENT_TRIAL_START:
                 trial_stop = stops.pop(0)
-            if end is not None and kind in ("trial.start", "mark", "trial.stop") and trial_stop >= end:
+            if end is not None and kind in (EVENT_TRIAL_START, EVENT_MARK, EVENT_TRIAL_STOP) and trial_stop >= end:
                 continue  # a trial that would not finish inside duration_s is left out whole
-            if kind == "bias.capture":
+            if kind == EVENT_BIAS_CAPTURE:
                 t = float(s.t_s[index - n_bias + 1])
                 if end is not None and t + cohort.BIAS_CAPTURE_S >= end:
                     continue
-            if end is not None and t >= end and kind != "session.start":
+            if end is not None and t >= end and kind != EVENT_SESSION_START:
                 continue
-            if kind == "session.start":
+            if kind == EVENT_SESSION_START:
                 params = {
                     "pair": str(self.pair_index), "persona": self.spec.persona, "task": self.spec.name,
                     "subject": {"height_m": float(self.pair.height_m), "mass_kg": float(self.pair.mass_kg)},
                     "notes": f"simulated session (hw_sim.lab, seed {self.seed})",
                 }  # fmt: skip
-            elif kind == "bias.capture":
+            elif kind == EVENT_BIAS_CAPTURE:
                 params = {"variation": str(fields["variation"]), "seconds": float(fields["seconds"])}
-            elif kind == "trial.start":
+            elif kind == EVENT_TRIAL_START:
                 params = {"variation": str(fields["variation"]), "repetition": int(fields["repetition"])}
                 in_trial = True
-            elif kind == "mark":
+            elif kind == EVENT_MARK:
                 params = {"task_point": int(fields["index"])}
-            elif kind == "trial.stop":
+            elif kind == EVENT_TRIAL_STOP:
                 params = {}
                 in_trial = False
-            elif kind == "session.stop":
+            elif kind == EVENT_SESSION_STOP:
                 params = {}
             else:
                 continue
@@ -377,9 +385,9 @@ class SimulatedLab:
         steps.sort(key=lambda st: st.t_s)
         if end is not None:
             if in_trial:  # pragma: no cover - whole trials only; kept so the script always ends closed
-                steps.append(ScriptStep(t0_s + end, "trial.stop", {}))
-            if not steps or steps[-1].cmd != "session.stop":
-                steps.append(ScriptStep(t0_s + end, "session.stop", {}))
+                steps.append(ScriptStep(t0_s + end, EVENT_TRIAL_STOP, {}))
+            if not steps or steps[-1].cmd != EVENT_SESSION_STOP:
+                steps.append(ScriptStep(t0_s + end, EVENT_SESSION_STOP, {}))
         return steps
 
     @property

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from daq.events import EVENT_BIAS_CAPTURE, EVENT_TRIAL_START
 from daq.rotations import quat_to_matrix
 from learners.alignment import align_repetitions, aligned_task_points
 from learners.base import N_DOF, Demonstration, TaskFrames
@@ -258,7 +259,7 @@ class RawReprocessor:
         )
         self.biases: dict[str, np.ndarray] = {}
         for event in session.events:  # the last capture before a variation's trials is the one in force
-            if event.kind == "bias.capture" and "bias" in event.fields:
+            if event.kind == EVENT_BIAS_CAPTURE and "bias" in event.fields:
                 self.biases[str(event.fields.get("variation"))] = np.asarray(event.fields["bias"], dtype=float)
 
     def process(self, trial: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -368,7 +369,7 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
     """The two factor names and {label: levels}, from the metadata ("variations") or the trial.start events."""
     by_label: dict[str, dict[str, Any]] = {}
     for event in session.events:
-        if event.kind == "trial.start" and isinstance(event.fields.get("levels"), Mapping):
+        if event.kind == EVENT_TRIAL_START and isinstance(event.fields.get("levels"), Mapping):
             by_label.setdefault(str(event.fields.get("variation")), dict(event.fields["levels"]))
     if not by_label:
         for value in (session.metadata.get("variations") or {}).values():

@@ -1,4 +1,4 @@
-"""The session file's vocabulary: profile, topic names, event kinds, decimals written, JSON Schemas, channel metadata.
+"""The session file's vocabulary: profile, topic names, decimals written, JSON Schemas, channel metadata.
 
 Everything here describes the file and nothing does I/O: the writer, the
 reader and other MCAP tools agree through these names (docs/recording.md has
@@ -14,16 +14,6 @@ from daq.samples import N_JOINTS, SENSOR_NAMES
 
 PROFILE = "rhhi"
 SESSION_FORMAT_VERSION = "1"
-
-# Event kinds the reader understands (any other kind is recorded and returned as is).
-EVENT_SESSION_START = "session.start"
-EVENT_SESSION_STOP = "session.stop"
-EVENT_TRIAL_START = "trial.start"  # fields: variation, repetition
-EVENT_TRIAL_STOP = "trial.stop"
-EVENT_MARK = "mark"  # fields: index (task point index, 0-based)
-EVENT_BIAS_CAPTURE = "bias.capture"  # fields: variation, bias ((3, 6) nested list)
-EVENT_MODEL_LOAD = "model.load"
-EVENT_MODEL_UNLOAD = "model.unload"
 
 TOPIC_INTERACTION = "/interaction"
 TOPIC_EVENTS = "/events"

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from daq.recording.schema import EVENT_MARK, EVENT_TRIAL_START, EVENT_TRIAL_STOP
+from daq.events import EVENT_MARK, EVENT_TRIAL_START, EVENT_TRIAL_STOP
 from daq.samples import N_JOINTS
 
 

@@ -45,6 +45,15 @@ import numpy as np
 from daq import clock
 from daq.consumers import ControlledConsumer, RecordingSink
 from daq.errors import ControlError, PredictionError
+from daq.events import (
+    EVENT_MODEL_LOAD,
+    EVENT_MODEL_UNLOAD,
+    EVENT_PREDICTION_DISABLED,
+    EVENT_PREDICTION_ENABLED,
+    EVENT_SESSION_STOP,
+    EVENT_TRIAL_START,
+    EVENT_TRIAL_STOP,
+)
 from daq.samples import N_JOINTS, InteractionSample
 from learners.base import TaskFrames
 from learners.errors import LearnerError
@@ -54,13 +63,6 @@ from learners.online import output as out
 if TYPE_CHECKING:
     from daq.daemon import Daemon
 
-TRIAL_START = "trial.start"
-TRIAL_STOP = "trial.stop"
-SESSION_STOP = "session.stop"
-EVENT_MODEL_LOAD = "model.load"
-EVENT_MODEL_UNLOAD = "model.unload"
-EVENT_DISABLED = "prediction.disabled"
-EVENT_ENABLED = "prediction.enabled"
 _LATENCY_WINDOW = 4096
 
 
@@ -247,7 +249,7 @@ class Predictor(ControlledConsumer):
             if model is not None and self._trial is not None:
                 self._condition(model, self._trial.get("variation"))
         if was is not None:
-            self._emit(EVENT_ENABLED, clock.monotonic_ns(), {"after": was})
+            self._emit(EVENT_PREDICTION_ENABLED, clock.monotonic_ns(), {"after": was})
         return {"enabled": True, "was_disabled": was}
 
     def handle_command(self, request: Mapping[str, Any]) -> dict[str, Any]:
@@ -302,7 +304,7 @@ class Predictor(ControlledConsumer):
 
     # -- consumer interface ------------------------------------------------------------------------
     def on_event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
-        if kind == TRIAL_START:
+        if kind == EVENT_TRIAL_START:
             with self._lock:
                 self._trial = dict(fields)
                 model = self._model
@@ -312,7 +314,7 @@ class Predictor(ControlledConsumer):
                         self._note(host_ns, {"state": "no_frames", "learner": model.name,
                                              "variation": fields.get("variation"),
                                              "stored_variations": sorted(model.stored)})
-        elif kind in (TRIAL_STOP, SESSION_STOP):
+        elif kind in (EVENT_TRIAL_STOP, EVENT_SESSION_STOP):
             with self._lock:
                 self._trial = None
                 if self._model is not None:
@@ -392,7 +394,7 @@ class Predictor(ControlledConsumer):
             fields = {"reason": reason, "cause": out.FLAG_NAMES[cause],
                       "learner": None if model is None else model.name,
                       "variation": None if self._trial is None else self._trial.get("variation")}
-            self._emit(EVENT_DISABLED, host_ns, fields)
+            self._emit(EVENT_PREDICTION_DISABLED, host_ns, fields)
             self._note(host_ns, {"state": "disabled", **fields})
         return out.FLAG_DISABLED | cause
 
