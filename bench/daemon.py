@@ -274,7 +274,7 @@ def _received(daemon) -> dict[str, int]:
     out = {}
     for name, c in daemon.device_counters()["rft80"]["sensors"].items():
         out[f"rft/{name}"] = c["received"]
-    for name, d in daemon.xbus.items():
+    for name, d in daemon.devices.xbus.items():
         out[f"imu/{name}"] = d.received
     out["mvn"] = daemon.diagnostics.samples["q"]  # one q per MVN frame (from its joint-angle message)
     return out

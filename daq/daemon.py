@@ -24,7 +24,7 @@ import re
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,7 @@ from daq.events import (
     EVENT_TRIAL_START,
     EVENT_TRIAL_STOP,
 )
+from daq.lab_devices import LabDevices, stale_streams
 from daq.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
@@ -126,10 +127,7 @@ class Daemon:
         self._wake = threading.Event()
         self._started = False
         self._stopped = False
-        self._bus = None
-        self.rft80 = None
-        self.xbus: dict[str, Any] = {}
-        self.mvn = None
+        self.devices: LabDevices | None = None
         self.control: ControlServer | None = None
         self._thread: threading.Thread | None = None
         self._mvn_joints_seen = False
@@ -218,68 +216,10 @@ class Daemon:
             raise
 
     def _start_devices(self) -> None:
-        from daq.devices.mvn import MvnReceiver
-        from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
-        from daq.devices.xbus import XbusTrackerDriver
-
-        cfg = self.config
-        speed = self.speed
-        kwargs: dict[str, Any] = {"interface": cfg.can.interface, "channel": cfg.can.channel}
-        if cfg.can.interface not in ("virtual",):
-            kwargs["bitrate"] = cfg.can.bitrate
-        self._bus = open_bus(**kwargs)
-        self.rft80 = Rft80Bus(
-            self._bus, [Rft80Sensor.from_config(s) for s in cfg.sensors], sink=self._on_wrench,
-            stale_timeout_s=0.1 * speed, restart_interval_s=0.5 * speed,
-        )  # fmt: skip
-        self.rft80.start()
-        for s in cfg.sensors:
-            driver = self.rft80[s.name]
-            try:
-                info = driver.identity()
-                driver.apply_settings(s.output_rate_hz, s.filter_hz)
-                info.update(rate_hz=driver.read_rate_hz(), filter_hz=driver.read_filter_cutoff_hz())
-                info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)
-                self.devices_info[f"rft80/{s.name}"] = info
-            except DeviceError as exc:
-                self.missing.append(f"RFT80 {s.name}: {exc}")
-        for s in cfg.sensors:
-            self.rft80[s.name].start_streaming()  # a sensor that did not answer starts when it comes
-        for t in self.trackers:
-            if t is None:
-                continue
-            d = XbusTrackerDriver(
-                t.port, t.name, sink=self._on_imu, rate_hz=t.rate_hz, baudrate=t.baud,
-                stale_timeout_s=0.5 * speed, reconfigure_after_s=2.0 * speed,
-            )  # fmt: skip
-            d.start()
-            self.xbus[t.name] = d
-        mvn = cfg.xsens.mvn
-        self.mvn = MvnReceiver(self._on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id,
-                               stale_timeout_s=0.5 * speed)  # fmt: skip
-        self.mvn.start()
-        deadline = time.monotonic() + self.startup_timeout_s
-        pending = set(self.xbus) | {"mvn"}
-        while pending and time.monotonic() < deadline:
-            for name in list(pending):
-                if name == "mvn":
-                    if self.mvn.received:
-                        pending.discard(name)
-                elif self.xbus[name].device_id is not None and self.xbus[name].received:
-                    pending.discard(name)
-            time.sleep(0.02)
-        for name, d in self.xbus.items():
-            if name in pending:
-                self.missing.append(f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
-                                    f"({d.errors[-1] if d.errors else 'no answer'})")  # fmt: skip
-            else:
-                self.devices_info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port,
-                                                      "rate_hz": d.rate_hz}  # fmt: skip
-        if "mvn" in pending:
-            self.missing.append(f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} "
-                                f"within {self.startup_timeout_s} s")  # fmt: skip
-        else:
-            self.devices_info["mvn"] = {"host": mvn.host, "port": mvn.port, "character_id": mvn.character_id}
+        self.devices = LabDevices(self.config, [t for t in self.trackers if t is not None], self.speed,
+                                  self.startup_timeout_s, self._warn)  # fmt: skip
+        self.devices.start(self._on_wrench, self._on_imu, self._on_pose)
+        self.devices_info, self.missing = self.devices.info, self.devices.missing
         if self.missing:
             if not self.allow_missing:
                 raise DeviceError(
@@ -455,14 +395,7 @@ class Daemon:
 
     # ------------------------------------------------------------------------------------ diagnostics
     def device_counters(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        if self.rft80 is not None:
-            out["rft80"] = self.rft80.counters()
-        for name, d in self.xbus.items():
-            out[f"xsens/{name}"] = d.counters()
-        if self.mvn is not None:
-            out["mvn"] = self.mvn.counters()
-        return out
+        return {} if self.devices is None else self.devices.counters()
 
     def diagnostics_record(self) -> dict[str, Any]:
         extra = {
@@ -668,7 +601,7 @@ class Daemon:
             "capturing_bias": self._capture is not None,
             "recording": self.recorder.counters(),
             "ticks": self.diagnostics.ticks,
-            "stale": sorted(n for n, c in _stale_map(self.device_counters()).items() if c),
+            "stale": stale_streams(self.device_counters()),
             "missing_at_start": list(self.missing),
             "prediction": None if self.predictor is None else self.predictor.status(),
         }
@@ -703,18 +636,8 @@ class Daemon:
             self.consumers.add(predictor)
 
     def _stop_devices(self) -> None:
-        for d in list(self.xbus.values()):
-            d.stop()
-        if self.mvn is not None:
-            self.mvn.stop()
-        if self.rft80 is not None:
-            try:
-                self.rft80.stop()
-            except DaqError as exc:
-                self._warn(f"RFT80 bus stop: {exc}")
-        if self._bus is not None:
-            self._bus.shutdown()
-            self._bus = None
+        if self.devices is not None:
+            self.devices.stop()
 
     def stop(self, reason: str = "shutdown") -> dict[str, Any] | None:
         """Stop everything; an open session is closed cleanly (trial.stop, session.stop, summary)."""
@@ -744,17 +667,6 @@ class Daemon:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-
-
-def _stale_map(devices: Mapping[str, Any]) -> dict[str, bool]:
-    out: dict[str, bool] = {}
-    for name, c in devices.items():
-        if "sensors" in c:
-            for s, sc in c["sensors"].items():
-                out[f"rft80/{s}"] = bool(sc.get("stale"))
-        else:
-            out[name] = bool(c.get("stale"))
-    return out
 
 
 __all__ = ["Daemon", "SENSOR_NAMES", "quaternions_to_matrices"]
