@@ -46,15 +46,6 @@ class BiasCapture:
         return cal
 
 
-def compensation_from_calibration(cal: Calibration, sensors: Sequence[str]) -> Compensation:
-    """The cuff-gravity part of `cal` (masses, centres of mass, offsets; no bias) for `sensors` in order."""
-    return Compensation(
-        masses=np.array([cal.cuff_mass_kg(s) for s in sensors]),
-        coms=np.array([cal.cuff_com_m(s) for s in sensors]).reshape(len(sensors), 3),
-        offsets=np.array([cal.offset(s) for s in sensors]).reshape(len(sensors), 6),
-    )
-
-
 def stationary_bias(
     wrenches: np.ndarray,
     quats: np.ndarray,

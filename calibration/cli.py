@@ -187,16 +187,16 @@ def _bias(args: argparse.Namespace) -> int:
         return _bias_via_daemon(args)
     if not args.variation:
         raise CalibrationError("calibrate bias: --variation: expected the variation the bias is for (e.g. V1)")
-    from calibration.bias import compensation_from_calibration
     from calibration.guided import Operator, capture_bias
     from daq.calibration_file import load_calibration, save_calibration
+    from daq.processing import Compensation
 
     with _hardware(args) as (config, _sim):
         path = _calibration_path(args, config)
         cal = load_calibration(path, missing_ok=True)
         streams = _open_streams(config)
         with streams:
-            comp = compensation_from_calibration(cal, streams.sensors)
+            comp = Compensation.from_calibration(cal, streams.sensors, biases=False)
             if not any(comp.masses):
                 print(f"note: {path} has no cuff weights yet: the bias includes the cuffs' weight "
                       "(run `rhhi calibrate gravity` first)")

@@ -46,6 +46,7 @@ from daq.events import (
     EVENT_TRIAL_STOP,
 )
 from daq.lab_devices import LabDevices, stale_streams
+from daq.processing import Compensation
 from daq.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
@@ -161,17 +162,8 @@ class Daemon:
         processor.set_variation(variation)
         self.processor = processor
 
-    def _compensation(self) -> Any:
-        from daq.processing import Compensation
-
-        names = [s.name for s in self.sensors]
-        cal = self.calibration
-        return Compensation(
-            masses=np.array([cal.cuff_mass_kg(n) for n in names]),
-            coms=np.array([cal.cuff_com_m(n) for n in names]),
-            offsets=np.array([cal.offset(n) for n in names]),
-            biases={v: cal.bias_for(v, names) for v in cal.variations},
-        )
+    def _compensation(self) -> Compensation:
+        return Compensation.from_calibration(self.calibration, [s.name for s in self.sensors])
 
     def start(self) -> None:
         """Open every device, identify it, and start processing and the control socket.

@@ -16,14 +16,18 @@ difference, as in the paper; ``learners.dataset`` calls them.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import signal
 
 from daq.errors import DaqError
 from daq.samples import N_JOINTS, SENSOR_NAMES, InteractionSample
+
+if TYPE_CHECKING:
+    from daq.calibration_file import Calibration
 
 N_SENSORS = len(SENSOR_NAMES)
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -130,6 +134,23 @@ class Compensation:
     coms: np.ndarray = field(default_factory=lambda: np.zeros((N_SENSORS, 3)))
     offsets: np.ndarray = field(default_factory=lambda: np.zeros((N_SENSORS, 6)))
     biases: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def from_calibration(cls, calibration: Calibration, sensors: Sequence[str], biases: bool = True) -> Compensation:
+        """What a calibration file says to remove, for `sensors` in this order (the one place a calibration
+        becomes a compensation: the daemon, learners.dataset and the calibration procedures all use it).
+
+        biases: include each variation's stationary bias (False: cuff gravity and offsets only, e.g. when
+        the biases come from a session's own bias.capture events, or while a bias is being captured).
+        """
+        names = tuple(sensors)
+        n = len(names)
+        return cls(
+            masses=np.array([calibration.cuff_mass_kg(s) for s in names], dtype=np.float64).reshape(n),
+            coms=np.array([calibration.cuff_com_m(s) for s in names], dtype=np.float64).reshape(n, 3),
+            offsets=np.array([calibration.offset(s) for s in names], dtype=np.float64).reshape(n, 6),
+            biases={v: calibration.bias_for(v, list(names)) for v in calibration.variations} if biases else {},
+        )
 
     def bias_for(self, variation: str | None) -> np.ndarray:
         if variation is not None and variation in self.biases:

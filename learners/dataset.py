@@ -252,11 +252,7 @@ class RawReprocessor:
         self.sensors = tuple(SENSOR_NAMES)
         self.body = UpperBodyModel.from_anthropometrics(height, mass, calibration.sensor_mounts())
         self.calibration = calibration
-        self.compensation = Compensation(
-            masses=np.array([calibration.cuff_mass_kg(s) for s in self.sensors]),
-            coms=np.stack([calibration.cuff_com_m(s) for s in self.sensors]),
-            offsets=np.stack([calibration.offset(s) for s in self.sensors]),
-        )
+        self.compensation = Compensation.from_calibration(calibration, self.sensors, biases=False)
         self.biases: dict[str, np.ndarray] = {}
         for event in session.events:  # the last capture before a variation's trials is the one in force
             if event.kind == EVENT_BIAS_CAPTURE and "bias" in event.fields:

@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from calibration.acquire import LabStreams
-from calibration.bias import compensation_from_calibration, stationary_bias
+from calibration.bias import stationary_bias
 from calibration.errors import CalibrationError, CaptureRefused
 from calibration.gravity import default_poses
 from calibration.guided import Operator, capture_bias, identify_gravity
@@ -21,6 +21,7 @@ from calibration.sensors import check_sensors, ids_from_reply, readdress
 from calibration.stillness import StillnessThresholds
 from daq import clock
 from daq.calibration_file import Calibration
+from daq.processing import Compensation
 from hw_sim.rft80 import SimulatedRft80
 from hw_sim.wrenches import VariationBias, WrenchModel
 from tests.calibration.simlab import SENSORS, TRUE_CUFFS, SimLab
@@ -73,7 +74,7 @@ def test_bias_capture_recovers_the_simulated_bias_within_the_noise(quiet) -> Non
         cal = cal.with_gravity(name, cuff.mass_kg, cuff.com_m, np.zeros(6))
     seconds = 1.5
     with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), streams_for(lab) as streams:
-        comp = compensation_from_calibration(cal, SENSORS)
+        comp = Compensation.from_calibration(cal, SENSORS, biases=False)
         capture = capture_bias(streams, quiet, seconds=seconds, compensation=comp, thresholds=FAST)
         t_mid = lab.clock.now() - seconds / 2
     error = np.abs(capture.bias - lab.true_bias(t_mid))

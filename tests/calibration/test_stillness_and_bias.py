@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.bias import compensation_from_calibration, stationary_bias
+from calibration.bias import stationary_bias
 from calibration.errors import CalibrationError, CaptureRefused
 from calibration.rotations import angles_from_mean_deg, matrix_to_quat, quat_to_matrix
 from calibration.stillness import StillnessThresholds, assess_stillness, first_movement
 from daq.calibration_file import Calibration
-from daq.processing import cuff_gravity_wrenches
+from daq.processing import Compensation, cuff_gravity_wrenches
 
 SENSORS = ("clavicle", "upper_arm", "forearm")
 RATE = 100.0
@@ -92,7 +92,7 @@ def test_the_capture_removes_the_cuff_weight_and_recovers_the_bias_within_the_no
     cal = Calibration()
     for i, name in enumerate(SENSORS):
         cal = cal.with_gravity(name, MASSES[i], COMS[i], np.zeros(6))
-    capture = stationary_bias(w, q, SENSORS, RATE, compensation_from_calibration(cal, SENSORS))
+    capture = stationary_bias(w, q, SENSORS, RATE, Compensation.from_calibration(cal, SENSORS, biases=False))
     assert np.all(np.abs(capture.bias - bias) < NOISE / np.sqrt(500) * 4)
     assert np.allclose(capture.sd, NOISE, rtol=0.2) and capture.n_samples == 500 and capture.seconds == 5.0
     written = capture.apply_to(cal, "V2")
