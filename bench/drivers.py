@@ -18,7 +18,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from daq.devices import mvn, rft80, xbus  # noqa: E402
+from daq.devices import mvn, rft80  # noqa: E402
+from daq.devices.mvn_codec import build_header, parse_datagram  # noqa: E402
+from daq.devices.rft80_codec import decode_ft  # noqa: E402
+from daq.devices.xbus_codec import XbusParser, build_message, decode_mtdata2  # noqa: E402
 
 FIXTURE = Path("/work/shared/fixtures/xbus/mti-5/output.bin")
 
@@ -47,7 +50,7 @@ def bench_codecs(repeats: int) -> list[tuple[str, float, float]]:
 
     def rft_codec():
         for _ in range(n):
-            rft80.decode_ft(tx1, tx2)
+            decode_ft(tx1, tx2)
 
     def rft_base():
         for _ in range(n):
@@ -89,17 +92,17 @@ def bench_codecs(repeats: int) -> list[tuple[str, float, float]]:
     BEST["rft_route"] *= 2
 
     # Xbus: the real mti-5 capture (100 messages), framing + full MTData2 decode
-    stream = FIXTURE.read_bytes() if FIXTURE.exists() else xbus.build_message(0x36, bytes.fromhex("102002002a")) * 100
+    stream = FIXTURE.read_bytes() if FIXTURE.exists() else build_message(0x36, bytes.fromhex("102002002a")) * 100
     copies = 100
     big = stream * copies
-    n_msgs = len(xbus.XbusParser().feed(stream)) * copies
+    n_msgs = len(XbusParser().feed(stream)) * copies
 
     def xbus_codec():
-        for m in xbus.XbusParser().feed(big):
-            xbus.decode_mtdata2(m.data)
+        for m in XbusParser().feed(big):
+            decode_mtdata2(m.data)
 
     def xbus_frame_only():
-        xbus.XbusParser().feed(big)
+        XbusParser().feed(big)
 
     rows.append(
         ("Xbus framing + decode_mtdata2, mti-5 capture (messages/s)", rate(xbus_codec, n_msgs, repeats), float("nan"))
@@ -111,11 +114,11 @@ def bench_codecs(repeats: int) -> list[tuple[str, float, float]]:
         + struct.pack(">HBI", 0x1060, 4, 99)
         + struct.pack(">HB4f", 0x2010, 16, 1, 0, 0, 0)
     )
-    msg = xbus.build_message(0x36, payload) * 20_000
+    msg = build_message(0x36, payload) * 20_000
 
     def xbus_tracker():
-        for m in xbus.XbusParser().feed(msg):
-            xbus.decode_mtdata2(m.data)
+        for m in XbusParser().feed(msg):
+            decode_mtdata2(m.data)
 
     def xbus_base():
         for i in range(0, len(msg), len(msg) // 20_000):
@@ -131,12 +134,12 @@ def bench_codecs(repeats: int) -> list[tuple[str, float, float]]:
 
     # MVN: one 23-segment pose datagram
     seg = b"".join(struct.pack(">i7f", i, 0, 0, 1, 1, 0, 0, 0) for i in range(1, 24))
-    dgram = mvn.build_header("02", 1, 0, True, 23, 0, 0, len(seg)) + seg
+    dgram = build_header("02", 1, 0, True, 23, 0, 0, len(seg)) + seg
     nm = 20_000
 
     def mvn_codec():
         for _ in range(nm):
-            mvn.parse_datagram(dgram)
+            parse_datagram(dgram)
 
     def mvn_base():
         for _ in range(nm):
@@ -146,7 +149,7 @@ def bench_codecs(repeats: int) -> list[tuple[str, float, float]]:
         ("MVN parse_datagram, 23 segments (datagrams/s)", rate(mvn_codec, nm, repeats), rate(mvn_base, nm, repeats))
     )
     receiver = mvn.MvnReceiver()
-    dgrams = [mvn.build_header("02", k, 0, True, 23, k, 0, len(seg)) + seg for k in range(nm)]
+    dgrams = [build_header("02", k, 0, True, 23, k, 0, len(seg)) + seg for k in range(nm)]
 
     def mvn_receiver():
         for d in dgrams:

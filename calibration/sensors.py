@@ -88,7 +88,7 @@ def check_sensors(bus: Any, config: LabConfig, apply: bool = True) -> tuple[list
 def ids_from_reply(arbitration_id: int, data: bytes, command_id: int) -> tuple[int, int, int] | None:
     """(command, TX1, TX2) if this frame is the TX1 of a read-IDs reply of the sensor on `command_id`,
     else None (any other frame on the bus is ignored)."""
-    from daq.devices.rft80 import CMD_READ_IDS
+    from daq.devices.rft80_codec import CMD_READ_IDS
 
     # TX1 of the reply: D1 = 0x05, then the current command, TX1, TX2 IDs; it is sent on that TX1 ID
     if len(data) != 8 or data[0] != CMD_READ_IDS or data[1] != command_id or arbitration_id != data[2]:
@@ -102,7 +102,7 @@ def discover_ids(bus: Any, command_id: int, timeout_s: float = 0.5) -> tuple[int
     """Ask the sensor listening on `command_id` for its IDs (read-IDs reply), whatever its TX IDs are."""
     import can
 
-    from daq.devices.rft80 import CMD_READ_IDS, encode_command
+    from daq.devices.rft80_codec import CMD_READ_IDS, encode_command
 
     bus.send(can.Message(arbitration_id=command_id, data=encode_command(CMD_READ_IDS), is_extended_id=False))
     deadline = time.monotonic() + timeout_s

@@ -154,7 +154,7 @@ def _run(args: argparse.Namespace) -> int:
             if getattr(args, flag) is not None:
                 raise DaqError(f"--{flag.replace('_', '-')}: only with --simulate")
     if args.sensor_rate is not None:
-        from daq.devices.rft80 import OUTPUT_RATES_HZ
+        from daq.devices.rft80_codec import OUTPUT_RATES_HZ
 
         rates = sorted({int(r) for r in OUTPUT_RATES_HZ.values()})
         if args.sensor_rate not in rates:

@@ -229,11 +229,11 @@ def test_default_segments_are_the_body_models():
 
 
 def test_tables_agree_with_the_driver_when_it_exists():
-    rft80 = pytest.importorskip("daq.devices.rft80")
-    if hasattr(rft80, "OUTPUT_RATES_HZ"):
-        assert set(RFT80_OUTPUT_RATES_HZ) <= set(_values(rft80.OUTPUT_RATES_HZ))
-    if hasattr(rft80, "FILTER_CUTOFFS_HZ"):
-        assert set(RFT80_FILTER_CUTOFFS_HZ) == set(_values(rft80.FILTER_CUTOFFS_HZ)) - {0, None}
+    rft80_codec = pytest.importorskip("daq.devices.rft80_codec")
+    if hasattr(rft80_codec, "OUTPUT_RATES_HZ"):
+        assert set(RFT80_OUTPUT_RATES_HZ) <= set(_values(rft80_codec.OUTPUT_RATES_HZ))
+    if hasattr(rft80_codec, "FILTER_CUTOFFS_HZ"):
+        assert set(RFT80_FILTER_CUTOFFS_HZ) == set(_values(rft80_codec.FILTER_CUTOFFS_HZ)) - {0, None}
 
 
 def _values(table):

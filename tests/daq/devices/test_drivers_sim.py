@@ -10,7 +10,7 @@ import can
 import numpy as np
 import pytest
 
-from daq.devices import mvn, rft80, xbus
+from daq.devices import mvn, rft80, xbus, xbus_codec
 from daq.errors import DeviceError
 
 sim_rft80 = pytest.importorskip("hw_sim.rft80")
@@ -199,12 +199,14 @@ def test_tracker_handshake_stream_and_faults() -> None:
         assert drv.device_id == 0x03801234 and drv.configured == 1
         assert sim.packet_rate_hz == 100
         # (a request whose ack the line corrupted is sent again)
-        requested = [mid for mid, _ in itertools.groupby(r.mid for r in sim.requests if r.mid != xbus.MID_WAKEUP_ACK)]
+        requested = [
+            mid for mid, _ in itertools.groupby(r.mid for r in sim.requests if r.mid != xbus_codec.MID_WAKEUP_ACK)
+        ]
         assert requested == [
-            xbus.MID_GOTO_CONFIG,
-            xbus.MID_REQ_DID,
-            xbus.MID_SET_OUTPUT_CONFIGURATION,
-            xbus.MID_GOTO_MEASUREMENT,
+            xbus_codec.MID_GOTO_CONFIG,
+            xbus_codec.MID_REQ_DID,
+            xbus_codec.MID_SET_OUTPUT_CONFIGURATION,
+            xbus_codec.MID_GOTO_MEASUREMENT,
         ]
     counters = [g.packet_counter for g in got]
     # replay the simulator's seeded decisions: message k carries PacketCounter k

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from daq.devices import mvn
+from daq.devices import mvn, mvn_codec
 from daq.errors import DeviceError, MvnFormatError
 
 
@@ -38,19 +38,19 @@ def joint_datagram(counter, joints, index=0, last=True, tc=0, char=0):
 
 
 def test_parse_pose_and_joint_datagrams() -> None:
-    d = mvn.parse_datagram(pose_datagram(7, {9: ((0.5, 1.0, 1.5), (1.0, 0.0, 0.0, 0.0))}, tc=1234, char=2))
+    d = mvn_codec.parse_datagram(pose_datagram(7, {9: ((0.5, 1.0, 1.5), (1.0, 0.0, 0.0, 0.0))}, tc=1234, char=2))
     assert (d.message_type, d.sample_counter, d.datagram_index, d.is_last) == ("02", 7, 0, True)
     assert (d.time_code_ms, d.character_id, d.n_segments, d.item_count, d.payload_size) == (1234, 2, 23, 1, 32)
     pos, q = d.segments[9]
     np.testing.assert_array_equal(pos, [0.5, 1.0, 1.5])
     np.testing.assert_array_equal(q, [1, 0, 0, 0])
-    j = mvn.parse_datagram(joint_datagram(8, {(0x0902, 0x0A01): (90.0, -5.5, 0.25)}, index=2, last=False))
+    j = mvn_codec.parse_datagram(joint_datagram(8, {(0x0902, 0x0A01): (90.0, -5.5, 0.25)}, index=2, last=False))
     assert j.datagram_index == 2 and not j.is_last
     np.testing.assert_array_equal(j.joints[(0x0902, 0x0A01)], [90.0, -5.5, 0.25])
 
 
 def test_other_types_skipped_by_payload_size() -> None:
-    d = mvn.parse_datagram(header("25", 1, 0, True, 1, 0, 0, 12) + bytes(12))
+    d = mvn_codec.parse_datagram(header("25", 1, 0, True, 1, 0, 0, 12) + bytes(12))
     assert d.message_type == "25" and d.payload == bytes(12) and not d.segments
 
 
@@ -67,17 +67,17 @@ def test_other_types_skipped_by_payload_size() -> None:
 )
 def test_malformed_datagrams_raise_mvn_format_error(data, match) -> None:
     with pytest.raises(MvnFormatError, match=match):
-        mvn.parse_datagram(data)
+        mvn_codec.parse_datagram(data)
 
 
 @given(st.binary(max_size=200))
 def test_arbitrary_bytes_raise_only_mvn_format_error(data) -> None:
     try:
-        mvn.parse_datagram(data)
+        mvn_codec.parse_datagram(data)
     except MvnFormatError:
         pass
     try:
-        mvn.parse_datagram(b"MXTP02" + data)
+        mvn_codec.parse_datagram(b"MXTP02" + data)
     except MvnFormatError:
         pass
 
@@ -92,14 +92,14 @@ _f32 = st.floats(width=32, allow_nan=False)
     st.integers(0, 2**32 - 1),
 )
 def test_valid_pose_datagram_round_trip(segments, counter) -> None:
-    d = mvn.parse_datagram(pose_datagram(counter, segments))
+    d = mvn_codec.parse_datagram(pose_datagram(counter, segments))
     assert d.sample_counter == counter and sorted(d.segments) == sorted(segments)
     for sid, (pos, q) in segments.items():
         assert d.segments[sid][0].tolist() == list(pos) and d.segments[sid][1].tolist() == list(q)
 
 
 def test_build_header_matches_protocol_layout() -> None:
-    assert mvn.build_header("20", 5, 1, True, 3, 99, 4, 60) == header("20", 5, 1, True, 3, 99, 4, 60)
+    assert mvn_codec.build_header("20", 5, 1, True, 3, 99, 4, 60) == header("20", 5, 1, True, 3, 99, 4, 60)
 
 
 SEG = {i: ((0.0, 0.0, float(i)), (1.0, 0.0, 0.0, 0.0)) for i in range(1, 24)}

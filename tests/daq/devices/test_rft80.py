@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from daq.devices import rft80
+from daq.devices import rft80, rft80_codec
 from daq.errors import CanFrameError, DaqError, DeviceError, DeviceTimeout
 
 _channels = itertools.count()
@@ -27,64 +27,66 @@ def ft_frames(raw, ovl=0, cmd=0x0B):
 
 
 def test_encode_command_pads_to_eight_bytes() -> None:
-    assert rft80.encode_command(rft80.CMD_START_FT) == bytes([0x0B, 0, 0, 0, 0, 0, 0, 0])
-    assert rft80.encode_command(rft80.CMD_SET_IDS, 0xF0, 0xF1, 0xF2) == bytes([4, 0xF0, 0xF1, 0xF2, 0, 0, 0, 0])
+    assert rft80_codec.encode_command(rft80_codec.CMD_START_FT) == bytes([0x0B, 0, 0, 0, 0, 0, 0, 0])
+    assert rft80_codec.encode_command(rft80_codec.CMD_SET_IDS, 0xF0, 0xF1, 0xF2) == bytes(
+        [4, 0xF0, 0xF1, 0xF2, 0, 0, 0, 0]
+    )
     with pytest.raises(CanFrameError):
-        rft80.encode_command(0x08, 300)
+        rft80_codec.encode_command(0x08, 300)
     with pytest.raises(CanFrameError):
-        rft80.encode_command(0x08, *range(8))
+        rft80_codec.encode_command(0x08, *range(8))
 
 
 def test_decode_ft_big_endian_split_tx_and_dividers() -> None:
     raw = [20000, -20000, 5, 16000, -32768, 32767]
     tx1, tx2 = ft_frames(raw, ovl=0b100001)
-    wrench, ovl = rft80.decode_ft(tx1, tx2)
+    wrench, ovl = rft80_codec.decode_ft(tx1, tx2)
     assert wrench.shape == (6,) and wrench.dtype == np.float64
     np.testing.assert_array_equal(wrench, [400.0, -400.0, 0.1, 16.0, -32.768, 32.767])
     assert ovl == 0b100001
-    wrench2, _ = rft80.decode_ft(tx1, tx2, force_divider=10.0, torque_divider=2000.0)
+    wrench2, _ = rft80_codec.decode_ft(tx1, tx2, force_divider=10.0, torque_divider=2000.0)
     np.testing.assert_array_equal(wrench2, [2000.0, -2000.0, 0.5, 8.0, -16.384, 16.3835])
     with pytest.raises(CanFrameError, match="byte 0"):
-        rft80.decode_ft(b"\x05" + tx1[1:], tx2)
+        rft80_codec.decode_ft(b"\x05" + tx1[1:], tx2)
     with pytest.raises(CanFrameError, match="8 bytes"):
-        rft80.decode_ft(tx1[:7], tx2)
+        rft80_codec.decode_ft(tx1[:7], tx2)
 
 
 def test_response_decoders() -> None:
     def resp(cmd, data):
-        return rft80.decode_response(bytes([cmd]) + (data + bytes(15))[:7], (data + bytes(15))[7:15])
+        return rft80_codec.decode_response(bytes([cmd]) + (data + bytes(15))[:7], (data + bytes(15))[7:15])
 
-    assert rft80.decode_text(resp(1, b"RFT80-6A01")) == "RFT80-6A01"
-    assert rft80.decode_text(resp(2, b"SN-0123456789AB")) == "SN-0123456789AB"
-    assert rft80.decode_set_result(resp(4, bytes([1, 0]))) == (True, 0)
-    assert rft80.decode_set_result(resp(8, bytes([0, 2]))) == (False, 2)
-    assert rft80.decode_ids(resp(5, bytes([0x64, 1, 2, 0xF0, 0xF1, 0xF2]))) == ((0x64, 1, 2), (0xF0, 0xF1, 0xF2))
-    assert rft80.decode_filter(resp(9, bytes([1, 10]))) == (1, 10)
-    assert rft80.FILTER_CUTOFFS_HZ[10] == 10.0
-    assert rft80.decode_rate(resp(0x10, bytes([8]))) == 8 and rft80.OUTPUT_RATES_HZ[8] == 1000.0
-    assert rft80.decode_overload_counts(resp(0x12, bytes([1, 2, 3, 4, 5, 255]))) == (1, 2, 3, 4, 5, 255)
+    assert rft80_codec.decode_text(resp(1, b"RFT80-6A01")) == "RFT80-6A01"
+    assert rft80_codec.decode_text(resp(2, b"SN-0123456789AB")) == "SN-0123456789AB"
+    assert rft80_codec.decode_set_result(resp(4, bytes([1, 0]))) == (True, 0)
+    assert rft80_codec.decode_set_result(resp(8, bytes([0, 2]))) == (False, 2)
+    assert rft80_codec.decode_ids(resp(5, bytes([0x64, 1, 2, 0xF0, 0xF1, 0xF2]))) == ((0x64, 1, 2), (0xF0, 0xF1, 0xF2))
+    assert rft80_codec.decode_filter(resp(9, bytes([1, 10]))) == (1, 10)
+    assert rft80_codec.FILTER_CUTOFFS_HZ[10] == 10.0
+    assert rft80_codec.decode_rate(resp(0x10, bytes([8]))) == 8 and rft80_codec.OUTPUT_RATES_HZ[8] == 1000.0
+    assert rft80_codec.decode_overload_counts(resp(0x12, bytes([1, 2, 3, 4, 5, 255]))) == (1, 2, 3, 4, 5, 255)
     with pytest.raises(CanFrameError):
-        rft80.decode_ids(resp(9, b""))
+        rft80_codec.decode_ids(resp(9, b""))
     with pytest.raises(CanFrameError):
-        rft80.decode_response(bytes([0x77]) + bytes(7), bytes(8))
-    assert rft80.rate_parameter(1000) == 8 and rft80.filter_parameter(None) == (0, 0)
-    assert rft80.filter_parameter(500) == (1, 1)
+        rft80_codec.decode_response(bytes([0x77]) + bytes(7), bytes(8))
+    assert rft80_codec.rate_parameter(1000) == 8 and rft80_codec.filter_parameter(None) == (0, 0)
+    assert rft80_codec.filter_parameter(500) == (1, 1)
     with pytest.raises(DeviceError):
-        rft80.rate_parameter(999)
+        rft80_codec.rate_parameter(999)
 
 
 @given(st.lists(st.integers(-32768, 32767), min_size=6, max_size=6), st.integers(0, 0x3F))
 def test_ft_round_trip(raw, ovl) -> None:
     tx1, tx2 = ft_frames(raw, ovl)
-    got_raw, got_ovl = rft80.decode_ft_raw(tx1, tx2)
+    got_raw, got_ovl = rft80_codec.decode_ft_raw(tx1, tx2)
     assert got_raw.tolist() == raw and got_ovl == ovl
-    wrench, _ = rft80.decode_ft(tx1, tx2)
+    wrench, _ = rft80_codec.decode_ft(tx1, tx2)
     np.testing.assert_allclose(wrench * [50, 50, 50, 1000, 1000, 1000], raw, atol=1e-9)
 
 
 @given(st.binary(max_size=12), st.binary(max_size=12))
 def test_arbitrary_frames_raise_only_daq_errors(f1, f2) -> None:
-    for fn in (rft80.decode_ft, rft80.decode_response):
+    for fn in (rft80_codec.decode_ft, rft80_codec.decode_response):
         try:
             fn(f1, f2)
         except CanFrameError:
@@ -179,7 +181,7 @@ def test_requests_and_errors(buses) -> None:
         with pytest.raises(DeviceError, match="EEPROM"):
             d.set_filter(10)
         with pytest.raises(DeviceTimeout, match="0x04"):
-            d.request(rft80.CMD_SET_IDS, 1, 2, 3, timeout_s=0.05)
+            d.request(rft80_codec.CMD_SET_IDS, 1, 2, 3, timeout_s=0.05)
         d.set_bias()
         d.clear_bias()
         assert wait_for(lambda: hand.requests[-1][:2] == bytes([0x11, 0]))
@@ -252,7 +254,7 @@ def test_stale_then_recovered_and_restart_sent(buses) -> None:
         assert wait_for(lambda: d.stream_restarts >= 2)
         while (m := dev.recv(0)) is not None:
             starts.append(bytes(m.data))
-        assert starts.count(rft80.encode_command(rft80.CMD_START_FT)) >= 2
+        assert starts.count(rft80_codec.encode_command(rft80_codec.CMD_START_FT)) >= 2
         tx1, tx2 = ft_frames([1] * 6)
         dev.send(can.Message(arbitration_id=s.tx1_id, data=tx1, is_extended_id=False))
         dev.send(can.Message(arbitration_id=s.tx2_id, data=tx2, is_extended_id=False))

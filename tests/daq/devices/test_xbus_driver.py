@@ -9,14 +9,14 @@ import tty
 
 import numpy as np
 
-from daq.devices import xbus
+from daq.devices import xbus, xbus_codec
 
 
-def mtdata2(counter: int, quat=(1.0, 0.0, 0.0, 0.0), stf: int = 0) -> xbus.XbusMessage:
+def mtdata2(counter: int, quat=(1.0, 0.0, 0.0, 0.0), stf: int = 0) -> xbus_codec.XbusMessage:
     payload = struct.pack(">HBH", 0x1020, 2, counter) + struct.pack(">HBI", 0x1060, 4, stf)
     if quat is not None:
         payload += struct.pack(">HB4f", 0x2010, 16, *quat)
-    (msg,) = xbus.XbusParser().feed(xbus.build_message(xbus.MID_MTDATA2, payload))
+    (msg,) = xbus_codec.XbusParser().feed(xbus_codec.build_message(xbus_codec.MID_MTDATA2, payload))
     return msg
 
 
@@ -28,9 +28,9 @@ def test_counter_gaps_wrap_duplicates_and_bad_payloads() -> None:
     assert [g.packet_counter for g in got] == [65533, 65534, 65535, 0, 3]
     assert drv.lost == 2 and drv.dropped["duplicate"] == 1 and drv.dropped["out_of_order"] == 1
     drv.handle_message(mtdata2(4, quat=None), 5)
-    drv.handle_message(xbus.XbusMessage(0xFF, xbus.MID_MTDATA2, struct.pack(">HBH", 0x2010, 16, 1)), 6)
-    drv.handle_message(xbus.XbusMessage(0xFF, xbus.MID_ERROR, bytes([0x04])), 7)
-    drv.handle_message(xbus.XbusMessage(0xFF, 0x99, b""), 8)
+    drv.handle_message(xbus_codec.XbusMessage(0xFF, xbus_codec.MID_MTDATA2, struct.pack(">HBH", 0x2010, 16, 1)), 6)
+    drv.handle_message(xbus_codec.XbusMessage(0xFF, xbus_codec.MID_ERROR, bytes([0x04])), 7)
+    drv.handle_message(xbus_codec.XbusMessage(0xFF, 0x99, b""), 8)
     assert drv.dropped["no_quaternion"] == 1 and drv.dropped["malformed"] == 1
     assert drv.dropped["device_error"] == 1 and drv.dropped["unexpected_message"] == 1
     assert "invalid message" in drv.errors[-1] and "announces 16 bytes" in drv.errors[-2]
