@@ -241,8 +241,9 @@ class SimulatedLab:
         """Start every simulator; returns the lab configuration rewritten to reach them."""
         import can
 
+        from hw_sim.mvn_streamer import MvnStreamer
         from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus
-        from hw_sim.xsens import MvnStreamer, SimulatedXbusTracker
+        from hw_sim.xbus_tracker import SimulatedXbusTracker
 
         with self._lock:
             if self._started:

@@ -23,7 +23,7 @@ from hw_sim.clock import SimClock
 from hw_sim.rft80 import LAB_IDS, SimulatedRft80Bus
 from hw_sim.wrenches import DEFAULT_CUFFS, VariationBias, WrenchModel, draw_bias
 from hw_sim.wrenches import GRAVITY as _G
-from hw_sim.xsens import SimulatedXbusTracker
+from hw_sim.xbus_tracker import SimulatedXbusTracker
 
 _channels = itertools.count()
 GRAVITY = np.asarray(_G)

@@ -16,13 +16,8 @@ from hypothesis import strategies as st
 from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 from hw_sim.faults import MvnFaults, XbusFaults
-from hw_sim.xsens import (
-    MvnStreamer,
-    SimulatedXbusTracker,
-    XbusRequestParser,
-    xbus_message,
-    zxy_euler_deg,
-)
+from hw_sim.mvn_streamer import MvnStreamer, zxy_euler_deg
+from hw_sim.xbus_tracker import SimulatedXbusTracker, XbusRequestParser, xbus_message
 
 # --- a minimal Xbus client, written from the protocol document alone --------------------------
 

@@ -14,7 +14,8 @@ from daq.devices import mvn, rft80, xbus, xbus_codec
 from daq.errors import DeviceError
 
 sim_rft80 = pytest.importorskip("hw_sim.rft80")
-sim_xsens = pytest.importorskip("hw_sim.xsens")
+sim_xbus = pytest.importorskip("hw_sim.xbus_tracker")
+sim_mvn = pytest.importorskip("hw_sim.mvn_streamer")
 from hw_sim.clock import SimClock  # noqa: E402
 from hw_sim.faults import MvnFaults, Rft80Faults, XbusFaults  # noqa: E402
 
@@ -192,7 +193,7 @@ def slow_turn(t: float) -> np.ndarray:
 def test_tracker_handshake_stream_and_faults() -> None:
     faults = XbusFaults(seed=5, garbage_probability=0.1, bad_checksum_probability=0.05, drop_probability=0.05)
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn, faults=faults, device_id=0x03801234) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn, faults=faults, device_id=0x03801234) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "upper_arm", sink=got.append, rate_hz=100)
         with drv:
             assert wait_for(lambda: len(got) >= 60, timeout=5.0)
@@ -230,7 +231,7 @@ def test_tracker_handshake_stream_and_faults() -> None:
 def test_tracker_port_vanishes_and_comes_back() -> None:
     faults = XbusFaults(vanishes=((0.6, 0.4),))
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn, faults=faults) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn, faults=faults) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "forearm", sink=got.append, stale_timeout_s=0.1, reopen_interval_s=0.05)
         with drv:
             assert wait_for(lambda: drv.port_errors >= 1, timeout=3.0)
@@ -253,7 +254,7 @@ def test_mvn_receiver_against_streamer_with_faults() -> None:
     got = []
     receiver = mvn.MvnReceiver(sink=got.append, port=0, character_id=0)
     with receiver:
-        streamer = sim_xsens.MvnStreamer(pose_source, port=receiver.address[1], rate_hz=100, faults=faults)
+        streamer = sim_mvn.MvnStreamer(pose_source, port=receiver.address[1], rate_hz=100, faults=faults)
         with streamer:
             assert wait_for(lambda: streamer.samples_sent >= 50, timeout=5.0)
         assert wait_for(lambda: receiver.datagrams == streamer.datagrams_sent)
@@ -288,7 +289,7 @@ def test_mvn_receiver_against_streamer_with_faults() -> None:
 def test_mvn_receiver_filters_other_characters() -> None:
     got = []
     with mvn.MvnReceiver(sink=got.append, port=0, character_id=0) as receiver:
-        with sim_xsens.MvnStreamer(pose_source, port=receiver.address[1], character_id=1, message_types=("02",)) as s:
+        with sim_mvn.MvnStreamer(pose_source, port=receiver.address[1], character_id=1, message_types=("02",)) as s:
             assert wait_for(lambda: s.samples_sent >= 10)
         assert wait_for(lambda: receiver.dropped["other_character"] >= 10)
     assert got == []
@@ -296,7 +297,7 @@ def test_mvn_receiver_filters_other_characters() -> None:
 
 def test_tracker_reboot_mid_stream_is_configured_again() -> None:
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "clavicle", sink=got.append, rate_hz=50)
         with drv:
             assert wait_for(lambda: len(got) >= 10)
