@@ -201,7 +201,7 @@ def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duratio
     from daq.control import ControlClient
     from daq.predict import install_predictor
     from learners.frames import frames_to_json
-    from rhhi.demo import run_simulated_daemon
+    from rhhi.simulated_daemon import run_simulated_daemon
 
     model = learner.save(os.path.join(folder, f"{name}.npz"))
     stamp = _Stamp()
@@ -255,7 +255,7 @@ def main() -> None:
     if args.daemon:
         import tempfile
 
-        from rhhi.demo import replay_duration_s
+        from rhhi.simulated_daemon import replay_duration_s
 
         duration, _ = replay_duration_s()
         print(f"\nin the running daemon (simulated lab, speed 1, {duration:.1f} s of the scripted session; the "
