@@ -215,47 +215,20 @@ def _fit(name: str, demos: list[Any], k: int | None, k_range: tuple[int, int]) -
 
 
 def evaluation_rows(ds: Any, combos: list[Any], n_samplings: int, params: dict[str, dict[str, Any]],
-                    progress: bool) -> tuple[list[dict[str, Any]], str]:
-    """Scored trials of the study's protocol restricted to `combos` and the first n_samplings samplings.
-
-    Uses learners.evaluation (plan_fits / run_fit: the study's own fits and scoring) when it is
-    installed; otherwise the same protocol written out here. Returns (rows, which was used).
-    """
+                    progress: bool) -> list[dict[str, Any]]:
+    """Scored trials of the study's protocol restricted to `combos` and the first n_samplings samplings,
+    by learners.evaluation (plan_fits / run_fit: the study's own fits and scoring)."""
     from tqdm import tqdm
 
-    wanted = {c.index for c in combos}
-    try:
-        from learners.evaluation import plan_fits, run_fit
-    except ImportError:
-        plan_fits = run_fit = None
-    rows: list[dict[str, Any]] = []
-    if plan_fits is not None:
-        tasks = [t for t in plan_fits([("", ds)], ["tpgmm", "lut"], params, SEED)
-                 if t.combination.index in wanted and t.sampling.index < n_samplings]
-        for task in tqdm(tasks, desc="evaluation fits", unit="fit", file=sys.stderr, disable=not progress):
-            rows.extend(run_fit(task, ds)[1])
-        return rows, "learners.evaluation"
-    from learners.metrics import outcome_measures
-    from learners.protocol import monte_carlo_samplings
-    from learners.registry import create_learner
+    from learners.evaluation import plan_fits, run_fit
 
-    for combo in combos:
-        for sampling in monte_carlo_samplings(combo, ds.repetitions(), 4, SEED)[:n_samplings]:
-            for method in ("tpgmm", "lut"):
-                demos = [d for label in combo.train for d in ds.variations[label].demos
-                         if d.repetition != sampling.held_out[label]]
-                learner = create_learner(method, **params.get(method, {})).fit(demos)
-                cases = [("validation", label, sampling.held_out[label]) for label in combo.train]
-                cases += [("generalisation", label, r) for label in combo.unseen
-                          for r in ds.variations[label].repetitions]
-                for case, label, rep in cases:
-                    var = ds.variations[label]
-                    demo = var.demo(rep)
-                    tau_hat = learner.reproduce(var.frames()).predict(demo.q, demo.qdot)
-                    rows.append({"method": method, "case": case, "combination": combo.index,
-                                 "sampling": sampling.index, "variation": label, "repetition": rep,
-                                 **outcome_measures(tau_hat, var.band()).dof_mean()})
-    return rows, "rhhi.demo (learners.evaluation is not installed)"
+    wanted = {c.index for c in combos}
+    rows: list[dict[str, Any]] = []
+    tasks = [t for t in plan_fits([("", ds)], ["tpgmm", "lut"], params, SEED)
+             if t.combination.index in wanted and t.sampling.index < n_samplings]
+    for task in tqdm(tasks, desc="evaluation fits", unit="fit", file=sys.stderr, disable=not progress):
+        rows.extend(run_fit(task, ds)[1])
+    return rows
 
 
 def stage_train_evaluate(result: DemoResult, settings: DemoSettings, ds: Any, first_variation: str,
@@ -288,9 +261,8 @@ def stage_train_evaluate(result: DemoResult, settings: DemoSettings, ds: Any, fi
          f"the unseen variations")
     t0 = time.perf_counter()
     params = {"tpgmm": _params("tpgmm", k_chosen, settings.k_range), "lut": {}}
-    rows, used = evaluation_rows(ds, evaluated, settings.n_samplings, params, progress)
-    if not used.startswith("learners.evaluation"):
-        result.notes.append(f"evaluation: {used}")
+    rows = evaluation_rows(ds, evaluated, settings.n_samplings, params, progress)
+    used = "learners.evaluation"
     result.timings_s["evaluate"] = time.perf_counter() - t0
     result.table = summarise(rows)
     (result.out / "results.json").write_text(json.dumps(
