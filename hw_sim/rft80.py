@@ -129,6 +129,7 @@ class Rft80Stats:
     """What a simulated sensor did (for tests and diagnostics)."""
 
     samples: int = 0
+    clean_samples: int = 0  # samples whose two frames went out whole and in order (no fault drawn)
     frames_sent: int = 0
     frames_dropped: int = 0
     frames_swapped: int = 0
@@ -334,6 +335,8 @@ class SimulatedRft80:
                 self.stats.frames_dropped += 1
                 continue
             kept.append((arb_id, data))
+        if len(kept) == 2 and kept == [(self._ids.tx1, tx1), (self._ids.tx2, tx2)]:
+            self.stats.clean_samples += 1
         return kept
 
     # -- the protocol --

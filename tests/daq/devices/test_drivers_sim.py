@@ -10,11 +10,12 @@ import can
 import numpy as np
 import pytest
 
-from daq.devices import mvn, rft80, xbus
+from daq.devices import mvn, rft80, xbus, xbus_codec
 from daq.errors import DeviceError
 
 sim_rft80 = pytest.importorskip("hw_sim.rft80")
-sim_xsens = pytest.importorskip("hw_sim.xsens")
+sim_xbus = pytest.importorskip("hw_sim.xbus_tracker")
+sim_mvn = pytest.importorskip("hw_sim.mvn_streamer")
 from hw_sim.clock import SimClock  # noqa: E402
 from hw_sim.faults import MvnFaults, Rft80Faults, XbusFaults  # noqa: E402
 
@@ -113,11 +114,15 @@ def test_three_simulated_sensors_identity_config_and_faulty_streams(bus_pair) ->
     counters = rb.counters()["sensors"]
     for name, f, s in zip(("clavicle", "upper_arm", "forearm"), faults, sim.sensors, strict=True):
         mine = [g for g in got if g.sensor == name]
-        clean, mixed = expected_outcome(f, s.stats.samples)
         good = [g for g in mine if consistent(g.raw)]
         assert s.stats.samples > 300
-        assert len(good) == clean, name  # every good sample kept
-        assert len(mine) - len(good) == mixed, name  # only the undetectable mixes got through
+        assert len(good) == s.stats.clean_samples, name  # every good sample kept
+        if s.stats.missed_ticks == 0:
+            # the fault pattern replayed from the seed: exact while the simulator was never starved (a
+            # starved one skips samples and their fault draws, and the replay cannot tell which)
+            clean, mixed = expected_outcome(f, s.stats.samples)
+            assert clean == s.stats.clean_samples, name
+            assert len(mine) - len(good) == mixed, name  # only the undetectable mixes got through
         assert counters[name]["received"] == len(mine)
         assert counters[name]["dropped_total"] > 0 and not counters[name]["stale"]
         np.testing.assert_allclose(good[-1].wrench[:3], good[-1].wrench[3:] * 50, atol=0.03)
@@ -192,19 +197,21 @@ def slow_turn(t: float) -> np.ndarray:
 def test_tracker_handshake_stream_and_faults() -> None:
     faults = XbusFaults(seed=5, garbage_probability=0.1, bad_checksum_probability=0.05, drop_probability=0.05)
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn, faults=faults, device_id=0x03801234) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn, faults=faults, device_id=0x03801234) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "upper_arm", sink=got.append, rate_hz=100)
         with drv:
             assert wait_for(lambda: len(got) >= 60, timeout=5.0)
         assert drv.device_id == 0x03801234 and drv.configured == 1
         assert sim.packet_rate_hz == 100
         # (a request whose ack the line corrupted is sent again)
-        requested = [mid for mid, _ in itertools.groupby(r.mid for r in sim.requests if r.mid != xbus.MID_WAKEUP_ACK)]
+        requested = [
+            mid for mid, _ in itertools.groupby(r.mid for r in sim.requests if r.mid != xbus_codec.MID_WAKEUP_ACK)
+        ]
         assert requested == [
-            xbus.MID_GOTO_CONFIG,
-            xbus.MID_REQ_DID,
-            xbus.MID_SET_OUTPUT_CONFIGURATION,
-            xbus.MID_GOTO_MEASUREMENT,
+            xbus_codec.MID_GOTO_CONFIG,
+            xbus_codec.MID_REQ_DID,
+            xbus_codec.MID_SET_OUTPUT_CONFIGURATION,
+            xbus_codec.MID_GOTO_MEASUREMENT,
         ]
     counters = [g.packet_counter for g in got]
     # replay the simulator's seeded decisions: message k carries PacketCounter k
@@ -228,7 +235,7 @@ def test_tracker_handshake_stream_and_faults() -> None:
 def test_tracker_port_vanishes_and_comes_back() -> None:
     faults = XbusFaults(vanishes=((0.6, 0.4),))
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn, faults=faults) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn, faults=faults) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "forearm", sink=got.append, stale_timeout_s=0.1, reopen_interval_s=0.05)
         with drv:
             assert wait_for(lambda: drv.port_errors >= 1, timeout=3.0)
@@ -251,7 +258,7 @@ def test_mvn_receiver_against_streamer_with_faults() -> None:
     got = []
     receiver = mvn.MvnReceiver(sink=got.append, port=0, character_id=0)
     with receiver:
-        streamer = sim_xsens.MvnStreamer(pose_source, port=receiver.address[1], rate_hz=100, faults=faults)
+        streamer = sim_mvn.MvnStreamer(pose_source, port=receiver.address[1], rate_hz=100, faults=faults)
         with streamer:
             assert wait_for(lambda: streamer.samples_sent >= 50, timeout=5.0)
         assert wait_for(lambda: receiver.datagrams == streamer.datagrams_sent)
@@ -286,7 +293,7 @@ def test_mvn_receiver_against_streamer_with_faults() -> None:
 def test_mvn_receiver_filters_other_characters() -> None:
     got = []
     with mvn.MvnReceiver(sink=got.append, port=0, character_id=0) as receiver:
-        with sim_xsens.MvnStreamer(pose_source, port=receiver.address[1], character_id=1, message_types=("02",)) as s:
+        with sim_mvn.MvnStreamer(pose_source, port=receiver.address[1], character_id=1, message_types=("02",)) as s:
             assert wait_for(lambda: s.samples_sent >= 10)
         assert wait_for(lambda: receiver.dropped["other_character"] >= 10)
     assert got == []
@@ -294,7 +301,7 @@ def test_mvn_receiver_filters_other_characters() -> None:
 
 def test_tracker_reboot_mid_stream_is_configured_again() -> None:
     got = []
-    with sim_xsens.SimulatedXbusTracker(slow_turn) as sim:
+    with sim_xbus.SimulatedXbusTracker(slow_turn) as sim:
         drv = xbus.XbusTrackerDriver(sim.port, "clavicle", sink=got.append, rate_hz=50)
         with drv:
             assert wait_for(lambda: len(got) >= 10)
