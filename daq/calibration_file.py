@@ -47,14 +47,17 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from msgspec import Meta
 
 from daq.body import SEGMENT_NAMES
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
-from daq.tomlcheck import Checker, Table, dumps, parse_toml, read_toml
+from daq.schema import FiniteFloat, number, text, to_document
+from daq.tomlcheck import DATETIME_WHAT, Checker, Refused, decode, parse_toml, read_toml
+from daq.tomlwriter import dumps, join_key
 
 SCHEMA_VERSION = 1
 _NAME_PATTERN = r"[A-Za-z0-9_-]+"
@@ -62,6 +65,10 @@ _ROTATION_TOLERANCE = 1e-6
 _MAX_CUFF_MASS_KG = 20.0
 _MAX_COM_M = 1.0
 CUFF_SEGMENTS: tuple[str, ...] = SEGMENT_NAMES[1:]  # as daq.body.SensorMount accepts
+
+SensorName = Annotated[str, text("a sensor name of letters, digits, '_' or '-'", pattern=rf"\A{_NAME_PATTERN}\Z")]
+Vector3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+Vector6 = tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
 
 
 def _file_error(source: str, key: str, expected: str, got: object = None) -> CalibrationFileError:
@@ -79,25 +86,42 @@ class Measurement:
     condition_number: float | None = None
 
 
+@dataclass(frozen=True, kw_only=True)
+class Measured:
+    """The keys every measured table ends with: when (UTC) and how it was measured; `measured` reads them."""
+
+    measured_at: Annotated[datetime, Meta(tz=True)]
+    method: Annotated[str, text("a non-empty description of how it was measured")]
+    residual: Annotated[float, number(ge=0.0)] | None = None
+    condition_number: Annotated[float, number(ge=1.0)] | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "measured_at", self.measured_at.astimezone(UTC))
+        except (OverflowError, ValueError):
+            raise Refused("measured_at", DATETIME_WHAT + " inside years 1-9999") from None
+
+    @property
+    def measured(self) -> Measurement:
+        return Measurement(self.measured_at, self.method, self.residual, self.condition_number)
+
+
 @dataclass(frozen=True)
-class CuffGravity:
+class CuffGravity(Measured):
     """A cuff's weight model: mass (kg), centre of mass (3,) m and F/T offsets (6,) N, N·m, sensor frame."""
 
-    mass_kg: float
-    com_m: tuple[float, float, float]
-    offset: tuple[float, float, float, float, float, float]
-    measured: Measurement
+    mass_kg: Annotated[float, number("a mass in kg", ge=0.0, le=_MAX_CUFF_MASS_KG)]
+    com_m: Vector3
+    offset: Vector6
 
 
 @dataclass(frozen=True)
-class MountPose:
+class MountPose(Measured):
     """Pose of a sensor on its segment: translation (3,) m and rotation (3, 3) segment←sensor."""
 
-    segment: str
-    translation_m: tuple[float, float, float]
-    rotation: tuple[tuple[float, float, float], ...]
-    measured: Measurement
-
+    segment: Literal[CUFF_SEGMENTS]
+    translation_m: Vector3
+    rotation: tuple[Vector3, Vector3, Vector3]
 
     def to_sensor_mount(self) -> Any:
         """This pose as the body model's `daq.body.SensorMount`."""
@@ -115,11 +139,10 @@ class CuffCalibration:
 
 
 @dataclass(frozen=True)
-class SensorBias:
+class SensorBias(Measured):
     """One sensor's stationary bias (6,) N, N·m (sensor frame) for one variation."""
 
-    bias: tuple[float, float, float, float, float, float]
-    measured: Measurement
+    bias: Vector6
 
 
 @dataclass(frozen=True)
@@ -129,8 +152,8 @@ class Calibration:
     cuffs: {sensor name: CuffCalibration}. variations: {variation: {sensor name: SensorBias}}.
     """
 
-    cuffs: Mapping[str, CuffCalibration] = field(default_factory=dict)
-    variations: Mapping[str, Mapping[str, SensorBias]] = field(default_factory=dict)
+    cuffs: Mapping[SensorName, CuffCalibration] = field(default_factory=dict)
+    variations: Mapping[str, Mapping[SensorName, SensorBias]] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
@@ -199,7 +222,7 @@ class Calibration:
         measured = _measurement(when, method, residual, None)
         entries = dict(self.variations.get(variation, {}))
         for sensor, bias in sensor_biases.items():
-            entries[_check_name(sensor, "sensor")] = SensorBias(_vector(bias, 6, "bias"), measured)
+            entries[_check_name(sensor, "sensor")] = SensorBias(_vector(bias, 6, "bias"), **measured)
         variations = dict(self.variations)
         variations[variation] = entries
         return replace(self, variations=variations)
@@ -224,7 +247,7 @@ class Calibration:
             mass,
             _vector(com_m, 3, "com_m"),
             _vector(offset, 6, "offset"),
-            _measurement(when, method, residual, condition_number),
+            **_measurement(when, method, residual, condition_number),
         )
         return self._with_cuff(sensor, gravity=gravity)
 
@@ -249,7 +272,7 @@ class Calibration:
             segment,
             _vector(translation_m, 3, "translation_m"),
             tuple(tuple(float(x) for x in row) for row in rot),
-            _measurement(when, method, residual, None),
+            **_measurement(when, method, residual, None),
         )
         return self._with_cuff(sensor, mount=mount)
 
@@ -264,37 +287,10 @@ class Calibration:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str) -> Calibration:
         """Build from parsed TOML; any malformed or out-of-date field raises `CalibrationFileError`."""
-        return _read_calibration(Table.root(data, Checker(source, _file_error)))
+        return _read_calibration(data, Checker(source, _file_error))
 
     def to_mapping(self) -> dict[str, Any]:
-        cuffs: dict[str, Any] = {}
-        for sensor, cuff in self.cuffs.items():
-            entry: dict[str, Any] = {}
-            if cuff.gravity is not None:
-                g = cuff.gravity
-                entry["gravity"] = {
-                    "mass_kg": g.mass_kg,
-                    "com_m": list(g.com_m),
-                    "offset": list(g.offset),
-                    **_measurement_mapping(g.measured),
-                }
-            if cuff.mount is not None:
-                m = cuff.mount
-                entry["mount"] = {
-                    "segment": m.segment,
-                    "translation_m": list(m.translation_m),
-                    "rotation": [list(row) for row in m.rotation],
-                    **_measurement_mapping(m.measured),
-                }
-            cuffs[sensor] = entry
-        variations = {
-            variation: {
-                sensor: {"bias": list(b.bias), **_measurement_mapping(b.measured)}
-                for sensor, b in entries.items()
-            }
-            for variation, entries in self.variations.items()
-        }
-        return {"schema_version": self.schema_version, "cuffs": cuffs, "variations": variations}
+        return to_document(self)
 
     def to_toml(self) -> str:
         return dumps(
@@ -312,13 +308,13 @@ def load_calibration(path: str | Path, *, missing_ok: bool = False) -> Calibrati
     if missing_ok and not Path(path).exists():
         return NO_CALIBRATION
     data, checker = read_toml(path, _file_error)
-    return _read_calibration(Table.root(data, checker))
+    return _read_calibration(data, checker)
 
 
 def loads_calibration(raw: bytes, source: str) -> Calibration:
     """Read a calibration from bytes (e.g. an MCAP attachment); `source` names it in errors."""
     checker = Checker(source, _file_error)
-    return _read_calibration(Table.root(parse_toml(raw, checker), checker))
+    return _read_calibration(parse_toml(raw, checker), checker)
 
 
 def save_calibration(cal: Calibration, path: str | Path) -> None:
@@ -349,84 +345,39 @@ def save_calibration(cal: Calibration, path: str | Path) -> None:
 # ---------------------------------------------------------------- reading
 
 
-def _read_calibration(root: Table) -> Calibration:
-    version = root.take("schema_version")
+def _read_calibration(data: object, checker: Checker) -> Calibration:
+    _check_schema_version(data, checker)
+    cal = decode(data, Calibration, checker)
+    for variation in cal.variations:
+        if not variation.strip() or not variation.isprintable():
+            checker.fail(join_key("variations", variation), "a variation name of printable characters", variation)
+    for sensor, cuff in cal.cuffs.items():
+        at = join_key("cuffs", sensor)
+        if cuff.gravity is not None and float(np.linalg.norm(cuff.gravity.com_m)) > _MAX_COM_M:
+            expected = f"a centre of mass within {_MAX_COM_M:g} m of the sensor origin"
+            checker.fail(f"{at}.gravity.com_m", expected, cuff.gravity.com_m)
+        if cuff.mount is not None and not _is_rotation(np.array(cuff.mount.rotation)):
+            expected = "a rotation matrix (orthonormal to 1e-6, determinant +1)"
+            checker.fail(f"{at}.mount.rotation", expected, cuff.mount.rotation)
+    return cal
+
+
+def _check_schema_version(data: object, checker: Checker) -> None:
+    """The version is read first and alone: a file of another version is not read as this one."""
+    if not isinstance(data, Mapping):
+        checker.fail("", "a table", data)
+    if "schema_version" not in data:
+        checker.fail("schema_version", "this key (it is required)")
+    version = data["schema_version"]
     if isinstance(version, bool) or not isinstance(version, int):
-        root.fail("schema_version", f"the integer {SCHEMA_VERSION}", version)
+        checker.fail("schema_version", f"the integer {SCHEMA_VERSION}", version)
     if version != SCHEMA_VERSION:
         age = "an older" if version < SCHEMA_VERSION else "a newer"
-        root.fail(
+        checker.fail(
             "schema_version",
             f"{SCHEMA_VERSION} (the file is from {age} rhhi; re-run rhhi calibrate or convert it)",
             version,
         )
-    cuffs: dict[str, CuffCalibration] = {}
-    cuffs_t = root.table("cuffs")
-    for sensor, t in cuffs_t.subtables():
-        _name_key(t, sensor)
-        cuffs[sensor] = _read_cuff(t)
-    cuffs_t.finish()
-    variations: dict[str, dict[str, SensorBias]] = {}
-    variations_t = root.table("variations")
-    for variation, vt in variations_t.subtables():
-        if not variation.strip() or not variation.isprintable():
-            vt.checker.fail(vt.path, "a variation name of printable characters", variation)
-        entries = {}
-        for sensor, st in vt.subtables():
-            _name_key(st, sensor)
-            entries[sensor] = SensorBias(st.vector("bias", 6), _read_measurement(st))
-            st.finish()
-        vt.finish()
-        variations[variation] = entries
-    variations_t.finish()
-    root.finish()
-    return Calibration(cuffs=cuffs, variations=variations, schema_version=version)
-
-
-def _name_key(t: Table, name: str) -> None:
-    if not re.fullmatch(_NAME_PATTERN, name):
-        t.checker.fail(t.path, "a sensor name of letters, digits, '_' or '-'", name)
-
-
-def _read_cuff(t: Table) -> CuffCalibration:
-    gravity = mount = None
-    if t.has("gravity"):
-        g = t.table("gravity")
-        mass = g.number("mass_kg", min=0.0, max=_MAX_CUFF_MASS_KG, what="a mass in kg")
-        com = g.vector("com_m", 3)
-        if float(np.linalg.norm(com)) > _MAX_COM_M:
-            g.fail("com_m", f"a centre of mass within {_MAX_COM_M:g} m of the sensor origin", com)
-        offset = g.vector("offset", 6)
-        gravity = CuffGravity(mass, com, offset, _read_measurement(g))  # type: ignore[arg-type]
-        g.finish()
-    if t.has("mount"):
-        m = t.table("mount")
-        segment = m.string("segment", choices=CUFF_SEGMENTS)
-        translation = m.vector("translation_m", 3)
-        rotation = m.matrix("rotation", 3, 3)
-        if not _is_rotation(np.array(rotation)):
-            m.fail("rotation", "a rotation matrix (orthonormal to 1e-6, determinant +1)", rotation)
-        mount = MountPose(segment, translation, rotation, _read_measurement(m))  # type: ignore[arg-type]
-        m.finish()
-    t.finish()
-    return CuffCalibration(gravity=gravity, mount=mount)
-
-
-def _read_measurement(t: Table) -> Measurement:
-    when = t.datetime_utc("measured_at")
-    method = t.string("method", what="a non-empty description of how it was measured")
-    residual = t.number("residual", None, min=0.0)
-    condition = t.number("condition_number", None, min=1.0)
-    return Measurement(when, method, residual, condition)
-
-
-def _measurement_mapping(m: Measurement) -> dict[str, Any]:
-    out: dict[str, Any] = {"measured_at": m.when, "method": m.method}
-    if m.residual is not None:
-        out["residual"] = m.residual
-    if m.condition_number is not None:
-        out["condition_number"] = m.condition_number
-    return out
 
 
 # ---------------------------------------------------------------- checks of Python-side inputs
@@ -456,7 +407,8 @@ def _check_name(name: str, what: str, *, pattern: bool = True) -> str:
 
 def _measurement(
     when: datetime | None, method: str, residual: float | None, condition: float | None
-) -> Measurement:
+) -> dict[str, Any]:
+    """The `Measured` fields of a new measurement (`when` None: now)."""
     if when is None:
         when = datetime.now(UTC)
     elif when.tzinfo is None or when.utcoffset() is None:
@@ -467,9 +419,9 @@ def _measurement(
         raise CalibrationDataError(f"residual: expected a finite number >= 0, got {residual!r}")
     if condition is not None and not (np.isfinite(condition) and condition >= 1):
         raise CalibrationDataError(f"condition_number: expected a finite number >= 1, got {condition!r}")
-    return Measurement(
-        when.astimezone(UTC),
-        method,
-        None if residual is None else float(residual),
-        None if condition is None else float(condition),
-    )
+    return {
+        "measured_at": when.astimezone(UTC),
+        "method": method,
+        "residual": None if residual is None else float(residual),
+        "condition_number": None if condition is None else float(condition),
+    }

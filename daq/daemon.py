@@ -135,17 +135,13 @@ class Daemon:
 
     def _build_processing(self, height_m: float, mass_kg: float) -> None:
         from daq.body import UpperBodyModel
-        from daq.processing import OnlineProcessor, ProcessingSettings
+        from daq.processing import OnlineProcessor
 
         frame_of = {s.name: s.frame for s in self.config.sensors}
         mounts = self.calibration.sensor_mounts(frame_of) or None
         self.body = UpperBodyModel.from_anthropometrics(float(height_m), float(mass_kg), mounts=mounts)
         self._subject = (float(height_m), float(mass_kg))
-        p = self.config.processing
-        self.settings = ProcessingSettings(
-            rate_hz=p.rate_hz, order=p.filter_order, q_cutoff_hz=p.q_cutoff_hz,
-            wrench_cutoff_hz=p.wrench_cutoff_hz, qdot_cutoff_hz=p.qdot_cutoff_hz, qdot_method=p.qdot_method,
-        )  # fmt: skip
+        self.settings = self.config.processing  # a daq.processing.ProcessingSettings
         processor = OnlineProcessor(self.body, self.settings, self._compensation())
         variation = getattr(getattr(self, "processor", None), "variation", None)
         processor.set_variation(variation)

@@ -24,6 +24,7 @@ from scipy import signal
 
 from daq.errors import DaqError
 from daq.samples import N_JOINTS, SENSOR_NAMES, InteractionSample
+from daq.settings import ProcessingSettings
 
 N_SENSORS = len(SENSOR_NAMES)
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -176,22 +177,6 @@ class KalmanVelocity:
         return self.kf.x.reshape(self.n, 2)[:, 1].copy()
 
 
-@dataclass(frozen=True)
-class ProcessingSettings:
-    """Rates and cut-offs of the chain (defaults are the study's)."""
-
-    rate_hz: float = 100.0
-    order: int = 4
-    q_cutoff_hz: float = 10.0
-    wrench_cutoff_hz: float = 10.0
-    qdot_cutoff_hz: float = 1.5
-    qdot_method: str = "butterworth"  # or "kalman"
-
-    def __post_init__(self) -> None:
-        if self.qdot_method not in ("butterworth", "kalman"):
-            raise DaqError(f"processing.qdot_method: expected 'butterworth' or 'kalman', got {self.qdot_method!r}")
-
-
 class OnlineProcessor:
     """The on-line chain at the grid rate, one tick at a time (state carried between ticks).
 
@@ -204,9 +189,9 @@ class OnlineProcessor:
         self.compensation = compensation or Compensation()
         s = self.settings
         self.dt = 1.0 / s.rate_hz
-        self._q_lp = StreamingLowpass(s.order, s.q_cutoff_hz, s.rate_hz)
-        self._w_lp = StreamingLowpass(s.order, s.wrench_cutoff_hz, s.rate_hz)
-        self._qdot_lp = StreamingLowpass(s.order, s.qdot_cutoff_hz, s.rate_hz)
+        self._q_lp = StreamingLowpass(s.filter_order, s.q_cutoff_hz, s.rate_hz)
+        self._w_lp = StreamingLowpass(s.filter_order, s.wrench_cutoff_hz, s.rate_hz)
+        self._qdot_lp = StreamingLowpass(s.filter_order, s.qdot_cutoff_hz, s.rate_hz)
         self._kalman = KalmanVelocity(N_JOINTS, self.dt) if s.qdot_method == "kalman" else None
         self._q_prev: np.ndarray | None = None
         self.bias = np.zeros((N_SENSORS, 6))
@@ -280,9 +265,9 @@ def process_offline(
         raise DaqError(f"q: expected shape (N, {N_JOINTS}), got {q_raw.shape}")
     if wrenches_raw.shape != (q_raw.shape[0], N_SENSORS, 6):
         raise DaqError(f"wrenches: expected shape ({q_raw.shape[0]}, {N_SENSORS}, 6), got {wrenches_raw.shape}")
-    q = zero_phase_lowpass(q_raw, s.order, s.q_cutoff_hz, s.rate_hz)
-    w = zero_phase_lowpass(wrenches_raw, s.order, s.wrench_cutoff_hz, s.rate_hz)
+    q = zero_phase_lowpass(q_raw, s.filter_order, s.q_cutoff_hz, s.rate_hz)
+    w = zero_phase_lowpass(wrenches_raw, s.filter_order, s.wrench_cutoff_hz, s.rate_hz)
     w = comp.compensate(w, r_world_sensor, np.zeros((N_SENSORS, 6)) if bias is None else bias)
-    qdot = zero_phase_lowpass(forward_difference(q, 1.0 / s.rate_hz), s.order, s.qdot_cutoff_hz, s.rate_hz)
+    qdot = zero_phase_lowpass(forward_difference(q, 1.0 / s.rate_hz), s.filter_order, s.qdot_cutoff_hz, s.rate_hz)
     tau = body.joint_torques(q, w)
     return ProcessedTrial(q=q, qdot=qdot, tau=tau, wrenches=w)

@@ -1,39 +1,43 @@
-"""Typed reading of TOML tables into values with one-line, dotted-key errors, and a small TOML writer.
+"""Reading TOML into its declared dataclasses (`daq.schema`), every failure one line: ``FILE: key: expected …, got …``.
 
-Used by the lab configuration (`daq.config`) and the calibration file
-(`daq.calibration_file`), each with its own exception class: the caller passes an
-``error(source, key, expected, got)`` factory, so the same checks raise
-`daq.errors.ConfigError` in one place and `daq.errors.CalibrationFileError`
-in the other.
+The lab configuration (`daq.config`) and the calibration file
+(`daq.calibration_file`) each pass an ``error(source, key, expected, got)``
+factory, so the same reading raises `daq.errors.ConfigError` in one place and
+`daq.errors.CalibrationFileError` in the other::
 
-Reading::
+    data, checker = read_toml("lab.toml", ConfigError)
+    cfg = decode(data, LabConfig, checker)
 
-    root = Table.root(data, Checker("lab.toml", ConfigError))
-    can = root.table("can")
-    bitrate = can.integer("bitrate", 1_000_000, min=1)
-    can.finish()          # any key not taken is a typo: error naming it
-
-Writing: `dumps(mapping)` emits plain tables, arrays of tables, strings,
-booleans, integers (`HexInt` as ``0xF0``), floats (shortest round-trip repr),
-offset datetimes and (nested) arrays of those. It raises `TypeError` for
-anything else, which is a programming error, not bad input.
+`decode` refuses undeclared keys, lets msgspec check every value, and turns
+msgspec's `ValidationError` into the one-line error: the dotted key from the
+error's path, the bad value found at that path in the document, and the
+expected text from the declaration there (its ``description`` and bounds).
+Checks across fields stay with their tables' readers, which raise through the
+same `Checker`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from datetime import UTC, datetime
-from pathlib import Path
-from typing import Any, NoReturn
+from datetime import datetime
+from pathlib import Path, PurePath
+from typing import Any, NoReturn, TypeVar
+
+import msgspec
+
+from daq.schema import LARGEST_FLOAT, Spec, is_table, spec, table_fields
+from daq.tomlwriter import join_key
 
 ErrorFactory = Callable[[str, str, str, object], Exception]
+T = TypeVar("T")
 
-_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")
 _MAX_SHOWN = 60  # characters of a bad value quoted back; a message stays one readable line
+DATETIME_WHAT = "a date-time with a UTC offset, e.g. 2026-12-13T19:40:00Z"
 
 
 class _Missing:
@@ -42,7 +46,7 @@ class _Missing:
 
 
 MISSING: Any = _Missing()
-"""Sentinel default: the key is required."""
+"""Sentinel: no value to quote (a required key that is absent)."""
 
 
 class Shown:
@@ -60,35 +64,6 @@ class Shown:
 
     def __str__(self) -> str:
         return self._text
-
-
-def _type_name(value: object) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int):
-        return "an integer"
-    if isinstance(value, float):
-        return "a float"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    return type(value).__name__
-
-
-def key_part(name: str) -> str:
-    """A key as written in a dotted path: bare if it can be, else quoted."""
-    name = str(name)
-    if _BARE_KEY.match(name):
-        return name
-    return _basic_string(name)
-
-
-def join_key(path: str, name: str) -> str:
-    part = key_part(name)
-    return f"{path}.{part}" if path else part
 
 
 @dataclass(frozen=True)
@@ -109,10 +84,18 @@ class Checker:
         raise self.error(self.source, key or "<document>", expected, shown)
 
 
+class Refused(ValueError):
+    """Raised by a declared dataclass's ``__post_init__``: its field `name` does not hold `expected`."""
+
+    def __init__(self, name: str, expected: str) -> None:
+        super().__init__(f"{name}: expected {expected}")
+        self.name = name
+        self.expected = expected
+
+
 def read_toml(path: str | Path, error: ErrorFactory) -> tuple[dict[str, Any], Checker]:
     """Read and parse a TOML file; every failure (missing, unreadable, not UTF-8, bad TOML) is `error`."""
-    source = str(path)
-    checker = Checker(source, error)
+    checker = Checker(str(path), error)
     try:
         raw = Path(path).read_bytes()
     except FileNotFoundError:
@@ -135,41 +118,215 @@ def parse_toml(raw: bytes, checker: Checker) -> dict[str, Any]:
         checker.fail("<file>", "valid TOML", " ".join(str(exc).split()))
 
 
-# ---------------------------------------------------------------- value checks
+# ---------------------------------------------------------------- decoding
 
 
-def check_bool(chk: Checker, key: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        chk.fail(key, "true or false", value)
+def decode(data: object, cls: type[T], checker: Checker) -> T:
+    """The parsed TOML document `data` as the declared dataclass `cls`; anything wrong is `checker`'s error."""
+    prepared = _prepare(data, cls, "", checker)
+    try:
+        return msgspec.convert(prepared, cls, dec_hook=_from_file)
+    except msgspec.ValidationError as exc:
+        _fail_from(exc, prepared, cls, checker)
+
+
+def _from_file(tp: type, obj: Any) -> Any:
+    """msgspec's hook for the types TOML has no value of: a `Path` is a non-empty string without NUL."""
+    if isinstance(tp, type) and issubclass(tp, PurePath):
+        if isinstance(obj, str) and obj and "\0" not in obj:
+            return tp(obj)
+        raise ValueError("a path")
+    raise NotImplementedError(tp)
+
+
+def _prepare(value: Any, tp: Any, key: str, checker: Checker, default: Any = None) -> Any:
+    """`value` as msgspec is to read it: undeclared keys refused, the file's conventions undone."""
+    s = spec(tp)
+    if "none" in s.extra and isinstance(value, str) and value == s.extra["none"]:
+        return None
+    if "keys" in s.extra and isinstance(value, Mapping):
+        names = s.extra["keys"]
+        _refuse_unknown(value, names, key, checker)
+        defaults = default if isinstance(default, tuple | list) else (MISSING,) * len(names)
+        items = [value.get(n, d) for n, d in zip(names, defaults, strict=True)]
+        item_types = s.item_types(len(names))
+        return [_prepare(v, t, join_key(key, n), checker) for v, t, n in zip(items, item_types, names, strict=True)]
+    if is_table(s.tp) and isinstance(value, Mapping):
+        fields = {f.name: f for f in table_fields(s.tp)}
+        _refuse_unknown(value, fields, key, checker)
+        return {
+            name: _prepare(v, fields[name].tp, join_key(key, name), checker, fields[name].default())
+            for name, v in value.items()
+        }
+    if s.origin in (tuple, list) and isinstance(value, list):
+        item_types = s.item_types(len(value))
+        return [_prepare(v, t, f"{key}[{i}]", checker) for i, (v, t) in enumerate(zip(value, item_types, strict=True))]
+    if s.origin in (dict, Mapping) and isinstance(value, Mapping):
+        return {k: _prepare(v, s.value_type, join_key(key, k), checker) for k, v in value.items()}
+    if _is_integer(s) and isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    if s.tp is datetime and isinstance(value, str):
+        try:
+            return datetime.fromisoformat(value)  # ISO 8601 as Python reads it, not only RFC 3339
+        except ValueError:
+            return value
     return value
 
 
-def check_int(
-    chk: Checker,
-    key: str,
-    value: object,
-    *,
-    min: int | None = None,  # noqa: A002 - reads as the schema does
-    max: int | None = None,  # noqa: A002
-    choices: Sequence[int] | None = None,
-    what: str = "an integer",
-) -> int:
-    """An integer (a float with an integral value is accepted: ``50.0`` means 50)."""
-    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-        value = int(value)
-    expected = _int_expected(what, min, max, choices)
-    if isinstance(value, bool) or not isinstance(value, int):
-        chk.fail(key, expected, value)
-    if choices is not None and value not in choices:
-        chk.fail(key, expected, value)
-    if (min is not None and value < min) or (max is not None and value > max):
-        chk.fail(key, expected, value)
-    return value
+def _refuse_unknown(table: Mapping[Any, Any], known: Any, key: str, checker: Checker) -> None:
+    for name in table:
+        if name not in known:
+            expected = ("one of the keys " + ", ".join(sorted(known))) if known else "no keys here"
+            checker.fail(join_key(key, name), expected, name)
 
 
-def _int_expected(what: str, lo: int | None, hi: int | None, choices: Sequence[int] | None) -> str:
-    if choices is not None:
-        return f"{what}, one of {', '.join(str(c) for c in choices)}"
+def _is_integer(s: Spec) -> bool:
+    if s.literals is not None:
+        return all(isinstance(v, int) and not isinstance(v, bool) for v in s.literals)
+    return s.tp is int
+
+
+# ---------------------------------------------------------------- msgspec's error → one line
+
+_LOCATED = re.compile(r"(?P<message>.*?)(?: - at `(?P<in_key>key` in `)?\$(?P<path>[^`]*)`)?", re.S)
+_STEP = re.compile(r"\.(?P<name>[A-Za-z_][A-Za-z0-9_]*)|\[(?P<index>\d+)\]|\[\.\.\.\]")
+_REQUIRED = re.compile(r"Object missing required field `(?P<name>.*)`", re.S)
+
+
+@dataclass(frozen=True)
+class _At:
+    """A point of the document msgspec's path leads to: its dotted key, value there and declared type."""
+
+    key: str
+    value: Any
+    tp: Any
+
+    def step(self, match: re.Match[str]) -> _At:
+        s = spec(self.tp)
+        if match["name"] is not None:
+            name = match["name"]
+            fields = {f.name: f for f in table_fields(s.tp)} if is_table(s.tp) else {}
+            value = self.value.get(name, MISSING) if isinstance(self.value, Mapping) else MISSING
+            return _At(join_key(self.key, name), value, fields[name].tp if name in fields else Any)
+        if match["index"] is not None:
+            i = int(match["index"])
+            value = self.value[i] if isinstance(self.value, list) and i < len(self.value) else MISSING
+            names = s.extra.get("keys")
+            key = join_key(self.key, names[i]) if names and i < len(names) else f"{self.key}[{i}]"
+            return _At(key, value, s.item_types(i + 1)[i])
+        # "[...]": msgspec does not say which entry of a mapping; it stopped at the first that fails.
+        for name, value in self.value.items() if isinstance(self.value, Mapping) else ():
+            if not _converts(name, s.key_type) or not _converts(value, s.value_type):
+                return _At(join_key(self.key, name), value, s.value_type)
+        raise LookupError(self.key)
+
+    def bad_key(self) -> tuple[str, Any]:
+        """The first key of this mapping that its declared key type refuses, and that type."""
+        s = spec(self.tp)
+        for name in self.value if isinstance(self.value, Mapping) else ():
+            if not _converts(name, s.key_type):
+                return name, s.key_type
+        raise LookupError(self.key)
+
+
+def _first_missing(at: _At, name: str) -> str:
+    """Of the required keys absent at `at`, the first in the order the file lists them (msgspec named `name`)."""
+    tp = spec(at.tp).tp
+    if is_table(tp) and isinstance(at.value, Mapping):
+        for f in table_fields(tp):
+            if f.default() is dataclasses.MISSING and f.name not in at.value:
+                return f.name
+    return name
+
+
+def _converts(value: Any, tp: Any) -> bool:
+    try:
+        msgspec.convert(value, tp, dec_hook=_from_file)
+    except msgspec.ValidationError:
+        return False
+    return True
+
+
+def _fail_from(exc: msgspec.ValidationError, document: Any, cls: type, checker: Checker) -> NoReturn:
+    located = _LOCATED.fullmatch(str(exc))
+    assert located is not None  # the pattern matches any text
+    message = located["message"]
+    at = _At("", document, cls)
+    try:
+        for match in _STEP.finditer(located["path"] or ""):
+            at = at.step(match)
+        if isinstance(exc.__cause__, Refused):
+            name = exc.__cause__.name
+            value = at.value.get(name, MISSING) if isinstance(at.value, Mapping) else MISSING
+            checker.fail(join_key(at.key, name), exc.__cause__.expected, value)
+        if located["in_key"]:
+            name, key_type = at.bad_key()
+            checker.fail(join_key(at.key, name), expected_text(key_type, name)[0], name)
+    except LookupError:
+        checker.fail(at.key, message)  # not a path this module knows how to follow: msgspec's own words
+    required = _REQUIRED.fullmatch(message)
+    if required:
+        checker.fail(join_key(at.key, _first_missing(at, required["name"])), "this key (it is required)")
+    expected, got = expected_text(at.tp, at.value, at.key)
+    checker.fail(at.key, expected, got)
+
+
+# ---------------------------------------------------------------- what a declaration expects, in words
+
+
+def expected_text(tp: Any, got: Any = MISSING, key: str = "") -> tuple[str, Any]:
+    """What `tp` declares, as an error message says it, and the value to quote back (`got`, or its count)."""
+    s = spec(tp)
+    expected, got = _expected_bare(s, got, key)
+    if "none" in s.extra:
+        expected = f'"{s.extra["none"]}" or {expected}'
+    return expected, got
+
+
+def _expected_bare(s: Spec, got: Any, key: str) -> tuple[str, Any]:
+    b = s.bounds
+    if "keys" in s.extra or is_table(s.tp) or s.origin in (dict, Mapping):
+        return "a table", got
+    if s.literals is not None:
+        if all(isinstance(v, str) for v in s.literals):
+            return "one of " + ", ".join(repr(v) for v in s.literals), got
+        return f"{s.what or 'an integer'}, one of " + ", ".join(str(v) for v in s.literals), got
+    if s.tp is bool:
+        return "true or false", got
+    if s.tp is int:
+        return int_expected(s.what or "an integer", b.get("ge"), b.get("le")), got
+    if s.tp is float:
+        finite = s.what is None and isinstance(got, int | float) and not isinstance(got, bool)
+        return number_expected("a finite number" if finite else (s.what or "a number"), **b), got
+    if s.tp is str:
+        return s.what or "a non-empty string", got
+    if s.tp is datetime:
+        return DATETIME_WHAT, got
+    if isinstance(s.tp, type) and issubclass(s.tp, PurePath):
+        nul = isinstance(got, str) and "\0" in got
+        return (s.what or "a path") + (" without NUL characters" if nul else ""), got
+    if s.origin in (tuple, list):
+        return _array_expected(s, got, key)
+    return s.what or "a value", got
+
+
+def _array_expected(s: Spec, got: Any, key: str) -> tuple[str, Any]:
+    item = spec(s.item_types(1)[0])
+    if is_table(item.tp):
+        n = s.bounds.get("min_length")
+        if n is not None and n == s.bounds.get("max_length") and isinstance(got, list):
+            return f"exactly {n} [[{key}]] tables", len(got)
+        return "an array of tables", got
+    if s.origin is tuple and s.args and s.args[-1] is not Ellipsis:
+        n = len(s.args)
+        if spec(s.args[0]).origin is tuple:
+            return f"an array of {n} rows of {len(spec(s.args[0]).args)} numbers", got
+        return f"an array of {n} numbers", got
+    return s.what or "an array", got
+
+
+def int_expected(what: str, lo: int | None = None, hi: int | None = None) -> str:
+    """``what lo-hi`` / ``what >= lo`` / ``what <= hi``."""
     if lo is not None and hi is not None:
         return f"{what} {lo}-{hi}"
     if lo is not None:
@@ -179,307 +336,11 @@ def _int_expected(what: str, lo: int | None, hi: int | None, choices: Sequence[i
     return what
 
 
-def check_float(
-    chk: Checker,
-    key: str,
-    value: object,
-    *,
-    min: float | None = None,  # noqa: A002
-    max: float | None = None,  # noqa: A002
-    min_exclusive: bool = False,
-    max_exclusive: bool = False,
-    what: str = "a number",
-) -> float:
-    """A finite number (TOML integer or float) inside the given bounds."""
+def number_expected(what: str, **bounds: Any) -> str:
+    """``what > 0 and < 50``: the bounds of `number` in words (those at the largest float go unsaid)."""
     parts = [what]
-    if min is not None:
-        parts.append(f"{'>' if min_exclusive else '>='} {min:g}")
-    if max is not None:
-        parts.append(f"{'<' if max_exclusive else '<='} {max:g}")
-    expected = " ".join(parts[:2]) + ("".join(f" and {p}" for p in parts[2:]))
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        chk.fail(key, expected, value)
-    try:
-        number = float(value)
-    except OverflowError:
-        chk.fail(key, expected, value)
-    if not math.isfinite(number):
-        chk.fail(key, expected, value)
-    if min is not None and (number < min or (min_exclusive and number == min)):
-        chk.fail(key, expected, value)
-    if max is not None and (number > max or (max_exclusive and number == max)):
-        chk.fail(key, expected, value)
-    return number
-
-
-def check_str(
-    chk: Checker,
-    key: str,
-    value: object,
-    *,
-    choices: Sequence[str] | None = None,
-    pattern: str | None = None,
-    what: str = "a non-empty string",
-    max_len: int | None = None,
-) -> str:
-    if choices is not None:
-        expected = "one of " + ", ".join(repr(c) for c in choices)
-    else:
-        expected = what
-    if not isinstance(value, str) or value == "":
-        chk.fail(key, expected, value)
-    if choices is not None and value not in choices:
-        chk.fail(key, expected, value)
-    if pattern is not None and not re.fullmatch(pattern, value):
-        chk.fail(key, expected, value)
-    if max_len is not None and len(value.encode("utf-8")) > max_len:
-        chk.fail(key, f"{expected} of at most {max_len} bytes", value)
-    return value
-
-
-def check_vector(
-    chk: Checker, key: str, value: object, n: int, *, what: str = "numbers"
-) -> tuple[float, ...]:
-    """An array of exactly `n` finite numbers."""
-    expected = f"an array of {n} {what}"
-    if not isinstance(value, list) or len(value) != n:
-        chk.fail(key, expected, value)
-    out = []
-    for i, item in enumerate(value):
-        if isinstance(item, bool) or not isinstance(item, int | float):
-            chk.fail(f"{key}[{i}]", "a number", item)
-        try:
-            number = float(item)
-        except OverflowError:
-            chk.fail(f"{key}[{i}]", "a finite number", item)
-        if not math.isfinite(number):
-            chk.fail(f"{key}[{i}]", "a finite number", item)
-        out.append(number)
-    return tuple(out)
-
-
-def check_matrix(
-    chk: Checker, key: str, value: object, rows: int, cols: int
-) -> tuple[tuple[float, ...], ...]:
-    """An array of `rows` arrays of `cols` finite numbers."""
-    if not isinstance(value, list) or len(value) != rows:
-        chk.fail(key, f"an array of {rows} rows of {cols} numbers", value)
-    return tuple(check_vector(chk, f"{key}[{i}]", row, cols) for i, row in enumerate(value))
-
-
-def check_datetime_utc(chk: Checker, key: str, value: object) -> datetime:
-    """An offset date-time (TOML native, or an ISO 8601 string with offset); returned in UTC."""
-    expected = "a date-time with a UTC offset, e.g. 2026-12-13T19:40:00Z"
-    if isinstance(value, str):
-        try:
-            value = datetime.fromisoformat(value)
-        except ValueError:
-            chk.fail(key, expected, value)
-    if not isinstance(value, datetime) or value.tzinfo is None or value.utcoffset() is None:
-        chk.fail(key, expected, value)
-    try:
-        return value.astimezone(UTC)
-    except (OverflowError, ValueError):
-        chk.fail(key, expected + " inside years 1-9999", value)
-
-
-# ---------------------------------------------------------------- tables
-
-
-class Table:
-    """A TOML table being read key by key; `finish()` rejects the keys nobody took (typos)."""
-
-    def __init__(self, data: object, path: str, checker: Checker) -> None:
-        if not isinstance(data, Mapping):
-            checker.fail(path, "a table", data)
-        self.data: dict[str, Any] = dict(data)
-        self.path = path
-        self.checker = checker
-        self._taken: set[str] = set()
-
-    @classmethod
-    def root(cls, data: object, checker: Checker) -> Table:
-        return cls(data, "", checker)
-
-    def key(self, name: str) -> str:
-        """The dotted path of `name` in this table, as error messages write it."""
-        return join_key(self.path, name)
-
-    def fail(self, name: str, expected: str, got: object = MISSING) -> NoReturn:
-        self.checker.fail(self.key(name), expected, got)
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def take(self, name: str, default: object = MISSING) -> Any:
-        """The raw value of `name` (marking it read); `default` if absent, error if required."""
-        self._taken.add(name)
-        if name in self.data:
-            return self.data[name]
-        if default is MISSING:
-            self.fail(name, "this key (it is required)")
-        return default
-
-    def _typed(self, name: str, default: object, check: Callable[[object], Any]) -> Any:
-        self._taken.add(name)
-        if name not in self.data:
-            if default is MISSING:
-                self.fail(name, "this key (it is required)")
-            return default
-        return check(self.data[name])
-
-    def boolean(self, name: str, default: object = MISSING) -> bool:
-        return self._typed(name, default, lambda v: check_bool(self.checker, self.key(name), v))
-
-    def integer(self, name: str, default: object = MISSING, **kw: Any) -> int:
-        return self._typed(name, default, lambda v: check_int(self.checker, self.key(name), v, **kw))
-
-    def number(self, name: str, default: object = MISSING, **kw: Any) -> float:
-        return self._typed(
-            name, default, lambda v: check_float(self.checker, self.key(name), v, **kw)
-        )
-
-    def string(self, name: str, default: object = MISSING, **kw: Any) -> str:
-        return self._typed(name, default, lambda v: check_str(self.checker, self.key(name), v, **kw))
-
-    def vector(self, name: str, n: int, default: object = MISSING, **kw: Any) -> tuple[float, ...]:
-        return self._typed(
-            name, default, lambda v: check_vector(self.checker, self.key(name), v, n, **kw)
-        )
-
-    def matrix(
-        self, name: str, rows: int, cols: int, default: object = MISSING
-    ) -> tuple[tuple[float, ...], ...]:
-        return self._typed(
-            name, default, lambda v: check_matrix(self.checker, self.key(name), v, rows, cols)
-        )
-
-    def datetime_utc(self, name: str, default: object = MISSING) -> datetime:
-        return self._typed(
-            name, default, lambda v: check_datetime_utc(self.checker, self.key(name), v)
-        )
-
-    def table(self, name: str, *, required: bool = False) -> Table:
-        """The sub-table `name` (an empty one when absent and not required)."""
-        value = self.take(name, MISSING if required else {})
-        return Table(value, self.key(name), self.checker)
-
-    def tables(self, name: str, *, required: bool = False) -> list[Table] | None:
-        """The array of tables `name` (``[[name]]``); None when absent and not required."""
-        value = self.take(name, MISSING if required else None)
-        if value is None:
-            return None
-        key = self.key(name)
-        if not isinstance(value, list):
-            self.checker.fail(key, "an array of tables", value)
-        return [Table(item, f"{key}[{i}]", self.checker) for i, item in enumerate(value)]
-
-    def subtables(self) -> list[tuple[str, Table]]:
-        """Every remaining key as (name, sub-table), for tables keyed by free names."""
-        out = []
-        for name in self.data:
-            if name not in self._taken:
-                out.append((name, self.table(name)))
-        return out
-
-    def finish(self) -> None:
-        """Reject any key that was not read: a typo must not pass silently."""
-        unknown = [k for k in self.data if k not in self._taken]
-        if unknown:
-            known = sorted(self._taken)
-            expected = ("one of the keys " + ", ".join(known)) if known else "no keys here"
-            self.checker.fail(self.key(unknown[0]), expected, unknown[0])
-
-
-# ---------------------------------------------------------------- writing
-
-
-class HexInt(int):
-    """An integer that `dumps` writes in hexadecimal (CAN identifiers)."""
-
-
-def _basic_string(text: str) -> str:
-    out = ['"']
-    for ch in text:
-        code = ord(ch)
-        if ch == '"':
-            out.append('\\"')
-        elif ch == "\\":
-            out.append("\\\\")
-        elif ch == "\n":
-            out.append("\\n")
-        elif ch == "\t":
-            out.append("\\t")
-        elif ch == "\r":
-            out.append("\\r")
-        elif code < 0x20 or code == 0x7F:
-            out.append(f"\\u{code:04X}")
-        else:
-            out.append(ch)
-    out.append('"')
-    return "".join(out)
-
-
-def format_value(value: object) -> str:
-    """One TOML value (not a table)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, HexInt):
-        return f"0x{int(value):02X}" if value >= 0 else str(int(value))
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        text = repr(value)
-        return text
-    if isinstance(value, str):
-        return _basic_string(value)
-    if isinstance(value, datetime):
-        if value.tzinfo is None:
-            raise TypeError("dumps writes only offset date-times")
-        return value.isoformat()
-    if isinstance(value, Path):
-        return _basic_string(str(value))
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(format_value(v) for v in value) + "]"
-    raise TypeError(f"dumps cannot write {type(value).__name__}")
-
-
-def _is_table(value: object) -> bool:
-    return isinstance(value, Mapping)
-
-
-def _is_table_array(value: object) -> bool:
-    return isinstance(value, list | tuple) and len(value) > 0 and all(map(_is_table, value))
-
-
-def dumps(doc: Mapping[str, Any], *, header: Iterable[str] = ()) -> str:
-    """Write `doc` as TOML; `header` lines are written first as comments."""
-    lines = [f"# {line}" if line else "#" for line in header]
-    _emit(doc, "", lines)
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def _emit(table: Mapping[str, Any], path: str, lines: list[str]) -> None:
-    for name, value in table.items():
-        if value is None or _is_table(value) or _is_table_array(value):
-            continue
-        lines.append(f"{key_part(name)} = {format_value(value)}")
-    for name, value in table.items():
-        if _is_table(value):
-            sub = join_key(path, name)
-            # A table holding only sub-tables needs no header of its own.
-            simple = [v for v in value.values() if not (_is_table(v) or _is_table_array(v))]
-            if simple or not value:
-                lines.append("")
-                lines.append(f"[{sub}]")
-            _emit(value, sub, lines)
-        elif _is_table_array(value):
-            sub = join_key(path, name)
-            for item in value:
-                lines.append("")
-                lines.append(f"[[{sub}]]")
-                _emit(item, sub, lines)
+    for name, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+        bound = bounds.get(name)
+        if bound is not None and abs(bound) != LARGEST_FLOAT:
+            parts.append(f"{sign} {bound:g}")
+    return " ".join(parts[:2]) + "".join(f" and {p}" for p in parts[2:])

@@ -22,7 +22,7 @@ from daq.calibration_file import (
 )
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
-from daq.tomlcheck import dumps
+from daq.tomlwriter import dumps
 
 T0 = datetime(2026, 12, 13, 19, 40, 0, 123456, tzinfo=UTC)
 

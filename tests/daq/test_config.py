@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import re
 import subprocess
 import sys
@@ -203,7 +204,30 @@ def test_every_key_is_in_the_commented_default_and_the_docs():
 def test_interface_names_are_python_cans():
     import can.interfaces
 
-    assert set(cfgmod.CAN_INTERFACES) <= set(can.interfaces.VALID_INTERFACES)
+    assert cfgmod.can_interfaces() == can.interfaces.VALID_INTERFACES
+    data = _mapping()
+    for name in sorted(can.interfaces.VALID_INTERFACES):
+        data["can"]["interface"] = name
+        assert LabConfig.from_mapping(data, "lab.toml").can.interface == name
+
+
+def test_a_plugin_interface_is_accepted(tmp_path):
+    # A python-can plugin is a distribution with a "can.interface" entry point; no rhhi code names it.
+    site = tmp_path / "site"
+    dist = site / "rhhi_test_canplugin-1.0.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: rhhi-test-canplugin\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[can.interface]\nrhhi_test_bus = rhhi_test_canplugin:TestBus\n")
+    lab = tmp_path / "lab.toml"
+    lab.write_text('[can]\ninterface = "rhhi_test_bus"\nchannel = "x"\n', encoding="utf-8")
+    code = f"from daq.config import load_config; print(load_config({str(lab)!r}).can.interface)"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(REPO), os.environ.get("PYTHONPATH", "")])}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "rhhi_test_bus\n"
+    # Without the plugin installed the same file is refused, naming python-can's interfaces.
+    with pytest.raises(ConfigError, match=r"can\.interface: expected one of .*'socketcan'.*got 'rhhi_test_bus'"):
+        load_config(lab)
 
 
 def test_tracker_segment_follows_its_sensor():
@@ -495,7 +519,8 @@ def lab_configs(draw) -> LabConfig:
     return LabConfig(
         name=draw(free_text),
         can=CanConfig(
-            draw(st.sampled_from(cfgmod.CAN_INTERFACES)), draw(free_text), draw(st.integers(10_000, 1_000_000))
+            draw(st.sampled_from(sorted(cfgmod.can_interfaces()))), draw(free_text),
+            draw(st.integers(10_000, 1_000_000)),
         ),
         sensors=sensors,
         xsens=XsensConfig(trackers, MvnConfig(draw(free_text), draw(st.integers(1, 65535)), draw(st.integers(0, 255)))),
@@ -580,7 +605,7 @@ def test_cli_check_bad_file_subprocess_has_no_traceback(tmp_path):
     assert lines[0].startswith(f"rhhi: error: {path}: <file>: expected UTF-8 text")
 
 
-# ---------------------------------------------------------------- the TOML writer itself (daq.tomlcheck)
+# ---------------------------------------------------------------- the TOML writer itself (daq.tomlwriter)
 
 toml_keys = st.one_of(st.from_regex(r"[A-Za-z0-9_-]{1,6}", fullmatch=True), st.text(max_size=6))
 writer_scalars = st.one_of(
