@@ -173,6 +173,56 @@ def test_save_failure_is_one_line_and_leaves_nothing(tmp_path):
         save_calibration(full_calibration(), tmp_path / "missing" / "cal.toml")
 
 
+GOLDEN_TOML = """\
+# rhhi calibration file; written by rhhi calibrate (see daq/calibration_file.py)
+schema_version = 1
+
+[cuffs.forearm.gravity]
+mass_kg = 0.41
+com_m = [0.0, 0.004, 0.031]
+offset = [0.2, -0.1, 0.4, 0.001, 0.0, -0.002]
+measured_at = 2026-12-13T19:40:00.123456+00:00
+method = "static poses, 12 poses"
+residual = 0.08
+condition_number = 9.3
+
+[cuffs.forearm.mount]
+segment = "forearm"
+translation_m = [0.0, 0.15, 0.04]
+rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+measured_at = 2026-12-13T19:00:00+00:00
+method = "tape measure"
+
+[variations."V 1".cuff-b]
+bias = [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]
+measured_at = 2026-12-13T19:40:00.123456+00:00
+method = "mean, \\"5 s\\""
+residual = 0.05
+"""
+
+
+def test_written_bytes_are_pinned(tmp_path):
+    # The exact text save_calibration writes: sessions record it, and diffs of calibration files stay readable.
+    cal = NO_CALIBRATION.with_gravity(
+        "forearm", 0.41, [0.0, 0.004, 0.031], [0.2, -0.1, 0.4, 0.001, 0.0, -0.002],
+        when=T0, method="static poses, 12 poses", residual=0.08, condition_number=9.3,
+    )
+    cal = cal.with_mount(
+        "forearm", "forearm", [0.0, 0.15, 0.04], np.eye(3),
+        when=datetime(2026, 12, 13, 20, 0, tzinfo=timezone(timedelta(hours=1))), method="tape measure",
+    )
+    cal = cal.with_bias("V 1", {"cuff-b": [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]}, when=T0, method='mean, "5 s"',
+                        residual=0.05)  # fmt: skip
+    path = tmp_path / "cal.toml"
+    save_calibration(cal, path)
+    assert path.read_bytes() == GOLDEN_TOML.encode("utf-8")
+    assert loads_calibration(GOLDEN_TOML.encode(), "golden") == cal
+    assert NO_CALIBRATION.to_toml() == (
+        "# rhhi calibration file; written by rhhi calibrate (see daq/calibration_file.py)\n"
+        "schema_version = 1\n\n[cuffs]\n\n[variations]\n"
+    )
+
+
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 names = st.from_regex(r"[A-Za-z0-9_-]{1,8}", fullmatch=True)
 whens = st.datetimes(
