@@ -22,7 +22,7 @@ from daq.calibration_file import (
 )
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
-from daq.tomlwriter import dumps
+from daq.tomlwriter import dumps, join_key
 
 T0 = datetime(2026, 12, 13, 19, 40, 0, 123456, tzinfo=UTC)
 
@@ -435,6 +435,52 @@ def test_arbitrary_bytes_as_the_file(tmp_path_factory, raw):
         assert "\n" not in str(exc) and str(exc).startswith(f"{path}: ")
     else:
         assert isinstance(cal, Calibration)
+
+
+@settings(max_examples=200)
+@given(raw=st.one_of(st.binary(max_size=300), st.text(max_size=300).map(str.encode)))
+def test_arbitrary_bytes_as_an_attachment(raw):
+    try:
+        cal = loads_calibration(raw, "session.mcap:calibration.toml")
+    except CalibrationFileError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("session.mcap:calibration.toml: ")
+    else:
+        assert isinstance(cal, Calibration)
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(st.text(max_size=10), toml_values, max_size=4))
+def test_arbitrary_documents_of_this_version_are_valid_or_one_line_error(data):
+    _valid_or_one_line({**data, "schema_version": SCHEMA_VERSION})
+
+
+sensor_keys = st.one_of(names, st.text(max_size=8))
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    table=st.sampled_from(["cuffs", "variations"]),
+    good=st.lists(names, max_size=3, unique=True),
+    bad_name=sensor_keys,
+    bad_value=toml_values,
+    position=st.integers(0, 3),
+)
+def test_the_error_names_the_bad_entry_of_a_table_keyed_by_name(table, good, bad_name, bad_value, position):
+    # msgspec's own path says only "[...]" inside such a table; the error must still name the entry.
+    entry = (
+        {"gravity": {"mass_kg": 0.4, "com_m": [0, 0, 0.03], "offset": [0] * 6, "measured_at": T0, "method": "m"}}
+        if table == "cuffs"
+        else {"forearm": {"bias": [0] * 6, "measured_at": T0, "method": "m"}}
+    )
+    if bad_name in good:
+        return
+    entries = [(name, entry) for name in good]
+    entries.insert(min(position, len(entries)), (bad_name, bad_value))
+    data = {"schema_version": SCHEMA_VERSION, table: dict(entries)}
+    text = _valid_or_one_line(data)
+    if text is not None:
+        bad_key = join_key(table, bad_name)
+        assert text.startswith((f"cal.toml: {bad_key}: ", f"cal.toml: {bad_key}.", f"cal.toml: {bad_key}[")), text
 
 
 def test_a_hand_written_file_with_iso_strings_loads(tmp_path):
