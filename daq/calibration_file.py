@@ -78,7 +78,7 @@ def _file_error(source: str, key: str, expected: str, got: object = None) -> Cal
 
 @dataclass(frozen=True)
 class Measurement:
-    """When (UTC) and how a value was measured: method, RMS residual, condition number."""
+    """When (UTC) and how a value was measured: method, RMS residual, condition number (`Measured.measured`)."""
 
     when: datetime
     method: str

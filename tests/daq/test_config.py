@@ -230,6 +230,18 @@ def test_a_plugin_interface_is_accepted(tmp_path):
         load_config(lab)
 
 
+def test_the_processing_table_is_the_processing_chains_settings():
+    from daq.processing import ProcessingSettings
+
+    assert ProcessingConfig is ProcessingSettings
+    processing = LabConfig.from_mapping(tomllib.loads(EVERY_KEY), "every.toml").processing
+    assert isinstance(processing, ProcessingSettings) and processing.order == processing.filter_order == 2
+    # Reading a configuration does not pull in the processing chain (scipy).
+    code = "import sys, daq.config; print(sorted({'scipy', 'daq.processing'} & set(sys.modules)))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert result.stdout == "[]\n", result.stderr
+
+
 def test_tracker_segment_follows_its_sensor():
     cfg = LabConfig.from_mapping(tomllib.loads(EVERY_KEY), "every.toml")
     assert [cfg.tracker_segment(n) for n in ("t1", "t2", "t3")] == ["shoulder", "upper_arm", "hand"]
