@@ -22,7 +22,7 @@ from daq.calibration_file import (
 )
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
-from daq.tomlcheck import dumps
+from daq.tomlwriter import dumps, join_key
 
 T0 = datetime(2026, 12, 13, 19, 40, 0, 123456, tzinfo=UTC)
 
@@ -171,6 +171,56 @@ def test_save_failure_is_one_line_and_leaves_nothing(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["is_a_dir"] and not any(target.iterdir())
     with pytest.raises(CalibrationFileError, match="writable directory"):
         save_calibration(full_calibration(), tmp_path / "missing" / "cal.toml")
+
+
+GOLDEN_TOML = """\
+# rhhi calibration file; written by rhhi calibrate (see daq/calibration_file.py)
+schema_version = 1
+
+[cuffs.forearm.gravity]
+mass_kg = 0.41
+com_m = [0.0, 0.004, 0.031]
+offset = [0.2, -0.1, 0.4, 0.001, 0.0, -0.002]
+measured_at = 2026-12-13T19:40:00.123456+00:00
+method = "static poses, 12 poses"
+residual = 0.08
+condition_number = 9.3
+
+[cuffs.forearm.mount]
+segment = "forearm"
+translation_m = [0.0, 0.15, 0.04]
+rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+measured_at = 2026-12-13T19:00:00+00:00
+method = "tape measure"
+
+[variations."V 1".cuff-b]
+bias = [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]
+measured_at = 2026-12-13T19:40:00.123456+00:00
+method = "mean, \\"5 s\\""
+residual = 0.05
+"""
+
+
+def test_written_bytes_are_pinned(tmp_path):
+    # The exact text save_calibration writes: sessions record it, and diffs of calibration files stay readable.
+    cal = NO_CALIBRATION.with_gravity(
+        "forearm", 0.41, [0.0, 0.004, 0.031], [0.2, -0.1, 0.4, 0.001, 0.0, -0.002],
+        when=T0, method="static poses, 12 poses", residual=0.08, condition_number=9.3,
+    )
+    cal = cal.with_mount(
+        "forearm", "forearm", [0.0, 0.15, 0.04], np.eye(3),
+        when=datetime(2026, 12, 13, 20, 0, tzinfo=timezone(timedelta(hours=1))), method="tape measure",
+    )
+    cal = cal.with_bias("V 1", {"cuff-b": [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]}, when=T0, method='mean, "5 s"',
+                        residual=0.05)  # fmt: skip
+    path = tmp_path / "cal.toml"
+    save_calibration(cal, path)
+    assert path.read_bytes() == GOLDEN_TOML.encode("utf-8")
+    assert loads_calibration(GOLDEN_TOML.encode(), "golden") == cal
+    assert NO_CALIBRATION.to_toml() == (
+        "# rhhi calibration file; written by rhhi calibrate (see daq/calibration_file.py)\n"
+        "schema_version = 1\n\n[cuffs]\n\n[variations]\n"
+    )
 
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
@@ -385,6 +435,52 @@ def test_arbitrary_bytes_as_the_file(tmp_path_factory, raw):
         assert "\n" not in str(exc) and str(exc).startswith(f"{path}: ")
     else:
         assert isinstance(cal, Calibration)
+
+
+@settings(max_examples=200)
+@given(raw=st.one_of(st.binary(max_size=300), st.text(max_size=300).map(str.encode)))
+def test_arbitrary_bytes_as_an_attachment(raw):
+    try:
+        cal = loads_calibration(raw, "session.mcap:calibration.toml")
+    except CalibrationFileError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("session.mcap:calibration.toml: ")
+    else:
+        assert isinstance(cal, Calibration)
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(st.text(max_size=10), toml_values, max_size=4))
+def test_arbitrary_documents_of_this_version_are_valid_or_one_line_error(data):
+    _valid_or_one_line({**data, "schema_version": SCHEMA_VERSION})
+
+
+sensor_keys = st.one_of(names, st.text(max_size=8))
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    table=st.sampled_from(["cuffs", "variations"]),
+    good=st.lists(names, max_size=3, unique=True),
+    bad_name=sensor_keys,
+    bad_value=toml_values,
+    position=st.integers(0, 3),
+)
+def test_the_error_names_the_bad_entry_of_a_table_keyed_by_name(table, good, bad_name, bad_value, position):
+    # msgspec's own path says only "[...]" inside such a table; the error must still name the entry.
+    entry = (
+        {"gravity": {"mass_kg": 0.4, "com_m": [0, 0, 0.03], "offset": [0] * 6, "measured_at": T0, "method": "m"}}
+        if table == "cuffs"
+        else {"forearm": {"bias": [0] * 6, "measured_at": T0, "method": "m"}}
+    )
+    if bad_name in good:
+        return
+    entries = [(name, entry) for name in good]
+    entries.insert(min(position, len(entries)), (bad_name, bad_value))
+    data = {"schema_version": SCHEMA_VERSION, table: dict(entries)}
+    text = _valid_or_one_line(data)
+    if text is not None:
+        bad_key = join_key(table, bad_name)
+        assert text.startswith((f"cal.toml: {bad_key}: ", f"cal.toml: {bad_key}.", f"cal.toml: {bad_key}[")), text
 
 
 def test_a_hand_written_file_with_iso_strings_loads(tmp_path):
