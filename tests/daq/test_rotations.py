@@ -73,9 +73,7 @@ def test_euler_to_matrix_is_scipys_intrinsic_euler(sequence: str) -> None:
 @pytest.mark.parametrize("sequence", ["ZXY", "XYZ", "YXZ"])
 def test_matrix_to_euler_is_scipys_as_euler_away_from_gimbal_lock(sequence: str) -> None:
     rng = np.random.default_rng(3)
-    angles = np.column_stack(
-        [rng.uniform(-3, 3, 200), rng.uniform(-1.5, 1.5, 200), rng.uniform(-3, 3, 200)]
-    )
+    angles = np.column_stack([rng.uniform(-3, 3, 200), rng.uniform(-1.5, 1.5, 200), rng.uniform(-3, 3, 200)])
     R = Rotation.from_euler(sequence, angles).as_matrix()
     np.testing.assert_allclose(matrix_to_euler(R, sequence), angles, atol=1e-9)
     np.testing.assert_allclose(matrix_to_euler(R, sequence), Rotation.from_matrix(R).as_euler(sequence), atol=1e-9)
@@ -94,9 +92,7 @@ def test_rotation_power_takes_a_fraction_of_the_shorter_rotation() -> None:
     R = Rotation.from_quat(_unit_quats(rng, (20,)), scalar_first=True)
     quarter = rotation_power(R.as_matrix(), 0.25)
     np.testing.assert_allclose(np.linalg.matrix_power(quarter, 4), R.as_matrix(), atol=1e-12)
-    np.testing.assert_allclose(
-        Rotation.from_matrix(quarter).magnitude(), R.magnitude() / 4, atol=1e-12
-    )
+    np.testing.assert_allclose(Rotation.from_matrix(quarter).magnitude(), R.magnitude() / 4, atol=1e-12)
     np.testing.assert_allclose(rotation_power(np.eye(3), 0.25), np.eye(3), atol=1e-15)
     assert rotation_power(R.as_matrix()[0], 0.5).shape == (3, 3)
 
