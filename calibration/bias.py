@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.errors import CalibrationError, CaptureRefused
-from calibration.rotations import quat_to_matrix
 from calibration.stillness import DEFAULT_THRESHOLDS, Stillness, StillnessThresholds, first_movement
 from daq.calibration_file import Calibration
 from daq.processing import Compensation
+from daq.rotations import quat_to_matrix
 
 DEFAULT_SECONDS = 5.0
 

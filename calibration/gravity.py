@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.errors import CalibrationError, CaptureRefused
-from calibration.rotations import quat_to_matrix, rotation_taking
 from daq.calibration_file import Calibration
+from daq.rotations import axis_rotation, quat_to_matrix, rotation_taking
 
 GRAVITY_MPS2 = 9.81
 GRAVITY = np.array([0.0, 0.0, -GRAVITY_MPS2])
@@ -54,9 +54,7 @@ class Pose:
         """A world←sensor rotation (3, 3) of this pose (the sensor's `up` onto world z), turned by
         `heading_rad` about the vertical (which gravity cannot see)."""
         r = rotation_taking(np.asarray(self.up, dtype=np.float64), np.array([0.0, 0.0, 1.0]))
-        c, s = np.cos(heading_rad), np.sin(heading_rad)
-        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return yaw @ r
+        return axis_rotation("Z", heading_rad) @ r
 
 
 def _axis_name(v: Sequence[int]) -> str:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.errors import CalibrationError
-from calibration.rotations import angles_from_mean_deg
+from daq.rotations import angles_from_mean_deg
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from collections.abc import Callable
 import can
 import numpy as np
 
-from calibration.rotations import matrix_to_quat
 from daq.config import LabConfig, load_config
+from daq.rotations import matrix_to_quat
 from hw_sim.clock import SimClock
 from hw_sim.rft80 import LAB_IDS, SimulatedRft80Bus
 from hw_sim.wrenches import DEFAULT_CUFFS, VariationBias, WrenchModel, draw_bias

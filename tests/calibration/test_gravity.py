@@ -19,9 +19,9 @@ from calibration.gravity import (
     identify_cuff,
     suggest_poses,
 )
-from calibration.rotations import quat_to_matrix
 from daq.calibration_file import Calibration, load_calibration, save_calibration
 from daq.processing import cuff_gravity_wrenches
+from daq.rotations import quat_to_matrix
 
 
 def gravity_of(rotations: np.ndarray) -> np.ndarray:

@@ -7,10 +7,10 @@ import pytest
 
 from calibration.bias import compensation_from_calibration, stationary_bias
 from calibration.errors import CalibrationError, CaptureRefused
-from calibration.rotations import angles_from_mean_deg, matrix_to_quat, quat_to_matrix
 from calibration.stillness import StillnessThresholds, assess_stillness, first_movement
 from daq.calibration_file import Calibration
 from daq.processing import cuff_gravity_wrenches
+from daq.rotations import angles_from_mean_deg, matrix_to_quat, quat_to_matrix
 
 SENSORS = ("clavicle", "upper_arm", "forearm")
 RATE = 100.0
