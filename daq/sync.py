@@ -22,7 +22,6 @@ Two jobs, kept apart:
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import deque
 from collections.abc import Iterable, Mapping
@@ -31,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from daq.errors import DaqError
+from daq.rotations import quaternion_slerp
 
 
 class CounterUnwrapper:
@@ -179,20 +179,6 @@ class DeviceClock:
             self.mapper.add(device_s, arrival_ns)
             t = self.mapper.to_host_ns(device_s)
         return min(t, int(arrival_ns))
-
-
-def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions q0, q1 (4,) [w, x, y, z] at u ∈ [0, 1]."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:  # the shorter arc
-        q1 = -q1
-        dot = -dot
-    if dot > 0.9995:
-        out = q0 + u * (q1 - q0)
-        return out / np.linalg.norm(out)
-    theta = math.acos(min(dot, 1.0))
-    s = math.sin(theta)
-    return (math.sin((1.0 - u) * theta) / s) * q0 + (math.sin(u * theta) / s) * q1
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from daq.errors import DaqError
-from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec, quaternion_slerp
+from daq.rotations import quaternion_slerp
+from daq.sync import ClockMapper, CounterUnwrapper, GridResampler, StreamSpec
 
 
 def test_counter_unwrapper_crosses_the_uint16_wrap():
