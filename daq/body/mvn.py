@@ -142,10 +142,9 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
     needs jL5S1, jL4L3, jL1T12, jT9T8, jRightT4Shoulder, jRightShoulder, jRightElbow (others,
     e.g. ergonomic joints, are ignored). Returns q (10,) or (N, 10) radians.
     """
-    groups: dict[str, np.ndarray] = {}
+    signed: list[np.ndarray] = []
     lead: tuple[int, ...] | None = None
     for group, names in MVN_GROUP_JOINTS.items():
-        R = None
         for joint in names:
             key = MVN_JOINTS[joint]
             if key not in joints:
@@ -156,9 +155,14 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
             if a.ndim not in (1, 2) or a.shape[-1] != 3:
                 raise BodyModelError(f"MVN joint {joint}: expected (3,) or (N, 3) degrees, got shape {a.shape}")
             lead = _same_samples(lead, a.shape[:-1], f"MVN joint {joint}")
-            a = np.radians(a) * _MVN_SIGNS[group]
-            Rj = euler_to_matrix(a[..., [2, 0, 1]], "ZXY")  # Rz(z)·Rx(x)·Ry(y)
-            R = Rj if R is None else R @ Rj
+            signed.append(np.radians(a) * _MVN_SIGNS[group])
+    # every joint in one call (Rz(z)·Rx(x)·Ry(y) of the MVN triple (x, y, z)): one MVN sample per tick
+    R_joint = iter(euler_to_matrix(np.stack(signed)[..., [2, 0, 1]], "ZXY"))  # (joints, ..., 3, 3)
+    groups: dict[str, np.ndarray] = {}
+    for group, names in MVN_GROUP_JOINTS.items():
+        R = next(R_joint)
+        for _ in names[1:]:
+            R = R @ next(R_joint)
         groups[group] = R
     return _q_from_group_rotations(groups)
 
