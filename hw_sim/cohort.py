@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from daq.rotations import matrix_to_quat
+from daq.rotations import matrix_to_quat, quaternion_slerp
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
 from hw_sim.errors import SimError
@@ -187,11 +187,6 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
                       biases, model, metadata)
 
 
-def quaternions_from_rotations(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) [w, x, y, z], w >= 0."""
-    return matrix_to_quat(rot)
-
-
 def session_filename(pair: int, spec: sc.TaskSpec) -> str:
     return f"pair{pair:02d}_{spec.persona}_{spec.name}.mcap"
 
@@ -209,7 +204,7 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     t_ns = session.t_ns
     n = t_ns.shape[0]
     r = session.readings
-    quats = quaternions_from_rotations(session.rotations)  # (N, 3, 4)
+    quats = matrix_to_quat(session.rotations)  # (N, 3, 4)
     counter = np.arange(n) % 65536
     fine = (np.rint(session.t_s * 1e4).astype(np.int64) + 1) % (1 << 32)
     seg_q, seg_p, joints = mvn_pose_arrays(body, session.q)
@@ -330,7 +325,7 @@ class SessionSources:
     """A simulated session as live signal sources for the device simulators, functions of sim time.
 
     The session repeats (time wraps at its end). Samples are interpolated linearly
-    between the 100 Hz ticks (quaternions renormalised); the RFT80 simulator
+    between the 100 Hz ticks (quaternions by slerp); the RFT80 simulator
     quantises the wrench itself.
     """
 
@@ -338,7 +333,7 @@ class SessionSources:
         self.session = session
         self.duration_s = float(session.t_s[-1] + sc.DT_S)
         self._wrench = session.readings.measured  # (N, 3, 6) before quantisation
-        self._imu = quaternions_from_rotations(session.rotations)  # (N, 3, 4)
+        self._imu = matrix_to_quat(session.rotations)  # (N, 3, 4)
         self._seg_q, self._seg_p, self._joints = mvn_pose_arrays(body, session.q)
 
     def _at(self, t_s: float) -> tuple[int, int, float]:
@@ -355,11 +350,7 @@ class SessionSources:
     def orientation(self, sensor: int, t_s: float) -> np.ndarray:
         """The cuff tracker's world<-sensor quaternion (4,) w-x-y-z at sim time t_s."""
         i, j, f = self._at(t_s)
-        a, b = self._imu[i, sensor], self._imu[j, sensor]
-        if a @ b < 0:
-            b = -b
-        q = (1.0 - f) * a + f * b
-        return q / np.linalg.norm(q)
+        return quaternion_slerp(self._imu[i, sensor], self._imu[j, sensor], f)
 
     def pose(self, t_s: float) -> tuple[dict, dict, dict]:
         """The MVN sample at sim time t_s: ({segment ID: quaternion (4,)}, {segment ID: position (3,) m},

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from daq.rotations import matrix_to_quat, quaternion_slerp
 from hw_sim import cohort
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
@@ -163,7 +164,7 @@ class SimulatedLab:
             n = min(n, int(duration_s / sc.DT_S) + 200)
         self._n = n
         self._load = (r.interaction + r.gravity + r.bias)[:n]  # (n, 3, 6) what the cuffs carry, before noise
-        self._quats = cohort.quaternions_from_rotations(s.rotations[:n])  # (n, 3, 4)
+        self._quats = matrix_to_quat(s.rotations[:n])  # (n, 3, 4)
         self._mvn_q, self._mvn_p, self._mvn_j = cohort.mvn_pose_arrays(self.body, s.q[:n])
         self._t0: float | None = None
         self._frame_index = {frame: i for i, frame in enumerate(wr.SENSOR_NAMES)}
@@ -202,6 +203,14 @@ class SimulatedLab:
         u = x - i
         return series[i] + u * (series[i + 1] - series[i])
 
+    def _slerp(self, quats: np.ndarray, t: float) -> np.ndarray:
+        """The orientation at clock time t from quaternions (n, 4), as _interp does for vectors."""
+        x = self._position(t)
+        i = int(x)
+        if i >= self._n - 1:
+            return quats[self._n - 1].copy()
+        return quaternion_slerp(quats[i], quats[i + 1], x - i)
+
     def _nearest(self, t: float) -> int:
         return int(round(self._position(t)))
 
@@ -224,8 +233,7 @@ class SimulatedLab:
             held = self._held
             if held is not None:
                 return held[1][frame]
-            q = self._interp(quats, t)
-            return q / np.linalg.norm(q)
+            return self._slerp(quats, t)
 
         return source
 
@@ -413,7 +421,7 @@ class SimulatedLab:
             rot[self._frame_index[s.frame]] = r
         weight = wr.cuff_gravity(rot[None], self.session.model.cuffs)[0]  # (3, 6) in each sensor frame
         offset = self.session.biases[0].offset  # (3, 6) the sensors' zero offsets
-        quats = cohort.quaternions_from_rotations(rot)  # (3, 4)
+        quats = matrix_to_quat(rot)  # (3, 4)
         self._held = (weight + offset, quats)
 
     def held_offsets(self) -> dict[str, np.ndarray]:

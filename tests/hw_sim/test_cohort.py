@@ -9,6 +9,7 @@ import pytest
 
 from daq import recording
 from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
+from daq.rotations import matrix_to_quat
 from hw_sim import cohort as co
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
@@ -132,7 +133,7 @@ def test_device_topics_are_consistent(session, simulated, body):
         np.testing.assert_array_equal(w["raw"], simulated.readings.raw[:, k])
         quat = session.imu[name]["quaternion"]
         np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-6)
-    rot = co.quaternions_from_rotations(simulated.rotations[::500])
+    rot = matrix_to_quat(simulated.rotations[::500])
     np.testing.assert_allclose(session.imu["forearm"]["quaternion"][::500], rot[:, 2],
                                atol=text_tol(recording.DECIMALS_QUAT))
     pose = session.pose
@@ -155,7 +156,7 @@ def test_quaternions_from_rotations_round_trip():
         np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
-    np.testing.assert_allclose(co.quaternions_from_rotations(rot), quat, atol=1e-12)
+    np.testing.assert_allclose(matrix_to_quat(rot), quat, atol=1e-12)
 
 
 def test_same_seed_gives_the_same_cohort_bit_for_bit(session, pair, body, simulated):

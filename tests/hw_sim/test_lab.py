@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from daq.config import load_config
+from daq.rotations import matrix_to_quat
 from hw_sim import cohort
 from hw_sim.errors import SimError
 from hw_sim.lab import LEAD_S, SimulatedLab
@@ -82,7 +83,7 @@ def test_sources_follow_the_timeline_with_the_injected_noise(lab: SimulatedLab) 
     assert np.allclose(draws.std(axis=0), lab.session.model.noise_sd, rtol=0.1)
     quat = lab._orientation_source(1)(t)
     assert np.linalg.norm(quat) == pytest.approx(1.0)
-    assert np.allclose(quat, cohort.quaternions_from_rotations(lab.session.rotations[i, 1]), atol=1e-9)
+    assert np.allclose(quat, matrix_to_quat(lab.session.rotations[i, 1]), atol=1e-9)
     assert np.allclose(lab.ground_truth_tau(int(round(t * 1e9))), lab.session.tau_true[i], atol=1e-6)
     truth = lab.truth()
     assert truth["t_ns"][i] == int(round(t * 1e9)) and np.array_equal(truth["tau_true"][i], lab.session.tau_true[i])
@@ -153,10 +154,10 @@ def test_a_held_pose_reads_only_the_cuff_weight_and_offset_until_released() -> N
         draws = np.array([source(t + k * 1e-3) for k in range(2000)])
         assert np.allclose(draws.mean(axis=0), expected, atol=5 * lab.session.model.noise_sd / np.sqrt(2000))
         quat = lab._orientation_source(frame)(t)
-        assert np.allclose(quat, cohort.quaternions_from_rotations(rotations[name]), atol=1e-12)
+        assert np.allclose(quat, matrix_to_quat(rotations[name]), atol=1e-12)
     lab.hold_pose(None)  # the scenario again
     i = int(round(t / 0.01))
-    assert np.allclose(lab._orientation_source(1)(t), cohort.quaternions_from_rotations(lab.session.rotations[i, 1]))
+    assert np.allclose(lab._orientation_source(1)(t), matrix_to_quat(lab.session.rotations[i, 1]))
     with pytest.raises(SimError, match="missing \\['forearm'\\]"):
         lab.hold_pose({n: np.eye(3) for n in names[:2]})
     with pytest.raises(SimError, match="rotation matrix"):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from daq.recording import Event, Session, SessionWriter, split_trials
+from daq.rotations import matrix_to_quat
 from learners.dataset import (
     MIN_REPETITIONS,
     PairTaskDataset,
@@ -134,7 +135,7 @@ def test_raw_topics_with_calibration_are_reprocessed() -> None:
     pose = {"t_ns": t_ns[keep], "segment_ids": np.array(ids), "quaternions": np.stack([seg_q[i] for i in ids], 1)}
     # a sample whose segment datagram was lost is recorded with its joint angles only: NaN segments
     pose["quaternions"][::97] = np.nan
-    quats = cohort.quaternions_from_rotations(sim.rotations[keep])
+    quats = matrix_to_quat(sim.rotations[keep])
     wrench = {n: {"t_ns": t_ns[keep], "wrench": sim.readings.wrench[keep, s]} for s, n in enumerate(wr.SENSOR_NAMES)}
     imu = {n: {"t_ns": t_ns[keep], "quaternion": quats[:, s]} for s, n in enumerate(wr.SENSOR_NAMES)}
     cal = Calibration()
