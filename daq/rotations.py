@@ -9,7 +9,7 @@ scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the fig
 closed-form numpy, each checked against scipy in tests/daq/test_rotations.py:
 
 * `quaternion_slerp` of one pair (the 100 Hz resampler interpolates each tracker once per tick:
-  ~3 µs here, ~160 µs through `Rotation`); arrays go through scipy.
+  ~5 µs, ~200 µs through `Rotation`); arrays go through scipy.
 * `axis_rotation` / `euler_to_matrix` / `matrix_to_euler(R, "ZXY")`, which one MVN sample needs
   ~30 times: closed form is faster at every size (scipy's `from_euler` takes 1.3 µs a rotation
   in batches), and at gimbal lock scipy's `as_euler` warns and zeroes the third angle, where
@@ -123,30 +123,28 @@ def rotation_power(R: Any, t: float) -> np.ndarray:
     return Rot.from_rotvec(t * rotvec).as_matrix().reshape(m.shape)
 
 
-def _slerp_pair(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
-    """One pair (4,), closed form: the resampler's per-tick call, where scipy's per-call cost is 50 times this."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:  # the shorter arc
-        q1 = -q1
-        dot = -dot
-    if dot > 0.9995:
-        out = q0 + u * (q1 - q0)
-        return out / np.linalg.norm(out)
-    theta = math.acos(min(dot, 1.0))
-    s = math.sin(theta)
-    return (math.sin((1.0 - u) * theta) / s) * q0 + (math.sin(u * theta) / s) * q1
-
-
 def quaternion_slerp(q0: Any, q1: Any, u: Any) -> np.ndarray:
     """Spherical interpolation from q0 (u = 0) to q1 (u = 1) along the shorter arc.
 
     q0, q1: unit quaternions (4,) or (..., 4) w-x-y-z; u: scalar or (...) in [0, 1]. Returns (..., 4)
     on q0's side (q · q0 >= 0), so that q1 and -q1 give the same result.
     """
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    if q0.shape == (4,) and q1.shape == (4,) and np.ndim(u) == 0:
-        return _slerp_pair(q0, q1, float(u))
+    if not (type(q0) is np.ndarray and type(q1) is np.ndarray and type(u) is float):
+        q0 = np.asarray(q0, dtype=np.float64)
+        q1 = np.asarray(q1, dtype=np.float64)
+        u = float(u) if np.ndim(u) == 0 else np.asarray(u, dtype=np.float64)
+    if q0.shape == q1.shape == (4,) and type(u) is float:
+        # one pair, closed form: the resampler's call (three per tick), ~50 times cheaper than Rotation's
+        dot = float(np.dot(q0, q1))
+        if dot < 0.0:  # the shorter arc
+            q1 = -q1
+            dot = -dot
+        if dot > 0.9995:
+            out = q0 + u * (q1 - q0)
+            return out / math.sqrt(float(out @ out))  # what np.linalg.norm computes, without its overhead
+        theta = math.acos(min(dot, 1.0))
+        s = math.sin(theta)
+        return (math.sin((1.0 - u) * theta) / s) * q0 + (math.sin(u * theta) / s) * q1
     Rot = _rotation()
     q0, q1 = np.broadcast_arrays(q0, q1)
     lead = q0.shape[:-1]
