@@ -1,9 +1,10 @@
 """Rotations for every room, over scipy's `Rotation`: quaternions are w-x-y-z (scalar first), batched over leading dims.
 
-This module is the project's one rotation library: nothing else converts, composes or interpolates
-rotations by hand. It fixes the conventions scipy leaves open: quaternions scalar first, returned
-with w >= 0 (`matrix_to_quat`) or on the side of the first one (`quaternion_slerp`); Euler angles
-intrinsic (upper-case sequence, "ZXY" is Rz·Rx·Ry, the MVN and ISB order); radians.
+This module is the project's one rotation library: the other rooms convert, compose and
+interpolate rotations through it, not by hand. It fixes the conventions scipy leaves open:
+quaternions scalar first, returned with w >= 0 (`matrix_to_quat`) or on the side of the first one
+(`quaternion_slerp`); Euler angles intrinsic (upper-case sequence, "ZXY" is Rz·Rx·Ry, the MVN and
+ISB order); radians.
 
 scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the figures). Two paths are
 closed-form numpy, each checked against scipy in tests/daq/test_rotations.py:
