@@ -44,8 +44,8 @@ def thread_cpu_s() -> dict[int, float]:
 def baseline_latency_us(n: int = 2000) -> float:
     """Median µs of one tick of the same chain with no threads or transports: processor.step + quaternion maps."""
     from daq.body import UpperBodyModel
-    from daq.daemon import quaternions_to_matrices
     from daq.processing import OnlineProcessor
+    from daq.rotations import quat_to_matrix
 
     proc = OnlineProcessor(UpperBodyModel.from_anthropometrics(1.7, 65.0))
     rng = np.random.default_rng(0)
@@ -53,7 +53,7 @@ def baseline_latency_us(n: int = 2000) -> float:
     for i in range(n):
         q, w, quats = rng.normal(0, 0.3, 10), rng.normal(0, 5, (3, 6)), rng.normal(0, 1, (3, 4))
         t0 = time.perf_counter_ns()
-        proc.step(i * 10_000_000, q, w, quaternions_to_matrices(quats))
+        proc.step(i * 10_000_000, q, w, quat_to_matrix(quats))
         times.append(time.perf_counter_ns() - t0)
     return float(np.median(times)) / 1e3
 

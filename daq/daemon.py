@@ -60,11 +60,6 @@ STALL_ALLOWANCE_MAX_S = 0.5  # at most this much of a host stall is forgiven the
 GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
 
-def quaternions_to_matrices(quats: np.ndarray) -> np.ndarray:
-    """Quaternions (..., 4) w-x-y-z, normalised first → rotation matrices (..., 3, 3)."""
-    return quat_to_matrix(quats, normalise=True)
-
-
 class Daemon:
     """Acquisition, on-line processing, recording and control for one lab set-up.
 
@@ -352,7 +347,7 @@ class Daemon:
         wrenches = np.stack([v.get(f"w/{s.name}", np.zeros(6)) for s in self.sensors])
         quats = np.stack([IDENTITY_QUAT if t is None else v.get(f"imu/{t.name}", IDENTITY_QUAT)
                           for t in self.trackers])  # fmt: skip
-        rot = quaternions_to_matrices(quats)
+        rot = quat_to_matrix(quats)
         processor = self.processor
         sample = processor.step(tick.t_ns, q, wrenches, rot, missing=tick.missing)
         capture = self._capture
@@ -657,4 +652,4 @@ class Daemon:
         self.stop()
 
 
-__all__ = ["Daemon", "SENSOR_NAMES", "quaternions_to_matrices"]
+__all__ = ["Daemon", "SENSOR_NAMES"]

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import signal
 
+from daq.body.cuffs import cuff_gravity_wrenches
 from daq.errors import DaqError
 from daq.samples import N_JOINTS, SENSOR_NAMES, InteractionSample
 from daq.settings import ProcessingSettings
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
     from daq.calibration_file import Calibration
 
 N_SENSORS = len(SENSOR_NAMES)
-GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
 def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
@@ -104,21 +104,6 @@ def forward_difference(q: np.ndarray, dt: float) -> np.ndarray:
     qdot[:-1] = np.diff(q, axis=0) / dt
     qdot[-1] = qdot[-2]
     return qdot
-
-
-def cuff_gravity_wrenches(
-    r_world_sensor: np.ndarray, masses: np.ndarray, coms: np.ndarray, gravity: np.ndarray = GRAVITY
-) -> np.ndarray:
-    """The wrench each cuff's own weight puts on its sensor, in the sensor frame.
-
-    r_world_sensor: (..., S, 3, 3); masses: (S,) kg; coms: (S, 3) m in the sensor frame.
-    Returns (..., S, 6): F = m Rᵀ g, T = c × F.
-    """
-    r = np.asarray(r_world_sensor, dtype=np.float64)
-    g_sensor = np.einsum("...ji,j->...i", r, np.asarray(gravity, dtype=np.float64))
-    force = np.asarray(masses, dtype=np.float64)[:, None] * g_sensor
-    torque = np.cross(np.asarray(coms, dtype=np.float64), force)
-    return np.concatenate([force, torque], axis=-1)
 
 
 @dataclass(frozen=True)

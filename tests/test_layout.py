@@ -1,4 +1,4 @@
-"""The house rules of DESIGN.md, read from the code's own imports: who may import whom, no circles."""
+"""The house rules of DESIGN.md, read from the code's own imports: who may import whom, no circles, small files."""
 
 from __future__ import annotations
 
@@ -6,8 +6,11 @@ import ast
 from collections.abc import Iterator
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ("daq", "calibration", "learners", "plugins", "hw_sim", "rhhi")
+MAX_LINES = 700
 
 # room -> the rooms it must never import (not even lazily, inside a function)
 FORBIDDEN = {
@@ -103,3 +106,8 @@ def test_no_import_circle_between_modules() -> None:
         if node not in state:
             visit(node)
     assert not circles, "import circles:\n" + "\n".join(circles)
+@pytest.mark.parametrize("room", ROOMS)
+def test_no_source_file_over_700_lines(room: str) -> None:
+    long = [f"{p.relative_to(ROOT)}: {n} lines" for p in sorted((ROOT / room).rglob("*.py"))
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES]
+    assert not long, "one job per file (DESIGN.md): split\n" + "\n".join(long)

@@ -14,7 +14,7 @@ from daq.body.anthropometry import (
     STERNOCLAVICULAR_FRACTION,
 )
 from daq.body.checks import as_float_array, as_scalar
-from daq.body.joints import SEGMENT_NAMES
+from daq.body.joints import GRAVITY, SEGMENT_NAMES
 from daq.errors import BodyModelError
 from daq.rotations import axis_rotation
 
@@ -78,8 +78,23 @@ def default_mounts(height: float) -> dict[str, SensorMount]:
     }
 
 
-def cuff_gravity_wrench(R_world_sensor: Any, mass: float, com: Any, gravity: Any = (0.0, 0.0, -9.81)) -> np.ndarray:
-    """The wrench a cuff's own weight puts on its sensor, in the sensor frame.
+def cuff_gravity_wrenches(
+    r_world_sensor: np.ndarray, masses: np.ndarray, coms: np.ndarray, gravity: Any = GRAVITY
+) -> np.ndarray:
+    """The wrench each cuff's own weight puts on its sensor, in the sensor frame.
+
+    r_world_sensor: (..., S, 3, 3); masses: (S,) kg; coms: (S, 3) m in the sensor frame.
+    Returns (..., S, 6): F = m Rᵀ g, T = c × F.
+    """
+    r = np.asarray(r_world_sensor, dtype=np.float64)
+    g_sensor = np.einsum("...ji,j->...i", r, np.asarray(gravity, dtype=np.float64))
+    force = np.asarray(masses, dtype=np.float64)[:, None] * g_sensor
+    torque = np.cross(np.asarray(coms, dtype=np.float64), force)
+    return np.concatenate([force, torque], axis=-1)
+
+
+def cuff_gravity_wrench(R_world_sensor: Any, mass: float, com: Any, gravity: Any = GRAVITY) -> np.ndarray:
+    """One cuff's `cuff_gravity_wrenches`, with its inputs checked.
 
     R_world_sensor: (3, 3) or (N, 3, 3) world←sensor rotation; mass: kg; com: (3,) m, cuff centre
     of mass in the sensor frame; gravity: (3,) m/s² in the world frame.
@@ -93,5 +108,4 @@ def cuff_gravity_wrench(R_world_sensor: Any, mass: float, com: Any, gravity: Any
     if c.shape != (3,) or g.shape != (3,):
         raise BodyModelError(f"cuff com and gravity: expected shape (3,), got {c.shape} and {g.shape}")
     m = as_scalar(mass, "cuff mass")
-    force = m * np.einsum("...ji,j->...i", R, g)
-    return np.concatenate([force, np.cross(c, force)], axis=-1)
+    return cuff_gravity_wrenches(R[..., None, :, :], np.array([m]), c[None], g)[..., 0, :]

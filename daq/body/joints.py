@@ -66,3 +66,5 @@ PELVIS_ROTATION.flags.writeable = False  # shared by every model
 def group_sequence(group: str) -> str:
     """The model's axis sequence of a joint group, e.g. "ZXY" for the shoulder."""
     return "".join(JOINT_AXES[i] for i in JOINT_GROUPS[group])
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s² in the world frame (MVN's: Z up)

@@ -15,6 +15,7 @@ from daq.body.cuffs import SensorMount
 from daq.body.joints import (
     AXIS_INDEX,
     CARRYING_JOINTS,
+    GRAVITY,
     JOINT_AXES,
     PELVIS_ROTATION,
     SEGMENT_JOINT,
@@ -22,8 +23,6 @@ from daq.body.joints import (
     SENSOR_FRAMES,
 )
 from daq.samples import N_JOINTS
-
-GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame
 
 
 class BatchKinematics:

@@ -15,6 +15,7 @@ from daq.body.anthropometry import Segment, scaled_geometry
 from daq.body.checks import as_float_array, as_q, as_scalar
 from daq.body.cuffs import SensorMount, default_mounts
 from daq.body.joints import (
+    GRAVITY,
     JOINT_AXES,
     JOINT_NAMES,
     LIMITS_DEG,
@@ -23,7 +24,7 @@ from daq.body.joints import (
     SEGMENT_NAMES,
     SENSOR_FRAMES,
 )
-from daq.body.kinematics import GRAVITY, BatchKinematics
+from daq.body.kinematics import BatchKinematics
 from daq.errors import BodyModelError
 from daq.samples import N_JOINTS
 

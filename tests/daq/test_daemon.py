@@ -18,11 +18,12 @@ from daq import clock
 from daq.calibration_file import NO_CALIBRATION
 from daq.commands.daemon import parse_params, run_script
 from daq.config import load_config
-from daq.daemon import Daemon, quaternions_to_matrices
+from daq.daemon import Daemon
 from daq.errors import ControlError, DaqError
 from daq.hardware import load_provider
 from daq.processing import StreamingLowpass
 from daq.recording import read_session
+from daq.rotations import quat_to_matrix
 from rhhi.wiring import OnlinePrediction
 
 SENSOR_RATE_HZ = 100  # the lab runs 500-1000 Hz (bench/daemon.py); 100 keeps the tests light on a shared host
@@ -283,9 +284,9 @@ def test_missing_devices_are_one_clear_error_or_with_allow_missing_warnings(tmp_
     assert len(s.metadata["missing_at_start"]) == 7 and s.interaction["t_ns"].shape[0] == 0
 
 
-def test_quaternions_to_matrices_matches_a_known_rotation() -> None:
+def test_the_ticks_rotation_conversion_matches_a_known_rotation() -> None:
     half = np.sqrt(0.5)
-    rot = quaternions_to_matrices(np.array([[half, 0.0, 0.0, half], [1.0, 0.0, 0.0, 0.0]]))
+    rot = quat_to_matrix(np.array([[half, 0.0, 0.0, half], [1.0, 0.0, 0.0, 0.0]]))
     assert np.allclose(rot[0], [[0, -1, 0], [1, 0, 0], [0, 0, 1]])
     assert np.allclose(rot[1], np.eye(3))
 
