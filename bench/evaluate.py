@@ -42,8 +42,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from learners.dataset import PairTaskDataset
     from learners.evaluation import fit_learner, run_evaluate
-    from learners.protocol import generalisation_combinations, monte_carlo_samplings
     from learners.report import markdown_table
+    from learners.splits import generalisation_combinations, monte_carlo_samplings
 
     cohort = Path(args.cohort)
     if not list(cohort.glob("*.mcap")):

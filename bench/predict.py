@@ -199,8 +199,8 @@ def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duratio
     import tempfile
 
     from daq.control import ControlClient
-    from learners.frames import frames_to_json
     from learners.online import install_predictor
+    from learners.task_frames import frames_to_json
     from rhhi.simulated_daemon import run_simulated_daemon
 
     model = learner.save(os.path.join(folder, f"{name}.npz"))

@@ -53,9 +53,9 @@ import numpy as np
 from msgspec import Meta
 
 from daq.body import SEGMENT_NAMES
+from daq.config_fields import FiniteFloat, number, text, to_document
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
-from daq.schema import FiniteFloat, number, text, to_document
 from daq.tomlcheck import DATETIME_WHAT, Checker, Refused, decode, parse_toml, read_toml
 from daq.tomlwriter import dumps, join_key
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from daq.commands import config, daemon, model, recover
-from daq.commands.daemon import DaemonExtension
+from daq.commands import acquisition, config, model, recover
+from daq.commands.acquisition import DaemonExtension
 from daq.errors import DaqError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (DaqError,)
@@ -17,4 +17,4 @@ def register(subparsers: argparse._SubParsersAction, daemon_extensions: Sequence
     model.register(subparsers)
     config.register(subparsers)
     recover.register(subparsers)
-    daemon.register(subparsers, daemon_extensions)
+    acquisition.register(subparsers, daemon_extensions)

@@ -2,7 +2,7 @@
 
 Every key, its unit and its default is documented in docs/lab-config.md and
 in the commented embedded default, daq/default_lab.toml (the simulated lab).
-The dataclasses below are the declaration (`daq.schema`): reading
+The dataclasses below are the declaration (`daq.config_fields`): reading
 (`load_config`, `LabConfig.from_mapping`) and writing back
 (`config_to_mapping`, `config_to_toml`, ``rhhi config show``) both follow it.
 A key left out takes its default; an unknown key, a wrong type or an
@@ -23,9 +23,9 @@ from typing import Annotated, Any, Literal
 from msgspec import Meta
 
 from daq.body import JOINT_NAMES, SEGMENT_NAMES
+from daq.config_fields import number, text, to_document
 from daq.errors import ConfigError
 from daq.samples import SENSOR_NAMES
-from daq.schema import number, text, to_document
 from daq.settings import (
     CUTOFF_FIELDS,
     CUTOFF_WHAT,

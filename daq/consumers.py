@@ -22,7 +22,7 @@ from daq.samples import InteractionSample
 class RecordingSink(Protocol):
     """What a consumer may contribute to the session's recording.
 
-    The daemon's `daq.recorder.Recorder` implements it (queued: the writes happen on the recorder's
+    The daemon's `daq.recording.recorder.Recorder` implements it (queued: the writes happen on the recorder's
     thread, only while a session file is open); a `daq.recording.SessionWriter` implements it too
     (direct), for a consumer used without a daemon.
     """

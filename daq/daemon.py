@@ -47,7 +47,7 @@ from daq.events import (
 )
 from daq.lab_devices import LabDevices, stale_streams
 from daq.processing import Compensation
-from daq.recorder import Recorder
+from daq.recording.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
 from daq.sync import DeviceClock, GridResampler, StreamSpec

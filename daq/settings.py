@@ -13,8 +13,8 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
+from daq.config_fields import number
 from daq.errors import DaqError
-from daq.schema import number
 
 QDOT_METHODS: tuple[str, ...] = ("butterworth", "kalman")
 CUTOFF_WHAT = "a cut-off in Hz (below half of processing.rate_hz)"

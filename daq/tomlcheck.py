@@ -1,4 +1,6 @@
-"""Reading TOML into its declared dataclasses (`daq.schema`), every failure one line: ``FILE: key: expected …, got …``.
+"""Reading TOML into its declared dataclasses (`daq.config_fields`), every failure one line.
+
+The line is ``FILE: key: expected …, got …``.
 
 The lab configuration (`daq.config`) and the calibration file
 (`daq.calibration_file`) each pass an ``error(source, key, expected, got)``
@@ -30,7 +32,7 @@ from typing import Any, NoReturn, TypeVar
 
 import msgspec
 
-from daq.schema import LARGEST_FLOAT, Spec, is_table, spec, table_fields
+from daq.config_fields import LARGEST_FLOAT, Spec, is_table, spec, table_fields
 from daq.tomlwriter import join_key
 
 ErrorFactory = Callable[[str, str, str, object], Exception]

@@ -259,7 +259,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "rhhi_version": rhhi_version,
     }
     # the daemon conditions a loaded model on a training variation's task frames at trial.start
-    from learners.frames import store_task_frames
+    from learners.task_frames import store_task_frames
 
     store_task_frames(learner, demos)
     out = learner.save(args.out)

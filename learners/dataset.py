@@ -202,7 +202,7 @@ def stable_seed(*parts: Any) -> int:
 
 
 @dataclass(frozen=True)
-class ProcessedTrial:
+class SegmentedTrial:
     """One trial after off-line processing and segmentation. q, qdot, tau: (K, 10); task_points: (P,)."""
 
     variation: str
@@ -291,14 +291,14 @@ def has_raw_topics(session: Any) -> bool:
     return (session.pose is not None and all(s in session.wrench and s in session.imu for s in sensors))
 
 
-def process_session_trials(session: Any, notes: list[str]) -> list[ProcessedTrial | tuple[Any, str]]:
+def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTrial | tuple[Any, str]]:
     """Every trial processed and segmented, or (trial, reason) where it is unusable."""
     use_raw = has_raw_topics(session) and session.calibration_toml is not None
     raw = RawReprocessor(session) if use_raw else None
     if not use_raw:
         why = "no raw device topics" if not has_raw_topics(session) else "no attached calibration"
         notes.append(f"{Path(session.path).name}: {why}; processed the recorded /interaction instead")
-    out: list[ProcessedTrial | tuple[Any, str]] = []
+    out: list[SegmentedTrial | tuple[Any, str]] = []
     for trial in session.trials:
         where = f"trial {trial.index} (repetition {trial.repetition})"
         n = trial.t_ns.shape[0]
@@ -332,7 +332,7 @@ def process_session_trials(session: Any, notes: list[str]) -> list[ProcessedTria
         if not (np.all(np.isfinite(q[seg])) and np.all(np.isfinite(qdot[seg])) and np.all(np.isfinite(tau[seg]))):
             out.append((trial, f"{where}: non-finite values after processing"))
             continue
-        out.append(ProcessedTrial(
+        out.append(SegmentedTrial(
             variation=str(trial.variation), repetition=int(trial.repetition or 0),
             q=q[seg], qdot=qdot[seg], tau=tau[seg], task_points=(tps - first).astype(np.int64),
             meta={"session": str(session.path), "trial": int(trial.index), "ids": ids[order].tolist()},
@@ -343,7 +343,7 @@ def process_session_trials(session: Any, notes: list[str]) -> list[ProcessedTria
 # ---------------------------------------------------------------------- alignment
 
 
-def align_variation(trials: Sequence[ProcessedTrial], label: str, levels: tuple[str, str],
+def align_variation(trials: Sequence[SegmentedTrial], label: str, levels: tuple[str, str],
                     seed: int, *salt: Any) -> VariationData:
     """DTW-align a variation's trials to one drawn at random (under seed and salt); [0, 1] time."""
     trials = sorted(trials, key=lambda tr: tr.repetition)
@@ -401,10 +401,10 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
     factors, levels = _variation_levels(session)
     notes: list[str] = []
     processed = process_session_trials(session, notes)
-    by_var: dict[str, list[ProcessedTrial]] = {}
+    by_var: dict[str, list[SegmentedTrial]] = {}
     dropped: dict[str, list[str]] = {}
     for item in processed:
-        if isinstance(item, ProcessedTrial):
+        if isinstance(item, SegmentedTrial):
             by_var.setdefault(item.variation, []).append(item)
         else:
             trial, reason = item
@@ -508,7 +508,7 @@ def build_datasets(paths: Sequence[str | Path], seed: int = 0, cache_dir: str | 
 __all__ = [
     "MIN_REPETITIONS",
     "PairTaskDataset",
-    "ProcessedTrial",
+    "SegmentedTrial",
     "VariationData",
     "align_variation",
     "build_datasets",

@@ -1,7 +1,7 @@
 """The study's evaluation protocol for any registered learner: fits per combination and sampling, scored trials.
 
 Per pair-task dataset (``learners.dataset``) and learner (paper, section 3;
-``learners.protocol``):
+``learners.splits``):
 
 * 6 generalisation **combinations** (two unseen variations differing in both
   factors, training on the other four) × 4 Monte Carlo **samplings** (one
@@ -48,7 +48,7 @@ from learners.dataset import PairTaskDataset
 from learners.errors import DatasetError, LearnerError, PluginError
 from learners.metrics import outcome_measures
 from learners.params import natural_key
-from learners.protocol import Combination, Sampling, generalisation_combinations, monte_carlo_samplings
+from learners.splits import Combination, Sampling, generalisation_combinations, monte_carlo_samplings
 
 DEFAULT_LEARNERS = ("tpgmm", "lut")
 N_SAMPLINGS = 4
@@ -231,7 +231,7 @@ def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequen
 
     Returns {dataset, variation, repetition, band, tau_true, tau_hat: {learner: (J, 10)}} or None.
     """
-    from learners.protocol import generalisation_combinations, monte_carlo_samplings
+    from learners.splits import generalisation_combinations, monte_carlo_samplings
 
     for ds in sorted(datasets, key=lambda d: (natural_key(d.pair), d.task)):
         combos = generalisation_combinations(ds.levels())

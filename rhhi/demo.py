@@ -205,8 +205,8 @@ def _params(name: str, k: int | None, k_range: tuple[int, int]) -> dict[str, Any
 
 
 def _fit(name: str, demos: list[Any], k: int | None, k_range: tuple[int, int]) -> Any:
-    from learners.frames import store_task_frames
     from learners.registry import create_learner
+    from learners.task_frames import store_task_frames
 
     learner = create_learner(name, **_params(name, k, k_range))
     learner.fit(demos)
@@ -233,7 +233,7 @@ def evaluation_rows(ds: Any, combos: list[Any], n_samplings: int, params: dict[s
 
 def stage_train_evaluate(result: DemoResult, settings: DemoSettings, ds: Any, first_variation: str,
                          progress: bool) -> dict[str, Any]:
-    from learners.protocol import generalisation_combinations
+    from learners.splits import generalisation_combinations
 
     combos = generalisation_combinations(ds.levels())
     combo = next((c for c in combos if first_variation in c.unseen), combos[0])

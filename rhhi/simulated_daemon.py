@@ -99,7 +99,7 @@ def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, 
 
     from daq import clock
     from daq.calibration_file import NO_CALIBRATION
-    from daq.commands.daemon import run_script
+    from daq.commands.acquisition import run_script
     from daq.config import load_config
     from daq.daemon import Daemon
     from daq.hardware import load_provider

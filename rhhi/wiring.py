@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 
 class OnlinePrediction:
-    """A daq.commands.daemon.DaemonExtension: the --model flag and the daemon's Predictor."""
+    """A daq.commands.acquisition.DaemonExtension: the --model flag and the daemon's Predictor."""
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--model", metavar="FILE",

@@ -33,8 +33,8 @@ def test_demo_quick_runs_every_stage(demo_run):
 
 def test_demo_outputs_exist_and_are_not_trivial(demo_run):
     from daq.recording import read_session
-    from learners.frames import stored_task_frames
     from learners.registry import load_model
+    from learners.task_frames import stored_task_frames
 
     proc, out = demo_run
     assert proc.returncode == 0, proc.stderr[-3000:]

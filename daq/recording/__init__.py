@@ -16,7 +16,7 @@ a torn last chunk) into a valid one with every complete chunk.
 
 The modules, one job each (import from here; the modules are the layout):
 
-- ``schema``: the file's vocabulary: profile, topic names, event kinds,
+- ``schema``: the file's vocabulary: profile, topic names (event kinds: daq.events),
   decimals written, the JSON Schemas, the /rft channel metadata.
 - ``encode``: samples -> payload bytes (pure); ``Transform``, ``tf_from_poses``.
 - ``writer``: ``SessionWriter``: channels, chunk timing, metadata, attachments.
@@ -26,6 +26,8 @@ The modules, one job each (import from here; the modules are the layout):
 - ``trials``: ``Event``, ``Trial``, ``split_trials``.
 - ``reader``: ``read_session`` -> ``Session``.
 - ``recover``: ``recover`` a killed writer's file.
+- ``recorder``: ``Recorder``, the daemon's consumer that writes a session from its own thread
+  (imported from ``daq.recording.recorder``; it is the daemon's, not the file format's).
 """
 
 from daq.recording.encode import (

@@ -9,7 +9,7 @@ task frames of the trial's variation:
 1. frames given in ``model.load`` for that variation (``frames.variation``), or
    frames given without a variation (they then apply to every trial);
 2. else the frames stored in the model's provenance for the variations it was
-   trained on (``learners.frames``: ``provenance["task_frames"][variation]``);
+   trained on (``learners.task_frames``: ``provenance["task_frames"][variation]``);
 3. else the trial runs unconditioned: τ̂ = 0 flagged ``no_frames``.
 
 On every InteractionSample inside a trial it calls ``step(q, q̇)`` and
@@ -57,8 +57,8 @@ from daq.events import (
 from daq.samples import N_JOINTS, InteractionSample
 from learners.base import TaskFrames
 from learners.errors import LearnerError
-from learners.frames import stored_task_frames
 from learners.online import output as out
+from learners.task_frames import stored_task_frames
 
 if TYPE_CHECKING:
     from daq.daemon import Daemon

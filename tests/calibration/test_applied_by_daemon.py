@@ -31,7 +31,7 @@ from calibration.guided import Operator, identify_gravity
 from calibration.stillness import StillnessThresholds
 from daq import clock
 from daq.calibration_file import NO_CALIBRATION, Calibration, load_calibration, save_calibration
-from daq.commands.daemon import run_script
+from daq.commands.acquisition import run_script
 from daq.config import load_config
 from daq.daemon import Daemon
 from daq.hardware import load_provider

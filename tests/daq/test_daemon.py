@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from daq import clock
 from daq.calibration_file import NO_CALIBRATION
-from daq.commands.daemon import parse_params, run_script
+from daq.commands.acquisition import parse_params, run_script
 from daq.config import load_config
 from daq.daemon import Daemon
 from daq.errors import ControlError, DaqError
@@ -438,8 +438,8 @@ def _load_a_model_over_the_socket(receiver: socket.socket, model_path: Path, fra
 def predicting_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A session whose daemon was started without --model: a LUT is loaded over the control socket."""
     from daq.config import PredictionConfig
-    from learners.frames import frames_to_json, store_task_frames, task_frames_by_variation
     from learners.registry import create_learner
+    from learners.task_frames import frames_to_json, store_task_frames, task_frames_by_variation
     from learners.testing import synthetic_demonstrations
 
     tmp = tmp_path_factory.mktemp("predicting")

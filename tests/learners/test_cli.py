@@ -90,7 +90,7 @@ def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys)
     assert {t["variation"] for t in model.provenance["trials"]} == {"near", "far"}
     assert "4 demonstrations" in err
     # the daemon's predictor conditions on these at trial.start
-    from learners.frames import stored_task_frames
+    from learners.task_frames import stored_task_frames
 
     frames = stored_task_frames(model.provenance)
     assert set(frames) == {"near", "far"} and frames["near"].q.shape[1] == 10

@@ -18,10 +18,10 @@ from daq.errors import ControlError, PredictionError, ProtocolError
 from daq.recording import SessionWriter, read_session
 from daq.samples import InteractionSample
 from learners.base import Learner, Reproducer, TaskFrames
-from learners.frames import frames_to_json, store_task_frames, stored_task_frames
 from learners.online import output as out
 from learners.online.predictor import Predictor, parse_frames
 from learners.registry import create_learner
+from learners.task_frames import frames_to_json, store_task_frames, stored_task_frames
 from learners.testing import synthetic_demonstrations
 
 T0_NS = 5_000_000_000

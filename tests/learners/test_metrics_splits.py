@@ -1,4 +1,4 @@
-"""learners.metrics and learners.protocol: hand-computed outcome measures and exact protocol counts."""
+"""learners.metrics and learners.splits: hand-computed outcome measures and exact protocol counts."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from learners.errors import DatasetError, DemonstrationError
 from learners.metrics import outcome_measures, signed_peak, therapist_band
-from learners.protocol import generalisation_combinations, monte_carlo_samplings
+from learners.splits import generalisation_combinations, monte_carlo_samplings
 
 LEVELS = {
     f"{a}/{b}": (a, b) for a in ("close", "far") for b in ("external", "none", "internal")
