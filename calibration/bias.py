@@ -13,8 +13,6 @@ from daq.calibration_file import Calibration
 from daq.processing import Compensation
 from daq.rotations import quat_to_matrix
 
-DEFAULT_SECONDS = 5.0
-
 
 @dataclass(frozen=True)
 class BiasCapture:

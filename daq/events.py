@@ -17,8 +17,3 @@ EVENT_MODEL_LOAD = "model.load"  # fields: learner, path, variations, command_fr
 EVENT_MODEL_UNLOAD = "model.unload"  # fields: unloaded
 EVENT_PREDICTION_DISABLED = "prediction.disabled"  # fields: cause, reason (a safety stop)
 EVENT_PREDICTION_ENABLED = "prediction.enabled"  # fields: after (the safety stop it ends)
-
-EVENT_KINDS = (
-    EVENT_SESSION_START, EVENT_SESSION_STOP, EVENT_TRIAL_START, EVENT_TRIAL_STOP, EVENT_MARK, EVENT_BIAS_CAPTURE,
-    EVENT_MODEL_LOAD, EVENT_MODEL_UNLOAD, EVENT_PREDICTION_DISABLED, EVENT_PREDICTION_ENABLED,
-)  # fmt: skip
