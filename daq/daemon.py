@@ -35,6 +35,7 @@ from daq import clock
 from daq.bias_capture import BiasCapture
 from daq.consumers import Consumer, ConsumerSet, ControlledConsumer
 from daq.control import ControlServer, SessionState
+from daq.devices.mvn import MvnSampleJoiner
 from daq.diagnostics import Diagnostics
 from daq.errors import ControlError, DaqError, DeviceError
 from daq.events import (
@@ -127,7 +128,7 @@ class Daemon:
         self.control: ControlServer | None = None
         self._thread: threading.Thread | None = None
         self._mvn_joints_seen = False
-        self._pose_held: PoseSample | None = None  # one MVN message type waiting for its sample's other
+        self._pose_joiner = MvnSampleJoiner()
         self._last_push_ns: dict[str, int] = {}
         self.session_path: Path | None = None
         self.last_session: dict[str, Any] | None = None
@@ -247,31 +248,8 @@ class Daemon:
                 self.diagnostics.clock_reset(stream)
         self._push(stream, t, sample.quaternion, sample.host_ns)
 
-    def _merge_pose(self, sample: PoseSample) -> list[PoseSample]:
-        """The MVN samples to hand on: one sample's segment and joint-angle messages joined into one.
-
-        MVN sends a sample's segment poses and its joint angles as separate message types, and the
-        receiver hands each on alone; /xsens/mvn/pose is one message per sample (docs/recording.md),
-        as the cohort writer writes it. A part whose partner does not come (another sample counter
-        arrives first, or only one type is streamed) is handed on alone, one sample later.
-        """
-        held, self._pose_held = self._pose_held, None
-        if held is not None and held.sample_counter == sample.sample_counter and (
-            (held.segments and not held.joints and sample.joints and not sample.segments)
-            or (held.joints and not held.segments and sample.segments and not sample.joints)
-        ):
-            return [PoseSample(host_ns=held.host_ns, sample_counter=held.sample_counter,
-                               time_code_ms=held.time_code_ms, segments=held.segments or sample.segments,
-                               joints=held.joints or sample.joints)]  # fmt: skip
-        out = [] if held is None else [held]
-        if sample.segments and sample.joints:
-            out.append(sample)
-        else:
-            self._pose_held = sample
-        return out
-
     def _on_pose(self, sample: PoseSample) -> None:
-        for whole in self._merge_pose(sample):
+        for whole in self._pose_joiner.join(sample):
             self.consumers.raw(whole)
         try:
             if sample.joints:

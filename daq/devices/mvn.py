@@ -164,3 +164,33 @@ class MvnReceiver(Device):
         out = super().counters()
         out.update(lost_samples=self.lost_samples, datagrams=self.datagrams, address=list(self.address))
         return out
+
+
+class MvnSampleJoiner:
+    """One MVN sample's segment and joint-angle messages joined into one PoseSample.
+
+    MVN sends a sample's segment poses and its joint angles as separate message types, and the
+    receiver hands each on alone; /xsens/mvn/pose is one message per sample (docs/recording.md),
+    as the cohort writer writes it. A part whose partner does not come (another sample counter
+    arrives first, or only one type is streamed) is handed on alone, one sample later.
+    """
+
+    def __init__(self) -> None:
+        self._held: PoseSample | None = None  # one message type waiting for its sample's other
+
+    def join(self, sample: PoseSample) -> list[PoseSample]:
+        """The whole samples to hand on now (none, one or two)."""
+        held, self._held = self._held, None
+        if held is not None and held.sample_counter == sample.sample_counter and (
+            (held.segments and not held.joints and sample.joints and not sample.segments)
+            or (held.joints and not held.segments and sample.segments and not sample.joints)
+        ):
+            return [PoseSample(host_ns=held.host_ns, sample_counter=held.sample_counter,
+                               time_code_ms=held.time_code_ms, segments=held.segments or sample.segments,
+                               joints=held.joints or sample.joints)]  # fmt: skip
+        out = [] if held is None else [held]
+        if sample.segments and sample.joints:
+            out.append(sample)
+        else:
+            self._held = sample
+        return out

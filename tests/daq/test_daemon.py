@@ -509,22 +509,3 @@ def test_each_mvn_sample_is_one_pose_message_with_its_segments_and_joints(sessio
     segments_ok = np.isfinite(pose["quaternions"]).all(axis=(1, 2))
     complete = segments_ok & np.isfinite(pose["joint_angles_deg"]).all(axis=(1, 2))
     assert complete.mean() > 0.99  # a part whose partner was lost is kept alone
-
-
-def test_pose_parts_are_joined_by_sample_counter_and_a_lone_part_is_kept(tmp_path: Path) -> None:
-    from daq.samples import PoseSample
-
-    daemon = Daemon(lab_config(tmp_path), out_dir=tmp_path)
-    seg = {1: (np.zeros(3), np.array([1.0, 0, 0, 0]))}
-    joints = {(1, 2): np.zeros(3)}
-    try:
-        assert daemon._merge_pose(PoseSample(10, 7, 70, segments=seg)) == []
-        (both,) = daemon._merge_pose(PoseSample(11, 7, 70, joints=joints))
-        assert (both.host_ns, both.sample_counter, set(both.segments), set(both.joints)) == (10, 7, {1}, {(1, 2)})
-        assert daemon._merge_pose(PoseSample(20, 8, 80, segments=seg)) == []
-        (lone,) = daemon._merge_pose(PoseSample(30, 9, 90, segments=seg))  # sample 8's joints never came
-        assert lone.sample_counter == 8 and not lone.joints
-        whole = PoseSample(40, 10, 100, segments=seg, joints=joints)
-        assert [p.sample_counter for p in daemon._merge_pose(whole)] == [9, 10]
-    finally:
-        daemon.stop()

@@ -166,3 +166,20 @@ def test_receiver_over_udp_and_bind_error() -> None:
         assert [g.sample_counter for g in got] == [42] and r.dropped["malformed"] == 1
         with pytest.raises(DeviceError, match="bind"):
             mvn.MvnReceiver(port=port).start()
+
+
+def test_pose_parts_are_joined_by_sample_counter_and_a_lone_part_is_kept() -> None:
+    from daq.devices.mvn import MvnSampleJoiner
+    from daq.samples import PoseSample
+
+    joiner = MvnSampleJoiner()
+    seg = {1: (np.zeros(3), np.array([1.0, 0, 0, 0]))}
+    joints = {(1, 2): np.zeros(3)}
+    assert joiner.join(PoseSample(10, 7, 70, segments=seg)) == []
+    (both,) = joiner.join(PoseSample(11, 7, 70, joints=joints))
+    assert (both.host_ns, both.sample_counter, set(both.segments), set(both.joints)) == (10, 7, {1}, {(1, 2)})
+    assert joiner.join(PoseSample(20, 8, 80, segments=seg)) == []
+    (lone,) = joiner.join(PoseSample(30, 9, 90, segments=seg))  # sample 8's joints never came
+    assert lone.sample_counter == 8 and not lone.joints
+    whole = PoseSample(40, 10, 100, segments=seg, joints=joints)
+    assert [p.sample_counter for p in joiner.join(whole)] == [9, 10]
