@@ -47,12 +47,13 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from types import MappingProxyType
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, cast, overload
 
 import numpy as np
 from msgspec import Meta
 
 from daq.body import SEGMENT_NAMES
+from daq.body.joints import CuffSegment
 from daq.errors import CalibrationDataError, CalibrationFileError
 from daq.samples import SENSOR_NAMES
 from daq.schema import FiniteFloat, number, text, to_document
@@ -119,7 +120,7 @@ class CuffGravity(Measured):
 class MountPose(Measured):
     """Pose of a sensor on its segment: translation (3,) m and rotation (3, 3) segment←sensor."""
 
-    segment: Literal[CUFF_SEGMENTS]
+    segment: CuffSegment
     translation_m: Vector3
     rotation: tuple[Vector3, Vector3, Vector3]
 
@@ -268,10 +269,11 @@ class Calibration:
         rot = np.asarray(rotation, dtype=float)
         if rot.shape != (3, 3) or not _is_rotation(rot):
             raise CalibrationDataError("rotation: expected a (3, 3) rotation matrix (orthonormal, det +1)")
+        rows = [(float(a), float(b), float(c)) for a, b, c in rot]
         mount = MountPose(
-            segment,
+            cast(CuffSegment, segment),  # one of CUFF_SEGMENTS, checked above
             _vector(translation_m, 3, "translation_m"),
-            tuple(tuple(float(x) for x in row) for row in rot),
+            (rows[0], rows[1], rows[2]),
             **_measurement(when, method, residual, None),
         )
         return self._with_cuff(sensor, mount=mount)
@@ -390,6 +392,12 @@ def _is_rotation(rot: np.ndarray) -> bool:
     return bool(orthonormal and np.linalg.det(rot) > 0.0)
 
 
+@overload
+def _vector(values: Sequence[float] | np.ndarray, n: Literal[3], what: str) -> tuple[float, float, float]: ...
+@overload
+def _vector(
+    values: Sequence[float] | np.ndarray, n: Literal[6], what: str
+) -> tuple[float, float, float, float, float, float]: ...
 def _vector(values: Sequence[float] | np.ndarray, n: int, what: str) -> tuple[float, ...]:
     arr = np.asarray(values, dtype=float)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):

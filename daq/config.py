@@ -18,13 +18,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from msgspec import Meta
 
 from daq.body import JOINT_NAMES, SEGMENT_NAMES
+from daq.body.joints import CuffSegment
 from daq.errors import ConfigError
-from daq.samples import SENSOR_NAMES
+from daq.samples import SENSOR_NAMES, SensorFrame
 from daq.schema import number, text, to_document
 from daq.settings import (
     CUTOFF_FIELDS,
@@ -39,14 +40,16 @@ DEFAULT_CONFIG_NAME = "default_lab.toml"
 EMBEDDED_SOURCE = "<embedded default_lab.toml>"
 
 # RFT80 tables (protocols/rft80-can.md): output rate parameter 1-8 and filter parameter 1-14.
-RFT80_OUTPUT_RATES_HZ: tuple[int, ...] = (10, 20, 50, 100, 200, 333, 500, 1000)
-RFT80_FILTER_CUTOFFS_HZ: tuple[int, ...] = (500, 300, 200, 150, 100, 50, 40, 30, 20, 10, 5, 3, 2, 1)
+Rft80OutputRate = Literal[10, 20, 50, 100, 200, 333, 500, 1000]
+Rft80FilterCutoff = Literal[500, 300, 200, 150, 100, 50, 40, 30, 20, 10, 5, 3, 2, 1]
+RFT80_OUTPUT_RATES_HZ: tuple[int, ...] = get_args(Rft80OutputRate)
+RFT80_FILTER_CUTOFFS_HZ: tuple[int, ...] = get_args(Rft80FilterCutoff)
 
 # Xsens MTi output rates: the divisors of its 400 Hz internal rate (MTData2 rate field).
-XBUS_OUTPUT_RATES_HZ: tuple[int, ...] = (1, 2, 4, 5, 8, 10, 16, 20, 25, 40, 50, 80, 100, 200, 400)
-XBUS_BAUD_RATES: tuple[int, ...] = (
-    9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 2000000, 4000000,
-)
+XbusOutputRate = Literal[1, 2, 4, 5, 8, 10, 16, 20, 25, 40, 50, 80, 100, 200, 400]
+XbusBaudRate = Literal[9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 2000000, 4000000]
+XBUS_OUTPUT_RATES_HZ: tuple[int, ...] = get_args(XbusOutputRate)
+XBUS_BAUD_RATES: tuple[int, ...] = get_args(XbusBaudRate)
 
 # Body segments a cuff can sit on (the pelvis is fixed: a cuff there would carry nothing), and
 # the segment each sensor frame sits on unless the file says otherwise (as daq.body.default_mounts).
@@ -59,12 +62,12 @@ DEFAULT_SEGMENT_OF_FRAME: dict[str, str] = {
 
 _MAX_SOCKET_PATH_BYTES = 107  # sun_path is 108 bytes including the terminating NUL
 
-DEFAULT_OUTPUT_RATE_HZ = 500  # 3 sensors x 2 frames x 500 Hz: about 40 % of the 1 Mbit/s bus
-DEFAULT_FILTER_HZ: int | None = 100  # the sensor's own first-order anti-alias low-pass
+DEFAULT_OUTPUT_RATE_HZ: Rft80OutputRate = 500  # 3 sensors x 2 frames x 500 Hz: about 40 % of the 1 Mbit/s bus
+DEFAULT_FILTER_HZ: Rft80FilterCutoff | None = 100  # the sensor's own first-order anti-alias low-pass
 DEFAULT_FORCE_DIVIDER = 50.0  # RFT80-6A01 counts per N
 DEFAULT_TORQUE_DIVIDER = 1000.0  # RFT80-6A01 counts per N·m (not the 2000 of older vendor code)
-DEFAULT_TRACKER_BAUD = 921600
-DEFAULT_TRACKER_RATE_HZ = 100
+DEFAULT_TRACKER_BAUD: XbusBaudRate = 921600
+DEFAULT_TRACKER_RATE_HZ: XbusOutputRate = 100
 
 Name = Annotated[str, text("a name of letters, digits, '_' or '-'", pattern=r"\A[A-Za-z0-9_-]+\Z")]
 CanId = Annotated[int, Meta(ge=1, le=255, description="a CAN ID", extra={"hex": True})]
@@ -102,20 +105,20 @@ class SensorConfig:
     """
 
     name: Name
-    frame: Literal[SENSOR_NAMES]
+    frame: SensorFrame
     command_id: CanId
     tx1_id: CanId
     tx2_id: CanId
     output_rate_hz: Annotated[
-        Literal[RFT80_OUTPUT_RATES_HZ], Meta(description="an RFT80 output rate (Hz)")
+        Rft80OutputRate, Meta(description="an RFT80 output rate (Hz)")
     ] = DEFAULT_OUTPUT_RATE_HZ
     filter_hz: Annotated[
-        Literal[RFT80_FILTER_CUTOFFS_HZ] | None,
+        Rft80FilterCutoff | None,
         Meta(description="an RFT80 filter cut-off (Hz)", extra={"none": "off"}),
     ] = DEFAULT_FILTER_HZ
     force_divider: Annotated[float, number("counts per N", gt=0.0)] = DEFAULT_FORCE_DIVIDER
     torque_divider: Annotated[float, number("counts per N·m", gt=0.0)] = DEFAULT_TORQUE_DIVIDER
-    segment: Literal[CUFF_SEGMENTS] = ""  # type: ignore[assignment]  # "": the frame's usual segment
+    segment: CuffSegment = ""  # type: ignore[assignment]  # "": the frame's usual segment
 
     def __post_init__(self) -> None:
         if not self.segment:
@@ -140,9 +143,9 @@ class TrackerConfig:
     name: Name
     sensor: Annotated[str, text("the name of one of the [[sensors]]")]
     port: Annotated[str, text("a serial port path")]
-    baud: Annotated[Literal[XBUS_BAUD_RATES], Meta(description="a baud rate")] = DEFAULT_TRACKER_BAUD
+    baud: Annotated[XbusBaudRate, Meta(description="a baud rate")] = DEFAULT_TRACKER_BAUD
     rate_hz: Annotated[
-        Literal[XBUS_OUTPUT_RATES_HZ], Meta(description="an Xsens output rate (Hz)")
+        XbusOutputRate, Meta(description="an Xsens output rate (Hz)")
     ] = DEFAULT_TRACKER_RATE_HZ
 
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 
 N_JOINTS = 10
-SENSOR_NAMES = ("clavicle", "upper_arm", "forearm")
+SensorFrame = Literal["clavicle", "upper_arm", "forearm"]  # a sensor frame's name, as a type
+SENSOR_NAMES: tuple[SensorFrame, ...] = get_args(SensorFrame)
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,14 +9,15 @@ a check across fields, made by `daq.config` after the table is read (and by
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from msgspec import Meta
 
 from daq.errors import DaqError
 from daq.schema import number
 
-QDOT_METHODS: tuple[str, ...] = ("butterworth", "kalman")
+QdotMethod = Literal["butterworth", "kalman"]
+QDOT_METHODS: tuple[str, ...] = get_args(QdotMethod)
 CUTOFF_WHAT = "a cut-off in Hz (below half of processing.rate_hz)"
 CUTOFF_FIELDS: tuple[str, ...] = ("wrench_cutoff_hz", "q_cutoff_hz", "qdot_cutoff_hz")
 
@@ -35,7 +36,7 @@ class ProcessingSettings:
     q_cutoff_hz: Annotated[float, number(CUTOFF_WHAT, gt=0.0)] = 10.0
     qdot_cutoff_hz: Annotated[float, number(CUTOFF_WHAT, gt=0.0)] = 1.5
     filter_order: Annotated[int, Meta(ge=1, le=10)] = 4
-    qdot_method: Literal[QDOT_METHODS] = "butterworth"
+    qdot_method: QdotMethod = "butterworth"
     sync_max_wait_ms: Annotated[float, number("a wait in ms", gt=0.0, le=10_000.0)] = 50.0
 
     @property

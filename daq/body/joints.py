@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import numpy as np
 
 from daq.rotations import axis_rotation
@@ -23,7 +25,9 @@ JOINT_NAMES: tuple[str, ...] = (
 JOINT_AXES: tuple[str, ...] = ("Z", "X", "Y", "Y", "X", "Z", "X", "Y", "Z", "Y")
 AXIS_INDEX: dict[str, int] = {"X": 0, "Y": 1, "Z": 2}
 SENSOR_FRAMES: tuple[str, ...] = SENSOR_NAMES
-SEGMENT_NAMES: tuple[str, ...] = ("pelvis", "trunk", "shoulder", "upper_arm", "forearm", "hand")
+# The segments a cuff can sit on: every one but the fixed pelvis (a cuff there would carry nothing).
+CuffSegment = Literal["trunk", "shoulder", "upper_arm", "forearm", "hand"]
+SEGMENT_NAMES: tuple[str, ...] = ("pelvis", *get_args(CuffSegment))
 
 # Joint limits (degrees, right-handed about the ISB axis). The X joints stay inside ±90°, where
 # the ZXY decomposition is unique, so q → MVN → q is exact over the whole range.
