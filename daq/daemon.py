@@ -546,8 +546,8 @@ class Daemon:
         residual = float(values.std(axis=0).max()) if len(values) > 1 else 0.0
         names = [s.name for s in self.sensors]
         with self._cmd_lock:
-            self.calibration = self.calibration.with_bias(
-                variation, {n: bias[i] for i, n in enumerate(names)},
+            self.calibration = self.calibration.with_bias(  # with_bias takes str(variation) itself
+                str(variation), {n: bias[i] for i, n in enumerate(names)},
                 method=f"stationary mean, {seconds:g} s (rhhi daq)", residual=residual,
             )  # fmt: skip
             self.processor.compensation = self._compensation()

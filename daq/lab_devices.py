@@ -63,7 +63,7 @@ class LabDevices:
         for s in cfg.sensors:
             driver = self.rft80[s.name]
             try:
-                info = driver.identity()
+                info: dict[str, Any] = driver.identity()
                 driver.apply_settings(s.output_rate_hz, s.filter_hz)
                 info.update(rate_hz=driver.read_rate_hz(), filter_hz=driver.read_filter_cutoff_hz())
                 info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)

@@ -59,7 +59,8 @@ def number(
         ge = -LARGEST_FLOAT
     if lt is None and le is None:
         le = LARGEST_FLOAT
-    return Meta(gt=gt, ge=ge, lt=lt, le=le, description=what)
+    # msgspec's overloads refuse gt with ge (lt with le) even as None; at run time None means unset
+    return Meta(gt=gt, ge=ge, lt=lt, le=le, description=what)  # type: ignore[call-overload]
 
 
 def text(what: str = "a non-empty string", *, pattern: str | None = None) -> Meta:
@@ -193,7 +194,8 @@ def _document(value: Any, tp: Any) -> Any:
         return HexInt(value)
     if is_table(type(value)):
         out = {}
-        for f in table_fields(type(value)):
+        table: type = type(value)  # as `type`: mypy takes type[Any] for unhashable (the cache's key)
+        for f in table_fields(table):
             item = _document(getattr(value, f.name), f.tp)
             if item is not None:
                 out[f.name] = item

@@ -81,8 +81,8 @@ class ClockMapper:
         if not 0.0 <= max_drift < 0.1:
             raise DaqError(f"ClockMapper: max_drift: expected 0 <= max_drift < 0.1, got {max_drift!r}")
         self._max_slope = max_drift * 1e9  # ns of host per s of device
-        self._device = deque(maxlen=window)
-        self._host = deque(maxlen=window)
+        self._device: deque[float] = deque(maxlen=window)  # s since the first device time
+        self._host: deque[float] = deque(maxlen=window)  # ns since the first host time
         self._bins = bins
         self._min_pairs = min_pairs
         self._refit_every = refit_every
@@ -93,7 +93,7 @@ class ClockMapper:
         self.rate = 1.0  # host seconds per device second
 
     def add(self, device_s: float, host_ns: int) -> None:
-        if self._origin_device is None:
+        if self._origin_device is None or self._origin_host is None:  # both None or both set
             self._origin_device = float(device_s)
             self._origin_host = int(host_ns)
         self._device.append(float(device_s) - self._origin_device)

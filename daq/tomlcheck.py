@@ -75,6 +75,7 @@ class Checker:
 
     def fail(self, key: str, expected: str, got: object = MISSING) -> NoReturn:
         """Raise the error; `got` is passed as is when its repr is short, else as a `Shown`."""
+        shown: object
         if got is MISSING:
             shown = None
         else:

@@ -6,7 +6,7 @@ hold the two to each other and to Pinocchio's rnea.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class BatchKinematics:
 
     @staticmethod
     def torques_from_point_loads(
-        axes: np.ndarray, origins: np.ndarray, loads: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]]
+        axes: np.ndarray, origins: np.ndarray, loads: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]]
     ) -> np.ndarray:
         """τ_j = a_j · Σ_{loads on joint ≥ j} (T + (p − p_j) × F), all world (N, 3); -> (N, 10)."""
         n = axes.shape[0]

@@ -142,6 +142,7 @@ class MvnReceiver(Device):
 
     def _run(self) -> None:
         sock = self._sock
+        assert sock is not None  # _start binds it before starting this thread
         while not self._stop_event.is_set():
             try:
                 data = sock.recv(65535)

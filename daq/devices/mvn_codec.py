@@ -52,6 +52,7 @@ class MvnDatagram:
     def segments(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         if self.positions is None:
             return {}
+        assert self.quaternions is not None  # parse_datagram sets positions and quaternions together
         return dict(zip(self.segment_ids, zip(list(self.positions), list(self.quaternions), strict=True), strict=True))
 
     @property

@@ -8,7 +8,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from daq import clock
 from daq.devices.base import Device
@@ -40,6 +40,9 @@ from daq.devices.xbus_codec import (
 )
 from daq.errors import DeviceError, DeviceTimeout, XbusFormatError
 from daq.samples import ImuSample
+
+if TYPE_CHECKING:
+    import serial
 
 
 class XbusTrackerDriver(Device):
@@ -82,7 +85,7 @@ class XbusTrackerDriver(Device):
         self.configured = 0
         self.port_errors = 0
         self.connected = False
-        self._serial = None
+        self._serial: serial.SerialBase | None = None
         self._last_counter: int | None = None
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
@@ -124,12 +127,15 @@ class XbusTrackerDriver(Device):
 
     def _read(self) -> bytes:
         ser = self._serial
+        assert ser is not None  # _run opens the port before it reads
         waiting = ser.in_waiting
         return ser.read(waiting if waiting else 1)
 
     def _write(self, frame: bytes) -> None:
-        self._serial.write(frame)
-        self._serial.flush()
+        ser = self._serial
+        assert ser is not None  # _run opens the port before it writes
+        ser.write(frame)
+        ser.flush()
 
     # -- configuration ---------------------------------------------------------------------------
     def _request(self, mid: int, data: bytes, ack_mid: int, also_ack: int | None = None) -> XbusMessage:

@@ -39,7 +39,9 @@ def decode_interaction(bodies: list[dict[str, Any]]) -> tuple[dict[str, np.ndarr
 
 def decode_wrench_blocks(topic: str, blocks: list[dict[str, Any]], meta: Mapping[str, str]) -> dict[str, np.ndarray]:
     """Unpack the /rft blocks of one sensor (any order) into per-sample arrays, sorted by reception time."""
-    t_ns, bus, raw, decoded, overload = [], [], [], [], []
+    t_ns, raw, decoded = [], [], []
+    bus: list[float | None] = []
+    overload: list[int] = []
     scale = None
     if "force_divider" in meta:
         fd, td = float(meta["force_divider"]), float(meta["torque_divider"])

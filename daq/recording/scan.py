@@ -136,7 +136,8 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
     with f:
         size = os.fstat(f.fileno()).st_size
         bounded = _BoundedFile(f, size)
-        reader = StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))
+        # mcap calls only read(n) on its input, but declares a whole IO[bytes] (or a RawIOBase, which it buffers)
+        reader = StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
         records = reader.records
         in_summary = False
         while True:

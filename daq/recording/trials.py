@@ -87,7 +87,8 @@ def split_trials(
                  for j in range(N_JOINTS)],
                 axis=1,
             ).reshape(-1, N_JOINTS)
-        points, ids = [], []
+        points: list[int] = []
+        ids: list[int] = []
         for mark in marks:
             if start.t_ns <= mark.t_ns <= stop_ns:
                 k = int(np.searchsorted(t_ns, mark.t_ns, side="left"))
