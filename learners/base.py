@@ -260,7 +260,8 @@ def write_model_file(path: str | Path, learner: Learner) -> Path:
         path = path.with_name(path.name + ".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as fh:
-        np.savez(fh, **{META_KEY: np.array(text)}, **arrays)
+        # numpy declares savez(*args, allow_pickle: bool, **kwds): mypy matches the arrays against allow_pickle too
+        np.savez(fh, **{META_KEY: np.array(text)}, **arrays)  # type: ignore[arg-type]
     return path
 
 

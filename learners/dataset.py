@@ -151,7 +151,8 @@ class PairTaskDataset:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as fh:
-            np.savez(fh, **{_META: np.array(json.dumps(meta))}, **arrays)
+            # numpy declares savez(*args, allow_pickle: bool, **kwds): mypy matches the arrays against allow_pickle too
+            np.savez(fh, **{_META: np.array(json.dumps(meta))}, **arrays)  # type: ignore[arg-type]
         tmp.replace(path)  # a killed run never leaves a half-written cache file
         return path
 
@@ -279,8 +280,9 @@ class RawReprocessor:
         wrenches = np.stack([_interp_columns(t, s.wrench[n]["t_ns"].astype(np.float64), s.wrench[n]["wrench"])
                              for n in self.sensors], axis=1)
         # linearly interpolated quaternions are no longer unit: re-normalised before the conversion
-        quats = [_interp_columns(t, s.imu[n]["t_ns"].astype(np.float64), s.imu[n]["quaternion"]) for n in self.sensors]
-        rotations = np.stack([quat_to_matrix(qn, normalise=True) for qn in quats], axis=1)
+        imu_quats = [_interp_columns(t, s.imu[n]["t_ns"].astype(np.float64), s.imu[n]["quaternion"])
+                     for n in self.sensors]
+        rotations = np.stack([quat_to_matrix(qn, normalise=True) for qn in imu_quats], axis=1)
         bias = self.biases.get(str(trial.variation))
         out = process_offline(self.body, q_raw, wrenches, rotations, bias, self.compensation)
         return out.q, out.qdot, out.tau
@@ -381,7 +383,8 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
     for label, lv in by_label.items():
         if len(lv) != 2:
             raise DatasetError(f"{session.path}: variation {label!r}: expected two factor levels, got {lv!r}")
-        names = tuple(lv)
+        first, second = lv  # the two factor names
+        names = (first, second)
         factors = factors or names
         if names != factors:
             raise DatasetError(f"{session.path}: variation {label!r}: factors {names}, others have {factors}")

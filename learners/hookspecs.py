@@ -19,7 +19,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
 
 
 @hookspec
-def rhhi_learners() -> list[type[Learner]]:
+def rhhi_learners() -> list[type[Learner]]:  # type: ignore[empty-body]  # a hookspec: pluggy never runs its body
     """Return the learner classes this plugin provides.
 
     Each class subclasses ``learners.base.Learner`` and sets a unique ``name``

@@ -26,10 +26,10 @@ import os
 import re
 import threading
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pluggy
 
@@ -170,7 +170,7 @@ class _Registry:
         for impl in self.pm.hook.rhhi_learners.get_hookimpls():
             info = self.infos.get(impl.plugin_name) or PluginInfo(impl.plugin_name, "?", "?", False)
             try:
-                classes = list(impl.function())
+                classes = list(cast("Iterable[Any]", impl.function()))  # what the plugin returned: checked below
             except Exception as exc:
                 self._drop(impl.plugin_name, exc)
                 continue

@@ -24,6 +24,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -146,7 +147,8 @@ def analyse(results: pd.DataFrame, measures: Iterable[str] = MEASURES) -> Analys
     """The whole statistics step over both cases (validation, generalisation) and every measure."""
     measures = tuple(measures)
     means = participant_means(results, measures)
-    anovas, posthocs, norms, excluded = [], [], [], []
+    anovas, posthocs, norms = [], [], []
+    excluded: list[dict[str, Any]] = []
     for case, case_means in means.groupby("case"):
         for measure in measures:
             clean, removed = remove_outliers(case_means, measure)

@@ -341,7 +341,8 @@ def _rewrite_model(src: Path, dst: Path, change: Callable[[dict[str, np.ndarray]
     change(members)
     meta["arrays"] = {k: list(v.shape) for k, v in members.items()}
     with open(dst, "wb") as fh:
-        np.savez(fh, **{META_KEY: np.array(json.dumps(meta))}, **members)
+        # numpy declares savez(*args, allow_pickle: bool, **kwds): mypy matches the arrays against allow_pickle too
+        np.savez(fh, **{META_KEY: np.array(json.dumps(meta))}, **members)  # type: ignore[arg-type]
 
 
 def check_bad_model_state(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
@@ -363,14 +364,14 @@ def check_bad_model_state(factory: Factory, demos: Sequence[Demonstration] | Non
 
             _rewrite_model(good, bad, widen)
             _expect_error(ModelFileError, f"{label}: load_model with {key!r} of a wrong shape",
-                          lambda bad=bad: load_model(bad))
+                          functools.partial(load_model, bad))
 
             def drop(members: dict[str, np.ndarray], key: str = key) -> None:
                 del members[key]
 
             _rewrite_model(good, bad, drop)
             _expect_error(ModelFileError, f"{label}: load_model with {key!r} missing",
-                          lambda bad=bad: load_model(bad))
+                          functools.partial(load_model, bad))
 
 
 def check_bad_inputs(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
@@ -380,7 +381,7 @@ def check_bad_inputs(factory: Factory, demos: Sequence[Demonstration] | None = N
     frames = TaskFrames.from_demonstration(train[0])
     _expect_error(DemonstrationError, f"{label}: fit([])", lambda: _new(factory).fit([]))
     _expect_error(DemonstrationError, f"{label}: fit([array])",
-                  lambda: _new(factory).fit([np.zeros((5, 10))]))
+                  lambda: _new(factory).fit([np.zeros((5, 10))]))  # type: ignore[list-item]  # wrong on purpose
     d0 = train[0]
     fewer = Demonstration(t=d0.t, q=d0.q, qdot=d0.qdot, tau=d0.tau, task_points=d0.task_points[:-1],
                           variation=d0.variation, repetition=99)

@@ -302,7 +302,7 @@ def run_em(
     n_iter = 0
     for n_iter in range(1, max_iter + 1):  # noqa: B007 (used after the loop)
         if st.fused:
-            ll, stats = em_pass(st, priors, means, covs)
+            ll, suff = em_pass(st, priors, means, covs)
         else:
             logp = e_step_logprob(st, priors, means, covs)
             norm = logsumexp_rows(logp)
@@ -311,9 +311,9 @@ def run_em(
             # responsibilities below e^-700 would be subnormal numbers, which slow BLAS down tenfold
             np.maximum(logp, -700.0, out=logp)
             np.exp(logp, out=logp)
-            stats = _suff_stats(st, logp)
+            suff = _suff_stats(st, logp)
         history.append(ll)
-        priors, means, covs = m_step_from(st, stats, reg_covar)
+        priors, means, covs = m_step_from(st, suff, reg_covar)
         if abs(ll - prev) < tol:
             converged = True
             break

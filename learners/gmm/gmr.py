@@ -23,7 +23,7 @@ class GMR:
     sample costs one (K·I + K·O) × I matrix–vector product plus O(K) work.
     """
 
-    def __init__(self, gmm: GMM, in_idx: Sequence[int], out_idx: Sequence[int]) -> None:
+    def __init__(self, gmm: GMM, in_idx: Sequence[int] | np.ndarray, out_idx: Sequence[int] | np.ndarray) -> None:
         in_idx = np.asarray(in_idx, dtype=np.int64)
         out_idx = np.asarray(out_idx, dtype=np.int64)
         f = gmm.n_features
