@@ -243,9 +243,10 @@ class LabStreams:
         figure); CalibrationError after `timeout_s`."""
         clock.sleep(thresholds.window_s + 2.0 / self.rate_hz)  # a full window of fresh data first
         deadline = clock.monotonic_ns() + int(timeout_s * 1e9)
+        verdict: Stillness | None
         while True:
             try:
-                verdict: Stillness | None = self.stillness(thresholds)
+                verdict = self.stillness(thresholds)
                 problem = "" if verdict.still else "; ".join(verdict.reasons)
             except CalibrationError as exc:  # a stream paused: not a verdict yet, keep waiting
                 verdict, problem = None, str(exc)

@@ -11,7 +11,7 @@ import numpy as np
 from calibration.acquire import LabStreams
 from calibration.bias import BiasCapture, stationary_bias
 from calibration.errors import CalibrationError, CaptureRefused
-from calibration.gravity import MAX_CONDITION, CuffFit, Pose, identify_cuffs, measure_pose
+from calibration.gravity import MAX_CONDITION, CuffFit, Pose, PoseMeasurement, identify_cuffs, measure_pose
 from calibration.stillness import DEFAULT_THRESHOLDS, Stillness, StillnessThresholds, first_movement
 from daq import clock
 from daq.processing import Compensation
@@ -188,7 +188,7 @@ def identify_gravity(
         "Cuff gravity identification: take the cuffs off the arm; for each pose, rest every cuff with the "
         "named sensor axis pointing straight up (a jig or a block), nothing touching the cuffs."
     )
-    measurements = []
+    measurements: list[PoseMeasurement] = []
     for k, pose in enumerate(poses, 1):
         operator.prompt(f"pose {k}/{len(poses)}: {pose.instruction}")
         if on_pose is not None:
