@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +15,12 @@ from daq import clock
 from daq.config import LabConfig
 from daq.errors import DaqError
 from daq.samples import ImuSample, WrenchSample
+
+if TYPE_CHECKING:
+    import can
+
+    from daq.devices.rft80 import Rft80Bus
+    from daq.devices.xbus import XbusTrackerDriver
 
 GRID_HZ = 100.0
 TRACKER_GAP_NS = 500_000_000
@@ -51,9 +57,9 @@ class LabStreams:
         self._wrenches: dict[str, deque[tuple[int, np.ndarray]]] = {s: deque() for s in self.sensors}
         self._quats: dict[str, deque[tuple[int, np.ndarray]]] = {s: deque() for s in self.sensors}
         self._tracker_sensor: dict[str, str] = {}
-        self.bus: Any = None
-        self.rft: Any = None
-        self.trackers: list[Any] = []
+        self.bus: can.BusABC | None = None
+        self.rft: Rft80Bus | None = None
+        self.trackers: list[XbusTrackerDriver] = []
 
     # -- lifecycle
 
@@ -88,6 +94,7 @@ class LabStreams:
                 self.trackers.append(driver)
 
     def start_streaming(self) -> None:
+        assert self.rft is not None  # open() makes it
         try:
             self.rft.start_streaming()
         except DaqError as exc:

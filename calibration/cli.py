@@ -6,10 +6,15 @@ import argparse
 import contextlib
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calibration.errors import CalibrationError
 from daq.errors import DaqError
+
+if TYPE_CHECKING:
+    from calibration.acquire import LabStreams
+    from calibration.stillness import StillnessThresholds
+    from daq.config import LabConfig
 
 # DaqError covers the config and calibration-file errors (daq.errors.ConfigError, CalibrationFileError).
 USER_ERRORS: tuple[type[BaseException], ...] = (CalibrationError, DaqError)
@@ -124,7 +129,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 @contextlib.contextmanager
-def _hardware(args: argparse.Namespace) -> Iterator[tuple[Any, Any]]:
+def _hardware(args: argparse.Namespace) -> Iterator[tuple[LabConfig, Any]]:
     """(lab configuration that reaches the hardware, simulator or None) for the duration of a command."""
     from daq import clock
     from daq.config import load_config
@@ -155,17 +160,17 @@ def _hardware(args: argparse.Namespace) -> Iterator[tuple[Any, Any]]:
         sim.stop()
 
 
-def _thresholds(args: argparse.Namespace) -> Any:
+def _thresholds(args: argparse.Namespace) -> StillnessThresholds:
     from calibration.stillness import StillnessThresholds
 
     return StillnessThresholds(window_s=args.still_window)
 
 
-def _calibration_path(args: argparse.Namespace, config: Any) -> Path:
+def _calibration_path(args: argparse.Namespace, config: LabConfig) -> Path:
     return Path(args.out) if args.out else Path(config.calibration.file)
 
 
-def _open_streams(config: Any) -> Any:
+def _open_streams(config: LabConfig) -> LabStreams:
     from calibration.acquire import LabStreams
 
     streams = LabStreams(config)

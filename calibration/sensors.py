@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from calibration.errors import CalibrationError
 from daq.config import LabConfig, SensorConfig
 from daq.errors import DaqError
+
+if TYPE_CHECKING:
+    import can
+
+    from daq.devices.rft80 import Rft80Driver
 
 FACTORY_IDS = (0x64, 0x01, 0x02)
 
@@ -46,7 +51,7 @@ def _filter_text(cutoff_hz: float | None) -> str:
     return "off" if cutoff_hz is None else f"{cutoff_hz:g} Hz"
 
 
-def check_sensor(driver: Any, cfg: SensorConfig, apply: bool = True) -> SensorReport:
+def check_sensor(driver: Rft80Driver, cfg: SensorConfig, apply: bool = True) -> SensorReport:
     """Read one sensor's identity and settings; with `apply`, set rate and filter from `cfg` first."""
     changed: list[str] = []
     try:
@@ -70,7 +75,7 @@ def check_sensor(driver: Any, cfg: SensorConfig, apply: bool = True) -> SensorRe
         ) from exc
 
 
-def check_sensors(bus: Any, config: LabConfig, apply: bool = True) -> tuple[list[SensorReport], list[str]]:
+def check_sensors(bus: can.BusABC, config: LabConfig, apply: bool = True) -> tuple[list[SensorReport], list[str]]:
     """Every configured sensor on an opened python-can bus: (reports, errors of those that failed)."""
     from daq.devices.rft80 import Rft80Bus, Rft80Sensor
 
@@ -98,7 +103,7 @@ def ids_from_reply(arbitration_id: int, data: bytes, command_id: int) -> tuple[i
     return data[1], data[2], data[3]
 
 
-def discover_ids(bus: Any, command_id: int, timeout_s: float = 0.5) -> tuple[int, int, int]:
+def discover_ids(bus: can.BusABC, command_id: int, timeout_s: float = 0.5) -> tuple[int, int, int]:
     """Ask the sensor listening on `command_id` for its IDs (read-IDs reply), whatever its TX IDs are."""
     import can
 
@@ -119,7 +124,7 @@ def discover_ids(bus: Any, command_id: int, timeout_s: float = 0.5) -> tuple[int
     )
 
 
-def readdress(bus: Any, old_command_id: int, new_ids: tuple[int, int, int]) -> tuple[int, int, int]:
+def readdress(bus: can.BusABC, old_command_id: int, new_ids: tuple[int, int, int]) -> tuple[int, int, int]:
     """Give the one sensor on the bus answering `old_command_id` the IDs `new_ids` (after its next power
     cycle). Returns the IDs it had; CalibrationError if it refuses or does not take them."""
     from daq.devices.rft80 import Rft80Bus, Rft80Sensor

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from types import MappingProxyType
-from typing import Annotated, Any, Literal, cast, overload
+from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, overload
 
 import numpy as np
 from msgspec import Meta
@@ -59,6 +59,9 @@ from daq.samples import SENSOR_NAMES
 from daq.schema import FiniteFloat, number, text, to_document
 from daq.tomlcheck import DATETIME_WHAT, Checker, Refused, decode, parse_toml, read_toml
 from daq.tomlwriter import dumps, join_key
+
+if TYPE_CHECKING:
+    from daq.body import SensorMount
 
 SCHEMA_VERSION = 1
 _NAME_PATTERN = r"[A-Za-z0-9_-]+"
@@ -124,7 +127,7 @@ class MountPose(Measured):
     translation_m: Vector3
     rotation: tuple[Vector3, Vector3, Vector3]
 
-    def to_sensor_mount(self) -> Any:
+    def to_sensor_mount(self) -> SensorMount:
         """This pose as the body model's `daq.body.SensorMount`."""
         from daq.body import SensorMount
 

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from daq.samples import InteractionSample
+from daq.samples import ImuSample, InteractionSample, PoseSample, WrenchSample
 
 
 class RecordingSink(Protocol):
@@ -45,7 +45,7 @@ class Consumer:
     def attach(self, recording: RecordingSink) -> None:
         """The daemon hands its recording to a consumer it is given (before any sample); default: unused."""
 
-    def on_raw(self, sample: Any) -> None:
+    def on_raw(self, sample: WrenchSample | ImuSample | PoseSample) -> None:
         """A WrenchSample, ImuSample or PoseSample as it arrived (driver threads)."""
 
     def on_interaction(self, sample: InteractionSample) -> None:
@@ -119,7 +119,7 @@ class ConsumerSet:
                 if self.consecutive.get(name):
                     self.consecutive[name] = 0
 
-    def raw(self, sample: Any) -> None:
+    def raw(self, sample: WrenchSample | ImuSample | PoseSample) -> None:
         self._call("on_raw", sample)
 
     def interaction(self, sample: InteractionSample) -> None:

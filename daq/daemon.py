@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,7 +50,11 @@ from daq.processing import Compensation
 from daq.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
-from daq.sync import DeviceClock, GridResampler, StreamSpec
+from daq.sync import DeviceClock, GridResampler, StreamSpec, Tick
+
+if TYPE_CHECKING:
+    from daq.calibration_file import Calibration
+    from daq.config import LabConfig, TrackerConfig
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
@@ -73,8 +77,8 @@ class Daemon:
 
     def __init__(
         self,
-        config: Any,
-        calibration: Any = None,
+        config: LabConfig,
+        calibration: Calibration | None = None,
         out_dir: str | Path | None = None,
         consumers: Iterable[Consumer] = (),
         allow_missing: bool = False,
@@ -105,7 +109,7 @@ class Daemon:
         self.predictor: ControlledConsumer | None = None
         self.state = SessionState()
         self.sensors = config.sensors_by_frame()  # frame order: rows of the (3, 6) wrench array
-        self.trackers = []
+        self.trackers: list[TrackerConfig | None] = []  # each sensor's tracker, None: none
         for s in self.sensors:
             try:
                 self.trackers.append(config.xsens.tracker_for(s.name))
@@ -340,7 +344,7 @@ class Daemon:
                 timeout = min(max(timeout, 0.0005), 0.02)
             self._wake.wait(timeout)
 
-    def _handle_tick(self, tick: Any) -> None:
+    def _handle_tick(self, tick: Tick) -> None:
         v = tick.values
         q = v.get("q")
         q = np.zeros(N_JOINTS) if q is None else q

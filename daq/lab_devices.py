@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from daq.config import LabConfig, TrackerConfig
 from daq.devices.mvn import MvnReceiver
@@ -19,6 +19,9 @@ from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
 from daq.devices.xbus import XbusTrackerDriver
 from daq.errors import DaqError, DeviceError
 from daq.samples import ImuSample, PoseSample, WrenchSample
+
+if TYPE_CHECKING:
+    import can
 
 
 class LabDevices:
@@ -33,7 +36,7 @@ class LabDevices:
         self.warn = warn
         self.info: dict[str, Any] = {}
         self.missing: list[str] = []
-        self._bus: Any = None
+        self._bus: can.BusABC | None = None
         self.rft80: Rft80Bus | None = None
         self.xbus: dict[str, XbusTrackerDriver] = {}
         self.mvn: MvnReceiver | None = None

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from learners.base import N_DOF
+from learners.base import N_DOF, Learner
 from learners.dataset import PairTaskDataset
 from learners.errors import DatasetError, LearnerError, PluginError
 from learners.metrics import outcome_measures
@@ -116,7 +116,7 @@ def _score_row(ds: PairTaskDataset, task: FitTask, case: str, label: str, repeti
 
 
 def fit_learner(ds: PairTaskDataset, method: str, params: Mapping[str, Any], combination: Combination,
-                sampling: Sampling) -> Any:
+                sampling: Sampling) -> Learner:
     """The learner fitted on the combination's training variations less the sampling's held-out trials."""
     from learners.registry import create_learner
 
@@ -125,7 +125,7 @@ def fit_learner(ds: PairTaskDataset, method: str, params: Mapping[str, Any], com
     return create_learner(method, **params).fit(demos)
 
 
-def reconstruct(learner: Any, ds: PairTaskDataset, label: str, repetition: int) -> np.ndarray:
+def reconstruct(learner: Learner, ds: PairTaskDataset, label: str, repetition: int) -> np.ndarray:
     """τ̂ (J, 10) of one aligned trial, from its (q, q̇), conditioned on its variation's task frames."""
     var = ds.variations[label]
     demo = var.demo(repetition)

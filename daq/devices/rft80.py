@@ -9,7 +9,7 @@ import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,6 +51,9 @@ from daq.devices.rft80_codec import (
 )
 from daq.errors import DeviceError, DeviceTimeout
 from daq.samples import WrenchSample
+
+if TYPE_CHECKING:
+    import can  # imported where it is used, so that the codecs work without python-can
 
 
 @dataclass(frozen=True)
@@ -356,7 +359,7 @@ class Rft80Bus(Device):
         except can.CanError as exc:
             raise DeviceError(f"RFT80 bus: cannot send to ID 0x{arbitration_id:02X}: {exc}") from exc
 
-    def on_message(self, msg: Any, host_ns: int) -> None:
+    def on_message(self, msg: can.Message, host_ns: int) -> None:
         """Route one received frame (also usable as a python-can Notifier listener body)."""
         self.frames += 1
         if msg.is_error_frame or msg.is_remote_frame:
@@ -377,7 +380,7 @@ class Rft80Bus(Device):
             return
         self.dropped["unknown_id"] += 1
 
-    def listener(self) -> Any:
+    def listener(self) -> can.Listener:
         """A python-can Listener that routes frames here, for a `can.Notifier` the caller owns.
 
         With a Notifier, do not `start()` this object's own reader; call `supervise()` periodically
@@ -470,7 +473,7 @@ class Rft80Bus(Device):
         }
 
 
-def open_bus(**config: Any) -> Any:
+def open_bus(**config: Any) -> can.BusABC:
     """A python-can bus from keyword config (interface, channel, bitrate...) or python-can's own config."""
     import can
 

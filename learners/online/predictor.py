@@ -55,12 +55,13 @@ from daq.events import (
     EVENT_TRIAL_STOP,
 )
 from daq.samples import N_JOINTS, InteractionSample
-from learners.base import TaskFrames
+from learners.base import Learner, Reproducer, TaskFrames
 from learners.errors import LearnerError
 from learners.frames import stored_task_frames
 from learners.online import output as out
 
 if TYPE_CHECKING:
+    from daq.config import PredictionConfig
     from daq.daemon import Daemon
 
 _LATENCY_WINDOW = 4096
@@ -112,13 +113,13 @@ def parse_frames(value: Any, where: str = "model.load: frames") -> CommandFrames
 class _Model:
     """A loaded learner, what it can be conditioned on, and its current conditioning."""
 
-    learner: Any
+    learner: Learner
     name: str
     path: str | None
-    stored: dict[str, Any]  # variation -> learners.base.TaskFrames
+    stored: dict[str, TaskFrames]  # variation -> its task frames
     command: CommandFrames | None
-    task_frames_cls: Any
-    reproducer: Any = None  # conditioned for the running trial, or None
+    task_frames_cls: type[TaskFrames]
+    reproducer: Reproducer | None = None  # conditioned for the running trial, or None
     conditioned_on: str | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -141,9 +142,9 @@ class Predictor(ControlledConsumer):
 
     def __init__(
         self,
-        config: Any = None,
+        config: PredictionConfig | None = None,
         *,
-        recorder: Any = None,
+        recorder: RecordingSink | None = None,
         udp: bool = True,
         lsl: bool = False,
         report: Callable[[int, dict[str, Any]], None] | None = None,
@@ -274,7 +275,7 @@ class Predictor(ControlledConsumer):
 
     handle = handle_command  # what daq.daemon.Daemon calls for model.* and prediction.enable
 
-    def _frames_for(self, model: _Model, variation: Any) -> tuple[Any, str] | None:
+    def _frames_for(self, model: _Model, variation: Any) -> tuple[TaskFrames, str] | None:
         label = None if variation is None else str(variation)
         cmd = model.command
         if cmd is not None and (cmd.variation is None or cmd.variation == label):
@@ -344,7 +345,9 @@ class Predictor(ControlledConsumer):
                 tau, flags = self._step(reproducer, q, qdot, flags, sample.t_ns)
         self._publish(model, sample, tau, flags, t_start)
 
-    def _step(self, reproducer: Any, q: np.ndarray, qdot: np.ndarray, flags: int, t_ns: int) -> tuple[np.ndarray, int]:
+    def _step(
+        self, reproducer: Reproducer, q: np.ndarray, qdot: np.ndarray, flags: int, t_ns: int
+    ) -> tuple[np.ndarray, int]:
         t0 = self.timer()
         try:
             value = reproducer.step(q, qdot)
@@ -511,7 +514,7 @@ def install_predictor(daemon: Daemon, model: str | Path | None = None, frames: A
 
 
 def predictions_for_trial(
-    learner: Any, frames: Any, q: np.ndarray, qdot: np.ndarray
+    learner: Learner, frames: TaskFrames, q: np.ndarray, qdot: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(on-line, batch) τ̂ (N, 10) of `learner` conditioned on `frames` over one trial's q, qdot (N, 10).
 
