@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from daq.config import LabConfig, TrackerConfig
 from daq.devices.mvn import MvnReceiver
@@ -19,6 +19,9 @@ from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
 from daq.devices.xbus import XbusTrackerDriver
 from daq.errors import DaqError, DeviceError
 from daq.samples import ImuSample, PoseSample, WrenchSample
+
+if TYPE_CHECKING:
+    import can
 
 
 class LabDevices:
@@ -33,7 +36,7 @@ class LabDevices:
         self.warn = warn
         self.info: dict[str, Any] = {}
         self.missing: list[str] = []
-        self._bus: Any = None
+        self._bus: can.BusABC | None = None
         self.rft80: Rft80Bus | None = None
         self.xbus: dict[str, XbusTrackerDriver] = {}
         self.mvn: MvnReceiver | None = None
@@ -63,7 +66,7 @@ class LabDevices:
         for s in cfg.sensors:
             driver = self.rft80[s.name]
             try:
-                info = driver.identity()
+                info: dict[str, Any] = driver.identity()
                 driver.apply_settings(s.output_rate_hz, s.filter_hz)
                 info.update(rate_hz=driver.read_rate_hz(), filter_hz=driver.read_filter_cutoff_hz())
                 info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import importlib
 import io
 import json
 import os
@@ -222,26 +223,27 @@ def _strip_comment(line: str) -> str:
 
 def extract(path: Path) -> list[DocCommand]:
     rel = path.relative_to(ROOT).as_posix()
-    found: list[list] = []  # [line, block, text, last line]
+    found: list[list] = []  # [line, block, text, last line, indentation]
     fence: tuple[int, str] | None = None  # (opening line, info string) inside a fenced block
     for number, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         stripped = raw.strip()
-        if stripped.startswith("```"):
+        if stripped.startswith("```") and (fence is None or stripped.strip("`") == ""):  # a closer has no info
             info = stripped.strip("`").strip().split()
             fence = (number, info[0].lower() if info else "") if fence is None else None
             continue
         if fence is None or fence[1] not in SHELL_FENCES:
             continue
         text = _strip_comment(stripped)
+        indent = len(raw) - len(raw.lstrip())
         last = found[-1] if found else None
         if text and last and last[1] == fence[0] and last[3] == number - 1 and (
-            raw[:1].isspace() or last[2].endswith("\\")
+            indent > last[4] or last[2].endswith("\\")
         ):
             last[2] = f"{last[2].removesuffix(chr(92)).rstrip()} {text}"  # a continuation line
             last[3] = number
         elif text.split(" ", 1)[0] in PREFIXES:
-            found.append([number, fence[0], text, number])
-    return [DocCommand(rel, line, block, text) for line, block, text, _ in found]
+            found.append([number, fence[0], text, number, indent])
+    return [DocCommand(rel, line, block, text) for line, block, text, *_ in found]
 
 
 COMMANDS = [command for doc in DOCS for command in extract(doc)]
@@ -253,6 +255,11 @@ def _is_operator_step(cmd: DocCommand) -> bool:
     return argv[:2] == ["daq", "ctl"] and len(argv) > 2 and argv[2] != "status" and not (
         {"--config", "--socket"} & {a.split("=", 1)[0] for a in argv}
     )
+
+
+def _operator_name(cmd: DocCommand) -> str:
+    """The directory (and daemon log) of the operator's sequence `cmd` belongs to: one per block."""
+    return f"operator-{cmd.file.replace('/', '-')}-{cmd.block}"
 
 
 def _known_bug(cmd: DocCommand) -> tuple[str, str, tuple[str, str]] | None:
@@ -297,14 +304,24 @@ def _run_help() -> str:
     return proc.stdout
 
 
-def _check_synopsis(cmd: DocCommand) -> None:
+def _subcommand(argv: list[str]) -> tuple[argparse.ArgumentParser, list[str]]:
+    """The parser of the subcommand argv names (`daq run` -> rhhi daq run's), and the words naming it."""
     parser, path = _parser(), []
-    for word in cmd.argv:
-        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    for word in argv:
+        sub = _subparsers(parser)
         if sub is None or word not in sub.choices:
             break
         parser = sub.choices[word]
         path.append(word)
+    return parser, path
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> argparse._SubParsersAction | None:
+    return next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+
+
+def _check_synopsis(cmd: DocCommand) -> None:
+    parser, path = _subcommand(cmd.argv)
     assert path, f"{cmd.id}: `{cmd.argv[0]}` is not an rhhi subcommand"
     flags = re.findall(r"(?<![\w-])-{1,2}[A-Za-z][\w-]*", cmd.text)
     unknown = [f for f in flags if f not in parser._option_string_actions]
@@ -313,10 +330,10 @@ def _check_synopsis(cmd: DocCommand) -> None:
 
 def _check_ctl_request(cmd: DocCommand, args: argparse.Namespace) -> None:
     """The request `rhhi daq ctl` would send is one the daemon's control protocol accepts."""
-    from daq.commands.daemon import parse_params
     from daq.control import parse_request
     from daq.errors import ControlError
 
+    parse_params = importlib.import_module(args.func.__module__).parse_params  # ctl's own key=value reading
     try:
         request = {"cmd": args.command, **parse_params(args.params)}  # ctl's COMMAND positional is args.command
         parse_request(json.dumps(request).encode())
@@ -361,7 +378,10 @@ def test_parses(cmd: DocCommand) -> None:
         _check_synopsis(cmd)
         return
     args = _parse(cmd.argv)
-    assert getattr(args, "func", None) is not None, f"{cmd.id}: `{cmd.text}` is no complete command (it prints help)"
+    parser, path = _subcommand(cmd.argv)
+    assert _subparsers(parser) is None and getattr(args, "func", None) is not None, (
+        f"{cmd.id}: `{cmd.text}` is no complete command: `rhhi {' '.join(path)}` wants an action (it prints help)"
+    )
     if getattr(args, "daq_command", None) == "ctl":
         _check_ctl_request(cmd, args)
     if cmd.argv[0] == "evaluate":
@@ -442,10 +462,10 @@ class Workspace:
         return self.results[cmd.id]
 
     def _operator_block(self, steps: list[DocCommand]) -> None:
-        where = self.root / f"operator-{steps[0].file.replace('/', '-')}-{steps[0].block}"
+        name = _operator_name(steps[0])
+        where = self.root / name
         where.mkdir()  # its cwd: the daemon's calibration.toml (bias.capture saves there) and sessions/
         sock = where / "ctl.sock"
-        name = f"daemon-{where.name}"
         daemon = self.background([sys.executable, "-c", OPERATOR_DAEMON, str(sock), "sessions"], where, name)
         self.wait_for_socket(sock, daemon)
 
@@ -517,7 +537,7 @@ def test_runs(cmd: DocCommand, workspace: Workspace) -> None:
         result = workspace.execute(cmd.key)
     elif _is_operator_step(cmd):
         result = workspace.operator_step(cmd)
-        log = next((p for n, p in workspace.logs.items() if n.endswith(f"-{cmd.block}")), None)
+        log = workspace.logs.get(_operator_name(cmd))
         logs = f"\n--- the daemon\n{log.read_text()[-3000:]}" if log is not None else ""
     else:
         pytest.fail(f"{cmd.id}: `{cmd.text}` is neither executed by this test (EXECUTED) nor listed, with why, in "
