@@ -54,8 +54,10 @@ def main() -> None:
 
     model.joint_torques(qs[:2000], ws[:2000])  # warm up
     single = time_single(model, qs[: args.repeats], ws[: args.repeats]) / 1e3
-    print(f"single sample joint_torques: median {np.median(single):.2f} us, p99 {np.percentile(single, 99):.2f} us "
-          f"({args.repeats} calls)")  # fmt: skip
+    print(
+        f"single sample joint_torques: median {np.median(single):.2f} us, p99 {np.percentile(single, 99):.2f} us "
+        f"({args.repeats} calls)"
+    )
 
     batch_times = []
     for _ in range(5):
@@ -63,16 +65,22 @@ def main() -> None:
         tau = model.joint_torques(qs, ws)
         batch_times.append(time.perf_counter() - t0)
     best, median = min(batch_times), float(np.median(batch_times))
-    print(f"batch joint_torques on {args.samples} samples: {args.samples / median:,.0f} samples/s median "
-          f"({args.samples / best:,.0f} best of 5)")  # fmt: skip
+    print(
+        f"batch joint_torques on {args.samples} samples: {args.samples / median:,.0f} samples/s median "
+        f"({args.samples / best:,.0f} best of 5)"
+    )
 
     t0 = time.perf_counter()
     baseline = pinocchio_loop(model, qs, ws)
     loop_s = time.perf_counter() - t0
-    print(f"baseline, plain Pinocchio per-sample loop: {args.samples / loop_s:,.0f} samples/s "
-          f"({loop_s / args.samples * 1e6:.2f} us/sample)")  # fmt: skip
-    print(f"batch speed-up over the baseline: {loop_s / median:.1f}x; "
-          f"max |batch - baseline| = {np.abs(tau - baseline).max():.2e} N*m")  # fmt: skip
+    print(
+        f"baseline, plain Pinocchio per-sample loop: {args.samples / loop_s:,.0f} samples/s "
+        f"({loop_s / args.samples * 1e6:.2f} us/sample)"
+    )
+    print(
+        f"batch speed-up over the baseline: {loop_s / median:.1f}x; "
+        f"max |batch - baseline| = {np.abs(tau - baseline).max():.2e} N*m"
+    )
 
 
 if __name__ == "__main__":

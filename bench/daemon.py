@@ -62,12 +62,19 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=10.0, help="session length in minutes (default 10)")
     parser.add_argument("--sensor-rate", type=int, default=1000, help="RFT80 output rate, Hz (default 1000)")
-    parser.add_argument("--switch-interval-ms", type=float, default=None,
-                        help="sys.setswitchinterval for the process (default: Python's 5 ms)")
-    parser.add_argument("--split", action="store_true",
-                        help="run the simulators in another process (CAN over python-can udp_multicast inside a "
-                             "private network namespace made with `unshare -n`: needs root or user namespaces), "
-                             "so the figures are the daemon's alone")
+    parser.add_argument(
+        "--switch-interval-ms",
+        type=float,
+        default=None,
+        help="sys.setswitchinterval for the process (default: Python's 5 ms)",
+    )
+    parser.add_argument(
+        "--split",
+        action="store_true",
+        help="run the simulators in another process (CAN over python-can udp_multicast inside a "
+        "private network namespace made with `unshare -n`: needs root or user namespaces), "
+        "so the figures are the daemon's alone",
+    )
     parser.add_argument("--sim-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.switch_interval_ms is not None:
@@ -77,7 +84,7 @@ def main() -> int:
     if args.split and os.environ.get("RHHI_BENCH_NETNS") != "1":
         import subprocess
 
-        setup = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
+        setup = 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
         env = {**os.environ, "RHHI_BENCH_NETNS": "1"}
         return subprocess.call(["unshare", "-n", "sh", "-c", setup, sys.executable, __file__, *sys.argv[1:]], env=env)
 
@@ -133,8 +140,11 @@ def main() -> int:
                 time.sleep(1.0)
                 if time.monotonic() - last > 30:
                     last = time.monotonic()
-                    print(f"  {time.monotonic() - wall0:5.0f} s, ticks {daemon.diagnostics.ticks - ticks0}",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"  {time.monotonic() - wall0:5.0f} s, ticks {daemon.diagnostics.ticks - ticks0}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             wall = time.monotonic() - wall0
             rusage1, cpu1 = os.times(), thread_cpu_s()
             ticks = daemon.diagnostics.ticks - ticks0
@@ -154,15 +164,19 @@ def main() -> int:
             sim_cpu += used
         else:
             daemon_cpu += used
-    process_cpu = (rusage1.user + rusage1.system - rusage0.user - rusage0.system)
+    process_cpu = rusage1.user + rusage1.system - rusage0.user - rusage0.system
     lat = np.array(daemon.diagnostics.latencies_ns[lat0:], dtype=np.float64) / 1e6
     size = Path(reply["path"]).stat().st_size
     where = "in another process (--split)" if args.split else "in this process"
-    print(f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz; "
-          f"simulators {where}")
-    print(f"ticks: {ticks} ({ticks / wall:.2f} Hz); emitted by the bounded wait with a stream missing: "
-          f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %); missing by stream: "
-          f"{daemon.diagnostics.missing_ticks}")
+    print(
+        f"session: {wall:.0f} s real at speed 1, sensors {args.sensor_rate} Hz, trackers 100 Hz, MVN 100 Hz; "
+        f"simulators {where}"
+    )
+    print(
+        f"ticks: {ticks} ({ticks / wall:.2f} Hz); emitted by the bounded wait with a stream missing: "
+        f"{ticks - lat.size} ({100 * (ticks - lat.size) / max(ticks, 1):.1f} %); missing by stream: "
+        f"{daemon.diagnostics.missing_ticks}"
+    )
     print("samples received vs sent (RFT80: the whole run, the simulators stopped and the bus drained first;")
     print("trackers and MVN: the measured window, +-1 in flight at its edges):")
     for key in sorted(sent1):
@@ -173,10 +187,18 @@ def main() -> int:
         print(f"  {key:16s} sent {s:8d}  received {r:8d}  lost {s - r:6d}")
     print(f"CPU, daemon threads: {100 * daemon_cpu / wall:.1f} % of one core  (target < 35 %)")
     print(f"CPU, simulators' threads: {100 * sim_cpu / wall:.1f} %;  whole process: {100 * process_cpu / wall:.1f} %")
-    print("  by thread: " + ", ".join(f"{n} {100 * c / wall:.1f} %"
-                                     for n, c in sorted(per_thread.items(), key=lambda x: -x[1]) if c / wall > 0.002))
-    print(f"tick latency (ms, real): p50 {np.percentile(lat, 50):.3f}  p99 {np.percentile(lat, 99):.3f}  "
-          f"max {lat.max():.3f}  (target p99 <= 2 ms; n = {lat.size})")
+    print(
+        "  by thread: "
+        + ", ".join(
+            f"{n} {100 * c / wall:.1f} %"
+            for n, c in sorted(per_thread.items(), key=lambda x: -x[1])
+            if c / wall > 0.002
+        )
+    )
+    print(
+        f"tick latency (ms, real): p50 {np.percentile(lat, 50):.3f}  p99 {np.percentile(lat, 99):.3f}  "
+        f"max {lat.max():.3f}  (target p99 <= 2 ms; n = {lat.size})"
+    )
     print(f"baseline: the same chain called directly, median {baseline_latency_us():.0f} µs per tick")
     print(f"MCAP: {size / 1e6:.1f} MB for {wall:.0f} s = {size / wall * 3600 / 1e6:.0f} MB/hour  (target <= 500)")
     return 0
@@ -229,8 +251,12 @@ class ChildLab:
         import subprocess
 
         self._json = json
-        self.proc = subprocess.Popen([sys.executable, __file__, "--sim-child", "--sensor-rate", str(sensor_rate)],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--sim-child", "--sensor-rate", str(sensor_rate)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         self.info = json.loads(self.proc.stdout.readline())
         self._final: dict[str, int] | None = None
 

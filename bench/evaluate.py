@@ -55,11 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     if out.exists() and not args.resume:
         shutil.rmtree(out)
-    params = {"tpgmm": {"n_components": args.tpgmm_k, "max_iter": args.tpgmm_max_iter, "tol": args.tpgmm_tol},
-              "lut": {}}
+    params = {
+        "tpgmm": {"n_components": args.tpgmm_k, "max_iter": args.tpgmm_max_iter, "tol": args.tpgmm_tol},
+        "lut": {},
+    }
     wanted = [str(i) for i in range(1, args.pairs + 1)]
-    result = run_evaluate(cohort, out, ("tpgmm", "lut"), params, seed=0, workers=args.workers,
-                          pairs=wanted, progress=True)
+    result = run_evaluate(
+        cohort, out, ("tpgmm", "lut"), params, seed=0, workers=args.workers, pairs=wanted, progress=True
+    )
     t = result["timings"]
     n_fits = result["n_fits"]
 
@@ -81,16 +84,21 @@ def main(argv: list[str] | None = None) -> int:
     serial = sum(per_fit[name] for name in per_fit) * n_fits / 2
 
     print()
-    print(f"evaluate: {len(result['datasets'])} pair-tasks, {n_fits} fits, {len(result['results'])} trial "
-          f"evaluations, --workers {args.workers}")
-    print(f"  tpgmm with fixed K = {args.tpgmm_k}, max_iter {args.tpgmm_max_iter}, tol {args.tpgmm_tol} "
-          f"(no BIC search)")
+    print(
+        f"evaluate: {len(result['datasets'])} pair-tasks, {n_fits} fits, {len(result['results'])} trial "
+        f"evaluations, --workers {args.workers}"
+    )
+    print(
+        f"  tpgmm with fixed K = {args.tpgmm_k}, max_iter {args.tpgmm_max_iter}, tol {args.tpgmm_tol} (no BIC search)"
+    )
     print(f"  datasets (read + process + DTW, cached): {t['datasets_s']:.0f} s")
     print(f"  fits: {t['fits_s']:.0f} s ({t['fits_s'] / max(n_fits, 1):.2f} s per fit wall)")
     print(f"  total (incl. statistics, figures): {t['total_s']:.0f} s = {t['total_s'] / 60:.1f} min")
-    print(f"  in-process baseline, one fit + 12 reconstructions: tpgmm {per_fit['tpgmm']:.2f} s, "
-          f"lut {per_fit['lut']:.2f} s -> serial fits ≈ {serial:.0f} s; parallel speed-up "
-          f"{serial / max(t['fits_s'], 1e-9):.2f}x")
+    print(
+        f"  in-process baseline, one fit + 12 reconstructions: tpgmm {per_fit['tpgmm']:.2f} s, "
+        f"lut {per_fit['lut']:.2f} s -> serial fits ≈ {serial:.0f} s; parallel speed-up "
+        f"{serial / max(t['fits_s'], 1e-9):.2f}x"
+    )
     print()
     anova = result["anova"]
     cols = ["measure", "case"] + [c for c in anova.columns if c.split(" ")[-1] in ("F", "p", "sig")]

@@ -34,8 +34,9 @@ from plugins.tpgmm import IN_IDX, OUT_IDX, TpGmm, demonstrations_as_frames, fram
 
 def paper_size_demos() -> tuple[list[Demonstration], list[Demonstration]]:
     """12 training trials x 1500 samples, D = 10, P = 5 (6 variations x 2), and 2 trials of an unseen one."""
-    demos = synthetic_demonstrations(variations=tuple("ABCDEFG"), n_repetitions=2, n_samples=1500,
-                                     n_task_points=5, seed=0, noise=0.05)
+    demos = synthetic_demonstrations(
+        variations=tuple("ABCDEFG"), n_repetitions=2, n_samples=1500, n_task_points=5, seed=0, noise=0.05
+    )
     return [d for d in demos if d.variation != "G"], [d for d in demos if d.variation == "G"]
 
 
@@ -51,8 +52,18 @@ def hw_sim_demos() -> tuple[list[Demonstration], list[Demonstration]] | None:
     except Exception as exc:  # the cohort is being written in parallel
         print(f"  (hw_sim cohort not usable: {type(exc).__name__}: {exc})")
         return None
-    demos = [Demonstration(t=tr.t, q=tr.q, qdot=tr.qdot, tau=tr.tau, task_points=np.asarray(tr.task_points),
-                           variation=str(tr.variation.index), repetition=tr.repetition) for tr in trials]
+    demos = [
+        Demonstration(
+            t=tr.t,
+            q=tr.q,
+            qdot=tr.qdot,
+            tau=tr.tau,
+            task_points=np.asarray(tr.task_points),
+            variation=str(tr.variation.index),
+            repetition=tr.repetition,
+        )
+        for tr in trials
+    ]
     labels = list(dict.fromkeys(d.variation for d in demos))
     unseen = {labels[0], labels[-1]}
     return [d for d in demos if d.variation not in unseen], [d for d in demos if d.variation == labels[-1]]
@@ -91,12 +102,18 @@ def bench_em(train: list[Demonstration], repeats: int) -> None:
         sk_ll.append(sk.score(X))
         iters.append(sk.n_iter_)
     mo, ms = statistics.median(ours_t), statistics.median(sk_t)
-    print(f"  GMM.fit          median {mo:7.2f} s   mean log-lik median {statistics.median(ours_ll):.3f}"
-          f"  (iterations {iters[0::2]})")
-    print(f"  sklearn GMM      median {ms:7.2f} s   mean log-lik median {statistics.median(sk_ll):.3f}"
-          f"  (iterations {iters[1::2]})")
-    print(f"  speed-up {ms / mo:.1f}x; per-iteration speed-up "
-          f"{(ms / np.median(iters[1::2])) / (mo / np.median(iters[0::2])):.1f}x")
+    print(
+        f"  GMM.fit          median {mo:7.2f} s   mean log-lik median {statistics.median(ours_ll):.3f}"
+        f"  (iterations {iters[0::2]})"
+    )
+    print(
+        f"  sklearn GMM      median {ms:7.2f} s   mean log-lik median {statistics.median(sk_ll):.3f}"
+        f"  (iterations {iters[1::2]})"
+    )
+    print(
+        f"  speed-up {ms / mo:.1f}x; per-iteration speed-up "
+        f"{(ms / np.median(iters[1::2])) / (mo / np.median(iters[0::2])):.1f}x"
+    )
 
 
 def bench_tpgmm_fit(
@@ -109,17 +126,21 @@ def bench_tpgmm_fit(
     fast = learner.model
     t_plain, plain = timed(lambda: TpGmm(search_step=1).fit(train).model, 1)
     e_fast, e_plain = heldout_rmse(fast, held), heldout_rmse(plain, held)
-    print(f"  tpgmm defaults (search on every 8th sample, refit ≤ 10 it.) median {t_fast:6.2f} s  "
-          f"K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m")
-    print(f"  plain fit (search on all samples, search_step=1)           {t_plain:13.2f} s  "
-          f"K = {plain.n_components:2d}  held-out RMSE {e_plain:.4f} N·m")
+    print(
+        f"  tpgmm defaults (search on every 8th sample, refit ≤ 10 it.) median {t_fast:6.2f} s  "
+        f"K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m"
+    )
+    print(
+        f"  plain fit (search on all samples, search_step=1)           {t_plain:13.2f} s  "
+        f"K = {plain.n_components:2d}  held-out RMSE {e_plain:.4f} N·m"
+    )
     print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio defaults/plain {e_fast / e_plain:.4f}")
     if kmeans:
-        t_km, (km, _) = timed(
-            lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1
+        t_km, (km, _) = timed(lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1)
+        print(
+            f"  (for reference: k-means++ init, all samples, {t_km:.2f} s, K = {km.n_components}, "
+            f"held-out RMSE {heldout_rmse(km, held):.4f} N·m)"
         )
-        print(f"  (for reference: k-means++ init, all samples, {t_km:.2f} s, K = {km.n_components}, "
-              f"held-out RMSE {heldout_rmse(km, held):.4f} N·m)")
     return learner
 
 
@@ -192,8 +213,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="skip the scikit-learn EM comparison")
     ap.add_argument("--kmeans", action="store_true", help="also time the k-means++-initialised BIC search")
     args = ap.parse_args()
-    print(f"load average before: {os.getloadavg()}  (2 cores shared with other work; BLAS threads: "
-          f"{os.environ.get('OPENBLAS_NUM_THREADS')})")
+    print(
+        f"load average before: {os.getloadavg()}  (2 cores shared with other work; BLAS threads: "
+        f"{os.environ.get('OPENBLAS_NUM_THREADS')})"
+    )
     train, held = paper_size_demos()
     if not args.quick:
         bench_em(train, args.repeats)

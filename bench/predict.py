@@ -49,8 +49,18 @@ def cohort_demos() -> tuple[list[Demonstration], list[Demonstration], str]:
 
     pair = scenario.make_cohort(1, 0)[0]
     trials = scenario.generate_task(pair, "reach_cup")
-    demos = [Demonstration(t=tr.t, q=tr.q, qdot=tr.qdot, tau=tr.tau, task_points=np.asarray(tr.task_points),
-                           variation=str(tr.variation.index), repetition=tr.repetition) for tr in trials]
+    demos = [
+        Demonstration(
+            t=tr.t,
+            q=tr.q,
+            qdot=tr.qdot,
+            tau=tr.tau,
+            task_points=np.asarray(tr.task_points),
+            variation=str(tr.variation.index),
+            repetition=tr.repetition,
+        )
+        for tr in trials
+    ]
     labels = list(dict.fromkeys(d.variation for d in demos))
     train = [d for d in demos if d.variation in labels[:4]]
     unseen = [d for d in demos if d.variation == labels[-1]]
@@ -78,23 +88,31 @@ class Receiver(threading.Thread):
 
 
 def pct(values: np.ndarray) -> str:
-    return (f"p50 {np.percentile(values, 50):7.1f} µs  p99 {np.percentile(values, 99):7.1f} µs  "
-            f"max {values.max():8.1f} µs")
+    return (
+        f"p50 {np.percentile(values, 50):7.1f} µs  p99 {np.percentile(values, 99):7.1f} µs  max {values.max():8.1f} µs"
+    )
 
 
 def bench_learner(name: str, learner, unseen: list[Demonstration], seconds: float) -> dict[str, float]:
     frames = TaskFrames.mean_of(unseen)
     receiver = Receiver()
     receiver.start()
-    config = dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.port,
-                                 torque_limits_nm=(1e6,) * 10)
+    config = dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.port, torque_limits_nm=(1e6,) * 10)
     predictor = Predictor(config, overrun_tolerance=10**9)  # count late steps, never stop: this is a bench
     predictor.use_learner(learner, frames={"q": frames.q.tolist(), "qdot": frames.qdot.tolist()})
     q = np.concatenate([d.q for d in unseen])
     qdot = np.concatenate([d.qdot for d in unseen])
     n = int(seconds * 100)
-    samples = [InteractionSample(t_ns=i * 10_000_000, q=q[i % len(q)].copy(), qdot=qdot[i % len(q)].copy(),
-                                 tau=np.zeros(10), wrenches=np.zeros((3, 6))) for i in range(n)]
+    samples = [
+        InteractionSample(
+            t_ns=i * 10_000_000,
+            q=q[i % len(q)].copy(),
+            qdot=qdot[i % len(q)].copy(),
+            tau=np.zeros(10),
+            wrenches=np.zeros((3, 6)),
+        )
+        for i in range(n)
+    ]
     predictor.on_event("trial.start", 0, {"variation": "unseen", "repetition": 1})
     lat = np.empty(n)
     late = 0
@@ -114,9 +132,11 @@ def bench_learner(name: str, learner, unseen: list[Demonstration], seconds: floa
     receiver.join()
     predictor.close()
     in_order = receiver.sequences == list(range(n))
-    print(f"  {name:6s} Predictor, tick → datagram sent   {pct(lat)}   ({n} ticks at 100 Hz, "
-          f"{len(receiver.sequences)} received {'in order' if in_order else 'NOT in order'}, "
-          f"state {predictor.state}, {late} ticks >10 ms late)")
+    print(
+        f"  {name:6s} Predictor, tick → datagram sent   {pct(lat)}   ({n} ticks at 100 Hz, "
+        f"{len(receiver.sequences)} received {'in order' if in_order else 'NOT in order'}, "
+        f"state {predictor.state}, {late} ticks >10 ms late)"
+    )
 
     # baseline: the same pacing, a bare step + encode + sendto (no safety checks, no flags, no counters)
     rep = learner.reproduce(frames)
@@ -137,9 +157,13 @@ def bench_learner(name: str, learner, unseen: list[Demonstration], seconds: floa
         bare[i] = (time.perf_counter_ns() - t0) / 1e3
     sock.close()
     print(f"  {name:6s} bare step + sendto, same pacing    {pct(bare)}   (baseline)")
-    return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-            "bare_p50": float(np.percentile(bare, 50)), "bare_p99": float(np.percentile(bare, 99)),
-            "overruns": predictor.overruns}
+    return {
+        "p50": float(np.percentile(lat, 50)),
+        "p99": float(np.percentile(lat, 99)),
+        "bare_p50": float(np.percentile(bare, 50)),
+        "bare_p99": float(np.percentile(bare, 99)),
+        "overruns": predictor.overruns,
+    }
 
 
 def bench_sendto(n: int = 2000) -> float:
@@ -219,8 +243,15 @@ def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duratio
         assert reply.get("ok"), reply
 
     with tempfile.TemporaryDirectory() as out_dir:
-        run_simulated_daemon(__import__("pathlib").Path(out_dir), 1.0, duration_s, progress=False,
-                             before_script=load, consumers=(stamp,), prediction_port=receiver.port)
+        run_simulated_daemon(
+            __import__("pathlib").Path(out_dir),
+            1.0,
+            duration_s,
+            progress=False,
+            before_script=load,
+            consumers=(stamp,),
+            prediction_port=receiver.port,
+        )
     receiver.stop.set()
     receiver.join()
     lat = np.array(holder["collect"].latencies_us)
@@ -229,18 +260,23 @@ def bench_in_daemon(name: str, learner, frames: TaskFrames, folder: str, duratio
     if lat.size == 0:
         print(f"  {name:6s} in the daemon: no predicted ticks ({predictor.counters()})")
         return
-    print(f"  {name:6s} in the daemon, sample → datagram sent {pct(lat)}   ({lat.size} predicted ticks, "
-          f"{len(receiver.sequences)} datagrams, {predictor.overruns} late steps; the daemon's own last input → "
-          f"sample p50 {np.percentile(diag, 50):.0f} µs)")
+    print(
+        f"  {name:6s} in the daemon, sample → datagram sent {pct(lat)}   ({lat.size} predicted ticks, "
+        f"{len(receiver.sequences)} datagrams, {predictor.overruns} late steps; the daemon's own last input → "
+        f"sample p50 {np.percentile(diag, 50):.0f} µs)"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds of 100 Hz ticks per learner")
     parser.add_argument("--quick", action="store_true", help="3 s per learner")
-    parser.add_argument("--daemon", action="store_true",
-                        help="also measure in the running daemon on the simulated lab at full sensor rate "
-                             "(speed 1, the first trial of the scripted session)")
+    parser.add_argument(
+        "--daemon",
+        action="store_true",
+        help="also measure in the running daemon on the simulated lab at full sensor rate "
+        "(speed 1, the first trial of the scripted session)",
+    )
     args = parser.parse_args()
     seconds = 3.0 if args.quick else args.seconds
     train, unseen, what = cohort_demos()
@@ -250,24 +286,29 @@ def main() -> None:
     lut = create_learner("lut").fit(train)
     print(f"  (fitted TP-GMM K=6 and LUT in {time.perf_counter() - t0:.1f} s)")
     bench_sendto()
-    results = {name: bench_learner(name, learner, unseen, seconds) for name, learner in (("tpgmm", tpgmm),
-                                                                                          ("lut", lut))}
+    results = {
+        name: bench_learner(name, learner, unseen, seconds) for name, learner in (("tpgmm", tpgmm), ("lut", lut))
+    }
     if args.daemon:
         import tempfile
 
         from rhhi.simulated_daemon import replay_duration_s
 
         duration, _ = replay_duration_s()
-        print(f"\nin the running daemon (simulated lab, speed 1, {duration:.1f} s of the scripted session; the "
-              f"unseen variation's frames applied to its first trial)")
+        print(
+            f"\nin the running daemon (simulated lab, speed 1, {duration:.1f} s of the scripted session; the "
+            f"unseen variation's frames applied to its first trial)"
+        )
         with tempfile.TemporaryDirectory() as folder:
             for name, learner in (("tpgmm", tpgmm), ("lut", lut)):
                 bench_in_daemon(name, learner, TaskFrames.mean_of(unseen), folder, duration)
     for name, r in results.items():
         verdict = "meets" if r["p99"] <= 1000.0 else "MISSES"
-        print(f"  {name}: p99 {r['p99']:.1f} µs {verdict} the 1 ms target; Predictor/bare at p50 "
-              f"{r['p50'] / r['bare_p50']:.2f}x, at p99 {r['p99'] / r['bare_p99']:.2f}x; "
-              f"{r['overruns']} steps over the 5 ms budget")
+        print(
+            f"  {name}: p99 {r['p99']:.1f} µs {verdict} the 1 ms target; Predictor/bare at p50 "
+            f"{r['p50'] / r['bare_p50']:.2f}x, at p99 {r['p99'] / r['bare_p99']:.2f}x; "
+            f"{r['overruns']} steps over the 5 ms budget"
+        )
 
 
 if __name__ == "__main__":

@@ -72,10 +72,14 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
             segs = {}
             for sid in range(1, MVN_SEGMENTS + 1):
                 ang = 0.3 * np.sin(s + phase[sid])
-                segs[sid] = (np.array([0.1 * sid, 0.2 * np.sin(s), 1.0 + 0.01 * sid]) + rng.normal(0, 1e-4, 3),
-                             np.array([np.cos(ang), 0.0, np.sin(ang), 0.0]))
-            joints = {(j, j + 1): 30 * np.sin(s + phase[j + 20 if j < 40 else 0] + np.arange(3))
-                      for j in range(1, MVN_JOINTS + 1)}
+                segs[sid] = (
+                    np.array([0.1 * sid, 0.2 * np.sin(s), 1.0 + 0.01 * sid]) + rng.normal(0, 1e-4, 3),
+                    np.array([np.cos(ang), 0.0, np.sin(ang), 0.0]),
+                )
+            joints = {
+                (j, j + 1): 30 * np.sin(s + phase[j + 20 if j < 40 else 0] + np.arange(3))
+                for j in range(1, MVN_JOINTS + 1)
+            }
             yield "pose", PoseSample(t + 600_000 + int(rng.integers(0, 500_000)), i, i * 10, segs, joints)
             q = 0.8 * np.sin(s + phase[:10])
             qdot = 0.8 * np.cos(s + phase[:10])
@@ -83,8 +87,10 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
             wr = 10 * np.sin(s + phase[20:38]).reshape(3, 6)
             yield "interaction", InteractionSample(t - 20_000_000, q, qdot, tau, wr)
             yield "prediction", (t - 20_000_000, tau + 0.1)
-            yield "tf", (t, [Transform("world", f"seg{j}", q[:3] + j, np.array([1.0, 0, 0, 0]))
-                             for j in range(TF_FRAMES)])
+            yield (
+                "tf",
+                (t, [Transform("world", f"seg{j}", q[:3] + j, np.array([1.0, 0, 0, 0])) for j in range(TF_FRAMES)]),
+            )
         if ms % 1000 == 0:
             yield "diagnostics", (t, {"rates_hz": {s: 1000.0 for s in SENSOR_NAMES}, "drops": {}, "latency_ms": 1.2})
 
@@ -116,28 +122,46 @@ def _write(path: str, items, counts_only: bool, only: str | None = None) -> tupl
 
 def _baseline_dumps(kind: str, sample) -> bytes:
     if kind == "wrench":
-        return json.dumps({"mono_ns": sample.host_ns, "bus_time_s": sample.bus_time_s, "raw": sample.raw.tolist(),
-                           "wrench": sample.wrench.tolist(), "overload": sample.overload}).encode()
+        return json.dumps(
+            {
+                "mono_ns": sample.host_ns,
+                "bus_time_s": sample.bus_time_s,
+                "raw": sample.raw.tolist(),
+                "wrench": sample.wrench.tolist(),
+                "overload": sample.overload,
+            }
+        ).encode()
     if kind == "interaction":
-        return json.dumps({"mono_ns": sample.t_ns, "q": sample.q.tolist(), "qdot": sample.qdot.tolist(),
-                           "tau": sample.tau.tolist(),
-                           "wrenches": {n: sample.wrenches[i].tolist() for i, n in enumerate(SENSOR_NAMES)},
-                           "missing": list(sample.missing)}).encode()
-    return json.dumps({
-        "mono_ns": sample.host_ns,
-        "segments": [
-            {"id": k, "position": p.tolist(), "quaternion": q.tolist()} for k, (p, q) in sample.segments.items()
-        ],
-        "joints": [{"parent": a, "child": b, "angles_deg": v.tolist()} for (a, b), v in sample.joints.items()],
-    }).encode()
+        return json.dumps(
+            {
+                "mono_ns": sample.t_ns,
+                "q": sample.q.tolist(),
+                "qdot": sample.qdot.tolist(),
+                "tau": sample.tau.tolist(),
+                "wrenches": {n: sample.wrenches[i].tolist() for i, n in enumerate(SENSOR_NAMES)},
+                "missing": list(sample.missing),
+            }
+        ).encode()
+    return json.dumps(
+        {
+            "mono_ns": sample.host_ns,
+            "segments": [
+                {"id": k, "position": p.tolist(), "quaternion": q.tolist()} for k, (p, q) in sample.segments.items()
+            ],
+            "joints": [{"parent": a, "child": b, "angles_deg": v.tolist()} for (a, b), v in sample.joints.items()],
+        }
+    ).encode()
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated session length per repeat")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--decoded-wrench", action="store_true",
-                        help="write RFT80 samples as counts and N/N·m (default: counts + dividers, as the daemon does)")
+    parser.add_argument(
+        "--decoded-wrench",
+        action="store_true",
+        help="write RFT80 samples as counts and N/N·m (default: counts + dividers, as the daemon does)",
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     items = list(_samples(args.seconds, 10_000_000_000, rng))
@@ -168,18 +192,26 @@ def main() -> None:
     ours = {"wrench": encode_wrench, "interaction": encode_interaction, "pose": encode_pose}
     wrench_10 = [s for s in per_kind.get("wrench", []) if s.sensor == "forearm"][:1000]
     mode = "counts and N/N·m" if args.decoded_wrench else "counts only (dividers in channel metadata)"
-    print(f"session: {args.seconds:.0f} s at full rate, {count} messages ({count / args.seconds:.0f}/s), "
-          f"RFT80 as {mode}")
+    print(
+        f"session: {args.seconds:.0f} s at full rate, {count} messages ({count / args.seconds:.0f}/s), RFT80 as {mode}"
+    )
     med_cpu = statistics.median(cpu)
-    print(f"write CPU: median {med_cpu / args.seconds * 100:.1f} % of one core "
-          f"({med_cpu / count * 1e6:.1f} us/message; repeats {[round(c, 2) for c in cpu]})")
+    print(
+        f"write CPU: median {med_cpu / args.seconds * 100:.1f} % of one core "
+        f"({med_cpu / count * 1e6:.1f} us/message; repeats {[round(c, 2) for c in cpu]})"
+    )
     bytes_per_hour = statistics.median(sizes) / args.seconds * 3600
     print(f"file size: {statistics.median(sizes) / 1e6:.1f} MB -> {bytes_per_hour / 1e6:.0f} MB/hour")
-    print("MB/hour by topic kind (each written alone): "
-          + ", ".join(f"{k} {v:.0f}" for k, v in sorted(breakdown.items(), key=lambda kv: -kv[1])))
-    print(f"read_session: {read_s:.2f} s ({count / read_s:.0f} messages/s); raw=False: {read_lean_s:.2f} s; "
-          f"interaction ticks {session.interaction['t_ns'].size}")
+    print(
+        "MB/hour by topic kind (each written alone): "
+        + ", ".join(f"{k} {v:.0f}" for k, v in sorted(breakdown.items(), key=lambda kv: -kv[1]))
+    )
+    print(
+        f"read_session: {read_s:.2f} s ({count / read_s:.0f} messages/s); raw=False: {read_lean_s:.2f} s; "
+        f"interaction ticks {session.interaction['t_ns'].size}"
+    )
     for kind, samples in per_kind.items():
+
         def run(fn, samples=samples, kind=kind):
             t0 = time.perf_counter()
             for s in samples:
@@ -191,8 +223,10 @@ def main() -> None:
         base_t = statistics.median(run(_baseline_dumps) for _ in range(5))
         size_ours = statistics.mean(len(ours[kind](s)) for s in samples)
         size_base = statistics.mean(len(_baseline_dumps(kind, s)) for s in samples)
-        print(f"encode {kind:<11}: {ours_t * 1e6:6.1f} us vs json.dumps {base_t * 1e6:6.1f} us "
-              f"(json.dumps / ours = {base_t / ours_t:.2f}), {size_ours:.0f} vs {size_base:.0f} bytes")
+        print(
+            f"encode {kind:<11}: {ours_t * 1e6:6.1f} us vs json.dumps {base_t * 1e6:6.1f} us "
+            f"(json.dumps / ours = {base_t / ours_t:.2f}), {size_ours:.0f} vs {size_base:.0f} bytes"
+        )
     blocks = [wrench_10[i : i + 10] for i in range(0, len(wrench_10), 10)]
     t0 = time.perf_counter()
     for _ in range(5):
@@ -204,8 +238,10 @@ def main() -> None:
         for sample in wrench_10:
             _baseline_dumps("wrench", sample)
     base = (time.perf_counter() - t0) / (5 * len(wrench_10))
-    print(f"encode wrench in blocks of 10 (counts only, as written): {per_sample * 1e6:.1f} us per sample "
-          f"vs json.dumps per sample {base * 1e6:.1f} us (json.dumps / ours = {base / per_sample:.2f})")
+    print(
+        f"encode wrench in blocks of 10 (counts only, as written): {per_sample * 1e6:.1f} us per sample "
+        f"vs json.dumps per sample {base * 1e6:.1f} us (json.dumps / ours = {base / per_sample:.2f})"
+    )
 
 
 if __name__ == "__main__":

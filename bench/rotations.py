@@ -56,17 +56,45 @@ def old_matrix_to_quat(R: np.ndarray) -> np.ndarray:
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     candidates = np.stack(
         [
-            np.stack([1 + m00 + m11 + m22, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                      R[..., 1, 0] - R[..., 0, 1]], axis=-1),
-            np.stack([R[..., 2, 1] - R[..., 1, 2], 1 + m00 - m11 - m22, R[..., 0, 1] + R[..., 1, 0],
-                      R[..., 0, 2] + R[..., 2, 0]], axis=-1),
-            np.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0], 1 - m00 + m11 - m22,
-                      R[..., 1, 2] + R[..., 2, 1]], axis=-1),
-            np.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1],
-                      1 - m00 - m11 + m22], axis=-1),
+            np.stack(
+                [
+                    1 + m00 + m11 + m22,
+                    R[..., 2, 1] - R[..., 1, 2],
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 1, 0] - R[..., 0, 1],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    R[..., 2, 1] - R[..., 1, 2],
+                    1 + m00 - m11 - m22,
+                    R[..., 0, 1] + R[..., 1, 0],
+                    R[..., 0, 2] + R[..., 2, 0],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 0, 1] + R[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    R[..., 1, 2] + R[..., 2, 1],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    R[..., 1, 0] - R[..., 0, 1],
+                    R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 1, 2] + R[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                ],
+                axis=-1,
+            ),
         ],
         axis=-2,
-    )  # fmt: skip
+    )
     pivot = np.argmax(
         np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=-1), axis=-1
     )
@@ -142,23 +170,51 @@ def main() -> None:
     small, batch = args.repeats, args.batch_repeats
     compare(
         [
-            ("quat_to_matrix (3, 4), normalise=True: the daemon's tick", lambda: old_quat_to_matrix(q3, True),
-             lambda: rotations.quat_to_matrix(q3, True), small),
+            (
+                "quat_to_matrix (3, 4), normalise=True: the daemon's tick",
+                lambda: old_quat_to_matrix(q3, True),
+                lambda: rotations.quat_to_matrix(q3, True),
+                small,
+            ),
             ("quat_to_matrix (3, 4)", lambda: old_quat_to_matrix(q3), lambda: rotations.quat_to_matrix(q3), small),
-            ("quat_to_matrix (10000, 4)", lambda: old_quat_to_matrix(q10k),
-             lambda: rotations.quat_to_matrix(q10k), batch),
-            ("matrix_to_quat (3, 3): one /tf frame", lambda: old_matrix_to_quat(R1),
-             lambda: rotations.matrix_to_quat(R1), small),
-            ("matrix_to_quat (10000, 3, 3)", lambda: old_matrix_to_quat(R10k),
-             lambda: rotations.matrix_to_quat(R10k), batch),
-            ("slerp, one close pair: the resampler", lambda: old_slerp(a, b, 0.3),
-             lambda: rotations.quaternion_slerp(a, b, 0.3), small),
-            ("slerp, one distant pair", lambda: old_slerp(a, far, 0.3),
-             lambda: rotations.quaternion_slerp(a, far, 0.3), small),
-            ("slerp, one pair through scipy's Rotation (not used)", lambda: old_slerp(a, far, 0.3),
-             lambda: scipy_slerp(a, far, 0.3), small // 4),
+            (
+                "quat_to_matrix (10000, 4)",
+                lambda: old_quat_to_matrix(q10k),
+                lambda: rotations.quat_to_matrix(q10k),
+                batch,
+            ),
+            (
+                "matrix_to_quat (3, 3): one /tf frame",
+                lambda: old_matrix_to_quat(R1),
+                lambda: rotations.matrix_to_quat(R1),
+                small,
+            ),
+            (
+                "matrix_to_quat (10000, 3, 3)",
+                lambda: old_matrix_to_quat(R10k),
+                lambda: rotations.matrix_to_quat(R10k),
+                batch,
+            ),
+            (
+                "slerp, one close pair: the resampler",
+                lambda: old_slerp(a, b, 0.3),
+                lambda: rotations.quaternion_slerp(a, b, 0.3),
+                small,
+            ),
+            (
+                "slerp, one distant pair",
+                lambda: old_slerp(a, far, 0.3),
+                lambda: rotations.quaternion_slerp(a, far, 0.3),
+                small,
+            ),
+            (
+                "slerp, one pair through scipy's Rotation (not used)",
+                lambda: old_slerp(a, far, 0.3),
+                lambda: scipy_slerp(a, far, 0.3),
+                small // 4,
+            ),
         ]
-    )  # fmt: skip
+    )
 
 
 if __name__ == "__main__":

@@ -42,22 +42,39 @@ def bench_cohort(pairs: int, jobs: list[int]) -> None:
             t2 = time.perf_counter()
             builds.append(t1 - t0)
             writes.append(t2 - t1)
-            print(f"  in-process {persona}: {session.t_s.shape[0]} ticks, simulate {t1 - t0:.2f} s, "
-                  f"write {t2 - t1:.2f} s")
+            print(
+                f"  in-process {persona}: {session.t_s.shape[0]} ticks, simulate {t1 - t0:.2f} s, write {t2 - t1:.2f} s"
+            )
     per_build, per_write = statistics.mean(builds), statistics.mean(writes)
-    print(f"baseline (in process, one session): simulate {per_build:.2f} s, write {per_write:.2f} s "
-          f"(write / simulate = {per_write / per_build:.1f}x)")
+    print(
+        f"baseline (in process, one session): simulate {per_build:.2f} s, write {per_write:.2f} s "
+        f"(write / simulate = {per_write / per_build:.1f}x)"
+    )
     print(f"  -> {3 * pairs} sessions on one core: ~{3 * pairs * (per_build + per_write):.0f} s expected")
     for j in jobs:
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [str(RHHI), "sim", "cohort", "--pairs", str(pairs), "--seed", "0", "--out", tmp,
-                   "--jobs", str(j), "--no-progress"]
+            cmd = [
+                str(RHHI),
+                "sim",
+                "cohort",
+                "--pairs",
+                str(pairs),
+                "--seed",
+                "0",
+                "--out",
+                tmp,
+                "--jobs",
+                str(j),
+                "--no-progress",
+            ]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
             wall = time.perf_counter() - t0
             size = sum(p.stat().st_size for p in Path(tmp).iterdir())
-        print(f"rhhi sim cohort --pairs {pairs} --jobs {j}: {wall:.1f} s wall "
-              f"({wall / (3 * pairs):.2f} s per session, {size / 1e6:.0f} MB) — target < 60 s")
+        print(
+            f"rhhi sim cohort --pairs {pairs} --jobs {j}: {wall:.1f} s wall "
+            f"({wall / (3 * pairs):.2f} s per session, {size / 1e6:.0f} MB) — target < 60 s"
+        )
 
 
 def _count(bus, stop: threading.Event, counter: list[int]) -> None:
@@ -108,14 +125,20 @@ def _simulated_rate(speed: float, seconds: float) -> tuple[float, float]:
     sensors.start()
     try:
         for command, _, _ in LAB_IDS:
-            host.send(can.Message(arbitration_id=command, data=bytes([CMD_SET_RATE, 8, 0, 0, 0, 0, 0, 0]),
-                                  is_extended_id=False))
+            host.send(
+                can.Message(
+                    arbitration_id=command, data=bytes([CMD_SET_RATE, 8, 0, 0, 0, 0, 0, 0]), is_extended_id=False
+                )
+            )
         time.sleep(0.2)
         while host.recv(timeout=0.05) is not None:
             pass
         for command, _, _ in LAB_IDS:
-            host.send(can.Message(arbitration_id=command, data=bytes([CMD_START_FT, 0, 0, 0, 0, 0, 0, 0]),
-                                  is_extended_id=False))
+            host.send(
+                can.Message(
+                    arbitration_id=command, data=bytes([CMD_START_FT, 0, 0, 0, 0, 0, 0, 0]), is_extended_id=False
+                )
+            )
         time.sleep(0.3)  # let streaming settle
         while host.recv(timeout=0.0) is not None:
             pass
@@ -142,15 +165,19 @@ def bench_can(seconds: float) -> None:
     for speed in (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0):
         got, nominal = _simulated_rate(speed, seconds)
         ok = got >= 0.99 * nominal
-        print(f"  RFT80 x3 at 1000 Hz, clock x{speed:g}: {got:,.0f} of {nominal:,.0f} frames/s "
-              f"({100 * got / nominal:.1f} %) {'sustained' if ok else 'NOT sustained'}")
+        print(
+            f"  RFT80 x3 at 1000 Hz, clock x{speed:g}: {got:,.0f} of {nominal:,.0f} frames/s "
+            f"({100 * got / nominal:.1f} %) {'sustained' if ok else 'NOT sustained'}"
+        )
         if ok:
             best = max(best, got)
         else:
             break
-    print(f"highest sustained RFT80 simulator frame rate: {best:,.0f} frames/s "
-          f"({best / base:.2f} of the bare bus; the lab needs 6,000 frames/s, a real 1 Mbit/s bus "
-          f"saturates near 7,400-9,000)")
+    print(
+        f"highest sustained RFT80 simulator frame rate: {best:,.0f} frames/s "
+        f"({best / base:.2f} of the bare bus; the lab needs 6,000 frames/s, a real 1 Mbit/s bus "
+        f"saturates near 7,400-9,000)"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -72,7 +72,9 @@ class LabStreams:
         try:
             self.bus = open_bus(interface=can_cfg.interface, channel=can_cfg.channel, bitrate=can_cfg.bitrate)
             self.rft = Rft80Bus(
-                self.bus, [Rft80Sensor.from_config(s) for s in self.sensor_configs], sink=self._on_wrench,
+                self.bus,
+                [Rft80Sensor.from_config(s) for s in self.sensor_configs],
+                sink=self._on_wrench,
                 stale_timeout_s=1.0,
             )
             self.rft.start()
@@ -179,7 +181,8 @@ class LabStreams:
         missing = self.missing(start)
         if missing:
             raise CalibrationError(
-                f"{self.config.source}: no data within {timeout_s:g} s: " + "; ".join(missing)
+                f"{self.config.source}: no data within {timeout_s:g} s: "
+                + "; ".join(missing)
                 + " (powered, connected and addressed as in the configuration?)"
             )
 

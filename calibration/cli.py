@@ -44,21 +44,28 @@ def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
     p.add_argument("--config", metavar="FILE", help="lab configuration file (default: the embedded simulated lab)")
     if out:
         p.add_argument(
-            "--out", metavar="FILE",
+            "--out",
+            metavar="FILE",
             help="calibration file to update (default: the lab configuration's [calibration] file)",
-        )  # fmt: skip
+        )
     p.add_argument(
-        "--simulate", action="store_true",
+        "--simulate",
+        action="store_true",
         help="run against simulated hardware in this process (the 'rhhi.simulators' provider), no lab needed",
-    )  # fmt: skip
+    )
     p.add_argument("--simulator", default="lab", metavar="NAME", help="simulated-hardware provider name (default: lab)")
     p.add_argument("--seed", type=int, default=0, help="simulator seed (with --simulate)")
 
 
 def _still(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
-    p.add_argument("--still-window", type=_positive, default=1.0, metavar="S",
-                   help="stillness is judged over windows of S seconds (default: 1)")
+    p.add_argument(
+        "--still-window",
+        type=_positive,
+        default=1.0,
+        metavar="S",
+        help="stillness is judged over windows of S seconds (default: 1)",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -100,10 +107,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(gravity)
     gravity.add_argument("--poses", type=int, default=None, help="number of poses, 4-14 (default: 10)")
     gravity.add_argument("--seconds", type=_positive, default=2.0, help="recording per pose in seconds (default: 2)")
-    gravity.add_argument("--non-interactive", action="store_true",
-                         help="do not wait for Enter at each pose (scripts; the poses must be held on time)")
-    gravity.add_argument("--sensor", action="append", metavar="NAME",
-                         help="only store these sensors' cuffs (repeatable; default: all)")
+    gravity.add_argument(
+        "--non-interactive",
+        action="store_true",
+        help="do not wait for Enter at each pose (scripts; the poses must be held on time)",
+    )
+    gravity.add_argument(
+        "--sensor", action="append", metavar="NAME", help="only store these sensors' cuffs (repeatable; default: all)"
+    )
     _still(gravity)
     gravity.set_defaults(func=_gravity, simulator_needs=("hold_pose",))
 
@@ -119,9 +130,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(sensors, out=False)
     sensors.add_argument("--check-only", action="store_true", help="read only; do not set rate and filter")
     sensors.add_argument(
-        "--readdress", nargs=4, type=_can_id, metavar=("OLD_CMD_ID", "NEW_CMD_ID", "NEW_TX1", "NEW_TX2"),
+        "--readdress",
+        nargs=4,
+        type=_can_id,
+        metavar=("OLD_CMD_ID", "NEW_CMD_ID", "NEW_TX1", "NEW_TX2"),
         help="re-address the one sensor on the bus answering OLD_CMD_ID (factory: 0x64); then power-cycle it",
-    )  # fmt: skip
+    )
     sensors.set_defaults(func=_sensors)
 
 
@@ -203,11 +217,17 @@ def _bias(args: argparse.Namespace) -> int:
         with streams:
             comp = Compensation.from_calibration(cal, streams.sensors, biases=False)
             if not any(comp.masses):
-                print(f"note: {path} has no cuff weights yet: the bias includes the cuffs' weight "
-                      "(run `rhhi calibrate gravity` first)")
+                print(
+                    f"note: {path} has no cuff weights yet: the bias includes the cuffs' weight "
+                    "(run `rhhi calibrate gravity` first)"
+                )
             operator = Operator(interactive=False)
             capture = capture_bias(
-                streams, operator, seconds=args.seconds, compensation=comp, still_timeout_s=args.timeout,
+                streams,
+                operator,
+                seconds=args.seconds,
+                compensation=comp,
+                still_timeout_s=args.timeout,
                 thresholds=_thresholds(args),
             )
     for name, b in capture.by_sensor().items():
@@ -260,10 +280,14 @@ def _gravity(args: argparse.Namespace) -> int:
         streams = _open_streams(config)
         with streams:
             fits = identify_gravity(
-                streams, Operator(interactive=not args.non_interactive), poses,
-                seconds_per_pose=args.seconds, still_timeout_s=args.timeout, on_pose=on_pose,
+                streams,
+                Operator(interactive=not args.non_interactive),
+                poses,
+                seconds_per_pose=args.seconds,
+                still_timeout_s=args.timeout,
+                on_pose=on_pose,
                 thresholds=_thresholds(args),
-            )  # fmt: skip
+            )
     for name in args.sensor or list(fits):
         print(fits[name].summary())
         cal = fits[name].apply_to(cal)

@@ -204,8 +204,9 @@ def identify_cuff(
     g = np.asarray(gravity_sensor, dtype=np.float64)
     w = np.asarray(wrenches, dtype=np.float64)
     if g.ndim != 2 or g.shape[1] != 3 or w.shape != (g.shape[0], 6):
-        raise CalibrationError(f"gravity identification {sensor}: expected (K, 3) gravity and (K, 6) wrenches, "
-                               f"got {g.shape} and {w.shape}")
+        raise CalibrationError(
+            f"gravity identification {sensor}: expected (K, 3) gravity and (K, 6) wrenches, got {g.shape} and {w.shape}"
+        )
     if not (np.all(np.isfinite(g)) and np.all(np.isfinite(w))):
         raise CalibrationError(f"gravity identification {sensor}: non-finite gravity or wrench values")
     cond = check_pose_set(g, max_condition, sensor)

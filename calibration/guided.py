@@ -150,9 +150,10 @@ def wait_for_new_pose(
             turned = _angles_deg(g, previous_gravity)
             near = _angles_deg(g, np.broadcast_to(target, g.shape))
             waiting = [
-                name for i, name in enumerate(streams.sensors)
+                name
+                for i, name in enumerate(streams.sensors)
                 if turned[i] < NEW_POSE_DEG and near[i] > POSE_TOLERANCE_DEG
-            ]  # fmt: skip
+            ]
             if not waiting:
                 return
             now = clock.monotonic_ns()

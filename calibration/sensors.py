@@ -34,8 +34,9 @@ class SensorReport:
 
     def lines(self) -> list[str]:
         filt = _filter_text(self.filter_hz)
-        over = ", ".join(f"{axis} {n}" for axis, n in zip(("Fx", "Fy", "Fz", "Tx", "Ty", "Tz"), self.overload_counts,
-                                                              strict=True))
+        over = ", ".join(
+            f"{axis} {n}" for axis, n in zip(("Fx", "Fy", "Fz", "Tx", "Ty", "Tz"), self.overload_counts, strict=True)
+        )
         out = [
             f"{self.name} (command ID 0x{self.command_id:02X}): {self.model}, serial {self.serial}, "
             f"firmware {self.firmware}",
@@ -65,13 +66,19 @@ def check_sensor(driver: Rft80Driver, cfg: SensorConfig, apply: bool = True) -> 
             if cutoff != want:
                 changed.append(f"filter {_filter_text(cutoff)} -> {_filter_text(want)}")
         return SensorReport(
-            cfg.name, cfg.command_id, ident["model"], ident["serial"], ident["firmware"], driver.read_rate_hz(),
-            driver.read_filter_cutoff_hz(), tuple(driver.read_overload_counts()), tuple(changed),
-        )  # fmt: skip
+            cfg.name,
+            cfg.command_id,
+            ident["model"],
+            ident["serial"],
+            ident["firmware"],
+            driver.read_rate_hz(),
+            driver.read_filter_cutoff_hz(),
+            tuple(driver.read_overload_counts()),
+            tuple(changed),
+        )
     except DaqError as exc:
         raise CalibrationError(
-            f"sensor {cfg.name!r} (command ID 0x{cfg.command_id:02X}, TX 0x{cfg.tx1_id:02X}/0x{cfg.tx2_id:02X}): "
-            f"{exc}"
+            f"sensor {cfg.name!r} (command ID 0x{cfg.command_id:02X}, TX 0x{cfg.tx1_id:02X}/0x{cfg.tx2_id:02X}): {exc}"
         ) from exc
 
 

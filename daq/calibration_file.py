@@ -416,9 +416,7 @@ def _check_name(name: str, what: str, *, pattern: bool = True) -> str:
     return name
 
 
-def _measurement(
-    when: datetime | None, method: str, residual: float | None, condition: float | None
-) -> dict[str, Any]:
+def _measurement(when: datetime | None, method: str, residual: float | None, condition: float | None) -> dict[str, Any]:
     """The `Measured` fields of a new measurement (`when` None: now)."""
     if when is None:
         when = datetime.now(UTC)

@@ -11,6 +11,7 @@ from daq.errors import DaqError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (DaqError,)
 
+
 def register(subparsers: argparse._SubParsersAction, daemon_extensions: Sequence[DaemonExtension] = ()) -> None:
     """Add daq's subcommands; `daemon_extensions` plug other rooms into `rhhi daq run` (see rhhi.cli)."""
     # each module's register() is cheap: the heavy imports are inside its handlers

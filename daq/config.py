@@ -109,9 +109,7 @@ class SensorConfig:
     command_id: CanId
     tx1_id: CanId
     tx2_id: CanId
-    output_rate_hz: Annotated[
-        Rft80OutputRate, Meta(description="an RFT80 output rate (Hz)")
-    ] = DEFAULT_OUTPUT_RATE_HZ
+    output_rate_hz: Annotated[Rft80OutputRate, Meta(description="an RFT80 output rate (Hz)")] = DEFAULT_OUTPUT_RATE_HZ
     filter_hz: Annotated[
         Rft80FilterCutoff | None,
         Meta(description="an RFT80 filter cut-off (Hz)", extra={"none": "off"}),
@@ -144,9 +142,7 @@ class TrackerConfig:
     sensor: Annotated[str, text("the name of one of the [[sensors]]")]
     port: Annotated[str, text("a serial port path")]
     baud: Annotated[XbusBaudRate, Meta(description="a baud rate")] = DEFAULT_TRACKER_BAUD
-    rate_hz: Annotated[
-        XbusOutputRate, Meta(description="an Xsens output rate (Hz)")
-    ] = DEFAULT_TRACKER_RATE_HZ
+    rate_hz: Annotated[XbusOutputRate, Meta(description="an Xsens output rate (Hz)")] = DEFAULT_TRACKER_RATE_HZ
 
 
 @dataclass(frozen=True)
@@ -174,10 +170,7 @@ class XsensConfig:
 
 def default_trackers(sensors: tuple[SensorConfig, ...]) -> tuple[TrackerConfig, ...]:
     """One tracker per sensor, named after it, on /dev/ttyUSB0, 1, 2 in sensor order."""
-    return tuple(
-        TrackerConfig(name=s.name, sensor=s.name, port=f"/dev/ttyUSB{i}")
-        for i, s in enumerate(sensors)
-    )
+    return tuple(TrackerConfig(name=s.name, sensor=s.name, port=f"/dev/ttyUSB{i}") for i, s in enumerate(sensors))
 
 
 @dataclass(frozen=True)
@@ -214,7 +207,16 @@ class CalibrationConfig:
 
 
 DEFAULT_TORQUE_LIMITS_NM: tuple[float, ...] = (
-    60.0, 60.0, 60.0, 30.0, 30.0, 40.0, 40.0, 40.0, 25.0, 10.0,
+    60.0,
+    60.0,
+    60.0,
+    30.0,
+    30.0,
+    40.0,
+    40.0,
+    40.0,
+    25.0,
+    10.0,
 )
 
 
@@ -241,9 +243,9 @@ class LabConfig:
 
     name: Annotated[str, text()] = "simulated lab"
     can: CanConfig = field(default_factory=CanConfig)
-    sensors: Annotated[
-        tuple[SensorConfig, ...], Meta(min_length=len(SENSOR_NAMES), max_length=len(SENSOR_NAMES))
-    ] = DEFAULT_SENSORS
+    sensors: Annotated[tuple[SensorConfig, ...], Meta(min_length=len(SENSOR_NAMES), max_length=len(SENSOR_NAMES))] = (
+        DEFAULT_SENSORS
+    )
     xsens: XsensConfig = field(default_factory=XsensConfig)
     subject: SubjectConfig = field(default_factory=SubjectConfig)
     processing: ProcessingSettings = field(default_factory=ProcessingSettings)
@@ -345,9 +347,7 @@ def _check_sensors(sensors: tuple[SensorConfig, ...], checker: Checker) -> None:
             seen_ids[can_id] = f"{at}.{key}"
 
 
-def _check_trackers(
-    trackers: tuple[TrackerConfig, ...], sensors: tuple[SensorConfig, ...], checker: Checker
-) -> None:
+def _check_trackers(trackers: tuple[TrackerConfig, ...], sensors: tuple[SensorConfig, ...], checker: Checker) -> None:
     if len(trackers) != len(sensors):
         checker.fail("xsens.trackers", f"one [[xsens.trackers]] table per sensor ({len(sensors)})", len(trackers))
     sensor_names = [s.name for s in sensors]

@@ -204,8 +204,9 @@ class Daemon:
             raise
 
     def _start_devices(self) -> None:
-        self.devices = LabDevices(self.config, [t for t in self.trackers if t is not None], self.speed,
-                                  self.startup_timeout_s, self._warn)  # fmt: skip
+        self.devices = LabDevices(
+            self.config, [t for t in self.trackers if t is not None], self.speed, self.startup_timeout_s, self._warn
+        )
         self.devices.start(self._on_wrench, self._on_imu, self._on_pose)
         self.devices_info, self.missing = self.devices.info, self.devices.missing
         if self.missing:
@@ -327,8 +328,7 @@ class Daemon:
         q = v.get("q")
         q = np.zeros(N_JOINTS) if q is None else q
         wrenches = np.stack([v.get(f"w/{s.name}", np.zeros(6)) for s in self.sensors])
-        quats = np.stack([IDENTITY_QUAT if t is None else v.get(f"imu/{t.name}", IDENTITY_QUAT)
-                          for t in self.trackers])  # fmt: skip
+        quats = np.stack([IDENTITY_QUAT if t is None else v.get(f"imu/{t.name}", IDENTITY_QUAT) for t in self.trackers])
         rot = quat_to_matrix(quats)
         processor = self.processor
         sample = processor.step(tick.t_ns, q, wrenches, rot, missing=tick.missing)
@@ -340,8 +340,10 @@ class Daemon:
         for gap in self.diagnostics.tick(tick.t_ns, tick.missing, latency):
             if gap["ticks"] < GAP_WARNING_TICKS:
                 continue  # in /diagnostics all the same; stderr only for gaps an operator should know of
-            self._warn(f"stream {gap['stream']}: gap of {gap['ticks']} ticks "
-                       f"({gap['ticks'] / self.settings.rate_hz:.2f} s), data is back")  # fmt: skip
+            self._warn(
+                f"stream {gap['stream']}: gap of {gap['ticks']} ticks "
+                f"({gap['ticks'] / self.settings.rate_hz:.2f} s), data is back"
+            )
         if self.recorder.recording:
             if self.ground_truth is not None:
                 tau = self.ground_truth(tick.t_ns)
@@ -367,8 +369,10 @@ class Daemon:
             "sync": dict(self.resampler.counters()),
             "consumers": self.consumers.counters(),
             "recorder": self.recorder.counters(),
-            "control": {"requests": self.control.requests if self.control else 0,
-                        "errors": self.control.errors if self.control else 0},  # fmt: skip
+            "control": {
+                "requests": self.control.requests if self.control else 0,
+                "errors": self.control.errors if self.control else 0,
+            },
             "pose_errors": self.pose_errors,
             "tick_errors": self.tick_errors,
             "missing_at_start": list(self.missing),
@@ -448,28 +452,38 @@ class Daemon:
         if (height, mass) != self._subject:
             self._build_processing(height, mass)
         metadata = {
-            "pair": request["pair"], "persona": request["persona"], "task": request["task"],
+            "pair": request["pair"],
+            "persona": request["persona"],
+            "task": request["task"],
             "subject": {**subject, "height_m": height, "mass_kg": mass},
             "notes": request.get("notes", ""),
-            "lab": cfg.name, "config": cfg.source, "simulated": self.simulated,
+            "lab": cfg.name,
+            "config": cfg.source,
+            "simulated": self.simulated,
             "rate_hz": cfg.processing.rate_hz,
             "sensors": [s.name for s in self.sensors],
             "sensor_frames": {s.name: s.frame for s in self.sensors},
             "trackers": {t.name: t.sensor for t in self.trackers if t is not None},
             "devices": self.devices_info,
             "missing_at_start": list(self.missing),
-            "processing": {"order": self.settings.order, "q_cutoff_hz": self.settings.q_cutoff_hz,
-                           "wrench_cutoff_hz": self.settings.wrench_cutoff_hz,
-                           "qdot_cutoff_hz": self.settings.qdot_cutoff_hz, "qdot_method": self.settings.qdot_method},
-        }  # fmt: skip
+            "processing": {
+                "order": self.settings.order,
+                "q_cutoff_hz": self.settings.q_cutoff_hz,
+                "wrench_cutoff_hz": self.settings.wrench_cutoff_hz,
+                "qdot_cutoff_hz": self.settings.qdot_cutoff_hz,
+                "qdot_method": self.settings.qdot_method,
+            },
+        }
         path = self._session_path(request["pair"], request["task"])
         devices = {name: {k: str(v) for k, v in info.items()} for name, info in self.devices_info.items()}
         self.recorder.open(
-            path, metadata, calibration_toml=self.calibration.to_toml(),
+            path,
+            metadata,
+            calibration_toml=self.calibration.to_toml(),
             extra_metadata={f"device/{name}": info for name, info in devices.items()},
             wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
             wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
-        )  # fmt: skip
+        )
         self.session_path = path
         self._event(EVENT_SESSION_START, **{k: v for k, v in request.items() if k != "cmd"})
         return {"path": str(path)}
@@ -497,8 +511,9 @@ class Daemon:
         extra = {} if reason is None else {"reason": reason}
         now = clock.monotonic_ns()
         if not self._catch_up(now):
-            self._warn(f"session closed before processing caught up (ticks up to {self._processed_ns} ns, "
-                       f"stop at {now} ns)")  # fmt: skip
+            self._warn(
+                f"session closed before processing caught up (ticks up to {self._processed_ns} ns, stop at {now} ns)"
+            )
         if self.state.trial is not None:
             self._event(EVENT_TRIAL_STOP, t_ns=now, **extra)
         self.emit_diagnostics()  # the last record: counts up to the end of the file
@@ -529,9 +544,11 @@ class Daemon:
         names = [s.name for s in self.sensors]
         with self._cmd_lock:
             self.calibration = self.calibration.with_bias(  # with_bias takes str(variation) itself
-                str(variation), {n: bias[i] for i, n in enumerate(names)},
-                method=f"stationary mean, {seconds:g} s (rhhi daq)", residual=residual,
-            )  # fmt: skip
+                str(variation),
+                {n: bias[i] for i, n in enumerate(names)},
+                method=f"stationary mean, {seconds:g} s (rhhi daq)",
+                residual=residual,
+            )
             self.processor.compensation = self._compensation()
             if self.processor.variation == variation or self.processor.variation is None:
                 self.processor.set_variation(variation)
@@ -545,8 +562,15 @@ class Daemon:
                 saved = str(self.calibration_path)
             except (DaqError, OSError) as exc:
                 self._warn(f"bias of {variation} not saved to {self.calibration_path}: {exc}")
-        self._event(EVENT_BIAS_CAPTURE, variation=variation, seconds=seconds, bias=bias.tolist(), residual=residual,
-                    samples=int(len(values)), start_ns=capture.start_ns)  # fmt: skip
+        self._event(
+            EVENT_BIAS_CAPTURE,
+            variation=variation,
+            seconds=seconds,
+            bias=bias.tolist(),
+            residual=residual,
+            samples=int(len(values)),
+            start_ns=capture.start_ns,
+        )
         return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
 
     def status(self) -> dict[str, Any]:

@@ -69,8 +69,12 @@ class Diagnostics:
                     self._gap_ticks[name] = 0
                 self._gap_ticks[name] += 1
             for name in [n for n in self._gap_open if n not in missing]:
-                gap = {"stream": name, "start_ns": self._gap_open.pop(name), "end_ns": t_ns,
-                       "ticks": self._gap_ticks.pop(name)}  # fmt: skip
+                gap = {
+                    "stream": name,
+                    "start_ns": self._gap_open.pop(name),
+                    "end_ns": t_ns,
+                    "ticks": self._gap_ticks.pop(name),
+                }
                 self.gaps.append(gap)
                 self.gaps_total += 1
                 closed.append(gap)
@@ -93,8 +97,10 @@ class Diagnostics:
             self._last_ns, self._last_samples, self._last_ticks = now_ns, dict(self.samples), self.ticks
             lat = np.array(self._recent_latency, dtype=np.float64) if self._recent_latency else None
             gaps, self.gaps = self.gaps, []
-            open_gaps = [{"stream": n, "start_ns": t, "end_ns": None, "ticks": self._gap_ticks[n]}
-                         for n, t in self._gap_open.items()]  # fmt: skip
+            open_gaps = [
+                {"stream": n, "start_ns": t, "end_ns": None, "ticks": self._gap_ticks[n]}
+                for n, t in self._gap_open.items()
+            ]
             drops, parse_errors = _drops(devices)
             out: dict[str, Any] = {
                 "rates_hz": rates,
@@ -110,7 +116,9 @@ class Diagnostics:
                 "clock_resets": dict(self.clock_resets),
                 "gaps": gaps + open_gaps,
                 "gaps_total": self.gaps_total,
-                "tick_latency_ms": None if lat is None else {
+                "tick_latency_ms": None
+                if lat is None
+                else {
                     "p50": round(float(np.percentile(lat, 50)) / 1e6, 3),
                     "p99": round(float(np.percentile(lat, 99)) / 1e6, 3),
                     "max": round(float(lat.max()) / 1e6, 3),
@@ -124,8 +132,19 @@ class Diagnostics:
         return out
 
 
-_PARSE_REASONS = frozenset({"wrong_dlc", "bad_command", "malformed", "bad_checksum", "tx2_without_tx1",
-                            "repeated_tx1", "no_quaternion", "unexpected_message", "bad_checksums"})
+_PARSE_REASONS = frozenset(
+    {
+        "wrong_dlc",
+        "bad_command",
+        "malformed",
+        "bad_checksum",
+        "tx2_without_tx1",
+        "repeated_tx1",
+        "no_quaternion",
+        "unexpected_message",
+        "bad_checksums",
+    }
+)
 
 
 def _flat_devices(devices: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:

@@ -27,8 +27,14 @@ if TYPE_CHECKING:
 class LabDevices:
     """The RFT80 bus, the trackers and the MVN stream of one lab configuration."""
 
-    def __init__(self, config: LabConfig, trackers: list[TrackerConfig], speed: float = 1.0,
-                 startup_timeout_s: float = 5.0, warn: Callable[[str], None] = print) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: LabConfig,
+        trackers: list[TrackerConfig],
+        speed: float = 1.0,
+        startup_timeout_s: float = 5.0,
+        warn: Callable[[str], None] = print,
+    ) -> None:
         self.config = config
         self.trackers = trackers
         self.speed = speed
@@ -59,9 +65,12 @@ class LabDevices:
             kwargs["bitrate"] = cfg.can.bitrate
         self._bus = open_bus(**kwargs)
         self.rft80 = Rft80Bus(
-            self._bus, [Rft80Sensor.from_config(s) for s in cfg.sensors], sink=on_wrench,
-            stale_timeout_s=0.1 * speed, restart_interval_s=0.5 * speed,
-        )  # fmt: skip
+            self._bus,
+            [Rft80Sensor.from_config(s) for s in cfg.sensors],
+            sink=on_wrench,
+            stale_timeout_s=0.1 * speed,
+            restart_interval_s=0.5 * speed,
+        )
         self.rft80.start()
         for s in cfg.sensors:
             driver = self.rft80[s.name]
@@ -80,14 +89,20 @@ class LabDevices:
         speed = self.speed
         for t in self.trackers:
             d = XbusTrackerDriver(
-                t.port, t.name, sink=on_imu, rate_hz=t.rate_hz, baudrate=t.baud,
-                stale_timeout_s=0.5 * speed, reconfigure_after_s=2.0 * speed,
-            )  # fmt: skip
+                t.port,
+                t.name,
+                sink=on_imu,
+                rate_hz=t.rate_hz,
+                baudrate=t.baud,
+                stale_timeout_s=0.5 * speed,
+                reconfigure_after_s=2.0 * speed,
+            )
             d.start()
             self.xbus[t.name] = d
         mvn = self.config.xsens.mvn
-        self.mvn = MvnReceiver(on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id,
-                               stale_timeout_s=0.5 * speed)  # fmt: skip
+        self.mvn = MvnReceiver(
+            on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id, stale_timeout_s=0.5 * speed
+        )
         self.mvn.start()
 
     def _wait_for_xsens(self) -> None:
@@ -104,15 +119,17 @@ class LabDevices:
             time.sleep(0.02)
         for name, d in self.xbus.items():
             if name in pending:
-                self.missing.append(f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
-                                    f"({d.errors[-1] if d.errors else 'no answer'})")  # fmt: skip
+                self.missing.append(
+                    f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
+                    f"({d.errors[-1] if d.errors else 'no answer'})"
+                )
             else:
-                self.info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port,
-                                              "rate_hz": d.rate_hz}  # fmt: skip
+                self.info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port, "rate_hz": d.rate_hz}
         mvn = self.config.xsens.mvn
         if "mvn" in pending:
-            self.missing.append(f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} "
-                                f"within {self.startup_timeout_s} s")  # fmt: skip
+            self.missing.append(
+                f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} within {self.startup_timeout_s} s"
+            )
         else:
             self.info["mvn"] = {"host": mvn.host, "port": mvn.port, "character_id": mvn.character_id}
 

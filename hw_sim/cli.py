@@ -41,8 +41,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="TASK",
         help="personas/tasks to generate: P1 (reach_cup), P2 (spoon_transport), P3 (jug_pour); default all",
     )
-    cohort.add_argument("--jobs", type=int, default=None,
-                        help="worker processes, one session file each at a time (default: CPU count, at most 4)")
+    cohort.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="worker processes, one session file each at a time (default: CPU count, at most 4)",
+    )
     cohort.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     cohort.set_defaults(func=_run_cohort)
 
@@ -64,8 +68,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--seed", type=int, default=0, help="cohort seed (default 0)")
     run.add_argument("--task", default="P1", help="P1 (reach_cup), P2 (spoon_transport) or P3 (jug_pour); default P1")
     run.add_argument("--speed", type=float, default=1.0, help="simulated seconds per real second (default 1)")
-    run.add_argument("--duration", type=float, default=None,
-                     help="stop after this many simulated seconds (default: until Ctrl-C)")
+    run.add_argument(
+        "--duration", type=float, default=None, help="stop after this many simulated seconds (default: until Ctrl-C)"
+    )
     run.add_argument("--mvn-rate", type=int, default=100, choices=(60, 100, 240), help="MVN stream rate (Hz)")
     run.add_argument("--ports-json", default=None, help="write {tracker name: pty path} to this JSON file")
     run.set_defaults(func=_run_lab)
@@ -87,8 +92,7 @@ def _run_cohort(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise SimError(f"--out: {out}: expected a directory, got a file")
-    paths = write_cohort(out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs,
-                         progress=not args.no_progress)
+    paths = write_cohort(out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress)
     print(f"wrote {len(paths)} session files to {out}", file=sys.stderr)
     return 0
 
@@ -114,11 +118,22 @@ def _run_lab(args: argparse.Namespace) -> int:
 
             with open(args.ports_json, "w", encoding="utf-8") as f:
                 json.dump(ports, f, indent=1)
-        print(f"simulated lab running ({config.can.interface}:{config.can.channel}, MVN to "
-              f"{config.xsens.mvn.host}:{config.xsens.mvn.port}); Ctrl-C stops", file=sys.stderr)
+        print(
+            f"simulated lab running ({config.can.interface}:{config.can.channel}, MVN to "
+            f"{config.xsens.mvn.host}:{config.xsens.mvn.port}); Ctrl-C stops",
+            file=sys.stderr,
+        )
 
-    stats = run_lab(config, pair=args.pair, seed=args.seed, task=persona, speed=args.speed,
-                    duration_s=args.duration, mvn_rate_hz=args.mvn_rate, on_ready=ready)
+    stats = run_lab(
+        config,
+        pair=args.pair,
+        seed=args.seed,
+        task=persona,
+        speed=args.speed,
+        duration_s=args.duration,
+        mvn_rate_hz=args.mvn_rate,
+        on_ready=ready,
+    )
     print(f"stopped: {stats}", file=sys.stderr)
     return 0
 
@@ -148,10 +163,17 @@ def run_lab(
     cfg: Any = config
     stop_event: Any = stop if stop is not None else threading.Event()
     lab = SimulatedLab(
-        cfg, speed=speed, seed=seed, pair=pair, task=task, can_interface="config",
-        mvn_address=(cfg.xsens.mvn.host, cfg.xsens.mvn.port), mvn_rate_hz=mvn_rate_hz,
-        subject=(cfg.subject.height_m, cfg.subject.mass_kg), repeat=True,
-    )  # fmt: skip
+        cfg,
+        speed=speed,
+        seed=seed,
+        pair=pair,
+        task=task,
+        can_interface="config",
+        mvn_address=(cfg.xsens.mvn.host, cfg.xsens.mvn.port),
+        mvn_rate_hz=mvn_rate_hz,
+        subject=(cfg.subject.height_m, cfg.subject.mass_kg),
+        repeat=True,
+    )
     try:
         reached = lab.start()
         lab.start_timeline()

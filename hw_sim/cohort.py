@@ -84,8 +84,9 @@ def _transition(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     return a + (b - a) * sc.minimum_jerk(s)[:, None]
 
 
-def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
-                  model: wr.WrenchModel | None = None) -> SimSession:
+def build_session(
+    pair: sc.PairSpec, task: str, body: Any | None = None, model: wr.WrenchModel | None = None
+) -> SimSession:
     """Simulate a pair's whole session of one task (6 variations x 4 trials)."""
     model = wr.WrenchModel() if model is None else model
     spec = sc.task_spec(task)
@@ -114,8 +115,7 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
     events.append((0, EVENT_SESSION_START, {"pair": str(pair.index), "persona": spec.persona, "task": spec.name}))
     add(_hold(here, n_lead))
     for var in spec.variations:
-        events.append((n, "variation", {"index": var.index, "label": var.label,
-                                        "levels": spec.levels_dict(var)}))
+        events.append((n, "variation", {"index": var.index, "label": var.label, "levels": spec.levels_dict(var)}))
         first = trials[(var.index - 1) * sc.REPETITIONS]
         add(_transition(here, first.q[0], n_rest))
         bias_windows.append((var.index, n, n + n_bias - 1))
@@ -123,11 +123,19 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
         for trial in trials[(var.index - 1) * sc.REPETITIONS : var.index * sc.REPETITIONS]:
             add(_transition(here, trial.q[0], n_rest))
             start = n
-            events.append((start, EVENT_TRIAL_START, {
-                "variation": var.label, "repetition": trial.repetition, "variation_index": var.index,
-                "levels": trial.levels,
-                "ground_truth_policy": trial.policy.as_dict() if trial.policy is not None else None,
-            }))
+            events.append(
+                (
+                    start,
+                    EVENT_TRIAL_START,
+                    {
+                        "variation": var.label,
+                        "repetition": trial.repetition,
+                        "variation_index": var.index,
+                        "levels": trial.levels,
+                        "ground_truth_policy": trial.policy.as_dict() if trial.policy is not None else None,
+                    },
+                )
+            )
             for p, k in enumerate(trial.task_points.tolist()):
                 events.append((start + k, EVENT_MARK, {"index": p}))
             add(trial.q, trial.tau)
@@ -187,12 +195,15 @@ def build_session(pair: sc.PairSpec, task: str, body: Any | None = None,
             "impairment": asdict(pair.impairments[spec.persona]),
             "policy": pair.policies[spec.persona].as_dict(),
             "wrench_model": model.as_dict(),
-            "biases": [{"start_s": b.start_s, "offset": b.offset.tolist(), "drift_per_s": b.drift_per_s.tolist()}
-                       for b in biases],
+            "biases": [
+                {"start_s": b.start_s, "offset": b.offset.tolist(), "drift_per_s": b.drift_per_s.tolist()}
+                for b in biases
+            ],
         },
     }
-    return SimSession(pair, spec, t_s, q, qdot, tau_true, readings, wrenches, tau, rotations, events, trials,
-                      biases, model, metadata)
+    return SimSession(
+        pair, spec, t_s, q, qdot, tau_true, readings, wrenches, tau, rotations, events, trials, biases, model, metadata
+    )
 
 
 def session_filename(pair: int, spec: sc.TaskSpec) -> str:
@@ -227,8 +238,9 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     spec = session.model.sensor
     # The decoded wrench is exactly raw / divider: the writer stores the counts only.
     dividers = {name: (spec.force_divider, spec.torque_divider) for name in wr.SENSOR_NAMES}
-    with SessionWriter(path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS,
-                       wrench_dividers=dividers) as writer:
+    with SessionWriter(
+        path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
+    ) as writer:
         for a in range(0, n, block):
             b = min(a + block, n)
             while next_event < len(events) and events[next_event][0] < b:
@@ -240,35 +252,50 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
                 writer.write_imu_batch(name, t_ns[a:b], quats[a:b, s], counter[a:b], fine[a:b])
             for i in range(a, b):
                 segments = {sid: (seg_p[sid][i], seg_q[sid][i]) for sid in ids}
-                writer.write_pose(PoseSample(int(t_ns[i]), i, time_code_ms[i], segments,
-                                             {k: joints[k][i] for k in joint_keys}))
-            writer.write_interaction_batch(t_ns[a:b], session.q[a:b], session.qdot[a:b], session.tau[a:b],
-                                           session.wrenches[a:b])
+                writer.write_pose(
+                    PoseSample(int(t_ns[i]), i, time_code_ms[i], segments, {k: joints[k][i] for k in joint_keys})
+                )
+            writer.write_interaction_batch(
+                t_ns[a:b], session.q[a:b], session.qdot[a:b], session.tau[a:b], session.wrenches[a:b]
+            )
             writer.write_ground_truth_batch(t_ns[a:b], session.tau_true[a:b])
             for i in range(a, b, TF_EVERY):  # blocks start at multiples of TF_EVERY
                 k = i // TF_EVERY
                 poses = {seg: (rp[0][k], rp[1][k]) for seg, rp in tf_poses.items()}
                 writer.write_tf(int(t_ns[i]), tf_from_poses(poses))
-            writer.write_diagnostics(int(t_ns[a]), {
-                "rates_hz": {**{f"rft/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES},
-                             **{f"imu/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES}, "mvn": float(sc.RATE_HZ)},
-                "drops": 0,
-                "parse_errors": 0,
-                "overloads": int(np.count_nonzero(r.overload[a:b])),
-                "simulated": True,
-            })
+            writer.write_diagnostics(
+                int(t_ns[a]),
+                {
+                    "rates_hz": {
+                        **{f"rft/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES},
+                        **{f"imu/{s}": float(sc.RATE_HZ) for s in wr.SENSOR_NAMES},
+                        "mvn": float(sc.RATE_HZ),
+                    },
+                    "drops": 0,
+                    "parse_errors": 0,
+                    "overloads": int(np.count_nonzero(r.overload[a:b])),
+                    "simulated": True,
+                },
+            )
     return path
 
 
 # Where each MVN segment's origin is on the model (the spine segments spread between the pelvis
 # and the top of the trunk, where the shoulder girdle starts).
 _MVN_SPINE_FRACTIONS = {"L5": 0.25, "L3": 0.5, "T12": 0.75}
-_MVN_SEGMENT_ORIGIN = {"Pelvis": "pelvis", "T8": "shoulder", "RightShoulder": "shoulder",
-                       "RightUpperArm": "upper_arm", "RightForeArm": "forearm", "RightHand": "hand"}
+_MVN_SEGMENT_ORIGIN = {
+    "Pelvis": "pelvis",
+    "T8": "shoulder",
+    "RightShoulder": "shoulder",
+    "RightUpperArm": "upper_arm",
+    "RightForeArm": "forearm",
+    "RightHand": "hand",
+}
 
 
-def mvn_pose_arrays(body: Any, q: np.ndarray) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray],
-                                                        dict[tuple[int, int], np.ndarray]]:
+def mvn_pose_arrays(
+    body: Any, q: np.ndarray
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray], dict[tuple[int, int], np.ndarray]]:
     """What MVN would stream for q (N, 10): ({segment ID: quaternion (N, 4) w-x-y-z},
     {segment ID: position (N, 3) m}, {(parent point, child point): joint angles (N, 3) deg})."""
     from daq.body import MVN_SEGMENT_IDS, mvn_joint_angles_from_q, mvn_segments_from_q
@@ -297,8 +324,14 @@ def _one(args: tuple[int, int, str, str]) -> str:
     return str(path)
 
 
-def write_cohort(out: str | Path, pairs: int = 14, seed: int = 0, tasks: Sequence[str] = ("P1", "P2", "P3"),
-                 jobs: int = 1, progress: bool = True) -> list[Path]:
+def write_cohort(
+    out: str | Path,
+    pairs: int = 14,
+    seed: int = 0,
+    tasks: Sequence[str] = ("P1", "P2", "P3"),
+    jobs: int = 1,
+    progress: bool = True,
+) -> list[Path]:
     """Write every pair's session of every task under `out`. Returns the file paths in order."""
     from tqdm import tqdm
 
@@ -364,8 +397,11 @@ class SessionSources:
         """The MVN sample at sim time t_s: ({segment ID: quaternion (4,)}, {segment ID: position (3,) m},
         {(parent point, child point): joint angles (3,) deg})."""
         i, _, _ = self._at(t_s)  # MVN streams its own samples: the nearest tick
-        return ({k: v[i] for k, v in self._seg_q.items()}, {k: v[i] for k, v in self._seg_p.items()},
-                {k: v[i] for k, v in self._joints.items()})
+        return (
+            {k: v[i] for k, v in self._seg_q.items()},
+            {k: v[i] for k, v in self._seg_p.items()},
+            {k: v[i] for k, v in self._joints.items()},
+        )
 
     def q(self, t_s: float) -> np.ndarray:
         """The patient's q (10,) at sim time t_s (for checks)."""

@@ -38,8 +38,6 @@ def rng_for(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key)))
 
 
-
-
 @dataclass(frozen=True)
 class Factor:
     """One variation factor and its levels (in the paper's order)."""
@@ -197,10 +195,15 @@ def nominal_task_postures(spec: TaskSpec, variation: Variation) -> np.ndarray:
     if spec.persona == "P2":
         grip = {"upright": 0.15, "sideways": 0.90}[la]
         reach = {"close": 0, "middle": 1, "far": 2}[lb]
-        spoon = _posture(shoulder_flexion=0.38, shoulder_abduction=0.10, elbow_flexion=1.20,
-                         forearm_pronation=grip)
-        bowl = _posture(trunk_flexion=0.05, shoulder_flexion=0.58, shoulder_abduction=0.08,
-                        shoulder_rotation=0.10, elbow_flexion=1.00, forearm_pronation=grip - 0.50)
+        spoon = _posture(shoulder_flexion=0.38, shoulder_abduction=0.10, elbow_flexion=1.20, forearm_pronation=grip)
+        bowl = _posture(
+            trunk_flexion=0.05,
+            shoulder_flexion=0.58,
+            shoulder_abduction=0.08,
+            shoulder_rotation=0.10,
+            elbow_flexion=1.00,
+            forearm_pronation=grip - 0.50,
+        )
         plate = _posture(
             trunk_flexion=0.03 + 0.05 * reach,
             clavicle_protraction=0.03 * reach,
@@ -214,8 +217,7 @@ def nominal_task_postures(spec: TaskSpec, variation: Variation) -> np.ndarray:
     if spec.persona == "P3":
         reach = {"close": 0, "middle": 1, "far": 2}[lb]
         tilt = {"half": 0.95, "full": 0.60}[la]  # a half-full jug is tipped further to pour
-        jug = _posture(shoulder_flexion=0.50, shoulder_abduction=0.28, elbow_flexion=1.00,
-                       forearm_pronation=0.10)
+        jug = _posture(shoulder_flexion=0.50, shoulder_abduction=0.28, elbow_flexion=1.00, forearm_pronation=0.10)
         pour = _posture(
             trunk_flexion=0.03 + 0.05 * reach,
             clavicle_protraction=0.04 * reach,

@@ -24,13 +24,9 @@ def _check_intervals(owner: str, name: str, intervals: Sequence[Interval]) -> tu
         try:
             start, duration = (float(v) for v in item)
         except (TypeError, ValueError):
-            raise SimError(
-                f"{owner}: {name}: expected (start_s, duration_s) pairs, got {item!r}"
-            ) from None
+            raise SimError(f"{owner}: {name}: expected (start_s, duration_s) pairs, got {item!r}") from None
         if not (np.isfinite(start) and np.isfinite(duration) and duration >= 0.0):
-            raise SimError(
-                f"{owner}: {name}: expected a finite start and a duration >= 0, got {item!r}"
-            )
+            raise SimError(f"{owner}: {name}: expected a finite start and a duration >= 0, got {item!r}")
         checked.append((start, duration))
     return tuple(checked)
 
@@ -92,16 +88,10 @@ class Rft80Faults:
             "orphan_tx2_probability",
         ):
             _check_probability("Rft80Faults", name, getattr(self, name))
-        object.__setattr__(
-            self, "silences", _check_intervals("Rft80Faults", "silences", self.silences)
-        )
-        object.__setattr__(
-            self, "overloads", _check_intervals("Rft80Faults", "overloads", self.overloads)
-        )
+        object.__setattr__(self, "silences", _check_intervals("Rft80Faults", "silences", self.silences))
+        object.__setattr__(self, "overloads", _check_intervals("Rft80Faults", "overloads", self.overloads))
         if not 0 <= int(self.overload_axes) <= 0x3F:
-            raise SimError(
-                f"Rft80Faults: overload_axes: expected a 6-bit mask, got {self.overload_axes!r}"
-            )
+            raise SimError(f"Rft80Faults: overload_axes: expected a 6-bit mask, got {self.overload_axes!r}")
 
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
@@ -156,13 +146,8 @@ class XbusFaults:
         for name in ("garbage_probability", "bad_checksum_probability", "drop_probability"):
             _check_probability("XbusFaults", name, getattr(self, name))
         if not 1 <= int(self.garbage_max_bytes) <= 255:
-            raise SimError(
-                "XbusFaults: garbage_max_bytes: expected 1..255, "
-                f"got {self.garbage_max_bytes!r}"
-            )
-        object.__setattr__(
-            self, "vanishes", _check_intervals("XbusFaults", "vanishes", self.vanishes)
-        )
+            raise SimError(f"XbusFaults: garbage_max_bytes: expected 1..255, got {self.garbage_max_bytes!r}")
+        object.__setattr__(self, "vanishes", _check_intervals("XbusFaults", "vanishes", self.vanishes))
 
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)

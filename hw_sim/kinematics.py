@@ -174,14 +174,14 @@ def patient_kinematics(
         if imp.pronation_lag > 0.0:
             lag = imp.pronation_lag
             s_f = (s - lag) / (1.0 - lag)
-            seg[:, FOREARM_PRONATION] = targets[k, FOREARM_PRONATION] + (
-                targets[k + 1, FOREARM_PRONATION] - targets[k, FOREARM_PRONATION]
-            ) * minimum_jerk(s_f) + bumps[k, FOREARM_PRONATION] * _bell(s)
+            seg[:, FOREARM_PRONATION] = (
+                targets[k, FOREARM_PRONATION]
+                + (targets[k + 1, FOREARM_PRONATION] - targets[k, FOREARM_PRONATION]) * minimum_jerk(s_f)
+                + bumps[k, FOREARM_PRONATION] * _bell(s)
+            )
         if imp.tremor_rad > 0.0:
             tt = t[i0 + 1 : i0 + m + 1]
-            seg[:, FOREARM_PRONATION] += (
-                imp.tremor_rad * np.sin(2 * np.pi * imp.tremor_hz * tt + phase) * _bell(s)
-            )
+            seg[:, FOREARM_PRONATION] += imp.tremor_rad * np.sin(2 * np.pi * imp.tremor_hz * tt + phase) * _bell(s)
         q[i0 + 1 : i0 + m + 1] = seg
         i0 += m
         tps.append(i0)
@@ -202,6 +202,7 @@ def nominal_path(spec: TaskSpec, variation: Variation, samples_per_move: int = 6
     """The variation's unimpaired task path (the therapist's reference). Returns (M, 10) rad."""
     postures = nominal_task_postures(spec, variation)
     s = np.linspace(0.0, 1.0, samples_per_move)
-    parts = [postures[k] + (postures[k + 1] - postures[k]) * minimum_jerk(s)[:, None]
-             for k in range(postures.shape[0] - 1)]
+    parts = [
+        postures[k] + (postures[k + 1] - postures[k]) * minimum_jerk(s)[:, None] for k in range(postures.shape[0] - 1)
+    ]
     return np.concatenate(parts)

@@ -136,8 +136,9 @@ class SimulatedLab:
         repeat: bool = False,
     ) -> None:
         if can_interface not in ("virtual", "udp_multicast", "config"):
-            raise SimError(f"SimulatedLab: can_interface: expected 'virtual', 'udp_multicast' or 'config', "
-                           f"got {can_interface!r}")  # fmt: skip
+            raise SimError(
+                f"SimulatedLab: can_interface: expected 'virtual', 'udp_multicast' or 'config', got {can_interface!r}"
+            )
         if mvn_rate_hz not in (60, 100, 240):
             raise SimError(f"SimulatedLab: mvn_rate_hz: expected 60, 100 or 240, got {mvn_rate_hz!r}")
         self.can_interface = can_interface
@@ -279,33 +280,50 @@ class SimulatedLab:
             channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
             # preserve_timestamps: the frames keep the simulators' sample times (the daemon's clock
             # base when the simulated clock is installed), as a timestamping CAN interface gives them
-            self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False,
-                                preserve_timestamps=True)  # fmt: skip
+            self._bus = can.Bus(
+                interface="virtual", channel=channel, receive_own_messages=False, preserve_timestamps=True
+            )
         sensors = []
         for k, s in enumerate(cfg.sensors):
             sensors.append(
                 SimulatedRft80(
-                    None, s.command_id, s.tx1_id, s.tx2_id,
+                    None,
+                    s.command_id,
+                    s.tx1_id,
+                    s.tx2_id,
                     wrench_source=self._wrench_source(self._frame_index[s.frame]),
-                    clock=self.clock, faults=self.faults.rft80.get(s.name),
-                    serial=f"SIM{k + 1:05d}", force_divider=s.force_divider, torque_divider=s.torque_divider,
+                    clock=self.clock,
+                    faults=self.faults.rft80.get(s.name),
+                    serial=f"SIM{k + 1:05d}",
+                    force_divider=s.force_divider,
+                    torque_divider=s.torque_divider,
                 )
-            )  # fmt: skip
+            )
         self.rft80_bus = SimulatedRft80Bus(self._bus, sensors, self.clock)
         self.rft80_bus.start()
         trackers = []
         for k, t in enumerate(cfg.xsens.trackers):
             frame = self._frame_index[cfg.sensor(t.sensor).frame]
             sim = SimulatedXbusTracker(
-                self._orientation_source(frame), clock=self.clock, faults=self.faults.xbus.get(t.name),
-                device_id=0x0380_1230 + k, rate_hz=t.rate_hz,
+                self._orientation_source(frame),
+                clock=self.clock,
+                faults=self.faults.xbus.get(t.name),
+                device_id=0x0380_1230 + k,
+                rate_hz=t.rate_hz,
             )
             sim.start()
             self.trackers[t.name] = sim
             trackers.append(dataclasses.replace(t, port=sim.port))
         host, port = self.mvn_address or ("127.0.0.1", free_udp_port())
-        self.mvn = MvnStreamer(self._pose_source, host=host, port=int(port), rate_hz=self.mvn_rate_hz,
-                               clock=self.clock, faults=self.faults.mvn, character_id=cfg.xsens.mvn.character_id)
+        self.mvn = MvnStreamer(
+            self._pose_source,
+            host=host,
+            port=int(port),
+            rate_hz=self.mvn_rate_hz,
+            clock=self.clock,
+            faults=self.faults.mvn,
+            character_id=cfg.xsens.mvn.character_id,
+        )
         self.mvn.start()
         return dataclasses.replace(
             cfg,
@@ -372,10 +390,12 @@ class SimulatedLab:
                 continue
             if kind == EVENT_SESSION_START:
                 params = {
-                    "pair": str(self.pair_index), "persona": self.spec.persona, "task": self.spec.name,
+                    "pair": str(self.pair_index),
+                    "persona": self.spec.persona,
+                    "task": self.spec.name,
                     "subject": {"height_m": float(self.pair.height_m), "mass_kg": float(self.pair.mass_kg)},
                     "notes": f"simulated session (hw_sim.lab, seed {self.seed})",
-                }  # fmt: skip
+                }
             elif kind == EVENT_BIAS_CAPTURE:
                 params = {"variation": str(fields["variation"]), "seconds": float(fields["seconds"])}
             elif kind == EVENT_TRIAL_START:
@@ -420,8 +440,9 @@ class SimulatedLab:
         missing = [n for n in names if n not in rotations]
         unknown = sorted(set(rotations) - set(names))
         if missing or unknown:
-            raise SimError(f"SimulatedLab.hold_pose: expected a rotation for each of {names}; "
-                           f"missing {missing}, unknown {unknown}")  # fmt: skip
+            raise SimError(
+                f"SimulatedLab.hold_pose: expected a rotation for each of {names}; missing {missing}, unknown {unknown}"
+            )
         rot = np.tile(np.eye(3), (len(wr.SENSOR_NAMES), 1, 1))
         for s in self.config.sensors:
             r = np.asarray(rotations[s.name], dtype=np.float64)

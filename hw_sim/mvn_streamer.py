@@ -193,9 +193,7 @@ class MvnStreamer(GuardedThreadMixin):
         quats, positions, joints = self.pose_source(t)
         out: list[bytes] = []
         for mt in self.message_types:
-            items = self._segment_items(quats, positions) if mt == "02" else self._joint_items(
-                quats, joints
-            )
+            items = self._segment_items(quats, positions) if mt == "02" else self._joint_items(quats, joints)
             parts = min(self.faults.split_into, len(items))
             bounds = [round(i * len(items) / parts) for i in range(parts + 1)]
             last = parts - 1
@@ -203,15 +201,19 @@ class MvnStreamer(GuardedThreadMixin):
                 chunk = items[bounds[index] : bounds[index + 1]]
                 payload = chunk.tobytes()
                 header = mxtp_header(
-                    mt, sample_counter, index, index == last, len(chunk),
-                    time_code_ms, len(payload), self.character_id,
+                    mt,
+                    sample_counter,
+                    index,
+                    index == last,
+                    len(chunk),
+                    time_code_ms,
+                    len(payload),
+                    self.character_id,
                 )
                 out.append(header + payload)
         return out
 
-    def _segment_items(
-        self, quats: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray]
-    ) -> np.ndarray:
+    def _segment_items(self, quats: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray]) -> np.ndarray:
         items = np.zeros(MVN_SEGMENT_COUNT, dtype=_SEGMENT_DTYPE)
         items["id"] = np.arange(1, MVN_SEGMENT_COUNT + 1)
         items["q"][:, 0] = 1.0
@@ -223,15 +225,11 @@ class MvnStreamer(GuardedThreadMixin):
                 items["pos"][sid - 1] = np.asarray(p, float).reshape(3)
         return items
 
-    def _joint_items(
-        self, quats: Mapping[int, np.ndarray], joints: Mapping[tuple[int, int], np.ndarray]
-    ) -> np.ndarray:
+    def _joint_items(self, quats: Mapping[int, np.ndarray], joints: Mapping[tuple[int, int], np.ndarray]) -> np.ndarray:
         extra = tuple(pc for pc in joints if pc not in _STANDARD_INDEX)
         cached = self._joint_templates.get(extra)
         if cached is None:
-            pairs = list(_STANDARD_PAIRS) + list(extra) + [
-                (p, c) for _n, p, c in MVN_ERGONOMIC_JOINTS
-            ]
+            pairs = list(_STANDARD_PAIRS) + list(extra) + [(p, c) for _n, p, c in MVN_ERGONOMIC_JOINTS]
             template = np.zeros(len(pairs), dtype=_JOINT_DTYPE)
             template["parent"] = [p for p, _ in pairs]
             template["child"] = [c for _, c in pairs]

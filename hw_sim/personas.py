@@ -29,15 +29,29 @@ class Impairment:
 
 def draw_impairment(persona: str, rng: np.random.Generator) -> Impairment:
     if persona == "P1":
-        return Impairment("P1", slowness=rng.uniform(1.7, 2.2), range_fraction=rng.uniform(0.55, 0.70),
-                          sag_rad=rng.uniform(0.06, 0.12))
+        return Impairment(
+            "P1",
+            slowness=rng.uniform(1.7, 2.2),
+            range_fraction=rng.uniform(0.55, 0.70),
+            sag_rad=rng.uniform(0.06, 0.12),
+        )
     if persona == "P2":
-        return Impairment("P2", slowness=rng.uniform(1.2, 1.4), range_fraction=rng.uniform(0.40, 0.60),
-                          pronation_lag=rng.uniform(0.2, 0.35), tremor_rad=rng.uniform(0.01, 0.03),
-                          tremor_hz=rng.uniform(4.0, 6.0))
+        return Impairment(
+            "P2",
+            slowness=rng.uniform(1.2, 1.4),
+            range_fraction=rng.uniform(0.40, 0.60),
+            pronation_lag=rng.uniform(0.2, 0.35),
+            tremor_rad=rng.uniform(0.01, 0.03),
+            tremor_hz=rng.uniform(4.0, 6.0),
+        )
     if persona == "P3":
-        return Impairment("P3", slowness=rng.uniform(1.05, 1.2), range_fraction=1.0,
-                          hitch_gain=rng.uniform(0.25, 0.40), trunk_gain=rng.uniform(0.10, 0.20))
+        return Impairment(
+            "P3",
+            slowness=rng.uniform(1.05, 1.2),
+            range_fraction=1.0,
+            hitch_gain=rng.uniform(0.25, 0.40),
+            trunk_gain=rng.uniform(0.10, 0.20),
+        )
     raise SimError(f"persona: expected P1, P2 or P3, got {persona!r}")
 
 
@@ -125,8 +139,12 @@ class PairSpec:
     policies: Mapping[str, PolicyParams]
 
     def metadata(self) -> dict[str, str]:
-        return {"pair": str(self.index), "seed": str(self.seed), "height_m": f"{self.height_m:.4f}",
-                "mass_kg": f"{self.mass_kg:.3f}"}
+        return {
+            "pair": str(self.index),
+            "seed": str(self.seed),
+            "height_m": f"{self.height_m:.4f}",
+            "mass_kg": f"{self.mass_kg:.3f}",
+        }
 
 
 def make_pair(seed: int, index: int) -> PairSpec:

@@ -38,13 +38,33 @@ ERR_OUT_OF_RANGE = 2
 ERR_SET_FAILED = 3
 
 FILTER_CUTOFFS_HZ: dict[int, float] = {
-    1: 500.0, 2: 300.0, 3: 200.0, 4: 150.0, 5: 100.0, 6: 50.0, 7: 40.0,
-    8: 30.0, 9: 20.0, 10: 10.0, 11: 5.0, 12: 3.0, 13: 2.0, 14: 1.0,
+    1: 500.0,
+    2: 300.0,
+    3: 200.0,
+    4: 150.0,
+    5: 100.0,
+    6: 50.0,
+    7: 40.0,
+    8: 30.0,
+    9: 20.0,
+    10: 10.0,
+    11: 5.0,
+    12: 3.0,
+    13: 2.0,
+    14: 1.0,
 }
 """Filter parameter -> first-order low-pass cut-off (Hz); parameter 0 is off."""
 
 OUTPUT_RATES_HZ: dict[int, float] = {
-    0: 200.0, 1: 10.0, 2: 20.0, 3: 50.0, 4: 100.0, 5: 200.0, 6: 333.0, 7: 500.0, 8: 1000.0,
+    0: 200.0,
+    1: 10.0,
+    2: 20.0,
+    3: 50.0,
+    4: 100.0,
+    5: 200.0,
+    6: 333.0,
+    7: 500.0,
+    8: 1000.0,
 }
 """Output-rate parameter -> F/T frame-pair rate (Hz)."""
 
@@ -60,9 +80,8 @@ WrenchSource = Callable[[float], "np.ndarray | Sequence[float]"]
 
 # --- the encoder (pure functions) -------------------------------------------------------------
 
-def quantise_wrench(
-    wrench: np.ndarray, force_divider: float = 50.0, torque_divider: float = 1000.0
-) -> np.ndarray:
+
+def quantise_wrench(wrench: np.ndarray, force_divider: float = 50.0, torque_divider: float = 1000.0) -> np.ndarray:
     """(6,) N / N·m -> (6,) int counts, rounded and saturated to int16."""
     w = np.asarray(wrench, dtype=float).reshape(6)
     scaled = np.concatenate([w[:3] * force_divider, w[3:] * torque_divider])
@@ -110,6 +129,7 @@ def ascii_field(name: str, text: str) -> bytes:
 
 
 # --- the device -------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Rft80Ids:
@@ -175,10 +195,7 @@ class SimulatedRft80:
     ) -> None:
         ids = Rft80Ids(int(command_id), int(tx1_id), int(tx2_id))
         if not ids.valid():
-            raise SimError(
-                "SimulatedRft80: command_id/tx1_id/tx2_id: expected three distinct values 1-255, "
-                f"got {ids}"
-            )
+            raise SimError(f"SimulatedRft80: command_id/tx1_id/tx2_id: expected three distinct values 1-255, got {ids}")
         self.bus = bus
         self.clock = clock if clock is not None else SimClock()
         self.faults = faults if faults is not None else Rft80Faults()
@@ -204,9 +221,7 @@ class SimulatedRft80:
         self._owner: SimulatedRft80Bus | None = None
         # Silences already over when the sensor is made do not reboot it.
         now = self.clock.now()
-        self._silence_done = {
-            i for i, (start, duration) in enumerate(self.faults.silences) if now >= start + duration
-        }
+        self._silence_done = {i for i, (start, duration) in enumerate(self.faults.silences) if now >= start + duration}
         self._reset_volatile()
 
     # -- lifecycle --
@@ -331,7 +346,7 @@ class SimulatedRft80:
             if is_tx1 and fault.orphan_tx2:
                 self.stats.orphan_tx2 += 1
                 continue
-            if (fault.drop_tx1 if is_tx1 else fault.drop_tx2):
+            if fault.drop_tx1 if is_tx1 else fault.drop_tx2:
                 self.stats.frames_dropped += 1
                 continue
             kept.append((arb_id, data))
@@ -395,8 +410,7 @@ class SimulatedRft80:
             return self._set_result(cmd, 0)
         if cmd == CMD_READ_IDS:
             cur, pend = self._ids, self._pending_ids
-            return self._reply(cmd, bytes([cur.command, cur.tx1, cur.tx2,
-                                           pend.command, pend.tx1, pend.tx2]))
+            return self._reply(cmd, bytes([cur.command, cur.tx1, cur.tx2, pend.command, pend.tx1, pend.tx2]))
         if cmd == CMD_SET_FILTER:
             ftype, fparam = p[0], p[1]
             if ftype > 1 or (ftype == 1 and fparam > 14):
@@ -563,16 +577,12 @@ class SimulatedRft80Bus:
     sensors: SimulatedRft80 built with bus=None (their own bus argument is ignored).
     """
 
-    def __init__(
-        self, bus: can.BusABC, sensors: Sequence[SimulatedRft80], clock: SimClock | None = None
-    ) -> None:
+    def __init__(self, bus: can.BusABC, sensors: Sequence[SimulatedRft80], clock: SimClock | None = None) -> None:
         if not sensors:
             raise SimError("SimulatedRft80Bus: sensors: expected at least one SimulatedRft80")
         commands = [s.ids.command for s in sensors]
         if len(set(commands)) != len(commands):
-            raise SimError(
-                f"SimulatedRft80Bus: sensors: expected distinct command IDs, got {commands}"
-            )
+            raise SimError(f"SimulatedRft80Bus: sensors: expected distinct command IDs, got {commands}")
         self.bus = bus
         self.sensors = list(sensors)
         self.clock = clock if clock is not None else sensors[0].clock
@@ -592,13 +602,15 @@ class SimulatedRft80Bus:
         """Sensors addressed as `ids` (default LAB_IDS), one per wrench source."""
         clock = clock if clock is not None else SimClock()
         if len(ids) < len(wrench_sources):
-            raise SimError(
-                f"SimulatedRft80Bus.lab: ids: expected {len(wrench_sources)} ID triples, got {len(ids)}"
-            )
+            raise SimError(f"SimulatedRft80Bus.lab: ids: expected {len(wrench_sources)} ID triples, got {len(ids)}")
         faults = list(faults) if faults is not None else [None] * len(wrench_sources)
         sensors = [
             SimulatedRft80(
-                None, *ids[i], wrench_source=src, clock=clock, faults=faults[i],
+                None,
+                *ids[i],
+                wrench_source=src,
+                clock=clock,
+                faults=faults[i],
                 serial=f"SIM{i + 1:05d}",
             )
             for i, src in enumerate(wrench_sources)
@@ -627,9 +639,7 @@ UDP_MULTICAST_CHANNEL = "239.74.163.2"
 UDP_MULTICAST_PORT = 43113
 
 
-def open_udp_multicast_bus(
-    channel: str = UDP_MULTICAST_CHANNEL, port: int = UDP_MULTICAST_PORT
-) -> can.BusABC:
+def open_udp_multicast_bus(channel: str = UDP_MULTICAST_CHANNEL, port: int = UDP_MULTICAST_PORT) -> can.BusABC:
     """A python-can `udp_multicast` bus, for running simulated sensors in another process.
 
     Only for a private network namespace (`unshare -n`, `ip link set lo up`,

@@ -151,9 +151,7 @@ def generate_task(pair: PairSpec, task: str, body: BodyLike | None = None) -> li
     if body is None:
         body = patient_body(pair)
     return [
-        generate_trial(pair, spec.persona, v.index, r, body)
-        for v in spec.variations
-        for r in range(1, REPETITIONS + 1)
+        generate_trial(pair, spec.persona, v.index, r, body) for v in spec.variations for r in range(1, REPETITIONS + 1)
     ]
 
 
@@ -165,11 +163,47 @@ def with_policy(pair: PairSpec, persona: str, params: PolicyParams) -> PairSpec:
 
 
 __all__ = [
-    "ANATOMICAL_SIGN", "CLAVICLE_ELEVATION", "CLAVICLE_PROTRACTION", "DT_S", "ELBOW_FLEXION", "FOREARM_PRONATION",
-    "HOME_POSTURE", "N_JOINTS", "RATE_HZ", "REPETITIONS", "SHOULDER_ABDUCTION", "SHOULDER_FLEXION",
-    "SHOULDER_ROTATION", "TASKS", "TASK_CODES", "TRUNK_FLEXION", "TRUNK_LATERAL", "TRUNK_ROTATION", "BodyLike",
-    "Factor", "Impairment", "Kinematics", "PairSpec", "PolicyParams", "TaskSpec", "Trial", "Variation",
-    "anatomical", "arm_gravity_torques", "generate_task", "generate_trial", "make_cohort", "make_pair",
-    "minimum_jerk", "nominal_path", "nominal_task_postures", "patient_body", "patient_kinematics", "policy_terms",
-    "rng_for", "task_spec", "therapist_torques", "trial_rng",
-]  # fmt: skip
+    "ANATOMICAL_SIGN",
+    "CLAVICLE_ELEVATION",
+    "CLAVICLE_PROTRACTION",
+    "DT_S",
+    "ELBOW_FLEXION",
+    "FOREARM_PRONATION",
+    "HOME_POSTURE",
+    "N_JOINTS",
+    "RATE_HZ",
+    "REPETITIONS",
+    "SHOULDER_ABDUCTION",
+    "SHOULDER_FLEXION",
+    "SHOULDER_ROTATION",
+    "TASKS",
+    "TASK_CODES",
+    "TRUNK_FLEXION",
+    "TRUNK_LATERAL",
+    "TRUNK_ROTATION",
+    "BodyLike",
+    "Factor",
+    "Impairment",
+    "Kinematics",
+    "PairSpec",
+    "PolicyParams",
+    "TaskSpec",
+    "Trial",
+    "Variation",
+    "anatomical",
+    "arm_gravity_torques",
+    "generate_task",
+    "generate_trial",
+    "make_cohort",
+    "make_pair",
+    "minimum_jerk",
+    "nominal_path",
+    "nominal_task_postures",
+    "patient_body",
+    "patient_kinematics",
+    "policy_terms",
+    "rng_for",
+    "task_spec",
+    "therapist_torques",
+    "trial_rng",
+]

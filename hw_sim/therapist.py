@@ -100,9 +100,16 @@ def policy_terms(
     return terms
 
 
-def therapist_torques(body: BodyLike, params: PolicyParams, q: np.ndarray, qdot: np.ndarray,
-                      path: np.ndarray, postures: np.ndarray, object_mass_kg: float = 0.0,
-                      holding: np.ndarray | None = None) -> np.ndarray:
+def therapist_torques(
+    body: BodyLike,
+    params: PolicyParams,
+    q: np.ndarray,
+    qdot: np.ndarray,
+    path: np.ndarray,
+    postures: np.ndarray,
+    object_mass_kg: float = 0.0,
+    holding: np.ndarray | None = None,
+) -> np.ndarray:
     """g(q, qdot, variation): the sum of `policy_terms`. Returns (N, 10) N·m."""
     terms = policy_terms(body, params, q, qdot, path, postures, object_mass_kg, holding)
     return sum(terms.values())  # type: ignore[return-value]

@@ -101,8 +101,9 @@ class WrenchModel:
         }
 
 
-def split_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05,
-                  rcond: float = 1e-9) -> np.ndarray:
+def split_torques(
+    jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05, rcond: float = 1e-9
+) -> np.ndarray:
     """The weighted minimum-norm cuff wrenches w with sum_i J_i^T w_i = tau (least squares if tau
     is not reachable).
 
@@ -121,8 +122,9 @@ def split_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float
         tau = tau[None]
     n = tau.shape[0]
     if jac.shape != (n, N_SENSORS, 6, N_JOINTS) or tau.shape != (n, N_JOINTS):
-        raise SimError(f"split_torques: expected jacobians (N, 3, 6, 10) and tau (N, 10), "
-                       f"got {jac.shape} and {tau.shape}")
+        raise SimError(
+            f"split_torques: expected jacobians (N, 3, 6, 10) and tau (N, 10), got {jac.shape} and {tau.shape}"
+        )
     scale = np.tile(np.array([1.0] * 3 + [torque_length_m] * 3), N_SENSORS)  # W^-1/2 diagonal
     a = np.swapaxes(jac.reshape(n, N_SENSORS * 6, N_JOINTS), 1, 2) * scale  # J^T S: (N, 10, 18)
     if n == 0:
@@ -154,8 +156,9 @@ def _common_null_space(a: np.ndarray, gram: np.ndarray, rcond: float) -> np.ndar
     return None
 
 
-def reachable_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05,
-                      rcond: float = 0.02) -> np.ndarray:
+def reachable_torques(
+    jacobians: np.ndarray, tau: np.ndarray, torque_length_m: float = 0.05, rcond: float = 0.02
+) -> np.ndarray:
     """The part of tau (N, 10) that hands on the three cuffs can apply with wrenches of a plausible size.
 
     tau is projected, per sample, onto the joint-torque directions whose gain
@@ -178,16 +181,20 @@ def reachable_torques(jacobians: np.ndarray, tau: np.ndarray, torque_length_m: f
     return np.einsum("nji,ni->nj", u, coeff)
 
 
-def cuff_gravity(rotations: np.ndarray, cuffs: tuple[CuffParameters, ...] = DEFAULT_CUFFS,
-                 gravity: tuple[float, float, float] = GRAVITY) -> np.ndarray:
+def cuff_gravity(
+    rotations: np.ndarray,
+    cuffs: tuple[CuffParameters, ...] = DEFAULT_CUFFS,
+    gravity: tuple[float, float, float] = GRAVITY,
+) -> np.ndarray:
     """Each cuff's weight as its sensor feels it: rotations (N, 3, 3, 3) world<-sensor -> (N, 3, 6)."""
     from daq.body import cuff_gravity_wrench
 
     rot = np.asarray(rotations, dtype=np.float64)
     out = np.empty(rot.shape[:2] + (6,))
     for i, cuff in enumerate(cuffs):
-        out[:, i] = np.asarray(cuff_gravity_wrench(rot[:, i], cuff.mass_kg, np.asarray(cuff.com_m),
-                                                   gravity)).reshape(-1, 6)
+        out[:, i] = np.asarray(cuff_gravity_wrench(rot[:, i], cuff.mass_kg, np.asarray(cuff.com_m), gravity)).reshape(
+            -1, 6
+        )
     return out
 
 
@@ -209,8 +216,9 @@ def draw_bias(model: WrenchModel, rng: np.random.Generator, start_s: float) -> V
     """A new variation's bias (the cuffs were re-seated or the tissue settled)."""
     sd = np.array([model.bias_force_n] * 3 + [model.bias_torque_nm] * 3)
     drift = np.array([model.drift_force_n_per_s] * 3 + [model.drift_torque_nm_per_s] * 3)
-    return VariationBias(float(start_s), rng.normal(0.0, 1.0, (N_SENSORS, 6)) * sd,
-                         rng.normal(0.0, 1.0, (N_SENSORS, 6)) * drift)
+    return VariationBias(
+        float(start_s), rng.normal(0.0, 1.0, (N_SENSORS, 6)) * sd, rng.normal(0.0, 1.0, (N_SENSORS, 6)) * drift
+    )
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,7 @@ _FRAME_ROTATIONS = {
 
 # --- the Xbus encoder and request parser (pure) -----------------------------------------------
 
+
 def xbus_checksum(body: bytes) -> int:
     """The checksum byte that makes BID + MID + LEN (+ EXTLEN) + DATA + CS ≡ 0 (mod 256)."""
     return (-sum(body)) & 0xFF
@@ -174,12 +175,15 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def mtdata2_packet(xdi: int, payload: bytes) -> bytes:
@@ -189,7 +193,11 @@ def mtdata2_packet(xdi: int, payload: bytes) -> bytes:
 # --- the tracker ------------------------------------------------------------------------------
 
 _KNOWN_KINDS = (
-    XDI_PACKET_COUNTER, XDI_SAMPLE_TIME_FINE, XDI_SAMPLE_TIME_COARSE, XDI_QUATERNION, XDI_STATUS_WORD,
+    XDI_PACKET_COUNTER,
+    XDI_SAMPLE_TIME_FINE,
+    XDI_SAMPLE_TIME_COARSE,
+    XDI_QUATERNION,
+    XDI_STATUS_WORD,
 )
 _VALID_RATES = tuple(r for r in range(1, MAX_RATE_HZ + 1) if MAX_RATE_HZ % r == 0)
 
@@ -242,9 +250,7 @@ class SimulatedXbusTracker(GuardedThreadMixin):
         wakeup_window_s: float = WAKEUP_WINDOW_S,
     ) -> None:
         if int(rate_hz) not in _VALID_RATES:
-            raise SimError(
-                f"SimulatedXbusTracker: rate_hz: expected a divisor of {MAX_RATE_HZ}, got {rate_hz!r}"
-            )
+            raise SimError(f"SimulatedXbusTracker: rate_hz: expected a divisor of {MAX_RATE_HZ}, got {rate_hz!r}")
         if not 0 <= int(device_id) <= 0xFFFFFFFF:
             raise SimError(f"SimulatedXbusTracker: device_id: expected uint32, got {device_id!r}")
         self.orientation_source = orientation_source
@@ -264,8 +270,7 @@ class SimulatedXbusTracker(GuardedThreadMixin):
         self._slave: int | None = None
         self.parser = XbusRequestParser()
         self.output_configuration, self.packet_rate_hz = accept_output_configuration(
-            [(XDI_PACKET_COUNTER, 0xFFFF), (XDI_SAMPLE_TIME_FINE, 0xFFFF),
-             (XDI_QUATERNION, self.default_rate_hz)],
+            [(XDI_PACKET_COUNTER, 0xFFFF), (XDI_SAMPLE_TIME_FINE, 0xFFFF), (XDI_QUATERNION, self.default_rate_hz)],
             self.default_rate_hz,
         )
         self.packets_sent = 0
@@ -423,23 +428,18 @@ class SimulatedXbusTracker(GuardedThreadMixin):
                 self._send(MID_ERROR, bytes([ERROR_INVALID_PARAMETER]))
                 return
             if req.data:
-                rates = [int.from_bytes(req.data[i + 2 : i + 4], "big")
-                         for i in range(0, len(req.data), 4)]
+                rates = [int.from_bytes(req.data[i + 2 : i + 4], "big") for i in range(0, len(req.data), 4)]
                 if any(MAX_RATE_HZ < r < 0xFFFF for r in rates):
                     self._send(MID_ERROR, bytes([ERROR_INVALID_PERIOD]))
                     return
                 requested = [
-                    (int.from_bytes(req.data[i : i + 2], "big"),
-                     int.from_bytes(req.data[i + 2 : i + 4], "big"))
+                    (int.from_bytes(req.data[i : i + 2], "big"), int.from_bytes(req.data[i + 2 : i + 4], "big"))
                     for i in range(0, len(req.data), 4)
                 ]
                 self.output_configuration, self.packet_rate_hz = accept_output_configuration(
                     requested, self.default_rate_hz
                 )
-            body = b"".join(
-                xdi.to_bytes(2, "big") + rate.to_bytes(2, "big")
-                for xdi, rate in self.output_configuration
-            )
+            body = b"".join(xdi.to_bytes(2, "big") + rate.to_bytes(2, "big") for xdi, rate in self.output_configuration)
             self._send(MID_SET_OUTPUT_CONFIGURATION_ACK, body)
         else:
             self._send(MID_ERROR, bytes([ERROR_INVALID_MESSAGE]))

@@ -311,9 +311,7 @@ def read_model_file(path: str | Path) -> ModelFile:
             raise ModelFileError(f"{path}: {key}: expected a {kind.__name__}, got {meta.get(key)!r}")
     declared = meta["arrays"]
     if set(declared) != set(members):
-        raise ModelFileError(
-            f"{path}: arrays: declared {sorted(declared)} but the file holds {sorted(members)}"
-        )
+        raise ModelFileError(f"{path}: arrays: declared {sorted(declared)} but the file holds {sorted(members)}")
     for key, arr in members.items():
         if list(arr.shape) != declared[key]:
             raise ModelFileError(f"{path}: {key}: declared shape {declared[key]}, found {list(arr.shape)}")

@@ -33,8 +33,10 @@ def _report_failed(stream: Any = None) -> None:
     from learners import registry
 
     for failed in registry.failed_plugins():
-        print(f"rhhi: skipped learner plugin {failed.name!r} ({failed.source}): {failed.reason}",
-              file=stream or sys.stderr)
+        print(
+            f"rhhi: skipped learner plugin {failed.name!r} ({failed.source}): {failed.reason}",
+            file=stream or sys.stderr,
+        )
 
 
 # --------------------------------------------------------------------------- rhhi learners
@@ -53,8 +55,10 @@ def cmd_learners_list(args: argparse.Namespace) -> int:
         print(f"{name:<{width[0]}}  {package:<{width[1]}}  {summary}".rstrip())
         if args.verbose:
             info = infos[name]
-            print(f"{'':<{width[0]}}  plugin {info.plugin.name!r}, class {info.cls.__module__}."
-                  f"{info.cls.__qualname__}, version {info.cls.version}")
+            print(
+                f"{'':<{width[0]}}  plugin {info.plugin.name!r}, class {info.cls.__module__}."
+                f"{info.cls.__qualname__}, version {info.cls.version}"
+            )
             for pname, default in _parameter_defaults(info.cls):
                 print(f"{'':<{width[0]}}  --param {pname}={default}")
     _report_failed()
@@ -140,8 +144,12 @@ def demonstrations_from_sessions(
             order = np.argsort(trial.task_point_ids, kind="stable")
             try:
                 demo = Demonstration(
-                    t=trial.t, q=trial.q, qdot=trial.qdot, tau=trial.tau,
-                    task_points=trial.task_points[order], variation=label,
+                    t=trial.t,
+                    q=trial.q,
+                    qdot=trial.qdot,
+                    tau=trial.tau,
+                    task_points=trial.task_points[order],
+                    variation=label,
                     repetition=int(trial.repetition) if trial.repetition is not None else 0,
                     meta={"session": str(path), "trial": trial.index},
                 )
@@ -150,8 +158,7 @@ def demonstrations_from_sessions(
             demos.append(demo)
             pairs.add(s_pair)
             tasks.add(s_task)
-            used.append({"session": str(path), "trial": trial.index, "variation": label,
-                         "repetition": demo.repetition})
+            used.append({"session": str(path), "trial": trial.index, "variation": label, "repetition": demo.repetition})
     if not demos:
         filters = "".join(f" {k} {v!r}" for k, v in (("pair", pair), ("task", task)) if v is not None)
         present = ", ".join(sorted(seen_variations)) or "none"
@@ -211,8 +218,9 @@ def fit_with_progress(learner: Any, demos: Sequence[Any], show: bool = True) -> 
     reports = takes_keyword or has_attribute
     total = _progress_total(learner) if reports else 1
     unit = "K" if reports and "k_range" in learner.get_params() else "step"
-    with tqdm(total=total, desc=f"fitting {learner.name}", unit=unit, disable=not show,
-              file=sys.stderr, dynamic_ncols=True) as bar:
+    with tqdm(
+        total=total, desc=f"fitting {learner.name}", unit=unit, disable=not show, file=sys.stderr, dynamic_ncols=True
+    ) as bar:
 
         def progress(step: Any, score: Any = None, *_: Any) -> None:
             postfix = {unit: step}
@@ -246,8 +254,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     learner = registry.create_learner(args.learner, **params)  # fail fast on names and parameters
     variations = parse_variations(args.variations)
     demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task)
-    print(f"{len(demos)} demonstrations of {', '.join(variations)} from {len(args.sessions)} "
-          f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r})", file=sys.stderr)
+    print(
+        f"{len(demos)} demonstrations of {', '.join(variations)} from {len(args.sessions)} "
+        f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r})",
+        file=sys.stderr,
+    )
     fit_with_progress(learner, demos, show=not args.no_progress)
     try:
         rhhi_version = importlib.metadata.version("rhhi")
@@ -279,11 +290,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     pairs = [p.strip() for p in args.pairs.split(",") if p.strip()] if args.pairs else None
     if args.workers < 1:
         raise LearnerError(f"--workers {args.workers}: expected a positive number of workers")
-    out = run_evaluate(args.sessions, args.out, learners, params, seed=args.seed, workers=args.workers,
-                       dask_address=args.dask, pairs=pairs, progress=not args.no_progress)
+    out = run_evaluate(
+        args.sessions,
+        args.out,
+        learners,
+        params,
+        seed=args.seed,
+        workers=args.workers,
+        dask_address=args.dask,
+        pairs=pairs,
+        progress=not args.no_progress,
+    )
     t = out["timings"]
-    print(f"{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
-          f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}")
+    print(
+        f"{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
+        f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}"
+    )
     return 0
 
 
@@ -292,44 +314,58 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _add_param_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--param", action="append", metavar="KEY=VALUE", default=[],
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        default=[],
         help="a learner constructor parameter; VALUE is a JSON literal when it parses as one "
-             "(3, 1e-6, null, [1,12], \"text\"), else a string; repeat for several",
+        '(3, 1e-6, null, [1,12], "text"), else a string; repeat for several',
     )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     learners = subparsers.add_parser(
-        "learners", help="list and check the installed learner plugins",
+        "learners",
+        help="list and check the installed learner plugins",
         description="Learner plugins: the built-ins (tpgmm, lut) and every package declaring an entry "
-                    "point in group 'rhhi.learners' (filtered by RHHI_LOAD_PLUGINS=name,name,...).",
+        "point in group 'rhhi.learners' (filtered by RHHI_LOAD_PLUGINS=name,name,...).",
     )
     sub = learners.add_subparsers(dest="learners_command", metavar="SUBCOMMAND")
-    listing = sub.add_parser("list", help="each learner: name, providing package and version, summary",
-                             description="List the available learners; skipped plugins are reported "
-                                         "on stderr, one line each.")
-    listing.add_argument("-v", "--verbose", action="store_true",
-                         help="also show the plugin, class, version and constructor parameters")
+    listing = sub.add_parser(
+        "list",
+        help="each learner: name, providing package and version, summary",
+        description="List the available learners; skipped plugins are reported on stderr, one line each.",
+    )
+    listing.add_argument(
+        "-v", "--verbose", action="store_true", help="also show the plugin, class, version and constructor parameters"
+    )
     listing.set_defaults(func=cmd_learners_list)
-    check = sub.add_parser("check", help="run the conformance suite (learners.testing) on a learner",
-                           description="Run every conformance check of learners.testing on learner NAME "
-                                       "with synthetic demonstrations; exit 1 if any fails.")
+    check = sub.add_parser(
+        "check",
+        help="run the conformance suite (learners.testing) on a learner",
+        description="Run every conformance check of learners.testing on learner NAME "
+        "with synthetic demonstrations; exit 1 if any fails.",
+    )
     check.add_argument("name", metavar="NAME", help="the learner's registry name")
     _add_param_flag(check)
     check.set_defaults(func=cmd_learners_check)
     learners.set_defaults(func=lambda _args: (learners.print_help(), 2)[1])
 
     train = subparsers.add_parser(
-        "train", help="fit a learner on session files and write a model file",
+        "train",
+        help="fit a learner on session files and write a model file",
         description="Fit learner NAME on the trials of the given variations in the session files "
-                    "(one therapist-patient-task) and write the model (.npz + JSON metadata, "
-                    "loadable by the daemon and by learners.registry.load_model).",
+        "(one therapist-patient-task) and write the model (.npz + JSON metadata, "
+        "loadable by the daemon and by learners.registry.load_model).",
     )
-    train.add_argument("--learner", required=True, metavar="NAME",
-                       help="registry name, see `rhhi learners list`")
+    train.add_argument("--learner", required=True, metavar="NAME", help="registry name, see `rhhi learners list`")
     train.add_argument("--sessions", required=True, nargs="+", metavar="FILE", help="session .mcap files")
-    train.add_argument("--variations", required=True, metavar="V1,V2,...",
-                       help="the variations to train on (labels as recorded in trial.start events)")
+    train.add_argument(
+        "--variations",
+        required=True,
+        metavar="V1,V2,...",
+        help="the variations to train on (labels as recorded in trial.start events)",
+    )
     train.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (.npz)")
     _add_param_flag(train)
     train.add_argument("--pair", default=None, help="use only sessions of this therapist-patient pair")
@@ -338,23 +374,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.set_defaults(func=cmd_train)
 
     ev = subparsers.add_parser(
-        "evaluate", help="run the study's evaluation protocol on session files and write a report",
+        "evaluate",
+        help="run the study's evaluation protocol on session files and write a report",
         description="From every session file (.mcap) under SESSIONS_DIR: aligned datasets per pair and task, "
-                    "then for each learner 6 generalisation combinations x 4 Monte Carlo samplings per "
-                    "pair-task (fits), each scored on its held-out and unseen trials (epsilon, delta_peak, "
-                    "coverage), the RM-ANOVA and post-hoc tests, tables, figures and report.md in REPORT_DIR. "
-                    "Resumes from REPORT_DIR/partial.jsonl after an interruption. See docs/evaluation.md.",
+        "then for each learner 6 generalisation combinations x 4 Monte Carlo samplings per "
+        "pair-task (fits), each scored on its held-out and unseen trials (epsilon, delta_peak, "
+        "coverage), the RM-ANOVA and post-hoc tests, tables, figures and report.md in REPORT_DIR. "
+        "Resumes from REPORT_DIR/partial.jsonl after an interruption. See docs/evaluation.md.",
     )
     ev.add_argument("sessions", metavar="SESSIONS_DIR", help="directory of session files (searched recursively)")
     ev.add_argument("--out", required=True, metavar="REPORT_DIR", help="where the report is written")
-    ev.add_argument("--learners", default="tpgmm,lut", metavar="NAME,NAME",
-                    help="learners to evaluate, registry names (default tpgmm,lut)")
-    ev.add_argument("--param", action="append", metavar="LEARNER.KEY=VALUE", default=[],
-                    help="a learner constructor parameter, e.g. tpgmm.n_components=3 (VALUE as for `rhhi train`); "
-                         "repeat for several")
+    ev.add_argument(
+        "--learners",
+        default="tpgmm,lut",
+        metavar="NAME,NAME",
+        help="learners to evaluate, registry names (default tpgmm,lut)",
+    )
+    ev.add_argument(
+        "--param",
+        action="append",
+        metavar="LEARNER.KEY=VALUE",
+        default=[],
+        help="a learner constructor parameter, e.g. tpgmm.n_components=3 (VALUE as for `rhhi train`); "
+        "repeat for several",
+    )
     ev.add_argument("--workers", type=int, default=1, metavar="N", help="parallel fits with joblib (default 1)")
-    ev.add_argument("--dask", default=None, metavar="ADDRESS",
-                    help="run the fits on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786) instead")
+    ev.add_argument(
+        "--dask",
+        default=None,
+        metavar="ADDRESS",
+        help="run the fits on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786) instead",
+    )
     ev.add_argument("--seed", type=int, default=0, help="seed of the DTW references and samplings (default 0)")
     ev.add_argument("--pairs", default=None, metavar="P,P", help="only these pairs (as in the session metadata)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")

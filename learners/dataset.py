@@ -140,13 +140,21 @@ class PairTaskDataset:
                 arrays[f"{prefix}_tau"] = demo.tau
                 arrays[f"{prefix}_tp"] = demo.task_points
                 reps.append({"repetition": demo.repetition, "prefix": prefix, "meta": dict(demo.meta)})
-            variations.append({"label": label, "levels": list(var.levels), "reference": var.reference,
-                               "repetitions": reps})
+            variations.append(
+                {"label": label, "levels": list(var.levels), "reference": var.reference, "repetitions": reps}
+            )
         meta = {
-            "format": DATASET_FORMAT, "format_version": DATASET_FORMAT_VERSION,
-            "pair": self.pair, "persona": self.persona, "task": self.task, "source": self.source,
-            "factors": list(self.factors), "variations": variations, "excluded": self.excluded,
-            "notes": self.notes, "processing": self.processing,
+            "format": DATASET_FORMAT,
+            "format_version": DATASET_FORMAT_VERSION,
+            "pair": self.pair,
+            "persona": self.persona,
+            "task": self.task,
+            "source": self.source,
+            "factors": list(self.factors),
+            "variations": variations,
+            "excluded": self.excluded,
+            "notes": self.notes,
+            "processing": self.processing,
         }
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -174,20 +182,36 @@ class PairTaskDataset:
                     p = r["prefix"]
                     q = members[f"{p}_q"]
                     n_rep = q.shape[0]
-                    demos.append(Demonstration(
-                        t=_unit_time(n_rep), q=q, qdot=members[f"{p}_qdot"], tau=members[f"{p}_tau"],
-                        task_points=members[f"{p}_tp"], variation=v["label"], repetition=int(r["repetition"]),
-                        meta=r.get("meta", {}),
-                    ))
-                variations[v["label"]] = VariationData(v["label"], tuple(v["levels"]), int(v["reference"]),
-                                                       tuple(demos))
+                    demos.append(
+                        Demonstration(
+                            t=_unit_time(n_rep),
+                            q=q,
+                            qdot=members[f"{p}_qdot"],
+                            tau=members[f"{p}_tau"],
+                            task_points=members[f"{p}_tp"],
+                            variation=v["label"],
+                            repetition=int(r["repetition"]),
+                            meta=r.get("meta", {}),
+                        )
+                    )
+                variations[v["label"]] = VariationData(
+                    v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos)
+                )
         except DatasetError:
             raise
         except (OSError, ValueError, KeyError, TypeError, DemonstrationError) as exc:
             raise DatasetError(f"{path}: not a readable dataset cache ({type(exc).__name__}: {exc})") from exc
-        return cls(pair=meta["pair"], persona=meta["persona"], task=meta["task"], source=meta["source"],
-                   factors=tuple(meta["factors"]), variations=variations, excluded=dict(meta["excluded"]),
-                   notes=list(meta["notes"]), processing=meta.get("processing", ""))
+        return cls(
+            pair=meta["pair"],
+            persona=meta["persona"],
+            task=meta["task"],
+            source=meta["source"],
+            factors=tuple(meta["factors"]),
+            variations=variations,
+            excluded=dict(meta["excluded"]),
+            notes=list(meta["notes"]),
+            processing=meta.get("processing", ""),
+        )
 
 
 def _unit_time(n: int) -> np.ndarray:
@@ -277,11 +301,14 @@ class RawReprocessor:
         for k, sid in enumerate(pose["segment_ids"].tolist()):
             quats[int(sid)] = _interp_columns(t, seg_t, seg_q[:, k])
         q_raw = np.asarray(q_from_mvn_segments(quats)).reshape(-1, N_DOF)
-        wrenches = np.stack([_interp_columns(t, s.wrench[n]["t_ns"].astype(np.float64), s.wrench[n]["wrench"])
-                             for n in self.sensors], axis=1)
+        wrenches = np.stack(
+            [_interp_columns(t, s.wrench[n]["t_ns"].astype(np.float64), s.wrench[n]["wrench"]) for n in self.sensors],
+            axis=1,
+        )
         # linearly interpolated quaternions are no longer unit: re-normalised before the conversion
-        imu_quats = [_interp_columns(t, s.imu[n]["t_ns"].astype(np.float64), s.imu[n]["quaternion"])
-                     for n in self.sensors]
+        imu_quats = [
+            _interp_columns(t, s.imu[n]["t_ns"].astype(np.float64), s.imu[n]["quaternion"]) for n in self.sensors
+        ]
         rotations = np.stack([quat_to_matrix(qn, normalise=True) for qn in imu_quats], axis=1)
         bias = self.biases.get(str(trial.variation))
         out = process_offline(self.body, q_raw, wrenches, rotations, bias, self.compensation)
@@ -290,7 +317,7 @@ class RawReprocessor:
 
 def has_raw_topics(session: Any) -> bool:
     sensors = ("clavicle", "upper_arm", "forearm")
-    return (session.pose is not None and all(s in session.wrench and s in session.imu for s in sensors))
+    return session.pose is not None and all(s in session.wrench and s in session.imu for s in sensors)
 
 
 def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTrial | tuple[Any, str]]:
@@ -334,19 +361,26 @@ def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTria
         if not (np.all(np.isfinite(q[seg])) and np.all(np.isfinite(qdot[seg])) and np.all(np.isfinite(tau[seg]))):
             out.append((trial, f"{where}: non-finite values after processing"))
             continue
-        out.append(SegmentedTrial(
-            variation=str(trial.variation), repetition=int(trial.repetition or 0),
-            q=q[seg], qdot=qdot[seg], tau=tau[seg], task_points=(tps - first).astype(np.int64),
-            meta={"session": str(session.path), "trial": int(trial.index), "ids": ids[order].tolist()},
-        ))
+        out.append(
+            SegmentedTrial(
+                variation=str(trial.variation),
+                repetition=int(trial.repetition or 0),
+                q=q[seg],
+                qdot=qdot[seg],
+                tau=tau[seg],
+                task_points=(tps - first).astype(np.int64),
+                meta={"session": str(session.path), "trial": int(trial.index), "ids": ids[order].tolist()},
+            )
+        )
     return out
 
 
 # ---------------------------------------------------------------------- alignment
 
 
-def align_variation(trials: Sequence[SegmentedTrial], label: str, levels: tuple[str, str],
-                    seed: int, *salt: Any) -> VariationData:
+def align_variation(
+    trials: Sequence[SegmentedTrial], label: str, levels: tuple[str, str], seed: int, *salt: Any
+) -> VariationData:
     """DTW-align a variation's trials to one drawn at random (under seed and salt); [0, 1] time."""
     trials = sorted(trials, key=lambda tr: tr.repetition)
     rng = np.random.default_rng([seed, stable_seed(*salt, label)])
@@ -355,11 +389,18 @@ def align_variation(trials: Sequence[SegmentedTrial], label: str, levels: tuple[
     n = trials[ref].q.shape[0]
     demos = []
     for tr, index in zip(trials, maps, strict=True):
-        demos.append(Demonstration(
-            t=_unit_time(n), q=tr.q[index], qdot=tr.qdot[index], tau=tr.tau[index],
-            task_points=aligned_task_points(index, tr.task_points), variation=label,
-            repetition=tr.repetition, meta={**tr.meta, "samples": int(tr.q.shape[0])},
-        ))
+        demos.append(
+            Demonstration(
+                t=_unit_time(n),
+                q=tr.q[index],
+                qdot=tr.qdot[index],
+                tau=tr.tau[index],
+                task_points=aligned_task_points(index, tr.task_points),
+                variation=label,
+                repetition=tr.repetition,
+                meta={**tr.meta, "samples": int(tr.q.shape[0])},
+            )
+        )
     return VariationData(label=label, levels=levels, reference=trials[ref].repetition, demos=tuple(demos))
 
 
@@ -390,8 +431,10 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
             raise DatasetError(f"{session.path}: variation {label!r}: factors {names}, others have {factors}")
         levels[label] = (str(lv[names[0]]), str(lv[names[1]]))
     if factors is None:
-        raise DatasetError(f"{session.path}: no variation levels (trial.start 'levels', metadata 'variations', "
-                           f"or labels 'level1/level2')")
+        raise DatasetError(
+            f"{session.path}: no variation levels (trial.start 'levels', metadata 'variations', "
+            f"or labels 'level1/level2')"
+        )
     return factors, levels
 
 
@@ -436,14 +479,22 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
             continue
         if len(trials) < MIN_REPETITIONS:
             why = "; ".join(dropped.get(label, [])) or "not recorded"
-            excluded[label] = (f"{len(trials)} usable trial(s), the protocol needs {MIN_REPETITIONS} "
-                               f"(dropped: {why})")
+            excluded[label] = f"{len(trials)} usable trial(s), the protocol needs {MIN_REPETITIONS} (dropped: {why})"
             continue
         variations[label] = align_variation(trials, label, levels[label], seed, pair, task)
-    return PairTaskDataset(pair=pair, persona=persona, task=task, source=str(session.path), factors=factors,
-                           variations=variations, excluded=excluded, notes=notes,
-                           processing=PROCESSING_RAW if not any("recorded /interaction instead" in n for n in notes)
-                           else PROCESSING_INTERACTION)
+    return PairTaskDataset(
+        pair=pair,
+        persona=persona,
+        task=task,
+        source=str(session.path),
+        factors=factors,
+        variations=variations,
+        excluded=excluded,
+        notes=notes,
+        processing=PROCESSING_RAW
+        if not any("recorded /interaction instead" in n for n in notes)
+        else PROCESSING_INTERACTION,
+    )
 
 
 def dataset_from_file(path: str | Path, seed: int = 0) -> PairTaskDataset:
@@ -487,8 +538,13 @@ def _build_cached(path: str, seed: int, cache_dir: str | None) -> tuple[str, Pai
     return str(ds.save(Path(cache_dir) / cache_name(path, seed))), ds
 
 
-def build_datasets(paths: Sequence[str | Path], seed: int = 0, cache_dir: str | Path | None = None,
-                   workers: int = 1, progress: bool = False) -> list[tuple[str, PairTaskDataset]]:
+def build_datasets(
+    paths: Sequence[str | Path],
+    seed: int = 0,
+    cache_dir: str | Path | None = None,
+    workers: int = 1,
+    progress: bool = False,
+) -> list[tuple[str, PairTaskDataset]]:
     """Datasets of many session files, (cache path, dataset) in the order given; cached, in parallel.
 
     A cached dataset (same file path, size, mtime and seed) is loaded instead of rebuilt.

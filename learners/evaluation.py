@@ -100,14 +100,23 @@ def _load_dataset(path: str) -> PairTaskDataset:
     return PairTaskDataset.load(path)
 
 
-def _score_row(ds: PairTaskDataset, task: FitTask, case: str, label: str, repetition: int,
-               tau_hat: np.ndarray) -> dict[str, Any]:
+def _score_row(
+    ds: PairTaskDataset, task: FitTask, case: str, label: str, repetition: int, tau_hat: np.ndarray
+) -> dict[str, Any]:
     var = ds.variations[label]
     m = outcome_measures(tau_hat, var.band())
     row: dict[str, Any] = {
-        "pair": ds.pair, "persona": ds.persona, "task": ds.task, "method": task.method, "case": case,
-        "combination": task.combination.index, "sampling": task.sampling.index, "variation": label,
-        "repetition": int(repetition), **m.dof_mean(), "unseen": "+".join(task.combination.unseen),
+        "pair": ds.pair,
+        "persona": ds.persona,
+        "task": ds.task,
+        "method": task.method,
+        "case": case,
+        "combination": task.combination.index,
+        "sampling": task.sampling.index,
+        "variation": label,
+        "repetition": int(repetition),
+        **m.dof_mean(),
+        "unseen": "+".join(task.combination.unseen),
     }
     for name, values in (("epsilon", m.epsilon), ("delta_peak", m.delta_peak), ("coverage", m.coverage)):
         for d in range(N_DOF):
@@ -115,13 +124,15 @@ def _score_row(ds: PairTaskDataset, task: FitTask, case: str, label: str, repeti
     return row
 
 
-def fit_learner(ds: PairTaskDataset, method: str, params: Mapping[str, Any], combination: Combination,
-                sampling: Sampling) -> Learner:
+def fit_learner(
+    ds: PairTaskDataset, method: str, params: Mapping[str, Any], combination: Combination, sampling: Sampling
+) -> Learner:
     """The learner fitted on the combination's training variations less the sampling's held-out trials."""
     from learners.registry import create_learner
 
-    demos = [d for label in combination.train for d in ds.variations[label].demos
-             if d.repetition != sampling.held_out[label]]
+    demos = [
+        d for label in combination.train for d in ds.variations[label].demos if d.repetition != sampling.held_out[label]
+    ]
     return create_learner(method, **params).fit(demos)
 
 
@@ -167,8 +178,17 @@ def therapist_reference(datasets: Iterable[PairTaskDataset]) -> list[dict[str, A
             band = var.band()
             for demo in var.demos:
                 m = outcome_measures(demo.tau, band)
-                rows.append({"pair": ds.pair, "persona": ds.persona, "task": ds.task, "method": "therapist",
-                             "variation": label, "repetition": demo.repetition, **m.dof_mean()})
+                rows.append(
+                    {
+                        "pair": ds.pair,
+                        "persona": ds.persona,
+                        "task": ds.task,
+                        "method": "therapist",
+                        "variation": label,
+                        "repetition": demo.repetition,
+                        **m.dof_mean(),
+                    }
+                )
     return rows
 
 
@@ -176,8 +196,12 @@ def therapist_reference(datasets: Iterable[PairTaskDataset]) -> list[dict[str, A
 
 
 def _settings(tasks: Sequence[FitTask], learners: Sequence[str], params: Mapping[str, Any], seed: int) -> dict:
-    return {"learners": list(learners), "params": {k: dict(v) for k, v in sorted(params.items())}, "seed": seed,
-            "datasets": sorted({t.dataset_key for t in tasks}, key=natural_key)}
+    return {
+        "learners": list(learners),
+        "params": {k: dict(v) for k, v in sorted(params.items())},
+        "seed": seed,
+        "datasets": sorted({t.dataset_key for t in tasks}, key=natural_key),
+    }
 
 
 def read_partial(out_dir: str | Path) -> dict[str, list[dict[str, Any]]]:
@@ -225,8 +249,9 @@ def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[st
     return done, open(partial, "a", encoding="utf-8")
 
 
-def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequence[str],
-                           params: Mapping[str, Mapping[str, Any]], seed: int) -> dict[str, Any] | None:
+def reconstruction_example(
+    datasets: Sequence[PairTaskDataset], learners: Sequence[str], params: Mapping[str, Mapping[str, Any]], seed: int
+) -> dict[str, Any] | None:
     """One unseen trial: the first dataset's combination 0, sampling 0, first unseen variation, first repetition.
 
     Returns {dataset, variation, repetition, band, tau_true, tau_hat: {learner: (J, 10)}} or None.
@@ -246,8 +271,14 @@ def reconstruction_example(datasets: Sequence[PairTaskDataset], learners: Sequen
         for name in learners:
             learner = fit_learner(ds, name, params.get(name, {}), combo, sampling)
             tau_hat[name] = reconstruct(learner, ds, label, rep)
-        return {"dataset": ds, "variation": label, "repetition": rep, "band": var.band(),
-                "tau_true": var.demo(rep).tau, "tau_hat": tau_hat}
+        return {
+            "dataset": ds,
+            "variation": label,
+            "repetition": rep,
+            "band": var.band(),
+            "tau_true": var.demo(rep).tau,
+            "tau_hat": tau_hat,
+        }
     return None
 
 
@@ -285,16 +316,18 @@ def _iter_dask(tasks: Sequence[FitTask], datasets: Mapping[str, PairTaskDataset]
         client.close()
 
 
-def check_learners(learners: Sequence[str], params: Mapping[str, Mapping[str, Any]] | None
-                   ) -> dict[str, dict[str, Any]]:
+def check_learners(
+    learners: Sequence[str], params: Mapping[str, Mapping[str, Any]] | None
+) -> dict[str, dict[str, Any]]:
     """Fail early, in one line, on an unknown learner or parameter: {learner: params} for every learner."""
     from learners.registry import available_learners, create_learner
 
     installed = available_learners()
     unknown = [name for name in learners if name not in installed]
     if unknown:
-        raise PluginError(f"--learners: unknown learner(s) {', '.join(unknown)} "
-                          f"(available: {', '.join(sorted(installed)) or 'none'})")
+        raise PluginError(
+            f"--learners: unknown learner(s) {', '.join(unknown)} (available: {', '.join(sorted(installed)) or 'none'})"
+        )
     out = {name: dict((params or {}).get(name, {})) for name in learners}
     for name in learners:
         create_learner(name, **out[name])
@@ -326,13 +359,16 @@ def evaluate(
     sources: dict[str, str] = {}
     for _, ds in datasets:
         if ds.key in sources:
-            raise DatasetError(f"{ds.source}: pair {ds.pair!r} task {ds.task!r} is also in {sources[ds.key]}; "
-                               f"one session file per pair and task")
+            raise DatasetError(
+                f"{ds.source}: pair {ds.pair!r} task {ds.task!r} is also in {sources[ds.key]}; "
+                f"one session file per pair and task"
+            )
         sources[ds.key] = ds.source
     tasks = plan_fits(datasets, learners, params, seed)
     if not tasks:
-        raise DatasetError("evaluate: no fits to run (every pair-task has fewer than two usable variations "
-                           "differing in both factors)")
+        raise DatasetError(
+            "evaluate: no fits to run (every pair-task has fewer than two usable variations differing in both factors)"
+        )
     out_dir = Path(out_dir)
     done, fh = _open_partial(out_dir, _settings(tasks, learners, params, seed))
     todo = [t for t in tasks if t.key not in done]
@@ -340,11 +376,16 @@ def evaluate(
     from tqdm import tqdm
 
     try:
-        with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="fits", unit="fit",
-                  disable=not progress, dynamic_ncols=True) as bar:
+        with tqdm(
+            total=len(tasks),
+            initial=len(tasks) - len(todo),
+            desc="fits",
+            unit="fit",
+            disable=not progress,
+            dynamic_ncols=True,
+        ) as bar:
             if todo:
-                stream = (_iter_dask(todo, by_key, dask_address) if dask_address
-                          else _iter_local(todo, by_key, workers))
+                stream = _iter_dask(todo, by_key, dask_address) if dask_address else _iter_local(todo, by_key, workers)
                 for key, rows in stream:
                     fh.write(json.dumps({"fit": key, "rows": rows}) + "\n")
                     fh.flush()
@@ -443,9 +484,15 @@ def run_evaluate(
     analysis = analyse(results)
     anova, posthoc = anova_wide(analysis.anova), posthoc_wide(analysis.posthoc)
     summary = summary_table(results, therapist)
-    for name, frame in (("summary", summary), ("anova", anova), ("posthoc", posthoc),
-                        ("anova_long", analysis.anova), ("posthoc_long", analysis.posthoc),
-                        ("normality", analysis.normality), ("excluded", analysis.excluded)):
+    for name, frame in (
+        ("summary", summary),
+        ("anova", anova),
+        ("posthoc", posthoc),
+        ("anova_long", analysis.anova),
+        ("posthoc_long", analysis.posthoc),
+        ("normality", analysis.normality),
+        ("excluded", analysis.excluded),
+    ):
         frame.to_csv(out / f"{name}.csv", index=False, float_format="%.10g")
         paths[name] = out / f"{name}.csv"
     example = reconstruction_example(ds_list, learners, params, seed)
@@ -453,12 +500,29 @@ def run_evaluate(
         paths["reconstruction"] = plot_reconstruction(example, out / "reconstruction.png")
     paths["outcomes"] = plot_outcomes(results, therapist, out / "outcomes.png")
     timings["total_s"] = time.perf_counter() - t0
-    info = {"learners": list(learners), "params": params, "seed": seed, "workers": workers,
-            "dask": dask_address, "n_fits": n_fits, "timings": timings}
-    paths["report"] = write_markdown(out / "report.md", ds_list, results, analysis, anova, posthoc, summary,
-                                     example, info)
-    return {"results": results, "analysis": analysis, "anova": anova, "posthoc": posthoc, "summary": summary,
-            "paths": paths, "n_fits": n_fits, "timings": timings, "datasets": ds_list}
+    info = {
+        "learners": list(learners),
+        "params": params,
+        "seed": seed,
+        "workers": workers,
+        "dask": dask_address,
+        "n_fits": n_fits,
+        "timings": timings,
+    }
+    paths["report"] = write_markdown(
+        out / "report.md", ds_list, results, analysis, anova, posthoc, summary, example, info
+    )
+    return {
+        "results": results,
+        "analysis": analysis,
+        "anova": anova,
+        "posthoc": posthoc,
+        "summary": summary,
+        "paths": paths,
+        "n_fits": n_fits,
+        "timings": timings,
+        "datasets": ds_list,
+    }
 
 
 __all__ = [

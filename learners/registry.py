@@ -175,16 +175,10 @@ class _Registry:
                 self._drop(impl.plugin_name, exc)
                 continue
             bad = [c for c in classes if not (isinstance(c, type) and issubclass(c, Learner))]
-            unnamed = [
-                c for c in classes if c not in bad and not (isinstance(c.name, str) and c.name)
-            ]
+            unnamed = [c for c in classes if c not in bad and not (isinstance(c.name, str) and c.name)]
             if bad or unnamed:
                 what = bad[0] if bad else unnamed[0]
-                why = (
-                    "is not a Learner subclass"
-                    if bad
-                    else "has no registry name (class attribute `name`)"
-                )
+                why = "is not a Learner subclass" if bad else "has no registry name (class attribute `name`)"
                 self._drop(impl.plugin_name, f"rhhi_learners returned {what!r}, which {why}")
                 continue
             for cls in classes:
@@ -311,9 +305,7 @@ def _constructor_parameters(cls: type[Learner]) -> tuple[list[str], bool]:
     return names, var_kw
 
 
-def _construct(
-    cls: type[Learner], params: Mapping[str, Any], error: type[LearnerError], where: str
-) -> Learner:
+def _construct(cls: type[Learner], params: Mapping[str, Any], error: type[LearnerError], where: str) -> Learner:
     names, var_kw = _constructor_parameters(cls)
     unknown = sorted(set(params) - set(names)) if not var_kw else []
     if unknown:
@@ -397,10 +389,7 @@ def load_model(path: str | Path) -> Learner:
     cls = learners.get(model.learner)
     if cls is None:
         available = ", ".join(sorted(learners)) or "none installed"
-        raise ModelFileError(
-            f"{path}: learner: {model.learner!r} is not an installed learner "
-            f"(available: {available})"
-        )
+        raise ModelFileError(f"{path}: learner: {model.learner!r} is not an installed learner (available: {available})")
     check_version(path, model.learner, model.learner_version, str(cls.version))
     learner = _construct(cls, model.params, ModelFileError, f"{path}: params")
     try:

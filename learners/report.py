@@ -26,8 +26,18 @@ import numpy as np
 from learners.dataset import PairTaskDataset
 from learners.params import natural_key
 
-JOINT_LABELS = ("trunk flexion", "trunk lateral", "trunk rotation", "clavicle protraction", "clavicle elevation",
-                "shoulder flexion", "shoulder abduction", "shoulder rotation", "elbow flexion", "forearm pronation")
+JOINT_LABELS = (
+    "trunk flexion",
+    "trunk lateral",
+    "trunk rotation",
+    "clavicle protraction",
+    "clavicle elevation",
+    "shoulder flexion",
+    "shoulder abduction",
+    "shoulder rotation",
+    "elbow flexion",
+    "forearm pronation",
+)
 MEASURE_LABELS = {"epsilon": "ε", "delta_peak": "Δτ_peak", "coverage": "C (%)"}
 SOURCES = ("persona", "method", "persona * method")
 
@@ -65,8 +75,14 @@ def anova_wide(anova: Any) -> Any:
             row: dict[str, Any] = {"measure": measure, "case": case}
             for source in SOURCES:
                 s = g[g["Source"] == source]
-                for col, name in (("SS", "SS"), ("ddof1", "df1"), ("ddof2", "df2"), ("MS", "MS"), ("F", "F"),
-                                  ("p", "p")):
+                for col, name in (
+                    ("SS", "SS"),
+                    ("ddof1", "df1"),
+                    ("ddof2", "df2"),
+                    ("MS", "MS"),
+                    ("F", "F"),
+                    ("p", "p"),
+                ):
                     row[f"{source} {name}"] = float(s[col].iloc[0]) if len(s) else np.nan
                 row[f"{source} sig"] = _stars(row[f"{source} p"])
                 row[f"{source} correction"] = str(s["correction"].iloc[0]) if len(s) else ""
@@ -74,8 +90,10 @@ def anova_wide(anova: Any) -> Any:
     frame = pd.DataFrame(rows)
     if len(frame):
         order = {m: i for i, m in enumerate(MEASURE_LABELS)}
-        frame = frame.sort_values(["measure", "case"], key=lambda c: c.map(order) if c.name == "measure"
-                                  else c.map({"validation": 0, "generalisation": 1})).reset_index(drop=True)
+        frame = frame.sort_values(
+            ["measure", "case"],
+            key=lambda c: c.map(order) if c.name == "measure" else c.map({"validation": 0, "generalisation": 1}),
+        ).reset_index(drop=True)
     return frame
 
 
@@ -114,8 +132,10 @@ def posthoc_wide(posthoc: Any) -> Any:
         rows.append(row)
     order = {m: i for i, m in enumerate(MEASURE_LABELS)}
     frame = pd.DataFrame(rows)
-    return frame.sort_values(["measure", "case"], key=lambda c: c.map(order) if c.name == "measure"
-                             else c.map({"validation": 0, "generalisation": 1})).reset_index(drop=True)
+    return frame.sort_values(
+        ["measure", "case"],
+        key=lambda c: c.map(order) if c.name == "measure" else c.map({"validation": 0, "generalisation": 1}),
+    ).reset_index(drop=True)
 
 
 def summary_table(results: Any, therapist: Any) -> Any:
@@ -173,8 +193,11 @@ def plot_reconstruction(example: Mapping[str, Any], path: str | Path) -> Path:
                 ax.set_xlabel("normalised time")
     axes[1][0].legend(fontsize=8, loc="best")
     ds = example["dataset"]
-    fig.suptitle(f"pair {ds.pair}, {ds.persona} {ds.task}, unseen variation {example['variation']}, "
-                 f"repetition {example['repetition']}", fontsize=10)
+    fig.suptitle(
+        f"pair {ds.pair}, {ds.persona} {ds.task}, unseen variation {example['variation']}, "
+        f"repetition {example['repetition']}",
+        fontsize=10,
+    )
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
@@ -205,21 +228,36 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
             if ref is not None:
                 vals = ref.loc[ref["persona"] == persona, measure].to_numpy()
                 if vals.size:
-                    ax.boxplot([vals], positions=[i - 0.4 + width / 2], widths=width * 0.9, patch_artist=True,
-                               boxprops={"facecolor": "0.85"}, medianprops={"color": "k"}, showfliers=True)
+                    ax.boxplot(
+                        [vals],
+                        positions=[i - 0.4 + width / 2],
+                        widths=width * 0.9,
+                        patch_artist=True,
+                        boxprops={"facecolor": "0.85"},
+                        medianprops={"color": "k"},
+                        showfliers=True,
+                    )
             for case in cases:
                 for k, method in enumerate(methods):
                     slot += 1
-                    vals = means.loc[(means["persona"] == persona) & (means["method"] == method)
-                                     & (means["case"] == case), measure].to_numpy()
+                    vals = means.loc[
+                        (means["persona"] == persona) & (means["method"] == method) & (means["case"] == case), measure
+                    ].to_numpy()
                     if not vals.size:
                         continue
                     pos = i - 0.4 + width / 2 + slot * width
-                    ax.boxplot([vals], positions=[pos], widths=width * 0.9, patch_artist=True,
-                               boxprops={"facecolor": colours[k % len(colours)],
-                                         "alpha": 1.0 if case == "validation" else 0.5,
-                                         "hatch": "" if case == "validation" else "//"},
-                               medianprops={"color": "k"})
+                    ax.boxplot(
+                        [vals],
+                        positions=[pos],
+                        widths=width * 0.9,
+                        patch_artist=True,
+                        boxprops={
+                            "facecolor": colours[k % len(colours)],
+                            "alpha": 1.0 if case == "validation" else 0.5,
+                            "hatch": "" if case == "validation" else "//",
+                        },
+                        medianprops={"color": "k"},
+                    )
         ax.set_xticks(range(len(personas)))
         ax.set_xticklabels(personas)
         ax.set_title(MEASURE_LABELS[measure])
@@ -228,8 +266,11 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
     handles = [plt.Rectangle((0, 0), 1, 1, color="0.85", label="therapist (own variability)")]
     for k, method in enumerate(methods):
         handles.append(plt.Rectangle((0, 0), 1, 1, color=colours[k % len(colours)], label=f"{method} validation"))
-        handles.append(plt.Rectangle((0, 0), 1, 1, color=colours[k % len(colours)], alpha=0.5, hatch="//",
-                                     label=f"{method} generalisation"))
+        handles.append(
+            plt.Rectangle(
+                (0, 0), 1, 1, color=colours[k % len(colours)], alpha=0.5, hatch="//", label=f"{method} generalisation"
+            )
+        )
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
     path = Path(path)
@@ -241,16 +282,31 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
 # ---------------------------------------------------------------------- the command
 
 
-def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any, analysis: Any, anova: Any,
-                   posthoc: Any, summary: Any, example: Mapping[str, Any] | None, info: Mapping[str, Any]) -> Path:
+def write_markdown(
+    path: Path,
+    datasets: Sequence[PairTaskDataset],
+    results: Any,
+    analysis: Any,
+    anova: Any,
+    posthoc: Any,
+    summary: Any,
+    example: Mapping[str, Any] | None,
+    info: Mapping[str, Any],
+) -> Path:
     lines = ["# Evaluation report", ""]
-    lines += [f"Learners: {', '.join(info['learners'])}; parameters: "
-              + ("; ".join(f"{k} {v}" for k, v in info["params"].items() if v) or "defaults")
-              + f"; seed {info['seed']}; workers {info['workers']}"
-              + (f"; dask {info['dask']}" if info["dask"] else ""), ""]
+    lines += [
+        f"Learners: {', '.join(info['learners'])}; parameters: "
+        + ("; ".join(f"{k} {v}" for k, v in info["params"].items() if v) or "defaults")
+        + f"; seed {info['seed']}; workers {info['workers']}"
+        + (f"; dask {info['dask']}" if info["dask"] else ""),
+        "",
+    ]
     t = info["timings"]
-    lines += [f"{len(datasets)} pair-task datasets, {info['n_fits']} fits, {len(results)} trial evaluations. "
-              f"Time: datasets {t['datasets_s']:.0f} s, fits {t['fits_s']:.0f} s, total {t['total_s']:.0f} s.", ""]
+    lines += [
+        f"{len(datasets)} pair-task datasets, {info['n_fits']} fits, {len(results)} trial evaluations. "
+        f"Time: datasets {t['datasets_s']:.0f} s, fits {t['fits_s']:.0f} s, total {t['total_s']:.0f} s.",
+        "",
+    ]
     counts = results.groupby(["method", "case"]).size().reset_index(name="evaluations")
     lines += ["Evaluations per method and case:", "", markdown_table(counts), ""]
     excluded = [(ds.key, label, reason) for ds in datasets for label, reason in sorted(ds.excluded.items())]
@@ -266,11 +322,16 @@ def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any
         lines += ["", "Notes:", ""] + notes[:50] + ([f"- … {len(notes) - 50} more"] if len(notes) > 50 else [])
     lines += ["", "## Repeated-measures ANOVA (persona × method)", ""]
     if len(anova):
-        show = anova[["measure", "case"] + [c for c in anova.columns
-                                            if c.split(" ")[-1] in ("SS", "df1", "df2", "MS", "F", "p", "sig")]]
+        show = anova[
+            ["measure", "case"]
+            + [c for c in anova.columns if c.split(" ")[-1] in ("SS", "df1", "df2", "MS", "F", "p", "sig")]
+        ]
         lines += [markdown_table(show), ""]
-        lines += ["p is Greenhouse–Geisser corrected where Mauchly's test rejects sphericity "
-                  "(see anova_long.csv, columns correction, p_spher).", ""]
+        lines += [
+            "p is Greenhouse–Geisser corrected where Mauchly's test rejects sphericity "
+            "(see anova_long.csv, columns correction, p_spher).",
+            "",
+        ]
     else:
         lines += ["No ANOVA could be run (it needs at least 3 complete participants).", ""]
     lines += ["## Post-hoc tests (Holm-corrected, paired)", ""]
@@ -281,16 +342,31 @@ def write_markdown(path: Path, datasets: Sequence[PairTaskDataset], results: Any
     lines += ["## Figures", ""]
     if example is not None:
         ds = example["dataset"]
-        lines += ["![reconstruction](reconstruction.png)", "",
-                  f"The therapist's band (grey) and mid-range (dotted) for pair {ds.pair}, {ds.task}, unseen "
-                  f"variation {example['variation']}, repetition {example['repetition']}, with each learner's "
-                  f"reconstruction (combination 0, sampling 0).", ""]
-    lines += ["![outcomes](outcomes.png)", "",
-              "Participant means per persona: each method in validation (solid) and generalisation (hatched); "
-              "grey: the therapist's own repetitions scored against their band.", ""]
+        lines += [
+            "![reconstruction](reconstruction.png)",
+            "",
+            f"The therapist's band (grey) and mid-range (dotted) for pair {ds.pair}, {ds.task}, unseen "
+            f"variation {example['variation']}, repetition {example['repetition']}, with each learner's "
+            f"reconstruction (combination 0, sampling 0).",
+            "",
+        ]
+    lines += [
+        "![outcomes](outcomes.png)",
+        "",
+        "Participant means per persona: each method in validation (solid) and generalisation (hatched); "
+        "grey: the therapist's own repetitions scored against their band.",
+        "",
+    ]
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
 
 
-__all__ = ["anova_wide", "markdown_table", "plot_outcomes", "plot_reconstruction", "posthoc_wide", "summary_table",
-           "write_markdown"]
+__all__ = [
+    "anova_wide",
+    "markdown_table",
+    "plot_outcomes",
+    "plot_reconstruction",
+    "posthoc_wide",
+    "summary_table",
+    "write_markdown",
+]

@@ -73,8 +73,15 @@ def normality(means: pd.DataFrame, measure: str) -> pd.DataFrame:
         values = cell[measure].to_numpy()
         if len(values) > 3 and np.ptp(values) > 0:  # pingouin asserts more than 3 samples
             res = pg.normality(values)
-            rows.append({"persona": persona, "method": method, "W": float(res["W"].iloc[0]),
-                         "pval": float(res["pval"].iloc[0]), "normal": bool(res["normal"].iloc[0])})
+            rows.append(
+                {
+                    "persona": persona,
+                    "method": method,
+                    "W": float(res["W"].iloc[0]),
+                    "pval": float(res["pval"].iloc[0]),
+                    "normal": bool(res["normal"].iloc[0]),
+                }
+            )
         else:
             rows.append({"persona": persona, "method": method, "W": np.nan, "pval": np.nan, "normal": False})
     return pd.DataFrame(rows)
@@ -152,8 +159,10 @@ def analyse(results: pd.DataFrame, measures: Iterable[str] = MEASURES) -> Analys
     for case, case_means in means.groupby("case"):
         for measure in measures:
             clean, removed = remove_outliers(case_means, measure)
-            excluded.extend({"case": case, "measure": measure, "pair": p, "reason": "1.5 IQR outlier or incomplete"}
-                            for p in removed)
+            excluded.extend(
+                {"case": case, "measure": measure, "pair": p, "reason": "1.5 IQR outlier or incomplete"}
+                for p in removed
+            )
             norm = normality(clean, measure)
             norm.insert(0, "measure", measure)
             norm.insert(0, "case", case)

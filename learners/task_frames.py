@@ -53,9 +53,7 @@ def frames_from_json(value: Any, where: str = "task frames") -> TaskFrames:
             raise DemonstrationError(f"{where}: {key}: expected shape (P >= 1, {N_DOF}), got {arr.shape}")
         arrays[key] = arr
     if arrays["q"].shape != arrays["qdot"].shape:
-        raise DemonstrationError(
-            f"{where}: q has {arrays['q'].shape[0]} task points, qdot {arrays['qdot'].shape[0]}"
-        )
+        raise DemonstrationError(f"{where}: q has {arrays['q'].shape[0]} task points, qdot {arrays['qdot'].shape[0]}")
     try:
         return TaskFrames(q=arrays["q"], qdot=arrays["qdot"])
     except DemonstrationError as exc:

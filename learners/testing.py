@@ -89,18 +89,21 @@ def synthetic_demonstrations(
             ]
             q = np.vstack([segments[0]] + [seg[1:] for seg in segments[1:]])
             qdot = np.gradient(q, SAMPLE_PERIOD_S, axis=0)
-            target = postures[np.minimum(np.searchsorted(task_points, np.arange(n_samples), "right"),
-                                         n_task_points - 1)]
+            target = postures[
+                np.minimum(np.searchsorted(task_points, np.arange(n_samples), "right"), n_task_points - 1)
+            ]
             tau = (
-                (target - q) @ stiffness
-                - qdot @ damping
-                + np.sin(q) @ coupling
-                + rng.normal(0.0, noise, size=q.shape)
+                (target - q) @ stiffness - qdot @ damping + np.sin(q) @ coupling + rng.normal(0.0, noise, size=q.shape)
             )
             demos.append(
                 Demonstration(
-                    t=t.copy(), q=q, qdot=qdot, tau=tau, task_points=task_points.copy(),
-                    variation=str(variation), repetition=repetition,
+                    t=t.copy(),
+                    q=q,
+                    qdot=qdot,
+                    tau=tau,
+                    task_points=task_points.copy(),
+                    variation=str(variation),
+                    repetition=repetition,
                 )
             )
     return demos
@@ -113,8 +116,13 @@ def _default_demos() -> tuple[Demonstration, ...]:
 
 def _copy(demo: Demonstration) -> Demonstration:
     return Demonstration(
-        t=demo.t.copy(), q=demo.q.copy(), qdot=demo.qdot.copy(), tau=demo.tau.copy(),
-        task_points=demo.task_points.copy(), variation=demo.variation, repetition=demo.repetition,
+        t=demo.t.copy(),
+        q=demo.q.copy(),
+        qdot=demo.qdot.copy(),
+        tau=demo.tau.copy(),
+        task_points=demo.task_points.copy(),
+        variation=demo.variation,
+        repetition=demo.repetition,
         meta=dict(demo.meta),
     )
 
@@ -147,9 +155,7 @@ def as_factory(learner: type[Learner] | Factory | Learner) -> Factory:
 
 def _new(factory: Factory) -> Learner:
     learner = as_factory(factory)()
-    assert isinstance(learner, Learner), (
-        f"the factory returned {type(learner).__name__}, not a learners.base.Learner"
-    )
+    assert isinstance(learner, Learner), f"the factory returned {type(learner).__name__}, not a learners.base.Learner"
     return learner
 
 
@@ -175,9 +181,7 @@ def _expect_error(kind: type[Exception], what: str, call: Callable[[], Any], mus
         assert message.strip(), f"{what}: raised {type(exc).__name__} with an empty message"
         assert "\n" not in message.strip(), f"{what}: the message is not one line: {message!r}"
         if must_say:
-            assert must_say.lower() in message.lower(), (
-                f"{what}: the message {message!r} does not mention {must_say!r}"
-            )
+            assert must_say.lower() in message.lower(), f"{what}: the message {message!r} does not mention {must_say!r}"
         return
     except Exception as exc:
         raise AssertionError(
@@ -231,9 +235,7 @@ def check_constructor_stores_params(factory: Factory, demos: Sequence[Demonstrat
             f"{label}: the constructor set {attr} = {type(value).__name__}; learned state "
             f"belongs to fit (private attributes must start as None)"
         )
-        assert attr in params, (
-            f"{label}: the constructor set attribute {attr!r}, which is not a parameter"
-        )
+        assert attr in params, f"{label}: the constructor set attribute {attr!r}, which is not a parameter"
 
 
 def check_fit_returns_self(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
@@ -245,8 +247,12 @@ def check_fit_returns_self(factory: Factory, demos: Sequence[Demonstration] | No
     assert result is learner, f"{_label(learner)}: fit returned {result!r}, not self"
     assert learner.is_fitted, f"{_label(learner)}: is_fitted is False after fit"
     for d, (q, qdot, tau, tp) in zip(train, before, strict=True):
-        for name, old, new in (("q", q, d.q), ("qdot", qdot, d.qdot), ("tau", tau, d.tau),
-                               ("task_points", tp, d.task_points)):
+        for name, old, new in (
+            ("q", q, d.q),
+            ("qdot", qdot, d.qdot),
+            ("tau", tau, d.tau),
+            ("task_points", tp, d.task_points),
+        ):
             assert np.array_equal(old, new), f"{_label(learner)}: fit modified the demonstrations' {name}"
 
 
@@ -363,15 +369,17 @@ def check_bad_model_state(factory: Factory, demos: Sequence[Demonstration] | Non
                 members[key] = np.stack([members[key], members[key]], axis=-1)
 
             _rewrite_model(good, bad, widen)
-            _expect_error(ModelFileError, f"{label}: load_model with {key!r} of a wrong shape",
-                          functools.partial(load_model, bad))
+            _expect_error(
+                ModelFileError, f"{label}: load_model with {key!r} of a wrong shape", functools.partial(load_model, bad)
+            )
 
             def drop(members: dict[str, np.ndarray], key: str = key) -> None:
                 del members[key]
 
             _rewrite_model(good, bad, drop)
-            _expect_error(ModelFileError, f"{label}: load_model with {key!r} missing",
-                          functools.partial(load_model, bad))
+            _expect_error(
+                ModelFileError, f"{label}: load_model with {key!r} missing", functools.partial(load_model, bad)
+            )
 
 
 def check_bad_inputs(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
@@ -380,18 +388,20 @@ def check_bad_inputs(factory: Factory, demos: Sequence[Demonstration] | None = N
     label = _label(_new(factory))
     frames = TaskFrames.from_demonstration(train[0])
     _expect_error(DemonstrationError, f"{label}: fit([])", lambda: _new(factory).fit([]))
-    _expect_error(DemonstrationError, f"{label}: fit([array])",
-                  lambda: _new(factory).fit([np.zeros((5, 10))]))  # type: ignore[list-item]  # wrong on purpose
+    _expect_error(DemonstrationError, f"{label}: fit([array])", lambda: _new(factory).fit([np.zeros((5, 10))]))  # type: ignore[list-item]  # wrong on purpose
     d0 = train[0]
-    fewer = Demonstration(t=d0.t, q=d0.q, qdot=d0.qdot, tau=d0.tau, task_points=d0.task_points[:-1],
-                          variation=d0.variation, repetition=99)
-    _expect_error(DemonstrationError, f"{label}: fit with different numbers of task points",
-                  lambda: _new(factory).fit([*train, fewer]))
+    fewer = Demonstration(
+        t=d0.t, q=d0.q, qdot=d0.qdot, tau=d0.tau, task_points=d0.task_points[:-1], variation=d0.variation, repetition=99
+    )
+    _expect_error(
+        DemonstrationError,
+        f"{label}: fit with different numbers of task points",
+        lambda: _new(factory).fit([*train, fewer]),
+    )
     unfitted = _new(factory)
     _expect_error(NotFittedError, f"{label}: reproduce before fit", lambda: unfitted.reproduce(frames))
     with tempfile.TemporaryDirectory() as tmp:
-        _expect_error(NotFittedError, f"{label}: save before fit",
-                      lambda: unfitted.save(Path(tmp) / "m.npz"))
+        _expect_error(NotFittedError, f"{label}: save before fit", lambda: unfitted.save(Path(tmp) / "m.npz"))
 
     learner = _fitted(factory, train)
     # Other numbers of task frames: either a Reproducer or a clear DemonstrationError.
@@ -460,9 +470,7 @@ def check_reproduce_other_variation(factory: Factory, demos: Sequence[Demonstrat
     tau = learner.reproduce(far).predict(held[0].q + 0.3, held[0].qdot)
     assert np.all(np.isfinite(tau)), f"{label}: predictions on shifted task frames are not finite"
     after = seen.predict(train[0].q, train[0].qdot)
-    assert np.array_equal(before, after), (
-        f"{label}: creating another reproducer changed the predictions of the first"
-    )
+    assert np.array_equal(before, after), f"{label}: creating another reproducer changed the predictions of the first"
 
 
 CHECKS: tuple[Check, ...] = (

@@ -116,8 +116,14 @@ class TpGmm(Learner):
         random_state: int = 0,
     ) -> None:
         super().__init__(
-            n_components=n_components, k_range=list(k_range), reg_covar=reg_covar, tol=tol,
-            max_iter=max_iter, init=init, search_step=search_step, refit_max_iter=refit_max_iter,
+            n_components=n_components,
+            k_range=list(k_range),
+            reg_covar=reg_covar,
+            tol=tol,
+            max_iter=max_iter,
+            init=init,
+            search_step=search_step,
+            refit_max_iter=refit_max_iter,
             random_state=random_state,
         )
         self._model: TPGMM | None = None
@@ -173,9 +179,16 @@ class TpGmm(Learner):
         p = self.params
         try:
             model, bics = select_tpgmm(
-                data, self._k_values(), tol=p["tol"], max_iter=p["max_iter"], reg_covar=p["reg_covar"],
-                init=p["init"], random_state=p["random_state"], progress=self.progress,
-                search_step=self._search_step(), refit_max_iter=self._refit_max_iter(),
+                data,
+                self._k_values(),
+                tol=p["tol"],
+                max_iter=p["max_iter"],
+                reg_covar=p["reg_covar"],
+                init=p["init"],
+                random_state=p["random_state"],
+                progress=self.progress,
+                search_step=self._search_step(),
+                refit_max_iter=self._refit_max_iter(),
             )
         except GMMError as exc:
             raise DemonstrationError(f"tpgmm: fit: {exc}") from exc

@@ -32,9 +32,16 @@ def _wiring(module: str) -> dict[str, object]:
 
 # Packages of an optional extra -> the extra. A command that needs one says which extra to install.
 EXTRAS: dict[str, str] = {
-    "dtaidistance": "study", "pingouin": "study", "pandas": "study", "matplotlib": "study",
-    "joblib": "study", "threadpoolctl": "study", "pylsl": "lsl", "distributed": "dask", "dask": "dask",
-}  # fmt: skip
+    "dtaidistance": "study",
+    "pingouin": "study",
+    "pandas": "study",
+    "matplotlib": "study",
+    "joblib": "study",
+    "threadpoolctl": "study",
+    "pylsl": "lsl",
+    "distributed": "dask",
+    "dask": "dask",
+}
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
@@ -72,8 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra = EXTRAS.get((exc.name or "").split(".")[0])
         if extra is None:
             raise
-        print(f"rhhi: error: {args.command} needs the optional extra {extra!r} ({exc.name} is not installed): "
-              f"pip install 'rhhi[{extra}]'", file=sys.stderr)
+        print(
+            f"rhhi: error: {args.command} needs the optional extra {extra!r} ({exc.name} is not installed): "
+            f"pip install 'rhhi[{extra}]'",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("rhhi: interrupted", file=sys.stderr)

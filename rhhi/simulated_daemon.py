@@ -88,9 +88,16 @@ class PredictionReceiver(threading.Thread):
         self.sock.close()
 
 
-def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, *, progress: bool = True,
-                         before_script: Any = None, consumers: tuple = (), prediction_port: int | None = None
-                         ) -> tuple[dict[str, Any] | None, Any, Any]:
+def run_simulated_daemon(
+    out_dir: Path,
+    speed: float,
+    duration_s: float | None,
+    *,
+    progress: bool = True,
+    before_script: Any = None,
+    consumers: tuple = (),
+    prediction_port: int | None = None,
+) -> tuple[dict[str, Any] | None, Any, Any]:
     """Play the simulated lab's scripted session through a daemon; returns (session.stop reply, daemon, lab).
 
     before_script(daemon, socket_path) runs once the daemon is up (e.g. to load a model).
@@ -123,8 +130,14 @@ def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, 
     daemon = None
     try:
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
-            daemon = Daemon(sim_config, calibration, out_dir, consumers=consumers,
-                            ground_truth=getattr(lab, "ground_truth_tau", None), simulated=True)
+            daemon = Daemon(
+                sim_config,
+                calibration,
+                out_dir,
+                consumers=consumers,
+                ground_truth=getattr(lab, "ground_truth_tau", None),
+                simulated=True,
+            )
             daemon.start()
             try:
                 if before_script is not None:
@@ -141,7 +154,6 @@ def run_simulated_daemon(out_dir: Path, speed: float, duration_s: float | None, 
     return result, daemon, lab
 
 
-
 def first_variation_end_s() -> float:
     """Clock seconds from the scripted session's start to just after its first variation's last trial."""
     from hw_sim import cohort
@@ -151,7 +163,6 @@ def first_variation_end_s() -> float:
     session = cohort.build_session(pair, sc.task_spec("P1").persona, sc.patient_body(pair))
     stops = [index for index, kind, _ in session.events if kind == "trial.stop"]
     return float(session.t_s[stops[sc.REPETITIONS - 1]]) + 0.5
-
 
 
 def replay_duration_s() -> tuple[float, int]:

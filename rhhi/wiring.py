@@ -19,8 +19,11 @@ class OnlinePrediction:
     """A daq.commands.acquisition.DaemonExtension: the --model flag and the daemon's Predictor."""
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--model", metavar="FILE",
-                            help="a learner model file to predict with on-line (also `rhhi daq ctl model.load`)")
+        parser.add_argument(
+            "--model",
+            metavar="FILE",
+            help="a learner model file to predict with on-line (also `rhhi daq ctl model.load`)",
+        )
 
     def prepare(self, daemon: Daemon, args: argparse.Namespace) -> None:
         from learners.online import install_predictor

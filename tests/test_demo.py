@@ -18,7 +18,10 @@ def demo_run(tmp_path_factory):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "rhhi", "demo", "--quick", "--no-progress", "--out", str(out)],
-        capture_output=True, text=True, timeout=600, env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     return proc, out
 

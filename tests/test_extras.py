@@ -26,8 +26,9 @@ sys.exit(main(sys.argv[1:]))
 
 
 def rhhi_without_study(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-c", BLOCKED, *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout, check=False)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", BLOCKED, *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=False
+    )
 
 
 @pytest.mark.parametrize(
@@ -48,9 +49,23 @@ def test_acquisition_commands_need_no_study_extra(args: tuple[str, ...]) -> None
 
 @pytest.mark.slow
 def test_a_simulated_daemon_session_records_without_the_study_extra(tmp_path: Path) -> None:
-    done = rhhi_without_study("daq", "run", "--simulate", "--duration", "3", "--speed", "1", "--sensor-rate", "100",
-                              "--no-progress", "--out", str(tmp_path), "--socket", str(tmp_path / "ctl.sock"),
-                              timeout=300)  # fmt: skip
+    done = rhhi_without_study(
+        "daq",
+        "run",
+        "--simulate",
+        "--duration",
+        "3",
+        "--speed",
+        "1",
+        "--sensor-rate",
+        "100",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        "--socket",
+        str(tmp_path / "ctl.sock"),
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert list(tmp_path.glob("*.mcap")), done.stdout
 

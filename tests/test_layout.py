@@ -96,7 +96,7 @@ def test_no_import_circle_between_modules() -> None:
         stack.append(node)
         for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                circles.append(" -> ".join([*stack[stack.index(nxt):], nxt]))
+                circles.append(" -> ".join([*stack[stack.index(nxt) :], nxt]))
             elif nxt not in state:
                 visit(nxt)
         stack.pop()
@@ -106,8 +106,13 @@ def test_no_import_circle_between_modules() -> None:
         if node not in state:
             visit(node)
     assert not circles, "import circles:\n" + "\n".join(circles)
+
+
 @pytest.mark.parametrize("room", ROOMS)
 def test_no_source_file_over_700_lines(room: str) -> None:
-    long = [f"{p.relative_to(ROOT)}: {n} lines" for p in sorted((ROOT / room).rglob("*.py"))
-            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES]
+    long = [
+        f"{p.relative_to(ROOT)}: {n} lines"
+        for p in sorted((ROOT / room).rglob("*.py"))
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
+    ]
     assert not long, "one job per file (DESIGN.md): split\n" + "\n".join(long)

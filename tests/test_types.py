@@ -1,4 +1,4 @@
-"""daq, learners and calibration type-check: mypy, configured by pyproject.toml's [tool.mypy], finds no error."""
+"""The tree holds its checks: mypy finds no error in daq, learners and calibration; ruff lints and formats it clean."""
 
 from __future__ import annotations
 
@@ -21,3 +21,13 @@ def test_mypy_finds_no_errors() -> None:
         timeout=600,
     )
     assert result.returncode == 0, f"mypy exited with {result.returncode}:\n{result.stdout}{result.stderr}"
+
+
+@pytest.mark.parametrize("args", [["check", "."], ["format", "--check", "."]], ids=["lint", "format"])
+def test_ruff_lints_and_formats_the_tree_clean(args: list[str]) -> None:
+    """`ruff check .` and `ruff format --check .` (pyproject.toml's [tool.ruff]) hold for every file."""
+    pytest.importorskip("ruff")
+    result = subprocess.run(
+        [sys.executable, "-m", "ruff", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, f"ruff {' '.join(args)}:\n{result.stdout}{result.stderr}"

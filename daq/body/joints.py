@@ -71,4 +71,5 @@ def group_sequence(group: str) -> str:
     """The model's axis sequence of a joint group, e.g. "ZXY" for the shoulder."""
     return "".join(JOINT_AXES[i] for i in JOINT_GROUPS[group])
 
+
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s² in the world frame (MVN's: Z up)

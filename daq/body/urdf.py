@@ -14,8 +14,14 @@ if TYPE_CHECKING:
     from daq.body.model import UpperBodyModel
 
 # radii of the URDF's display cylinders, fractions of stature (display only, no physics)
-_VISUAL_RADIUS_FRACTION = {"pelvis": 0.06, "trunk": 0.07, "shoulder": 0.012, "upper_arm": 0.022, "forearm": 0.018,
-                           "hand": 0.015}  # fmt: skip
+_VISUAL_RADIUS_FRACTION = {
+    "pelvis": 0.06,
+    "trunk": 0.07,
+    "shoulder": 0.012,
+    "upper_arm": 0.022,
+    "forearm": 0.018,
+    "hand": 0.015,
+}
 
 
 def model_to_urdf(body: UpperBodyModel) -> str:

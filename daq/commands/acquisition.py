@@ -66,27 +66,47 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         ),
     )
     run.add_argument("--config", metavar="FILE", help="lab configuration TOML (default: the embedded simulated lab)")
-    run.add_argument("--calibration", metavar="FILE",
-                     help="calibration file (default: the config's calibration.file; absent = no calibration)")
-    run.add_argument("--out", metavar="DIR",
-                     help="directory for session files (default: the config's recording.directory)")
-    run.add_argument("--allow-missing", action="store_true",
-                     help="start even if a device does not answer (a warning, and a gap in its stream)")
+    run.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="calibration file (default: the config's calibration.file; absent = no calibration)",
+    )
+    run.add_argument(
+        "--out", metavar="DIR", help="directory for session files (default: the config's recording.directory)"
+    )
+    run.add_argument(
+        "--allow-missing",
+        action="store_true",
+        help="start even if a device does not answer (a warning, and a gap in its stream)",
+    )
     run.add_argument("--socket", metavar="PATH", help="control socket path (default: the config's control.socket_path)")
     for extension in extensions:
         extension.add_arguments(run)
     sim = run.add_argument_group("simulation (--simulate)")
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
-    sim.add_argument("--duration", type=float, metavar="S",
-                     help="cut the scripted session after S simulated seconds; only trials that finish inside are "
-                          "played (the first ends ~14.5 s in; default: the whole session, ~4 min)")
-    sim.add_argument("--speed", type=float, default=1.0, metavar="X",
-                     help="simulated seconds per real second (default 1). The simulators share this process, "
-                          "and every x of speed multiplies the data rates: at the config's 500 Hz sensors stay "
-                          "near 1; with --sensor-rate 100, about 2 on a shared 2-core host")
-    sim.add_argument("--sensor-rate", type=int, metavar="HZ",
-                     help="the simulated RFT80s' output rate instead of the config's (10, 20, 50, 100, 200, 333, "
-                          "500 or 1000; the 100 Hz grid needs no more than 100)")
+    sim.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="cut the scripted session after S simulated seconds; only trials that finish inside are "
+        "played (the first ends ~14.5 s in; default: the whole session, ~4 min)",
+    )
+    sim.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="simulated seconds per real second (default 1). The simulators share this process, "
+        "and every x of speed multiplies the data rates: at the config's 500 Hz sensors stay "
+        "near 1; with --sensor-rate 100, about 2 on a shared 2-core host",
+    )
+    sim.add_argument(
+        "--sensor-rate",
+        type=int,
+        metavar="HZ",
+        help="the simulated RFT80s' output rate instead of the config's (10, 20, 50, 100, 200, 333, "
+        "500 or 1000; the 100 Hz grid needs no more than 100)",
+    )
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
     sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
     sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
@@ -197,14 +217,19 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
             return _run_simulated(args, config, calibration, out_dir, stop_reason, extensions)
         from daq.daemon import Daemon
 
-        daemon = Daemon(config, calibration, out_dir, allow_missing=args.allow_missing,
-                        calibration_path=calibration_path)  # fmt: skip
+        daemon = Daemon(
+            config, calibration, out_dir, allow_missing=args.allow_missing, calibration_path=calibration_path
+        )
         _prepare(daemon, args, extensions)
         _install_stop(daemon, stop_reason)
         daemon.start()
         try:
-            print(f"rhhi daq: running; control socket {config.control.socket_path} (try `rhhi daq ctl status`); "
-                  f"sessions go to {out_dir}/", file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"rhhi daq: running; control socket {config.control.socket_path} (try `rhhi daq ctl status`); "
+                f"sessions go to {out_dir}/",
+                file=sys.stderr,
+                flush=True,
+            )
             daemon.wait()
         finally:
             result = daemon.stop(reason=stop_reason[0] if stop_reason else "shutdown")
@@ -218,7 +243,11 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
 
 
 def _run_simulated(
-    args: argparse.Namespace, config: LabConfig, calibration: Calibration, out_dir: Path, stop_reason: list[str],
+    args: argparse.Namespace,
+    config: LabConfig,
+    calibration: Calibration,
+    out_dir: Path,
+    stop_reason: list[str],
     extensions: Sequence[DaemonExtension],
 ) -> int:
     from daq import clock
@@ -234,8 +263,14 @@ def _run_simulated(
             if calibration.cuff_mass_kg(sensor) == 0.0:  # the simulator's cuffs, unless calibrated
                 calibration = calibration.with_gravity(sensor, mass, com, [0.0] * 6, method="simulated cuff (hw_sim)")
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
-            daemon = Daemon(sim_config, calibration, out_dir, allow_missing=args.allow_missing,
-                            ground_truth=getattr(lab, "ground_truth_tau", None), simulated=True)  # fmt: skip
+            daemon = Daemon(
+                sim_config,
+                calibration,
+                out_dir,
+                allow_missing=args.allow_missing,
+                ground_truth=getattr(lab, "ground_truth_tau", None),
+                simulated=True,
+            )
             _prepare(daemon, args, extensions)
             _install_stop(daemon, stop_reason)
             daemon.start()
@@ -275,8 +310,9 @@ def _install_stop(daemon: Any, stop_reason: list[str]) -> None:
         signal.signal(s, on_signal)
 
 
-def run_script(daemon: Any, lab: Any, socket_path: Any, progress: bool = True,
-               t0_s: float | None = None) -> dict[str, Any] | None:
+def run_script(
+    daemon: Any, lab: Any, socket_path: Any, progress: bool = True, t0_s: float | None = None
+) -> dict[str, Any] | None:
     """Play the lab's scripted operator steps through the control socket; the session.stop reply, if reached.
 
     t0_s: the clock time the lab's timeline starts (default: the provider's, just after now).
@@ -292,8 +328,13 @@ def run_script(daemon: Any, lab: Any, socket_path: Any, progress: bool = True,
         from tqdm import tqdm
 
         start, total = clock.now(), max(0.0, steps[-1].t_s - clock.now())
-        bar = tqdm(total=round(total), unit="s", desc="simulated session", file=sys.stderr,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s{postfix}")  # fmt: skip
+        bar = tqdm(
+            total=round(total),
+            unit="s",
+            desc="simulated session",
+            file=sys.stderr,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s{postfix}",
+        )
 
         def advance() -> None:  # its own thread: a bias capture holds the script for seconds
             while not done.wait(0.25):

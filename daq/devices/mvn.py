@@ -182,13 +182,23 @@ class MvnSampleJoiner:
     def join(self, sample: PoseSample) -> list[PoseSample]:
         """The whole samples to hand on now (none, one or two)."""
         held, self._held = self._held, None
-        if held is not None and held.sample_counter == sample.sample_counter and (
-            (held.segments and not held.joints and sample.joints and not sample.segments)
-            or (held.joints and not held.segments and sample.segments and not sample.joints)
+        if (
+            held is not None
+            and held.sample_counter == sample.sample_counter
+            and (
+                (held.segments and not held.joints and sample.joints and not sample.segments)
+                or (held.joints and not held.segments and sample.segments and not sample.joints)
+            )
         ):
-            return [PoseSample(host_ns=held.host_ns, sample_counter=held.sample_counter,
-                               time_code_ms=held.time_code_ms, segments=held.segments or sample.segments,
-                               joints=held.joints or sample.joints)]  # fmt: skip
+            return [
+                PoseSample(
+                    host_ns=held.host_ns,
+                    sample_counter=held.sample_counter,
+                    time_code_ms=held.time_code_ms,
+                    segments=held.segments or sample.segments,
+                    joints=held.joints or sample.joints,
+                )
+            ]
         out = [] if held is None else [held]
         if sample.segments and sample.joints:
             out.append(sample)

@@ -96,10 +96,24 @@ def parse_datagram(data: bytes) -> MvnDatagram:
         points = tuple((a, b) for a, b in pts)
         angles = words[:, 2:].copy().view(">f4").astype(np.float64)
     return MvnDatagram(
-        mtype, counter, dgram & 0x7F, bool(dgram & 0x80), items, tc, char, nseg, nprop, nfing, size,
-        ids, pos, quat, points, angles,
+        mtype,
+        counter,
+        dgram & 0x7F,
+        bool(dgram & 0x80),
+        items,
+        tc,
+        char,
+        nseg,
+        nprop,
+        nfing,
+        size,
+        ids,
+        pos,
+        quat,
+        points,
+        angles,
         payload if mtype not in (TYPE_POSE_QUATERNION, TYPE_JOINT_ANGLES) else b"",
-    )  # fmt: skip
+    )
 
 
 def build_header(
@@ -117,6 +131,15 @@ def build_header(
 ) -> bytes:
     """The 24-byte header (for tests and tools; the simulator has its own encoder)."""
     return HEADER.pack(
-        b"MXTP" + message_type.encode("ascii"), sample_counter, (datagram_index & 0x7F) | (0x80 if is_last else 0),
-        item_count, time_code_ms, character_id, n_segments, n_props, n_fingers, 0, payload_size,
-    )  # fmt: skip
+        b"MXTP" + message_type.encode("ascii"),
+        sample_counter,
+        (datagram_index & 0x7F) | (0x80 if is_last else 0),
+        item_count,
+        time_code_ms,
+        character_id,
+        n_segments,
+        n_props,
+        n_fingers,
+        0,
+        payload_size,
+    )

@@ -72,9 +72,13 @@ class Rft80Sensor:
         """From any object with name, command_id, tx1_id, tx2_id, force_divider, torque_divider
         (e.g. daq.config.SensorConfig)."""
         return cls(
-            cfg.name, cfg.command_id, cfg.tx1_id, cfg.tx2_id,
-            float(getattr(cfg, "force_divider", FORCE_DIVIDER)), float(getattr(cfg, "torque_divider", TORQUE_DIVIDER)),
-        )  # fmt: skip
+            cfg.name,
+            cfg.command_id,
+            cfg.tx1_id,
+            cfg.tx2_id,
+            float(getattr(cfg, "force_divider", FORCE_DIVIDER)),
+            float(getattr(cfg, "torque_divider", TORQUE_DIVIDER)),
+        )
 
 
 class Rft80Driver(Device):

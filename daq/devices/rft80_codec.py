@@ -29,20 +29,55 @@ CMD_BIAS = 0x11
 CMD_READ_OVERLOAD = 0x12
 
 COMMANDS = frozenset(
-    (CMD_READ_MODEL, CMD_READ_SERIAL, CMD_READ_FIRMWARE, CMD_SET_IDS, CMD_READ_IDS, CMD_SET_BAUD, CMD_READ_BAUD,
-     CMD_SET_FILTER, CMD_READ_FILTER, CMD_READ_FT, CMD_START_FT, CMD_STOP_FT, CMD_SET_RATE, CMD_READ_RATE,
-     CMD_BIAS, CMD_READ_OVERLOAD)
-)  # fmt: skip
+    (
+        CMD_READ_MODEL,
+        CMD_READ_SERIAL,
+        CMD_READ_FIRMWARE,
+        CMD_SET_IDS,
+        CMD_READ_IDS,
+        CMD_SET_BAUD,
+        CMD_READ_BAUD,
+        CMD_SET_FILTER,
+        CMD_READ_FILTER,
+        CMD_READ_FT,
+        CMD_START_FT,
+        CMD_STOP_FT,
+        CMD_SET_RATE,
+        CMD_READ_RATE,
+        CMD_BIAS,
+        CMD_READ_OVERLOAD,
+    )
+)
 
 FILTER_CUTOFFS_HZ: dict[int, float] = {
-    1: 500.0, 2: 300.0, 3: 200.0, 4: 150.0, 5: 100.0, 6: 50.0, 7: 40.0,
-    8: 30.0, 9: 20.0, 10: 10.0, 11: 5.0, 12: 3.0, 13: 2.0, 14: 1.0,
-}  # fmt: skip
+    1: 500.0,
+    2: 300.0,
+    3: 200.0,
+    4: 150.0,
+    5: 100.0,
+    6: 50.0,
+    7: 40.0,
+    8: 30.0,
+    9: 20.0,
+    10: 10.0,
+    11: 5.0,
+    12: 3.0,
+    13: 2.0,
+    14: 1.0,
+}
 """Filter parameter (type 1, first-order low-pass) -> cut-off Hz; 0 = off."""
 
 OUTPUT_RATES_HZ: dict[int, float] = {
-    0: 200.0, 1: 10.0, 2: 20.0, 3: 50.0, 4: 100.0, 5: 200.0, 6: 333.0, 7: 500.0, 8: 1000.0,
-}  # fmt: skip
+    0: 200.0,
+    1: 10.0,
+    2: 20.0,
+    3: 50.0,
+    4: 100.0,
+    5: 200.0,
+    6: 333.0,
+    7: 500.0,
+    8: 1000.0,
+}
 """Output-rate parameter -> F/T pairs per second (0 is the 200 Hz default)."""
 
 ERROR_CODES = {1: "unsupported command", 2: "parameter out of range", 3: "failed to set (EEPROM)"}

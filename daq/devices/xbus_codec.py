@@ -89,11 +89,42 @@ _INT_KINDS: dict[int, tuple[str, struct.Struct]] = {
 }
 
 _GNSS_PVT_FIELDS = (
-    "ITOW", "Year", "Month", "Day", "Hour", "Min", "Sec", "Valid", "TAcc", "Nano", "FixType",
-    "Flags", "NumSV", "Reserved1", "Lon", "Lat", "Height", "HMSL", "HAcc", "VAcc", "VelN", "VelE",
-    "VelD", "GSpeed", "HeadMot", "SAcc", "HeadAcc", "HeadVeh", "GDOP", "PDOP", "TDOP", "VDOP",
-    "HDOP", "NDOP", "EDOP",
-)  # fmt: skip
+    "ITOW",
+    "Year",
+    "Month",
+    "Day",
+    "Hour",
+    "Min",
+    "Sec",
+    "Valid",
+    "TAcc",
+    "Nano",
+    "FixType",
+    "Flags",
+    "NumSV",
+    "Reserved1",
+    "Lon",
+    "Lat",
+    "Height",
+    "HMSL",
+    "HAcc",
+    "VAcc",
+    "VelN",
+    "VelE",
+    "VelD",
+    "GSpeed",
+    "HeadMot",
+    "SAcc",
+    "HeadAcc",
+    "HeadVeh",
+    "GDOP",
+    "PDOP",
+    "TDOP",
+    "VDOP",
+    "HDOP",
+    "NDOP",
+    "EDOP",
+)
 _GNSS_PVT = struct.Struct(">IHBBBBBBIiBBBBiiiiIIiiiiiIIi7H")
 _UTC_TIME = struct.Struct(">IHBBBBBB")
 _SAT_INFO_HEAD = struct.Struct(">IBBBB")

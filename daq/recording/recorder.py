@@ -59,8 +59,15 @@ class Recorder(Consumer):
         self._thread.start()
 
     # -- session control (called from the control thread; wait for the writer thread) -------------
-    def open(self, path: str | Path, metadata: Mapping[str, Any], *, calibration_toml: str | None = None,
-             extra_metadata: Mapping[str, Mapping[str, str]] | None = None, **options: Any) -> None:
+    def open(
+        self,
+        path: str | Path,
+        metadata: Mapping[str, Any],
+        *,
+        calibration_toml: str | None = None,
+        extra_metadata: Mapping[str, Mapping[str, str]] | None = None,
+        **options: Any,
+    ) -> None:
         """Open the session file; raises RecordingError if it cannot be created."""
         self.error = None
         self.queue_drops = self.dropped_after_error = 0

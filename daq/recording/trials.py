@@ -83,8 +83,10 @@ def split_trials(
         if ground_truth is not None and ground_truth["t_ns"].size:
             gt_t = ground_truth["t_ns"].astype(float)
             tau_true = np.stack(
-                [np.interp(t_ns.astype(float), gt_t, ground_truth["tau"][:, j], left=np.nan, right=np.nan)
-                 for j in range(N_JOINTS)],
+                [
+                    np.interp(t_ns.astype(float), gt_t, ground_truth["tau"][:, j], left=np.nan, right=np.nan)
+                    for j in range(N_JOINTS)
+                ],
                 axis=1,
             ).reshape(-1, N_JOINTS)
         points: list[int] = []

@@ -390,8 +390,10 @@ class SessionWriter:
                 axis=1,
             ).tolist()
         except ValueError as exc:
-            raise RecordingError(f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
-                                 f"wrenches (N, 3, 6): {exc}") from exc
+            raise RecordingError(
+                f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
+                f"wrenches (N, 3, 6): {exc}"
+            ) from exc
         for i, ti in enumerate(t.tolist()):
             self._add(
                 TOPIC_INTERACTION,

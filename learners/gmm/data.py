@@ -31,9 +31,7 @@ class ShiftedData:
         self.lengths = np.asarray(self.lengths, dtype=np.int64).reshape(-1)
         n, f = self.data.shape
         if self.offsets.ndim != 3 or self.offsets.shape[2] != f or self.offsets.shape[0] != self.lengths.shape[0]:
-            raise GMMError(
-                f"ShiftedData: expected offsets (S, P, {f}) with S = len(lengths), got {self.offsets.shape}"
-            )
+            raise GMMError(f"ShiftedData: expected offsets (S, P, {f}) with S = len(lengths), got {self.offsets.shape}")
         if self.lengths.sum() != n or np.any(self.lengths < 1):
             raise GMMError(f"ShiftedData: segment lengths must be positive and sum to {n}")
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)

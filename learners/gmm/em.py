@@ -243,8 +243,10 @@ def _initial_responsibilities(st: SecondMoments, k: int, init: str, rng: np.rand
     if init == "time":
         phase = np.asarray(st.src.time, dtype=np.float64)
         span = phase.max() - phase.min()
-        labels = np.zeros(n, dtype=np.int64) if span <= 0 else np.minimum(
-            ((phase - phase.min()) / span * k).astype(np.int64), k - 1
+        labels = (
+            np.zeros(n, dtype=np.int64)
+            if span <= 0
+            else np.minimum(((phase - phase.min()) / span * k).astype(np.int64), k - 1)
         )
     elif init == "kmeans++":
         # distances in the stacked frame space: Σ_p ||x_i − b_sp − (x_j − b_tp)||²

@@ -17,7 +17,6 @@ class GMMError(LearnerError):
     """Mixture parameters or data with the wrong shape, or a covariance that is not positive definite."""
 
 
-
 def cholesky(cov: np.ndarray, what: str) -> np.ndarray:
     try:
         return np.linalg.cholesky(cov)
@@ -57,9 +56,7 @@ def product_of_gaussians(means: np.ndarray, covariances: np.ndarray) -> tuple[np
     means = np.asarray(means, dtype=np.float64)
     covariances = np.asarray(covariances, dtype=np.float64)
     if covariances.shape != means.shape + means.shape[-1:]:
-        raise GMMError(
-            f"product_of_gaussians: means {means.shape} and covariances {covariances.shape} disagree"
-        )
+        raise GMMError(f"product_of_gaussians: means {means.shape} and covariances {covariances.shape} disagree")
     n_feat = means.shape[-1]
     eye = np.eye(n_feat)
     chol = cholesky(covariances, "product_of_gaussians")

@@ -45,9 +45,9 @@ class GMR:
         # A_k = Σ_OI Σ_II⁻¹ = (L⁻¹ L⁻ᵀ Σ_IO)ᵀ
         self.regression = np.swapaxes(np.linalg.solve(s_ii, np.swapaxes(s_oi, -1, -2)), -1, -2)  # (K, O, I)
         self.offset = mu_o - np.einsum("koi,ki->ko", self.regression, mu_i)  # (K, O)
-        self.log_norm = np.log(np.maximum(gmm.priors, 1e-300)) - np.log(
-            np.diagonal(chol, axis1=-2, axis2=-1)
-        ).sum(axis=1)
+        self.log_norm = np.log(np.maximum(gmm.priors, 1e-300)) - np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(
+            axis=1
+        )
         self.whitened_mean = np.einsum("ki,kij->kj", mu_i, self.whiten)  # (K, I)
         # inputs are augmented with a trailing 1 so one product also subtracts the whitened means
         # and adds the offsets: x_a = [x, 1] (I+1,)
@@ -59,9 +59,7 @@ class GMR:
         self._ablocks = np.ascontiguousarray(a_aug.transpose(1, 0, 2))  # (I+1, K, O)
         self._aflat = self._ablocks.reshape(ni + 1, k * no)
         # single-sample path: one (K·I + K·O, I+1) matrix-vector product
-        self._stack = np.ascontiguousarray(
-            np.concatenate([self._wflat.T, self._aflat.T])
-        )
+        self._stack = np.ascontiguousarray(np.concatenate([self._wflat.T, self._aflat.T]))
         self._xa = np.ones(ni + 1)
         self._x = self._xa[:ni]
         self._y = np.empty(k * (ni + no))

@@ -116,8 +116,7 @@ class TPGMM:
             )
         if self.covariances.shape != self.means.shape + self.means.shape[-1:]:
             raise GMMError(
-                f"TPGMM: expected covariances {self.means.shape + self.means.shape[-1:]}, "
-                f"got {self.covariances.shape}"
+                f"TPGMM: expected covariances {self.means.shape + self.means.shape[-1:]}, got {self.covariances.shape}"
             )
         self.fit_info: dict[str, Any] = {}
 

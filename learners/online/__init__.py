@@ -11,5 +11,11 @@ consumers an interface (daq.consumers), and the ``rhhi`` console script plugs a 
 from learners.online.output import decode_datagram, encode_datagram
 from learners.online.predictor import Predictor, install_predictor, parse_frames, predictions_for_trial
 
-__all__ = ["Predictor", "decode_datagram", "encode_datagram", "install_predictor", "parse_frames",
-           "predictions_for_trial"]
+__all__ = [
+    "Predictor",
+    "decode_datagram",
+    "encode_datagram",
+    "install_predictor",
+    "parse_frames",
+    "predictions_for_trial",
+]

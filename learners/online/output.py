@@ -63,8 +63,9 @@ KNOWN_FLAGS = 0
 for _bit in FLAG_NAMES:
     KNOWN_FLAGS |= _bit
 # τ̂ is the learner's (possibly clamped) output only when none of these is set (else it is 0)
-INVALID_FLAGS = (FLAG_DISABLED | FLAG_NAN | FLAG_OVERRUN | FLAG_NO_MODEL | FLAG_ERROR | FLAG_IDLE | FLAG_NO_FRAMES
-                 | FLAG_BAD_INPUT)
+INVALID_FLAGS = (
+    FLAG_DISABLED | FLAG_NAN | FLAG_OVERRUN | FLAG_NO_MODEL | FLAG_ERROR | FLAG_IDLE | FLAG_NO_FRAMES | FLAG_BAD_INPUT
+)
 
 
 def flag_names(flags: int) -> list[str]:
@@ -122,8 +123,14 @@ def decode_datagram(data: bytes) -> PredictionDatagram:
     flags = rest[-1]
     if flags & ~KNOWN_FLAGS:
         raise ProtocolError(f"prediction datagram: flags: unknown bits 0x{flags & ~KNOWN_FLAGS:08x}")
-    return PredictionDatagram(sequence=sequence, t_ns=t_ns, sent_ns=sent_ns,
-                              tau_hat=np.array(rest[:-1], dtype=np.float64), flags=flags, version=version)
+    return PredictionDatagram(
+        sequence=sequence,
+        t_ns=t_ns,
+        sent_ns=sent_ns,
+        tau_hat=np.array(rest[:-1], dtype=np.float64),
+        flags=flags,
+        version=version,
+    )
 
 
 class UdpPredictionSender:
@@ -189,8 +196,9 @@ class LslOutlets:
         self.source_id = source_id
         self.rate_hz = rate_hz
         joints = _joint_names()
-        info = pylsl.StreamInfo("rhhi.interaction", "Kinematics", 3 * N_JOINTS, rate_hz, "double64",
-                                f"{source_id}.interaction")
+        info = pylsl.StreamInfo(
+            "rhhi.interaction", "Kinematics", 3 * N_JOINTS, rate_hz, "double64", f"{source_id}.interaction"
+        )
         channels = info.desc().append_child("channels")
         for kind, unit in (("q", "rad"), ("qdot", "rad/s"), ("tau", "N.m")):
             for name in joints:
@@ -205,8 +213,14 @@ class LslOutlets:
         outlet = self.predictions.get(learner)
         if outlet is None:
             pylsl = self._pylsl
-            info = pylsl.StreamInfo(f"rhhi.prediction.{learner}", "Torque", N_JOINTS + 1, self.rate_hz,
-                                    "double64", f"{self.source_id}.prediction.{learner}")
+            info = pylsl.StreamInfo(
+                f"rhhi.prediction.{learner}",
+                "Torque",
+                N_JOINTS + 1,
+                self.rate_hz,
+                "double64",
+                f"{self.source_id}.prediction.{learner}",
+            )
             channels = info.desc().append_child("channels")
             for name in _joint_names():
                 ch = channels.append_child("channel")

@@ -204,8 +204,9 @@ class Predictor(ControlledConsumer):
             raise PredictionError(f"model.load: {exc}") from None
         return self.use_learner(learner, frames=command, path=str(path))
 
-    def use_learner(self, learner: Any, frames: CommandFrames | Mapping[str, Any] | None = None,
-                    path: str | None = None) -> dict[str, Any]:
+    def use_learner(
+        self, learner: Any, frames: CommandFrames | Mapping[str, Any] | None = None, path: str | None = None
+    ) -> dict[str, Any]:
         """Use an already fitted learner object (what `load` does after reading the file)."""
         if isinstance(frames, Mapping):
             frames = parse_frames(frames)
@@ -215,8 +216,7 @@ class Predictor(ControlledConsumer):
         except LearnerError as exc:
             raise PredictionError(str(exc)) from None
         name = str(getattr(learner, "name", "") or type(learner).__name__)
-        model = _Model(learner=learner, name=name, path=path, stored=stored, command=frames,
-                       task_frames_cls=TaskFrames)
+        model = _Model(learner=learner, name=name, path=path, stored=stored, command=frames, task_frames_cls=TaskFrames)
         with self._lock:
             self._model = model
             self._disabled = None
@@ -312,9 +312,15 @@ class Predictor(ControlledConsumer):
                 if model is not None and self._disabled is None:
                     self._condition(model, fields.get("variation"))
                     if model.reproducer is None and self._disabled is None:
-                        self._note(host_ns, {"state": "no_frames", "learner": model.name,
-                                             "variation": fields.get("variation"),
-                                             "stored_variations": sorted(model.stored)})
+                        self._note(
+                            host_ns,
+                            {
+                                "state": "no_frames",
+                                "learner": model.name,
+                                "variation": fields.get("variation"),
+                                "stored_variations": sorted(model.stored),
+                            },
+                        )
         elif kind in (EVENT_TRIAL_STOP, EVENT_SESSION_STOP):
             with self._lock:
                 self._trial = None
@@ -394,15 +400,19 @@ class Predictor(ControlledConsumer):
                 first = False
             model = self._model
         if first:
-            fields = {"reason": reason, "cause": out.FLAG_NAMES[cause],
-                      "learner": None if model is None else model.name,
-                      "variation": None if self._trial is None else self._trial.get("variation")}
+            fields = {
+                "reason": reason,
+                "cause": out.FLAG_NAMES[cause],
+                "learner": None if model is None else model.name,
+                "variation": None if self._trial is None else self._trial.get("variation"),
+            }
             self._emit(EVENT_PREDICTION_DISABLED, host_ns, fields)
             self._note(host_ns, {"state": "disabled", **fields})
         return out.FLAG_DISABLED | cause
 
-    def _publish(self, model: _Model | None, sample: InteractionSample, tau: np.ndarray, flags: int,
-                 t_start: int) -> None:
+    def _publish(
+        self, model: _Model | None, sample: InteractionSample, tau: np.ndarray, flags: int, t_start: int
+    ) -> None:
         seq = self.sequence
         self.sequence = seq + 1
         if self.udp is not None:
@@ -465,9 +475,11 @@ class Predictor(ControlledConsumer):
         for key, ring, n in rings:
             values = ring[: min(n, _LATENCY_WINDOW)] / 1e3
             if values.size:
-                result[key] = {"p50": round(float(np.percentile(values, 50)), 1),
-                               "p99": round(float(np.percentile(values, 99)), 1),
-                               "max": round(float(values.max()), 1)}
+                result[key] = {
+                    "p50": round(float(np.percentile(values, 50)), 1),
+                    "p99": round(float(np.percentile(values, 99)), 1),
+                    "max": round(float(values.max()), 1),
+                }
         return result
 
     def counters(self) -> dict[str, Any]:
@@ -495,14 +507,22 @@ class Predictor(ControlledConsumer):
         return self.counters()
 
 
-def install_predictor(daemon: Daemon, model: str | Path | None = None, frames: Any = None, *, udp: bool = True,
-                      lsl: bool = False, overrun_tolerance: int = 0) -> Predictor:
+def install_predictor(
+    daemon: Daemon,
+    model: str | Path | None = None,
+    frames: Any = None,
+    *,
+    udp: bool = True,
+    lsl: bool = False,
+    overrun_tolerance: int = 0,
+) -> Predictor:
     """Plug a Predictor into a daq.daemon.Daemon (its config.prediction, its recorder); load `model` if given.
 
     What ``rhhi daq run --model FILE`` does; raises PredictionError (a DaqError: exit status 2) for a bad model.
     """
-    predictor = Predictor(daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl,
-                          overrun_tolerance=overrun_tolerance)
+    predictor = Predictor(
+        daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl, overrun_tolerance=overrun_tolerance
+    )
     if model is not None:
         try:
             predictor.load(model, frames)

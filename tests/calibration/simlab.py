@@ -85,9 +85,7 @@ class SimLab:
             for i in range(len(SENSORS))
         ]
         base = load_config(None)
-        trackers = tuple(
-            dataclasses.replace(t, port=self.trackers[i].port) for i, t in enumerate(base.xsens.trackers)
-        )
+        trackers = tuple(dataclasses.replace(t, port=self.trackers[i].port) for i, t in enumerate(base.xsens.trackers))
         self.config: LabConfig = dataclasses.replace(
             base,
             can=dataclasses.replace(base.can, channel=self.channel),

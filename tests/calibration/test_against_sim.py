@@ -48,9 +48,13 @@ def test_gravity_identification_recovers_every_cuff_from_the_default_poses(quiet
     poses = default_poses()
     with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), streams_for(lab) as streams:
         fits = identify_gravity(
-            streams, quiet, poses, seconds_per_pose=0.5, thresholds=FAST,
+            streams,
+            quiet,
+            poses,
+            seconds_per_pose=0.5,
+            thresholds=FAST,
             on_pose=lambda p: lab.wearer.hold([p.rotation(rng.uniform(-np.pi, np.pi)) for _ in SENSORS]),
-        )  # fmt: skip
+        )
     out = quiet.out.getvalue()
     assert "pose 10/10" in out and "[####################] 10/10" in out
     for name, cuff, offset in zip(SENSORS, TRUE_CUFFS, lab.offsets, strict=True):
@@ -64,8 +68,11 @@ def test_gravity_identification_recovers_every_cuff_from_the_default_poses(quiet
 def test_bias_capture_recovers_the_simulated_bias_within_the_noise(quiet) -> None:
     model = WrenchModel()
     rng = np.random.default_rng(12)
-    bias = VariationBias(0.0, rng.normal(size=(3, 6)) * [2.0, 2.0, 2.0, 0.05, 0.05, 0.05],
-                         rng.normal(size=(3, 6)) * [0.01, 0.01, 0.01, 3e-4, 3e-4, 3e-4])
+    bias = VariationBias(
+        0.0,
+        rng.normal(size=(3, 6)) * [2.0, 2.0, 2.0, 0.05, 0.05, 0.05],
+        rng.normal(size=(3, 6)) * [0.01, 0.01, 0.01, 3e-4, 3e-4, 3e-4],
+    )
     lab = SimLab(seed=12, model=model, bias=bias, offsets=np.zeros((3, 6)))
     rot = [default_poses(14)[k].rotation(0.3 * k) for k in (6, 9, 12)]  # three arbitrary cuff orientations
     lab.wearer.hold(rot)
@@ -106,8 +113,11 @@ def test_a_missing_sensor_is_a_clear_error() -> None:
         with streams:
             streams.open()
             streams.start_streaming()
-            with pytest.raises(CalibrationError, match=r"sensor 'forearm' \(command ID 0xE6 on virtual calib-.*\) "
-                                                       r"sends no wrenches") as info:
+            with pytest.raises(
+                CalibrationError,
+                match=r"sensor 'forearm' \(command ID 0xE6 on virtual calib-.*\) "
+                r"sends no wrenches",
+            ) as info:
                 streams.wait_for_data(timeout_s=1.0)
         assert "clavicle" not in str(info.value) and "tracker" not in str(info.value)
         bus = can.Bus(interface="virtual", channel=lab.channel)
@@ -171,8 +181,11 @@ def test_a_tracker_whose_port_does_not_open_is_named_with_the_reason() -> None:
     with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), LabStreams(config) as streams:
         streams.open()
         streams.start_streaming()
-        with pytest.raises(CalibrationError, match=r"tracker 'forearm' \(port /dev/nonexistent-rhhi-tty\) sends no "
-                                                   r"orientation \(.*could not open port") as info:
+        with pytest.raises(
+            CalibrationError,
+            match=r"tracker 'forearm' \(port /dev/nonexistent-rhhi-tty\) sends no "
+            r"orientation \(.*could not open port",
+        ) as info:
             streams.wait_for_data(timeout_s=1.5)
     assert "sensor" not in str(info.value).split("no data within")[1].split("tracker")[0]
 
@@ -202,8 +215,9 @@ def test_a_pose_is_not_recorded_before_the_cuffs_have_left_the_previous_one(quie
     lab.wearer.hold([default_poses(4)[0].rotation(0.4)] * 3)
     try:
         with lab, clock.installed(lab.clock.monotonic_ns, lab.clock.sleep), streams_for(lab) as streams:
-            fits = identify_gravity(streams, quiet, default_poses(4), seconds_per_pose=0.4, thresholds=FAST,
-                                    on_pose=late)  # fmt: skip
+            fits = identify_gravity(
+                streams, quiet, default_poses(4), seconds_per_pose=0.4, thresholds=FAST, on_pose=late
+            )
     finally:
         for timer in timers:
             timer.cancel()

@@ -77,10 +77,13 @@ def identified_calibration(path: Path) -> Calibration:
             streams.start_streaming()
             streams.wait_for_data()
             fits = identify_gravity(
-                streams, Operator(False, io.StringIO()), default_poses(6), seconds_per_pose=0.5,
+                streams,
+                Operator(False, io.StringIO()),
+                default_poses(6),
+                seconds_per_pose=0.5,
                 thresholds=StillnessThresholds(window_s=0.5),
                 on_pose=lambda p: lab.wearer.hold([p.rotation(rng.uniform(-np.pi, np.pi)) for _ in SENSORS]),
-            )  # fmt: skip
+            )
     cal = Calibration()
     for fit in fits.values():
         cal = fit.apply_to(cal)
@@ -199,8 +202,10 @@ def test_with_the_calibration_tau_is_the_ground_truth_and_without_it_is_not(runs
     assert all(any(e.kind == "bias.capture" for e in events) for events in both_recorded)
     total_with = float(np.sqrt((err_with**2).mean()))
     total_without = float(np.sqrt((err_without**2).mean()))
-    print(f"tau RMS error: with calibration {total_with:.4f} N·m, without {total_without:.4f} N·m, "
-          f"|tau| RMS {size:.3f} N·m")  # fmt: skip
+    print(
+        f"tau RMS error: with calibration {total_with:.4f} N·m, without {total_without:.4f} N·m, "
+        f"|tau| RMS {size:.3f} N·m"
+    )
     assert size > 10 * total_with  # the recovered torque is the truth to a tenth of its size or better
     assert total_without > 3 * total_with  # the cuffs' weight is not in the session's own bias capture
 

@@ -45,8 +45,19 @@ class ProviderWithoutPoses:
 
 def test_bias_with_the_simulated_lab_writes_every_sensor_for_the_variation(tmp_path, capsys) -> None:
     out = tmp_path / "cal.toml"
-    argv = ["calibrate", "bias", "--simulate", "--variation", "V3", "--seconds", "1", "--still-window", "0.5",
-            "--out", str(out)]
+    argv = [
+        "calibrate",
+        "bias",
+        "--simulate",
+        "--variation",
+        "V3",
+        "--seconds",
+        "1",
+        "--still-window",
+        "0.5",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "waiting for stillness" in printed and "still: recording 1 s" in printed
@@ -60,8 +71,24 @@ def test_bias_with_the_simulated_lab_writes_every_sensor_for_the_variation(tmp_p
 def test_gravity_non_interactive_prints_each_prompt_and_writes_the_cuffs(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.syspath_prepend(str(register_pose_provider(tmp_path / "site")))
     out = tmp_path / "cal.toml"
-    argv = ["calibrate", "gravity", "--simulate", "--simulator", "calibtest", "--non-interactive", "--poses", "4",
-            "--seconds", "0.5", "--still-window", "0.5", "--sensor", "forearm", "--out", str(out)]  # fmt: skip
+    argv = [
+        "calibrate",
+        "gravity",
+        "--simulate",
+        "--simulator",
+        "calibtest",
+        "--non-interactive",
+        "--poses",
+        "4",
+        "--seconds",
+        "0.5",
+        "--still-window",
+        "0.5",
+        "--sensor",
+        "forearm",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     for k in range(1, 5):
@@ -79,8 +106,20 @@ def test_gravity_with_the_default_lab_simulator_recovers_its_cuffs(tmp_path, cap
     from hw_sim.lab import SimulatedLab
 
     out = tmp_path / "cal.toml"
-    argv = ["calibrate", "gravity", "--simulate", "--non-interactive", "--poses", "6", "--seconds", "0.5",
-            "--still-window", "0.5", "--out", str(out)]  # fmt: skip
+    argv = [
+        "calibrate",
+        "gravity",
+        "--simulate",
+        "--non-interactive",
+        "--poses",
+        "6",
+        "--seconds",
+        "0.5",
+        "--still-window",
+        "0.5",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "[####################] 6/6" in printed and "held away from the prompted pose" not in printed
@@ -167,10 +206,29 @@ def test_the_guided_gravity_flow_on_a_pseudo_terminal(tmp_path) -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(REPO)]))
     master, slave = os.openpty()
     proc = subprocess.Popen(
-        [str(RHHI), "calibrate", "gravity", "--simulate", "--simulator", "calibtest", "--poses", "5",
-         "--seconds", "0.5", "--still-window", "0.5", "--out", str(out)],
-        stdin=slave, stdout=slave, stderr=slave, cwd=REPO, env=env, close_fds=True,
-    )  # fmt: skip
+        [
+            str(RHHI),
+            "calibrate",
+            "gravity",
+            "--simulate",
+            "--simulator",
+            "calibtest",
+            "--poses",
+            "5",
+            "--seconds",
+            "0.5",
+            "--still-window",
+            "0.5",
+            "--out",
+            str(out),
+        ],
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        cwd=REPO,
+        env=env,
+        close_fds=True,
+    )
     os.close(slave)
     transcript = b""
     answered = 0

@@ -363,8 +363,15 @@ def test_mvn_joint_angles_and_segments_agree(model: UpperBodyModel) -> None:
         w, x, y, z = segs[seg_id]
         return pin.Quaternion(w, x, y, z).toRotationMatrix()
 
-    pairs = {"jL5S1": (1, 2), "jL4L3": (2, 3), "jL1T12": (3, 4), "jT9T8": (4, 5), "jRightT4Shoulder": (5, 8),
-             "jRightShoulder": (8, 9), "jRightElbow": (9, 10)}  # fmt: skip
+    pairs = {
+        "jL5S1": (1, 2),
+        "jL4L3": (2, 3),
+        "jL1T12": (3, 4),
+        "jT9T8": (4, 5),
+        "jRightT4Shoulder": (5, 8),
+        "jRightShoulder": (8, 9),
+        "jRightElbow": (9, 10),
+    }
     to_isb = pin.utils.rotate("x", np.pi / 2)
     for joint, (parent, child) in pairs.items():
         ax, ay, az = np.radians(angles[MVN_JOINTS[joint]])

@@ -204,15 +204,26 @@ residual = 0.05
 def test_written_bytes_are_pinned(tmp_path):
     # The exact text save_calibration writes: sessions record it, and diffs of calibration files stay readable.
     cal = NO_CALIBRATION.with_gravity(
-        "forearm", 0.41, [0.0, 0.004, 0.031], [0.2, -0.1, 0.4, 0.001, 0.0, -0.002],
-        when=T0, method="static poses, 12 poses", residual=0.08, condition_number=9.3,
+        "forearm",
+        0.41,
+        [0.0, 0.004, 0.031],
+        [0.2, -0.1, 0.4, 0.001, 0.0, -0.002],
+        when=T0,
+        method="static poses, 12 poses",
+        residual=0.08,
+        condition_number=9.3,
     )
     cal = cal.with_mount(
-        "forearm", "forearm", [0.0, 0.15, 0.04], np.eye(3),
-        when=datetime(2026, 12, 13, 20, 0, tzinfo=timezone(timedelta(hours=1))), method="tape measure",
+        "forearm",
+        "forearm",
+        [0.0, 0.15, 0.04],
+        np.eye(3),
+        when=datetime(2026, 12, 13, 20, 0, tzinfo=timezone(timedelta(hours=1))),
+        method="tape measure",
     )
-    cal = cal.with_bias("V 1", {"cuff-b": [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]}, when=T0, method='mean, "5 s"',
-                        residual=0.05)  # fmt: skip
+    cal = cal.with_bias(
+        "V 1", {"cuff-b": [1.2, -0.4, 3.1, 0.02, 0.0, 1e-17]}, when=T0, method='mean, "5 s"', residual=0.05
+    )
     path = tmp_path / "cal.toml"
     save_calibration(cal, path)
     assert path.read_bytes() == GOLDEN_TOML.encode("utf-8")
@@ -225,9 +236,7 @@ def test_written_bytes_are_pinned(tmp_path):
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 names = st.from_regex(r"[A-Za-z0-9_-]{1,8}", fullmatch=True)
-whens = st.datetimes(
-    min_value=datetime(1971, 1, 1), max_value=datetime(2200, 1, 1), timezones=st.just(UTC)
-)
+whens = st.datetimes(min_value=datetime(1971, 1, 1), max_value=datetime(2200, 1, 1), timezones=st.just(UTC))
 methods = st.text(min_size=1, max_size=30)
 optional_nonneg = st.one_of(st.none(), st.floats(min_value=0.0, max_value=1e9))
 
@@ -489,8 +498,13 @@ def test_a_hand_written_file_with_iso_strings_loads(tmp_path):
         {
             "schema_version": SCHEMA_VERSION,
             "variations": {
-                "V1": {"forearm": {"bias": [0, 0, 1, 0, 0, 0], "measured_at": "2026-12-13T20:00:00+01:00",
-                                   "method": "stationary mean, 5.0 s"}}
+                "V1": {
+                    "forearm": {
+                        "bias": [0, 0, 1, 0, 0, 0],
+                        "measured_at": "2026-12-13T20:00:00+01:00",
+                        "method": "stationary mean, 5.0 s",
+                    }
+                }
             },
         }
     )

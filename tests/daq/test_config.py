@@ -405,9 +405,7 @@ toml_scalars = st.one_of(
 )
 toml_values = st.recursive(
     toml_scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=3)
-    ),
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=3)),
     max_leaves=8,
 )
 
@@ -441,9 +439,21 @@ def test_any_value_at_any_key_is_valid_or_one_line_error(path, value):
 @settings(max_examples=200)
 @given(
     where=st.sampled_from(
-        [(), ("can",), ("sensors", 1), ("xsens",), ("xsens", "trackers", 2), ("xsens", "mvn"),
-         ("subject",), ("processing",), ("recording",), ("control",), ("calibration",),
-         ("prediction",), ("prediction", "torque_limits_nm")]
+        [
+            (),
+            ("can",),
+            ("sensors", 1),
+            ("xsens",),
+            ("xsens", "trackers", 2),
+            ("xsens", "mvn"),
+            ("subject",),
+            ("processing",),
+            ("recording",),
+            ("control",),
+            ("calibration",),
+            ("prediction",),
+            ("prediction", "torque_limits_nm"),
+        ]
     ),
     name=st.text(min_size=1, max_size=12),
     value=toml_values,
@@ -531,22 +541,30 @@ def lab_configs(draw) -> LabConfig:
     return LabConfig(
         name=draw(free_text),
         can=CanConfig(
-            draw(st.sampled_from(sorted(cfgmod.can_interfaces()))), draw(free_text),
+            draw(st.sampled_from(sorted(cfgmod.can_interfaces()))),
+            draw(free_text),
             draw(st.integers(10_000, 1_000_000)),
         ),
         sensors=sensors,
         xsens=XsensConfig(trackers, MvnConfig(draw(free_text), draw(st.integers(1, 65535)), draw(st.integers(0, 255)))),
         subject=SubjectConfig(draw(st.floats(0.5, 2.5)), draw(st.floats(10.0, 300.0))),
         processing=ProcessingConfig(
-            rate, draw(cutoff), draw(cutoff), draw(cutoff), draw(st.integers(1, 10)),
-            draw(st.sampled_from(cfgmod.QDOT_METHODS)), draw(st.floats(1e-3, 10_000.0)),
+            rate,
+            draw(cutoff),
+            draw(cutoff),
+            draw(cutoff),
+            draw(st.integers(1, 10)),
+            draw(st.sampled_from(cfgmod.QDOT_METHODS)),
+            draw(st.floats(1e-3, 10_000.0)),
         ),
         recording=RecordingConfig(Path(draw(path_text))),
         control=ControlConfig(Path(socket)),
         calibration=CalibrationConfig(Path(draw(path_text))),
         prediction=PredictionConfig(
-            draw(free_text), draw(st.integers(1, 65535)),
-            tuple(draw(st.lists(positive, min_size=10, max_size=10))), draw(st.floats(1e-3, 1000.0)),
+            draw(free_text),
+            draw(st.integers(1, 65535)),
+            tuple(draw(st.lists(positive, min_size=10, max_size=10))),
+            draw(st.floats(1e-3, 1000.0)),
         ),
     )
 
@@ -637,9 +655,7 @@ def _documents(depth: int):
     if depth == 0:
         return st.dictionaries(toml_keys, values, max_size=4)
     sub = _documents(depth - 1)
-    return st.dictionaries(
-        toml_keys, st.one_of(values, sub, st.lists(sub, min_size=1, max_size=2)), max_size=4
-    )
+    return st.dictionaries(toml_keys, st.one_of(values, sub, st.lists(sub, min_size=1, max_size=2)), max_size=4)
 
 
 @settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])

@@ -63,8 +63,12 @@ def test_parse_request_on_arbitrary_bytes_raises_only_control_error(data):
         pass
 
 
-@given(st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=8),
-                    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=6), c, max_size=3)))
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.text(max_size=8),
+        lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=6), c, max_size=3),
+    )
+)
 def test_parse_request_on_arbitrary_json_raises_only_control_error(value):
     try:
         parse_request(json.dumps(value).encode())
@@ -74,9 +78,11 @@ def test_parse_request_on_arbitrary_json_raises_only_control_error(value):
 
 def test_session_state_enforces_the_order():
     s = SessionState()
+
     def do(**req):
         s.check(req)
         s.apply(req)
+
     with pytest.raises(ControlError, match="no session"):
         s.check({"cmd": "trial.start", "variation": "v", "repetition": 1})
     do(cmd="session.start", pair="A", persona="P1", task="cup")

@@ -53,8 +53,16 @@ def simulated_calibration(lab: Any) -> Any:
     return cal
 
 
-def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any = None, t0_s: float | None = None,
-                during: Any = None, prediction: Any = None) -> dict[str, Any]:
+def run_session(
+    tmp_path: Path,
+    *,
+    duration_s: float,
+    speed: float,
+    faults: Any = None,
+    t0_s: float | None = None,
+    during: Any = None,
+    prediction: Any = None,
+) -> dict[str, Any]:
     """A scripted session on SimulatedLab (found through the entry point) with the clock installed.
 
     prediction: a daq.config.PredictionConfig instead of the lab's (where the datagrams go); the daemon
@@ -68,8 +76,13 @@ def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any 
     sim_config = lab.start()
     try:
         with clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed):
-            daemon = Daemon(sim_config, simulated_calibration(lab), tmp_path / "sessions",
-                            ground_truth=lab.ground_truth_tau, simulated=True)
+            daemon = Daemon(
+                sim_config,
+                simulated_calibration(lab),
+                tmp_path / "sessions",
+                ground_truth=lab.ground_truth_tau,
+                simulated=True,
+            )
             if prediction is not None:
                 OnlinePrediction().prepare(daemon, argparse.Namespace(model=None))
             daemon.start()
@@ -91,8 +104,15 @@ def run_session(tmp_path: Path, *, duration_s: float, speed: float, faults: Any 
                 devices = daemon.device_counters()
                 sent = lab.sent_counts()
                 final = daemon.stop()
-        return {"reply": reply or final, "daemon": daemon, "lab": lab, "devices": devices, "sent": sent,
-                "during": runner_result, "path": Path((reply or final)["path"])}
+        return {
+            "reply": reply or final,
+            "daemon": daemon,
+            "lab": lab,
+            "devices": devices,
+            "sent": sent,
+            "during": runner_result,
+            "path": Path((reply or final)["path"]),
+        }
     finally:
         lab.stop()
 
@@ -154,8 +174,9 @@ def test_tau_equals_ground_truth_within_the_injected_noise(session: dict[str, An
     truth = s.ground_truth
     lp = StreamingLowpass(4, 10.0, 100.0)
     # the true torque over the whole recording, filtered as the daemon filters the wrenches
-    tau_true_f = lp.process(np.array([np.interp(s.interaction["t_ns"], truth["t_ns"], truth["tau"][:, j])
-                                      for j in range(10)]).T)  # fmt: skip
+    tau_true_f = lp.process(
+        np.array([np.interp(s.interaction["t_ns"], truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T
+    )
     inside = np.isin(s.interaction["t_ns"], trial.t_ns)
     err = trial.tau - tau_true_f[inside]
     rms = np.sqrt((err**2).mean(axis=0))
@@ -164,8 +185,10 @@ def test_tau_equals_ground_truth_within_the_injected_noise(session: dict[str, An
     gain = float(np.sqrt((StreamingLowpass(4, 10.0, 100.0).process(impulse) ** 2).sum()))
     sigma = torque_noise_sd(lab.body, trial.q, lab.session.model).mean(axis=0)
     bound = 2 * gain * sigma + 0.02
-    print(f"\ntau rms error per joint (N·m): {rms.round(4).tolist()}\nbound: {bound.round(4).tolist()}\n"
-          f"noise sd after the filter: {(gain * sigma).round(4).tolist()}")
+    print(
+        f"\ntau rms error per joint (N·m): {rms.round(4).tolist()}\nbound: {bound.round(4).tolist()}\n"
+        f"noise sd after the filter: {(gain * sigma).round(4).tolist()}"
+    )
     assert np.all(rms <= bound), f"rms {rms.round(4)} > bound {bound.round(4)}"
     # and the torque is not trivially small: the check has teeth
     assert np.sqrt((tau_true_f[inside] ** 2).mean()) > 10 * float(np.sqrt((rms**2).mean()))
@@ -316,8 +339,16 @@ def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
         sock.settimeout(10)
         sock.connect(path)
         reader = sock.makefile("rb")
-        for line in (b"not json", b"{}", b"[1, 2]", b'{"cmd": "trial.stop", "x": 1}', b"\xff\xfe\x00",
-                     b'{"cmd": "nope"}', b'{"cmd": "mark", "task_point": -1}', b"x" * 70_000):
+        for line in (
+            b"not json",
+            b"{}",
+            b"[1, 2]",
+            b'{"cmd": "trial.stop", "x": 1}',
+            b"\xff\xfe\x00",
+            b'{"cmd": "nope"}',
+            b'{"cmd": "mark", "task_point": -1}',
+            b"x" * 70_000,
+        ):
             sock.sendall(line + b"\n")
             replies.append(json.loads(reader.readline()))
         sock.sendall(b'{"cmd": "status"}\n')
@@ -325,10 +356,12 @@ def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
     ticks_before = daemon.diagnostics.ticks
     lab.clock.sleep(0.5 * lab.speed)
     return {
-        "replies": replies, "status": status, "ticks_advanced": daemon.diagnostics.ticks - ticks_before,
+        "replies": replies,
+        "status": status,
+        "ticks_advanced": daemon.diagnostics.ticks - ticks_before,
         "ctl_status": main(["daq", "ctl", "--socket", path, "status"]),
         "ctl_refused": main(["daq", "ctl", "--socket", path, "prediction.enable"]),  # no model loaded
-    }  # fmt: skip
+    }
 
 
 @pytest.fixture(scope="module")
@@ -340,8 +373,10 @@ def faulty_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # clock s: after start-up. In trial 1 (8-14.4 s into the timeline) the forearm sensor is silent 9-11 s
     # and comes back rebooted; the upper-arm tracker's port vanishes 12-13 s and comes back a fresh device.
     t0 = 6.0
-    faults = LabFaults(rft80={"forearm": Rft80Faults(silences=((t0 + 9.0, 2.0),), reboot_after_silence=True)},
-                       xbus={"upper_arm": XbusFaults(vanishes=((t0 + 12.0, 1.0),))})
+    faults = LabFaults(
+        rft80={"forearm": Rft80Faults(silences=((t0 + 9.0, 2.0),), reboot_after_silence=True)},
+        xbus={"upper_arm": XbusFaults(vanishes=((t0 + 12.0, 1.0),))},
+    )
     result = run_session(tmp, duration_s=15.0, speed=SPEED, faults=faults, t0_s=t0, during=_garbage_and_ctl)
     result["session"] = read_session(result["path"])
     result["t0"] = t0
@@ -452,10 +487,20 @@ def predicting_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as receiver:
         receiver.bind(("127.0.0.1", 0))
         receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        prediction = dataclasses.replace(PredictionConfig(), host="127.0.0.1", port=receiver.getsockname()[1],
-                                         torque_limits_nm=(1e6,) * 10, step_budget_ms=1000.0)
-        result = run_session(tmp, duration_s=15.0, speed=SPEED, prediction=prediction,
-                             during=_load_a_model_over_the_socket(receiver, model_path, frames))
+        prediction = dataclasses.replace(
+            PredictionConfig(),
+            host="127.0.0.1",
+            port=receiver.getsockname()[1],
+            torque_limits_nm=(1e6,) * 10,
+            step_budget_ms=1000.0,
+        )
+        result = run_session(
+            tmp,
+            duration_s=15.0,
+            speed=SPEED,
+            prediction=prediction,
+            during=_load_a_model_over_the_socket(receiver, model_path, frames),
+        )
     result["session"] = read_session(result["path"])
     return result
 

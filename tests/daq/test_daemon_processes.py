@@ -35,8 +35,23 @@ def _config_file(tmp: Path, name: str) -> Path:
 
 def _start(tmp: Path, name: str, duration: float, speed: float, fsize: int | None = None) -> dict[str, Any]:
     out = tmp / name
-    cmd = [sys.executable, "-m", "rhhi", "daq", "run", "--simulate", "--config", str(_config_file(tmp, name)),
-           "--out", str(out), "--duration", str(duration), "--speed", str(speed), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rhhi",
+        "daq",
+        "run",
+        "--simulate",
+        "--config",
+        str(_config_file(tmp, name)),
+        "--out",
+        str(out),
+        "--duration",
+        str(duration),
+        "--speed",
+        str(speed),
+        "--no-progress",
+    ]
 
     def limit() -> None:  # the session file can grow to `fsize` bytes; past it write() fails with EFBIG
         if fsize is not None:

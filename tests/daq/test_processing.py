@@ -87,12 +87,7 @@ def test_compensation_removes_gravity_offsets_and_the_variation_bias():
     )
     r = np.tile(np.eye(3), (3, 1, 1))
     applied = rng.normal(size=(3, 6))
-    measured = (
-        applied
-        + cuff_gravity_wrenches(r, comp.masses, comp.coms)
-        + comp.offsets
-        + comp.biases["far/internal"]
-    )
+    measured = applied + cuff_gravity_wrenches(r, comp.masses, comp.coms) + comp.offsets + comp.biases["far/internal"]
     out = comp.compensate(measured, r, comp.bias_for("far/internal"))
     np.testing.assert_allclose(out, applied, atol=1e-12)
     np.testing.assert_array_equal(comp.bias_for("never-captured"), np.zeros((3, 6)))

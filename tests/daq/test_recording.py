@@ -78,7 +78,7 @@ def _write_full_session(path: Path, n: int = 400) -> dict:
     tau_hat = tau * 0.9
     raw = rng.integers(-30000, 30000, (n, 6))
     with SessionWriter(path, METADATA, wall_minus_monotonic_ns=OFFSET_NS) as w:
-        w.attach_calibration('[cuffs.forearm]\nmass_kg = 0.41\n')
+        w.attach_calibration("[cuffs.forearm]\nmass_kg = 0.41\n")
         w.write_event("session.start", T0 - 5)
         w.write_event("trial.start", T0 + DT * 10, variation="v1", repetition=1)
         w.write_event("mark", T0 + DT * 40 - 3, index=0)
@@ -98,17 +98,38 @@ def _write_full_session(path: Path, n: int = 400) -> dict:
                 w.write_wrench(
                     WrenchSample(sensor, ti + k, raw[i] / 50.0, overload=i % 2, raw=raw[i], bus_time_s=i * 0.01)
                 )
-            w.write_imu(ImuSample("forearm", ti + 7, np.array([1.0, 0, 0, 0]), packet_counter=i % 65536,
-                                  sample_time_fine=i * 100))
-            w.write_pose(PoseSample(ti + 9, i, i * 10, {1: (np.array([0.1, 0.2, 0.9]), np.array([1.0, 0, 0, 0])),
-                                                        4: (np.array([0.0, 0.1, 1.4]), np.array([0.0, 1, 0, 0]))},
-                                    {(1, 2): np.array([10.0, -5.0, 2.5])}))
+            w.write_imu(
+                ImuSample(
+                    "forearm", ti + 7, np.array([1.0, 0, 0, 0]), packet_counter=i % 65536, sample_time_fine=i * 100
+                )
+            )
+            w.write_pose(
+                PoseSample(
+                    ti + 9,
+                    i,
+                    i * 10,
+                    {
+                        1: (np.array([0.1, 0.2, 0.9]), np.array([1.0, 0, 0, 0])),
+                        4: (np.array([0.0, 0.1, 1.4]), np.array([0.0, 1, 0, 0])),
+                    },
+                    {(1, 2): np.array([10.0, -5.0, 2.5])},
+                )
+            )
             if i % 10 == 0:
                 w.write_tf(ti, [Transform("world", "pelvis", np.array([0, 0, 1.0]), np.array([1.0, 0, 0, 0]))])
                 w.write_diagnostics(ti, {"rates_hz": {"forearm": 1000.0}, "drops": {"forearm": 0}})
         counts = dict(w.message_counts)
-    return {"t": t, "q": q, "qdot": qdot, "tau": tau, "wrenches": wrenches, "tau_true": tau_true,
-            "tau_hat": tau_hat, "raw": raw, "counts": counts}
+    return {
+        "t": t,
+        "q": q,
+        "qdot": qdot,
+        "tau": tau,
+        "wrenches": wrenches,
+        "tau_true": tau_true,
+        "tau_hat": tau_hat,
+        "raw": raw,
+        "counts": counts,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -242,8 +263,9 @@ def test_tf_from_poses_matches_rotation_matrices():
 def test_writer_rejects_bad_input_with_recording_error(tmp_path):
     w = SessionWriter(tmp_path / "bad.mcap", {})
     with pytest.raises(RecordingError, match="interaction batch"):
-        w.write_interaction_batch(np.arange(3), np.zeros((2, 10)), np.zeros((3, 10)), np.zeros((3, 10)),
-                                  np.zeros((3, 3, 6)))
+        w.write_interaction_batch(
+            np.arange(3), np.zeros((2, 10)), np.zeros((3, 10)), np.zeros((3, 10)), np.zeros((3, 3, 6))
+        )
     with pytest.raises(RecordingError, match="reserved"):
         w.write_event("mark", T0, kind="x")
     w.close()
@@ -257,8 +279,9 @@ def test_full_disk_is_a_recording_error():
     w = SessionWriter("/dev/full", {})
     with pytest.raises(RecordingError, match="writing failed"):
         for i in range(100_000):
-            w.write_interaction(InteractionSample(T0 + i * DT, np.zeros(10), np.zeros(10), np.zeros(10),
-                                                  np.zeros((3, 6))))
+            w.write_interaction(
+                InteractionSample(T0 + i * DT, np.zeros(10), np.zeros(10), np.zeros(10), np.zeros((3, 6)))
+            )
         w.close()
     with pytest.raises(RecordingError, match="closed"):
         w.write_event("mark", T0, index=0)
@@ -408,8 +431,11 @@ def test_truncations_only_raise_recording_error(cut):
 
 
 @settings(deadline=None)
-@given(pos=st.integers(min_value=0, max_value=1_000_000), value=st.integers(0, 255),
-       prefix=st.sampled_from([b"", b"\x89MCAP0\r\n"]))
+@given(
+    pos=st.integers(min_value=0, max_value=1_000_000),
+    value=st.integers(0, 255),
+    prefix=st.sampled_from([b"", b"\x89MCAP0\r\n"]),
+)
 def test_corrupted_bytes_only_raise_recording_error(pos, value, prefix):
     data = bytearray(_small_file())
     pos %= len(data)
@@ -422,8 +448,9 @@ def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
     path = tmp_path / "counts.mcap"
     raw = np.array([[100, -50, 2500, 1000, -3, 0], [1, 2, 3, 4, 5, 6]])
     scale = np.array([50.0, 50, 50, 1000, 1000, 1000])
-    with SessionWriter(path, {}, wall_minus_monotonic_ns=OFFSET_NS, wrench_dividers={"forearm": (50.0, 1000.0)},
-                       tf_max_rate_hz=30.0) as w:
+    with SessionWriter(
+        path, {}, wall_minus_monotonic_ns=OFFSET_NS, wrench_dividers={"forearm": (50.0, 1000.0)}, tf_max_rate_hz=30.0
+    ) as w:
         w.write_wrench(WrenchSample("forearm", T0, raw[0] / scale, raw=raw[0]))
         w.write_wrench(WrenchSample("forearm", T0 + 1, np.full(6, 0.5)))  # no counts: written decoded
         w.write_wrench_batch("forearm", np.array([T0 + 2]), raw[1:] / scale, raw=raw[1:])

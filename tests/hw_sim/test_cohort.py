@@ -34,8 +34,10 @@ TOL_MVN_Q = 10 * max(np.radians(text_tol(recording.DECIMALS_DEG)), text_tol(reco
 def written(tmp_path_factory) -> Path:
     """A one-pair P1 cohort, written by the CLI."""
     d = tmp_path_factory.mktemp("cohort")
-    assert main(["sim", "cohort", "--pairs", "1", "--seed", str(SEED), "--out", str(d), "--tasks", "P1",
-                 "--no-progress"]) == 0
+    assert (
+        main(["sim", "cohort", "--pairs", "1", "--seed", str(SEED), "--out", str(d), "--tasks", "P1", "--no-progress"])
+        == 0
+    )
     assert sorted(p.name for p in d.iterdir()) == ["pair01_P1_reach_cup.mcap"]
     return d / "pair01_P1_reach_cup.mcap"
 
@@ -134,8 +136,9 @@ def test_device_topics_are_consistent(session, simulated, body):
         quat = session.imu[name]["quaternion"]
         np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-6)
     rot = matrix_to_quat(simulated.rotations[::500])
-    np.testing.assert_allclose(session.imu["forearm"]["quaternion"][::500], rot[:, 2],
-                               atol=text_tol(recording.DECIMALS_QUAT))
+    np.testing.assert_allclose(
+        session.imu["forearm"]["quaternion"][::500], rot[:, 2], atol=text_tol(recording.DECIMALS_QUAT)
+    )
     pose = session.pose
     assert len(pose["segment_ids"]) == 9 and len(pose["joints"]) == 7
     for i in (0, 4000, 9000):
@@ -151,11 +154,14 @@ def test_quaternions_from_rotations_round_trip():
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     quat *= np.sign(quat[:, :1])
     w, x, y, z = quat.T
-    rot = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    rot = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
     np.testing.assert_allclose(matrix_to_quat(rot), quat, atol=1e-12)
 
 
@@ -238,9 +244,11 @@ def test_sim_run_serves_the_configured_lab(tmp_path):
     mvn_sock.settimeout(2.0)
     channel = f"sim-run-{os.getpid()}-{time.monotonic_ns()}"
     path = tmp_path / "lab.toml"
-    path.write_text(f'[can]\ninterface = "virtual"\nchannel = "{channel}"\n'
-                    f'[xsens.mvn]\nport = {mvn_sock.getsockname()[1]}\n'
-                    '[subject]\nheight_m = 1.62\nmass_kg = 55.0\n')
+    path.write_text(
+        f'[can]\ninterface = "virtual"\nchannel = "{channel}"\n'
+        f"[xsens.mvn]\nport = {mvn_sock.getsockname()[1]}\n"
+        "[subject]\nheight_m = 1.62\nmass_kg = 55.0\n"
+    )
     config = load_config(path)
     host = can.Bus(interface="virtual", channel=channel)
     stop = threading.Event()
@@ -262,8 +270,9 @@ def test_sim_run_serves_the_configured_lab(tmp_path):
         assert set(ports) == {"clavicle", "upper_arm", "forearm"}
         fd = os.open(ports["forearm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         for s in config.sensors:
-            host.send(can.Message(arbitration_id=s.command_id, data=bytes([0x0B, 0, 0, 0, 0, 0, 0, 0]),
-                                  is_extended_id=False))
+            host.send(
+                can.Message(arbitration_id=s.command_id, data=bytes([0x0B, 0, 0, 0, 0, 0, 0, 0]), is_extended_id=False)
+            )
         frames: dict[int, list[bytes]] = {}
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:

@@ -170,7 +170,10 @@ def test_a_repeating_lab_plays_its_timeline_again_and_a_subject_rescales_the_pai
     t0 = lab.start_timeline(100.0)
     period = lab._n * 0.01
     for t in (t0 + 3.21, t0 + 7.5):
-        assert np.allclose(lab.ground_truth_tau(int(round((t + 2 * period) * 1e9))),
-                           lab.ground_truth_tau(int(round(t * 1e9))), atol=1e-6)
+        assert np.allclose(
+            lab.ground_truth_tau(int(round((t + 2 * period) * 1e9))),
+            lab.ground_truth_tau(int(round(t * 1e9))),
+            atol=1e-6,
+        )
     with pytest.raises(SimError, match="can_interface"):
         SimulatedLab(load_config(), can_interface="socketcan")

@@ -180,9 +180,7 @@ def test_sim_clock_refuses_a_bad_speed(speed):
 # --- commands --------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    ("cmd", "text"), [(0x01, b"RFT80-6A01"), (0x02, b"SN-0042"), (0x03, b"FW 1.8")]
-)
+@pytest.mark.parametrize(("cmd", "text"), [(0x01, b"RFT80-6A01"), (0x02, b"SN-0042"), (0x03, b"FW 1.8")])
 def test_identity_fields_are_15_ascii_bytes_over_tx1_then_tx2(make, cmd, text):
     _, client, _ = make(model_name="RFT80-6A01", serial="SN-0042", firmware="FW 1.8")
     tx1, tx2 = client.request(cmd)
@@ -311,8 +309,9 @@ def test_overload_counts_count_entries_per_axis_and_saturate_at_255(make):
 # --- streaming -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("param", "rate_hz", "speed"), [(3, 50.0, 20.0), (0, 200.0, 10.0),
-                                                         (6, 333.0, 8.0), (8, 1000.0, 3.0)])
+@pytest.mark.parametrize(
+    ("param", "rate_hz", "speed"), [(3, 50.0, 20.0), (0, 200.0, 10.0), (6, 333.0, 8.0), (8, 1000.0, 3.0)]
+)
 def test_stream_rate_within_1_percent_over_10_simulated_seconds(make, param, rate_hz, speed):
     sensor, client, clock = make(speed=speed, wrench_source=time_coded)
     assert bytes(client.request(0x0F, param)[0].data[:3]) == bytes([0x0F, 1, 0])
@@ -341,9 +340,7 @@ def test_stop_ends_the_stream_without_response_and_only_stop_and_bias_work_while
     client.send(0x11, 1)  # accepted: the stream drops to zero
     frames = []
     end = time.monotonic() + 5.0
-    while time.monotonic() < end and not (
-        (got := pairs(frames)) and got[-1][1].tolist() == [0] * 6
-    ):
+    while time.monotonic() < end and not ((got := pairs(frames)) and got[-1][1].tolist() == [0] * 6):
         frames += client.collect(0.05, clock)
     assert {bytes(m.data)[0] for _, m in frames if m.arbitration_id == 0x01} == {0x0B}
     assert pairs(frames)[-1][1].tolist() == [0] * 6
@@ -382,8 +379,7 @@ def test_three_sensors_share_one_bus(channel):
     client = Client(channel)
     try:
         sim.start()
-        for i, (cmd_id, tx1_id, tx2_id) in enumerate(((0xF0, 0xF1, 0xF2), (0xF8, 0xF9, 0xFA),
-                                                      (0xE6, 0xE7, 0xE8))):
+        for i, (cmd_id, tx1_id, tx2_id) in enumerate(((0xF0, 0xF1, 0xF2), (0xF8, 0xF9, 0xFA), (0xE6, 0xE7, 0xE8))):
             tx1, tx2 = client.request(0x0A, command_id=cmd_id)
             assert (tx1.arbitration_id, tx2.arbitration_id) == (tx1_id, tx2_id)
             assert decode_pair(bytes(tx1.data), bytes(tx2.data))[0][0] == 50 * (i + 1)
@@ -524,8 +520,9 @@ def test_forced_overload_sets_the_chosen_ovl_bits_in_its_interval(make):
 
 
 def fault_pattern(make, seed):
-    faults = Rft80Faults(seed=seed, drop_probability=0.1, swap_probability=0.1,
-                         wrong_dlc_probability=0.1, orphan_tx2_probability=0.1)
+    faults = Rft80Faults(
+        seed=seed, drop_probability=0.1, swap_probability=0.1, wrong_dlc_probability=0.1, orphan_tx2_probability=0.1
+    )
     _, client, clock = make(speed=10.0, wrench_source=const([1.0, 2, 3, 4, 5, 6]), faults=faults)
     client.send(0x0B)
     frames = []
@@ -612,8 +609,7 @@ def test_identity_over_socketcan_vcan0():
     sensor = SimulatedRft80(sensor_bus, clock=SimClock())
     try:
         sensor.start()
-        client_bus.send(can.Message(arbitration_id=0x64, data=b"\x01" + bytes(7),
-                                    is_extended_id=False))
+        client_bus.send(can.Message(arbitration_id=0x64, data=b"\x01" + bytes(7), is_extended_id=False))
         got = []
         end = time.monotonic() + 1.0
         while len(got) < 2 and time.monotonic() < end:
@@ -625,7 +621,6 @@ def test_identity_over_socketcan_vcan0():
         sensor.stop()
         sensor_bus.shutdown()
         client_bus.shutdown()
-
 
 
 def _netns_available() -> bool:
@@ -669,8 +664,7 @@ def test_sensors_answer_another_process_over_udp_multicast_in_a_private_namespac
         f"({sys.executable} -m hw_sim.rft80 --seconds 4 > {tmp_path}/sim.out 2>&1 &) && "
         f"sleep 1 && {sys.executable} {client}"
     )
-    out = subprocess.run(["unshare", "-n", "sh", "-c", script], capture_output=True, text=True,
-                         timeout=30)
+    out = subprocess.run(["unshare", "-n", "sh", "-c", script], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     frames = out.stdout.split()
     assert [f.split(":")[0] for f in frames] == ["F9", "FA"]

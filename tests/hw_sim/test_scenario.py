@@ -13,12 +13,14 @@ from hw_sim.errors import SimError
 SEED = 7
 
 
-def kinematics(pair: sc.PairSpec, persona: str, variation: int, repetition: int, impaired: bool = True,
-               variability: float = 1.0) -> sc.Kinematics:
+def kinematics(
+    pair: sc.PairSpec, persona: str, variation: int, repetition: int, impaired: bool = True, variability: float = 1.0
+) -> sc.Kinematics:
     spec = sc.TASKS[persona]
     imp = pair.impairments[persona] if impaired else None
-    return sc.patient_kinematics(spec, spec.variation(variation), imp,
-                                 sc.trial_rng(pair, persona, variation, repetition), variability)
+    return sc.patient_kinematics(
+        spec, spec.variation(variation), imp, sc.trial_rng(pair, persona, variation, repetition), variability
+    )
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +51,7 @@ def test_cohort_is_deterministic_and_seed_dependent():
     assert len({p.height_m for p in a}) == 4  # pairs differ
     for p, q in zip(a, b, strict=True):
         for persona in sc.TASKS:
-            assert np.array_equal(p.policies[persona].stiffness_nm_per_rad,
-                                  q.policies[persona].stiffness_nm_per_rad)
+            assert np.array_equal(p.policies[persona].stiffness_nm_per_rad, q.policies[persona].stiffness_nm_per_rad)
     # Pair 2 does not depend on how many pairs the cohort has.
     assert sc.make_cohort(2, seed=SEED)[1].height_m == a[1].height_m
     heights = np.array([p.height_m for p in sc.make_cohort(40, seed=1)])
@@ -151,8 +152,9 @@ def test_p2_limited_forearm_control():
         spec = sc.TASKS["P2"]
         imp = pair.impairments["P2"]
         calm = sc.patient_kinematics(spec, spec.variation(v), imp, np.random.default_rng(0), 0.0)
-        no_lag = sc.patient_kinematics(spec, spec.variation(v), dataclasses.replace(imp, pronation_lag=0.0),
-                                       np.random.default_rng(0), 0.0)
+        no_lag = sc.patient_kinematics(
+            spec, spec.variation(v), dataclasses.replace(imp, pronation_lag=0.0), np.random.default_rng(0), 0.0
+        )
         assert imp.pronation_lag >= 0.2
         for a, b in zip(calm.task_points[:-1], calm.task_points[1:], strict=True):
             assert _half_time(calm.q[a : b + 1, pron]) > _half_time(no_lag.q[a : b + 1, pron]) + 5
@@ -254,14 +256,20 @@ def test_policy_terms_are_physically_meaningful(pair, body, p3_trials):
     on_path = sc.policy_terms(body, trial.policy, path, np.zeros_like(path), path, trial.nominal_postures)
     np.testing.assert_allclose(on_path["guidance"], 0.0, atol=1e-12)
     # the corrective pushes act near the inner task postures, not far from them
-    near = sc.policy_terms(body, trial.policy, trial.nominal_postures[1:2] + 0.1 * sc.ANATOMICAL_SIGN,
-                           np.zeros((1, 10)), path, trial.nominal_postures)["push"]
-    far = sc.policy_terms(body, trial.policy, sc.HOME_POSTURE[None] - 0.5, np.zeros((1, 10)), path,
-                          trial.nominal_postures)["push"]
+    near = sc.policy_terms(
+        body,
+        trial.policy,
+        trial.nominal_postures[1:2] + 0.1 * sc.ANATOMICAL_SIGN,
+        np.zeros((1, 10)),
+        path,
+        trial.nominal_postures,
+    )["push"]
+    far = sc.policy_terms(
+        body, trial.policy, sc.HOME_POSTURE[None] - 0.5, np.zeros((1, 10)), path, trial.nominal_postures
+    )["push"]
     assert np.linalg.norm(near) > 10 * np.linalg.norm(far)
     # the jug: extra upward support at the forearm while it is held
-    held = sc.policy_terms(body, trial.policy, trial.q, trial.qdot, path, trial.nominal_postures,
-                           object_mass_kg=1.25)
+    held = sc.policy_terms(body, trial.policy, trial.q, trial.qdot, path, trial.nominal_postures, object_mass_kg=1.25)
     assert np.abs(held["object"]).max() > 0.1
 
 
@@ -319,7 +327,7 @@ def test_split_is_the_weighted_minimum_norm_solution(body, p3_trials):
     rng = np.random.default_rng(0)
     for i in range(q.shape[0]):
         a = jac[i].reshape(18, 10).T  # J^T: (10, 18)
-        null = np.linalg.svd(a)[2][np.linalg.matrix_rank(a):]  # wrenches that make no torque
+        null = np.linalg.svd(a)[2][np.linalg.matrix_rank(a) :]  # wrenches that make no torque
         base = w[i].reshape(18)
         cost = base @ (weights * base)
         for _ in range(5):

@@ -117,8 +117,9 @@ def decode_values(payload: bytes, fmt: int) -> np.ndarray:
     if fmt == 3:
         return np.array(struct.unpack(f">{len(payload) // 8}d", payload))
     if fmt == 1:
-        return np.array([int.from_bytes(payload[i : i + 4], "big", signed=True) / 2**20
-                         for i in range(0, len(payload), 4)])
+        return np.array(
+            [int.from_bytes(payload[i : i + 4], "big", signed=True) / 2**20 for i in range(0, len(payload), 4)]
+        )
     vals = []
     for i in range(0, len(payload), 6):
         frac = int.from_bytes(payload[i : i + 4], "big")
@@ -162,8 +163,13 @@ def configured(tracker, config: bytes = b"", **kwargs):
 
 @pytest.mark.parametrize(
     ("mid", "hexbytes"),
-    [(0x00, "FA FF 00 00 01"), (0x30, "FA FF 30 00 D1"), (0x10, "FA FF 10 00 F1"),
-     (0x3E, "FA FF 3E 00 C3"), (0x3F, "FA FF 3F 00 C2")],
+    [
+        (0x00, "FA FF 00 00 01"),
+        (0x30, "FA FF 30 00 D1"),
+        (0x10, "FA FF 10 00 F1"),
+        (0x3E, "FA FF 3E 00 C3"),
+        (0x3F, "FA FF 3F 00 C2"),
+    ],
 )
 def test_xbus_encoder_matches_the_documented_vectors(mid, hexbytes):
     assert xbus_message(mid) == bytes.fromhex(hexbytes)
@@ -179,12 +185,10 @@ def test_extended_length_messages_round_trip():
     assert req.data == data
 
 
-@given(st.lists(st.tuples(st.binary(max_size=12), st.integers(0, 255), st.binary(max_size=300)),
-                max_size=5))
+@given(st.lists(st.tuples(st.binary(max_size=12), st.integers(0, 255), st.binary(max_size=300)), max_size=5))
 def test_request_parser_recovers_messages_among_garbage_and_never_raises(parts):
     parser = XbusRequestParser()
-    stream = b"".join(garbage.replace(b"\xfa", b"") + xbus_message(mid, data)
-                      for garbage, mid, data in parts)
+    stream = b"".join(garbage.replace(b"\xfa", b"") + xbus_message(mid, data) for garbage, mid, data in parts)
     got = parser.feed(stream[: len(stream) // 2]) + parser.feed(stream[len(stream) // 2 :])
     assert [(r.mid, r.data) for r in got] == [(mid, data) for _, mid, data in parts]
 
@@ -196,8 +200,11 @@ def test_request_parser_takes_arbitrary_bytes(data):
         assert 0 <= req.mid <= 255
 
 
-@given(st.lists(st.tuples(st.sampled_from([0x00, 0x10, 0x30, 0x3F, 0x40, 0xC0, 0x42, 0x77]),
-                          st.binary(max_size=24)), max_size=8))
+@given(
+    st.lists(
+        st.tuples(st.sampled_from([0x00, 0x10, 0x30, 0x3F, 0x40, 0xC0, 0x42, 0x77]), st.binary(max_size=24)), max_size=8
+    )
+)
 def test_tracker_answers_any_request_sequence_with_well_formed_messages(requests):
     sim = SimulatedXbusTracker(clock=SimClock(speed=1.0))
     try:
@@ -256,7 +263,7 @@ def test_config_mode_commands_are_answered_per_the_protocol(tracker):
     assert client.request(0x00) == (0x01, bytes.fromhex("0380ABCD"))
     # The ack is the accepted configuration: unknown kinds left out, integer format bits
     # cleared, rates as the device will use them.
-    req = bytes.fromhex("1020FFFF" "1061FFFF" "2012 0032" "ABC0 0064".replace(" ", ""))
+    req = bytes.fromhex("1020FFFF1061FFFF2012 0032ABC0 0064".replace(" ", ""))
     assert client.request(0xC0, req) == (0xC1, bytes.fromhex("1020FFFF1060FFFF20120032"))
     assert client.request(0xC0) == (0xC1, bytes.fromhex("1020FFFF1060FFFF20120032"))
     assert sim.packet_rate_hz == 50
@@ -284,8 +291,7 @@ def test_config_commands_in_measurement_get_an_error(tracker):
     assert client.request(0xC0, bytes.fromhex("20100064"), reply=(0x42,)) == (0x42, b"\x04")
     assert client.request(0x00)[1] == bytes.fromhex("03801234")  # ReqDID works in any mode
     assert client.request(0x10) == (0x11, b"")  # already measuring: acked, stream goes on
-    counters = [int.from_bytes(decode_mtdata2(d)[0x1020], "big")
-                for m, d, _ in client.read(0.05) if m == 0x36]
+    counters = [int.from_bytes(decode_mtdata2(d)[0x1020], "big") for m, d, _ in client.read(0.05) if m == 0x36]
     assert counters and counters[0] > 5 and np.all(np.diff(counters) == 1)
 
 
@@ -300,14 +306,19 @@ def test_quaternion_in_each_number_format(tracker, fmt):
     packets = decode_mtdata2(msgs[-1])
     assert list(packets) == [0x1020, 0x1060, 0x2010 | fmt]
     got = decode_values(packets[0x2010 | fmt], fmt)
-    expected = {0: q.astype(np.float32).astype(float), 3: q,
-                1: np.rint(q * 2**20) / 2**20, 2: np.rint(q * 2**32) / 2**32}[fmt]
+    expected = {
+        0: q.astype(np.float32).astype(float),
+        3: q,
+        1: np.rint(q * 2**20) / 2**20,
+        2: np.rint(q * 2**32) / 2**32,
+    }[fmt]
     assert np.array_equal(got, expected)
     assert len(packets[0x2010 | fmt]) == {0: 16, 1: 16, 2: 24, 3: 32}[fmt]
 
 
-@pytest.mark.parametrize(("frame_bits", "expected"),
-                         [(0x4, [0, 0.5**0.5, 0.5**0.5, 0]), (0x8, [0.5**0.5, 0, 0, -(0.5**0.5)])])
+@pytest.mark.parametrize(
+    ("frame_bits", "expected"), [(0x4, [0, 0.5**0.5, 0.5**0.5, 0]), (0x8, [0.5**0.5, 0, 0, -(0.5**0.5)])]
+)
 def test_quaternion_in_ned_and_nwu(tracker, frame_bits, expected):
     config = (0x2013 | frame_bits).to_bytes(2, "big") + b"\x00\x64"
     _, client, clock = configured(tracker, config)
@@ -329,8 +340,7 @@ def test_mtdata2_rate_counter_and_sample_time_over_10_simulated_seconds(tracker,
 
     config = bytes.fromhex("1020FFFF1060FFFF") + b"\x20\x13" + rate.to_bytes(2, "big")
     sim, client, clock = configured(tracker, config, speed=speed, orientation_source=turning)
-    msgs = [(decode_mtdata2(d), t) for m, d, t in client.read(clock.real_seconds(10.5), clock)
-            if m == 0x36]
+    msgs = [(decode_mtdata2(d), t) for m, d, t in client.read(clock.real_seconds(10.5), clock) if m == 0x36]
     counters = np.array([int.from_bytes(p[0x1020], "big") for p, _ in msgs])
     ticks = np.array([int.from_bytes(p[0x1060], "big") for p, _ in msgs])
     t_rx = np.array([t for _, t in msgs])
@@ -351,8 +361,7 @@ def test_mtdata2_rate_counter_and_sample_time_over_10_simulated_seconds(tracker,
 
 
 def test_drop_fault_leaves_counter_gaps_in_that_share(tracker):
-    sim, client, clock = configured(tracker, faults=XbusFaults(seed=1, drop_probability=0.2),
-                                    speed=25.0)
+    sim, client, clock = configured(tracker, faults=XbusFaults(seed=1, drop_probability=0.2), speed=25.0)
     msgs = [d for m, d, _ in client.read(clock.real_seconds(4.0)) if m == 0x36]
     counters = np.array([int.from_bytes(decode_mtdata2(d)[0x1020], "big") for d in msgs])
     lost = int(np.sum(np.diff(counters) - 1))
@@ -435,11 +444,9 @@ STANDARD_RIGHT_ARM = {(0x0503, 0x0801), (0x0802, 0x0901), (0x0902, 0x0A01)}
 
 
 def pose_source(t: float):
-    quats = {9: np.array([np.cos(t / 4), np.sin(t / 4), 0.0, 0.0]),
-             5: np.array([1.0, 0.0, 0.0, 0.0])}
+    quats = {9: np.array([np.cos(t / 4), np.sin(t / 4), 0.0, 0.0]), 5: np.array([1.0, 0.0, 0.0, 0.0])}
     positions = {9: np.array([0.1, 0.2, 1.4 + 0.01 * t])}
-    joints = {(0x0802, 0x0901): np.array([10.0, 20.0, 30.0 + t]),
-              (0x0902, 0x0A01): np.array([45.0, 0.0, -10.0])}
+    joints = {(0x0802, 0x0901): np.array([10.0, 20.0, 30.0 + t]), (0x0902, 0x0A01): np.array([45.0, 0.0, -10.0])}
     return quats, positions, joints
 
 
@@ -467,15 +474,25 @@ def receive(sock, duration_real_s: float, clock: SimClock | None = None):
 
 def header(data: bytes) -> dict:
     fields = struct.unpack(">6sIBBIBBBBHH", data[:24])
-    names = ("id", "sample", "datagram", "items", "time_code_ms", "character", "segments",
-             "props", "fingers", "reserved", "payload_size")
+    names = (
+        "id",
+        "sample",
+        "datagram",
+        "items",
+        "time_code_ms",
+        "character",
+        "segments",
+        "props",
+        "fingers",
+        "reserved",
+        "payload_size",
+    )
     return dict(zip(names, fields, strict=True))
 
 
 def run_mvn(receiver, seconds: float, speed: float = 25.0, rate_hz: int = 100, **kwargs):
     clock = SimClock(speed=speed)
-    streamer = MvnStreamer(pose_source, port=receiver.getsockname()[1], rate_hz=rate_hz,
-                           clock=clock, **kwargs)
+    streamer = MvnStreamer(pose_source, port=receiver.getsockname()[1], rate_hz=rate_hz, clock=clock, **kwargs)
     with streamer:
         got = receive(receiver, clock.real_seconds(seconds), clock)
     return streamer, got + receive(receiver, 0.05, clock)  # what was in flight at the stop
@@ -524,8 +541,7 @@ def test_mvn_datagrams_have_correct_headers_and_payloads(receiver):
 @pytest.mark.parametrize(("rate", "speed"), [(60, 10.0), (100, 10.0), (240, 4.0)])
 def test_mvn_rate_within_1_percent_over_10_simulated_seconds(receiver, rate, speed):
     streamer, got = run_mvn(receiver, 10.5, speed=speed, rate_hz=rate)
-    samples = [(header(d)["sample"], header(d)["time_code_ms"], t)
-               for d, t in got if d[:6] == b"MXTP02"]
+    samples = [(header(d)["sample"], header(d)["time_code_ms"], t) for d, t in got if d[:6] == b"MXTP02"]
     counters = np.array([c for c, _, _ in samples])
     codes = np.array([ms for _, ms, _ in samples])
     t_rx = np.array([t for _, _, t in samples])

@@ -41,9 +41,7 @@ def clean_registry(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
 
 
 @pytest.fixture
-def make_plugin(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, clean_registry: None
-) -> Iterator[Callable[..., Path]]:
+def make_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, clean_registry: None) -> Iterator[Callable[..., Path]]:
     """make_plugin(dist_name, {module: source}, {entry point: value}, version="1.0") -> site dir."""
     added_modules: list[str] = []
 

@@ -79,8 +79,22 @@ def test_demonstrations_from_sessions(sessions, demos) -> None:
 
 def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys) -> None:
     out = tmp_path / "ridge.npz"
-    code, stdout, err = run(["train", "--learner", "ridge", "--sessions", *map(str, sessions),
-                             "--variations", "near,far", "--out", str(out), "--param", "alpha=0.5"], capsys)
+    code, stdout, err = run(
+        [
+            "train",
+            "--learner",
+            "ridge",
+            "--sessions",
+            *map(str, sessions),
+            "--variations",
+            "near,far",
+            "--out",
+            str(out),
+            "--param",
+            "alpha=0.5",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert str(out) in stdout
     model = registry.load_model(out)
@@ -98,8 +112,22 @@ def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys)
 
 def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_path, capsys) -> None:
     out = tmp_path / "tpgmm.npz"
-    code, _, err = run(["train", "--learner", "tpgmm", "--sessions", *map(str, sessions), "--variations",
-                        "near,far,mid", "--out", str(out), "--param", "k_range=[1,3]"], capsys)
+    code, _, err = run(
+        [
+            "train",
+            "--learner",
+            "tpgmm",
+            "--sessions",
+            *map(str, sessions),
+            "--variations",
+            "near,far,mid",
+            "--out",
+            str(out),
+            "--param",
+            "k_range=[1,3]",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert "fitting tpgmm" in err and "3/3" in err and "BIC" in err
     assert registry.load_model(out).name == "tpgmm"
@@ -129,19 +157,60 @@ def test_train_bad_input_is_one_line_and_status_2(ridge_plugin, sessions, tmp_pa
 def test_train_refuses_mixed_pairs(ridge_plugin, demos, tmp_path, capsys) -> None:
     a = write_session(tmp_path / "a.mcap", demos[:2], pair="P01")
     b = write_session(tmp_path / "b.mcap", demos[2:4], pair="P02")
-    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(a), str(b), "--variations",
-                        "near,far", "--out", str(tmp_path / "m.npz")], capsys)
+    code, _, err = run(
+        [
+            "train",
+            "--learner",
+            "ridge",
+            "--sessions",
+            str(a),
+            str(b),
+            "--variations",
+            "near,far",
+            "--out",
+            str(tmp_path / "m.npz"),
+        ],
+        capsys,
+    )
     assert code == 2 and "several pairs (P01, P02)" in err and "--pair" in err
-    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(a), str(b), "--variations",
-                        "far", "--pair", "P02", "--out", str(tmp_path / "m.npz"), "--no-progress"], capsys)
+    code, _, err = run(
+        [
+            "train",
+            "--learner",
+            "ridge",
+            "--sessions",
+            str(a),
+            str(b),
+            "--variations",
+            "far",
+            "--pair",
+            "P02",
+            "--out",
+            str(tmp_path / "m.npz"),
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert code == 0, err
 
 
 def test_train_unreadable_session(ridge_plugin, tmp_path, capsys) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n garbage")
-    code, _, err = run(["train", "--learner", "ridge", "--sessions", str(bad), "--variations", "near",
-                        "--out", str(tmp_path / "m.npz")], capsys)
+    code, _, err = run(
+        [
+            "train",
+            "--learner",
+            "ridge",
+            "--sessions",
+            str(bad),
+            "--variations",
+            "near",
+            "--out",
+            str(tmp_path / "m.npz"),
+        ],
+        capsys,
+    )
     assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
 
 

@@ -63,8 +63,9 @@ def test_dataset_from_a_session_file(tmp_path: Path) -> None:
 
 def test_reference_is_random_under_the_seed() -> None:
     session = cohort_session(1)
-    refs = {seed: {k: v.reference for k, v in dataset_from_session(session, seed).variations.items()}
-            for seed in (0, 1, 2)}
+    refs = {
+        seed: {k: v.reference for k, v in dataset_from_session(session, seed).variations.items()} for seed in (0, 1, 2)
+    }
     assert refs[0] == {k: v.reference for k, v in dataset_from_session(session, 0).variations.items()}
     assert len({tuple(sorted(r.items())) for r in refs.values()}) > 1
 
@@ -84,8 +85,11 @@ def test_cache_round_trip_and_bad_cache(tmp_path: Path) -> None:
 
 def test_trial_without_marks_is_dropped_and_its_variation_excluded() -> None:
     session = cohort_session(3)
-    starts = [i for i, e in enumerate(session.events) if e.kind == "trial.start"
-              and e.fields["variation"] == "close/none" and e.fields["repetition"] == 3]
+    starts = [
+        i
+        for i, e in enumerate(session.events)
+        if e.kind == "trial.start" and e.fields["variation"] == "close/none" and e.fields["repetition"] == 3
+    ]
     i = starts[0]
     events = [e for k, e in enumerate(session.events) if not (i < k < i + 4 and e.kind == "mark")]
     session = dataclasses.replace(session, events=events, trials=split_trials(events, session.interaction))
@@ -98,10 +102,18 @@ def test_trial_without_marks_is_dropped_and_its_variation_excluded() -> None:
 
 def test_session_without_levels_is_refused() -> None:
     session = cohort_session(1)
-    events = [dataclasses.replace(e, fields={k: v for k, v in e.fields.items() if k != "levels"})
-              if e.kind == "trial.start" else e for e in session.events]
-    renamed = [dataclasses.replace(e, fields={**e.fields, "variation": "V" + e.fields["variation"][0]})
-               if e.kind == "trial.start" else e for e in events]
+    events = [
+        dataclasses.replace(e, fields={k: v for k, v in e.fields.items() if k != "levels"})
+        if e.kind == "trial.start"
+        else e
+        for e in session.events
+    ]
+    renamed = [
+        dataclasses.replace(e, fields={**e.fields, "variation": "V" + e.fields["variation"][0]})
+        if e.kind == "trial.start"
+        else e
+        for e in events
+    ]
     session = dataclasses.replace(session, events=renamed, trials=split_trials(renamed, session.interaction))
     with pytest.raises(DatasetError, match="no variation levels"):
         dataset_from_session(session)
@@ -142,14 +154,32 @@ def test_raw_topics_with_calibration_are_reprocessed() -> None:
     for cuff, name in zip(sim.model.cuffs, wr.SENSOR_NAMES, strict=True):
         cal = cal.with_gravity(name, cuff.mass_kg, cuff.com_m, np.zeros(6))
     events = [Event(kind, int(t_ns[i]), fields) for i, kind, fields in sim.events if keep[i]]
-    interaction = {"t_ns": t_ns[keep], "q": sim.q[keep], "qdot": sim.qdot[keep], "tau": sim.tau[keep],
-                   "wrenches": sim.wrenches[keep]}
+    interaction = {
+        "t_ns": t_ns[keep],
+        "q": sim.q[keep],
+        "qdot": sim.qdot[keep],
+        "tau": sim.tau[keep],
+        "wrenches": sim.wrenches[keep],
+    }
     truth = {"t_ns": t_ns[keep], "tau": sim.tau_true[keep]}
     session = Session(
-        path="memory:raw", metadata=sim.metadata, metadata_records={}, wall_minus_monotonic_ns=0,
-        attachments={"calibration.toml": cal.to_toml().encode()}, events=events, interaction=interaction,
-        interaction_missing=[], wrench=wrench, imu=imu, pose=pose, predictions={}, ground_truth=truth,
-        diagnostics=[], tf_count=0, message_counts={}, schemas={},
+        path="memory:raw",
+        metadata=sim.metadata,
+        metadata_records={},
+        wall_minus_monotonic_ns=0,
+        attachments={"calibration.toml": cal.to_toml().encode()},
+        events=events,
+        interaction=interaction,
+        interaction_missing=[],
+        wrench=wrench,
+        imu=imu,
+        pose=pose,
+        predictions={},
+        ground_truth=truth,
+        diagnostics=[],
+        tf_count=0,
+        message_counts={},
+        schemas={},
         trials=split_trials(events, interaction, None, truth),
     )
     notes: list[str] = []
@@ -159,7 +189,7 @@ def test_raw_topics_with_calibration_are_reprocessed() -> None:
         first = int(trial.task_points[np.argsort(trial.task_point_ids)][0])
         true = trial.tau_true[first:]
         err = np.sqrt(np.mean((tr.tau - true) ** 2))
-        assert err < 0.1 * np.sqrt(np.mean(true ** 2))  # filters, sensor noise and bias drift only
+        assert err < 0.1 * np.sqrt(np.mean(true**2))  # filters, sensor noise and bias drift only
         assert np.allclose(tr.q, trial.q[first:], atol=0.02)  # q from the MVN segments, filtered
     ds = dataset_from_session(session)
     assert ds.processing == PROCESSING_RAW and len(ds.excluded) == 0 and len(ds.variations) == 1

@@ -29,8 +29,9 @@ DT_NS = 10_000_000
 FAST_TPGMM = {"n_components": 1, "max_iter": 5}
 
 
-def cohort_session(pair_index: int, persona: str = "P1", drop: tuple[tuple[str, int], ...] = (),
-                   decimate: int = 5) -> Session:
+def cohort_session(
+    pair_index: int, persona: str = "P1", drop: tuple[tuple[str, int], ...] = (), decimate: int = 5
+) -> Session:
     """A session of hw_sim's cohort (seed 0) in memory, as read_session would return it.
 
     The trials are hw_sim.scenario's, laid end to end with trial.start / mark / trial.stop
@@ -50,8 +51,9 @@ def cohort_session(pair_index: int, persona: str = "P1", drop: tuple[tuple[str, 
             continue
         k = np.arange(0, tr.n_samples, decimate)
         start = T0_NS + n * DT_NS
-        events.append(Event("trial.start", start, {"variation": label, "repetition": tr.repetition,
-                                                    "levels": dict(tr.levels)}))
+        events.append(
+            Event("trial.start", start, {"variation": label, "repetition": tr.repetition, "levels": dict(tr.levels)})
+        )
         for p, tp in enumerate(tr.task_points.tolist()):
             events.append(Event("mark", start + (tp // decimate) * DT_NS, {"index": p}))
         events.append(Event("trial.stop", start + (len(k) - 1) * DT_NS, {}))
@@ -63,16 +65,33 @@ def cohort_session(pair_index: int, persona: str = "P1", drop: tuple[tuple[str, 
         qdot.append(np.zeros((20, 10)))
         tau.append(np.zeros((20, 10)))
     q_all = np.concatenate(q)
-    interaction = {"t_ns": T0_NS + np.arange(len(q_all), dtype=np.int64) * DT_NS, "q": q_all,
-                   "qdot": np.concatenate(qdot), "tau": np.concatenate(tau),
-                   "wrenches": np.zeros((len(q_all), 3, 6))}
+    interaction = {
+        "t_ns": T0_NS + np.arange(len(q_all), dtype=np.int64) * DT_NS,
+        "q": q_all,
+        "qdot": np.concatenate(qdot),
+        "tau": np.concatenate(tau),
+        "wrenches": np.zeros((len(q_all), 3, 6)),
+    }
     spec = sc.task_spec(persona)
     metadata = {"pair": str(pair_index), "persona": spec.persona, "task": spec.name}
     return Session(
-        path=f"memory:pair{pair_index:02d}_{persona}", metadata=metadata, metadata_records={},
-        wall_minus_monotonic_ns=0, attachments={}, events=events, interaction=interaction,
-        interaction_missing=[], wrench={}, imu={}, pose=None, predictions={}, ground_truth=None,
-        diagnostics=[], tf_count=0, message_counts={}, schemas={},
+        path=f"memory:pair{pair_index:02d}_{persona}",
+        metadata=metadata,
+        metadata_records={},
+        wall_minus_monotonic_ns=0,
+        attachments={},
+        events=events,
+        interaction=interaction,
+        interaction_missing=[],
+        wrench={},
+        imu={},
+        pose=None,
+        predictions={},
+        ground_truth=None,
+        diagnostics=[],
+        tf_count=0,
+        message_counts={},
+        schemas={},
         trials=split_trials(events, interaction),
     )
 
@@ -255,8 +274,9 @@ def test_dask_local_cluster_gives_the_same_results(tmp_path: Path) -> None:
     params = {"tpgmm": FAST_TPGMM}
     local = evaluate(datasets, tmp_path / "local", ["tpgmm"], params, workers=1)
     write_results(local, tmp_path / "local.csv")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         remote = evaluate(datasets, tmp_path / "dask", ["tpgmm"], params, dask_address=cluster.scheduler_address)
     write_results(remote, tmp_path / "dask.csv")
     assert (tmp_path / "local.csv").read_bytes() == (tmp_path / "dask.csv").read_bytes()
@@ -285,7 +305,9 @@ def test_two_files_of_one_pair_and_task_are_refused(tmp_path: Path) -> None:
 
 def test_learner_params_parse_and_errors() -> None:
     assert parse_learner_params(["tpgmm.n_components=3", "lut.cutoff_hz=2.5"], ["tpgmm", "lut"]) == {
-        "tpgmm": {"n_components": 3}, "lut": {"cutoff_hz": 2.5}}
+        "tpgmm": {"n_components": 3},
+        "lut": {"cutoff_hz": 2.5},
+    }
     from learners.errors import PluginError
 
     for bad in (["n_components=3"], ["ridge.alpha=1"], ["tpgmm.k=1", "tpgmm.k=2"]):

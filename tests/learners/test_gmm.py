@@ -22,10 +22,12 @@ def _trajectories(rng: np.random.Generator, n_trials: int, n: int, f: int) -> np
     t = np.linspace(0.0, 1.0, n)[:, None]
     freq = 1.0 + rng.random(f)
     phase = rng.normal(size=f)
-    return np.concatenate([
-        np.sin(2 * np.pi * freq * t + phase + 0.1 * rng.normal(size=f)) + 0.05 * rng.normal(size=(n, f))
-        for _ in range(n_trials)
-    ])
+    return np.concatenate(
+        [
+            np.sin(2 * np.pi * freq * t + phase + 0.1 * rng.normal(size=f)) + 0.05 * rng.normal(size=(n, f))
+            for _ in range(n_trials)
+        ]
+    )
 
 
 def test_em_recovers_a_known_mixture():
@@ -104,9 +106,7 @@ def test_joint_e_step_equals_product_of_per_frame_densities():
     covs = np.stack([[_random_spd(rng, f) for _ in range(p)] for _ in range(k)])
     got = G.e_step_logprob(G.SecondMoments(d), priors, means, covs)
     frames = d.frames()
-    want = np.log(priors) + sum(
-        gaussians.gaussian_log_pdf(frames[j], means[:, j], covs[:, j]) for j in range(p)
-    )
+    want = np.log(priors) + sum(gaussians.gaussian_log_pdf(frames[j], means[:, j], covs[:, j]) for j in range(p))
     assert np.allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
@@ -230,8 +230,11 @@ def test_bad_parameters_raise_the_learners_error():
 
 
 @given(
-    arrays=hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3, max_side=4),
-                      elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+    arrays=hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=1, max_dims=3, max_side=4),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    ),
     k=st.integers(1, 3),
 )
 def test_arbitrary_parameters_give_a_model_or_gmmerror(arrays, k):
@@ -287,8 +290,11 @@ def test_subsampled_search_refits_on_all_samples():
 
 
 @given(
-    data=hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3, max_side=5),
-                    elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+    data=hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=1, max_dims=3, max_side=5),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    ),
     lengths=st.lists(st.integers(-1, 6), min_size=0, max_size=3),
 )
 def test_arbitrary_frame_data_gives_shifted_data_or_gmmerror(data, lengths):

@@ -40,8 +40,8 @@ def test_hookspec_is_in_the_plugin_guide(name: str) -> None:
 def test_hookspec_is_called_by_a_test(name: str) -> None:
     this = Path(__file__).resolve()
     callers = [
-        path for path in (ROOT / "tests").rglob("test_*.py")
+        path
+        for path in (ROOT / "tests").rglob("test_*.py")
         if path.resolve() != this and f"hook.{name}(" in path.read_text()
     ]
     assert callers, f"no test calls pm.hook.{name}(...)"
-

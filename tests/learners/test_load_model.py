@@ -24,8 +24,7 @@ FIXTURE_SETTINGS = settings(suppress_health_check=[HealthCheck.function_scoped_f
 @pytest.fixture
 def model_file(ridge_plugin: str, tmp_path: Path) -> Path:
     learner = registry.create_learner(ridge_plugin, alpha=0.25).fit(synthetic_demonstrations())
-    learner.provenance = {"sessions": ["a.mcap", "b.mcap"], "pair": "P03", "task": "spoon",
-                          "variations": ["A", "B"]}
+    learner.provenance = {"sessions": ["a.mcap", "b.mcap"], "pair": "P03", "task": "spoon", "variations": ["A", "B"]}
     return learner.save(tmp_path / "ridge.npz")
 
 
@@ -80,8 +79,16 @@ def test_incompatible_learner_version(model_file: Path, tmp_path: Path, version:
 
 @pytest.mark.parametrize(
     ("file_version", "class_version", "ok"),
-    [("1", "1", True), ("1.2", "1.3", True), ("1.4", "1.3", False), ("2", "1", False),
-     ("1", "2", False), ("1.0", "1", True), ("dev", "dev", True), ("dev", "dev2", False)],
+    [
+        ("1", "1", True),
+        ("1.2", "1.3", True),
+        ("1.4", "1.3", False),
+        ("2", "1", False),
+        ("1", "2", False),
+        ("1.0", "1", True),
+        ("dev", "dev", True),
+        ("dev", "dev2", False),
+    ],
 )
 def test_version_rule(file_version: str, class_version: str, ok: bool) -> None:
     if ok:
@@ -180,7 +187,7 @@ def test_arbitrary_bytes(ridge_plugin: str, tmp_path: Path, data: bytes) -> None
 def test_corrupted_model_file(model_file: Path, tmp_path: Path, position, length, junk, truncate) -> None:
     good = model_file.read_bytes()
     at = int(position * len(good))
-    data = good[:at] if truncate else good[:at] + junk + good[at + length:]
+    data = good[:at] if truncate else good[:at] + junk + good[at + length :]
     path = tmp_path / "bad.npz"
     path.write_bytes(data)
     _assert_only_model_file_error(path)
@@ -191,26 +198,42 @@ json_values = st.recursive(
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
     max_leaves=12,
 )
-arrays = st.sampled_from([np.zeros(0), np.ones((21, 10)), np.ones((21, 10), dtype=np.int32),
-                          np.full((21, 10), np.inf), np.ones((2, 3, 4)), np.array(1.5),
-                          np.array(["text"]), np.ones((10, 21))])
+arrays = st.sampled_from(
+    [
+        np.zeros(0),
+        np.ones((21, 10)),
+        np.ones((21, 10), dtype=np.int32),
+        np.full((21, 10), np.inf),
+        np.ones((2, 3, 4)),
+        np.array(1.5),
+        np.array(["text"]),
+        np.ones((10, 21)),
+    ]
+)
 
 
 @FIXTURE_SETTINGS
 @given(
     meta_changes=st.dictionaries(
-        st.sampled_from(["format", "format_version", "learner", "learner_version", "params",
-                         "provenance", "arrays", "extra"]),
-        json_values, max_size=4),
+        st.sampled_from(
+            ["format", "format_version", "learner", "learner_version", "params", "provenance", "arrays", "extra"]
+        ),
+        json_values,
+        max_size=4,
+    ),
     state=st.dictionaries(st.sampled_from(["weights", "other", "w"]), arrays, max_size=3),
     declare_actual=st.booleans(),
 )
-def test_arbitrary_metadata_and_arrays(
-    ridge_plugin: str, tmp_path: Path, meta_changes, state, declare_actual
-) -> None:
-    meta = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "learner": "ridge",
-            "learner_version": "1", "params": {"alpha": 0.1}, "provenance": {},
-            "arrays": {k: list(v.shape) for k, v in state.items()} if declare_actual else {}}
+def test_arbitrary_metadata_and_arrays(ridge_plugin: str, tmp_path: Path, meta_changes, state, declare_actual) -> None:
+    meta = {
+        "format": MODEL_FORMAT,
+        "format_version": MODEL_FORMAT_VERSION,
+        "learner": "ridge",
+        "learner_version": "1",
+        "params": {"alpha": 0.1},
+        "provenance": {},
+        "arrays": {k: list(v.shape) for k, v in state.items()} if declare_actual else {},
+    }
     meta.update(meta_changes)
     buffer = io.BytesIO()
     np.savez(buffer, **{META_KEY: np.array(json.dumps(meta))}, **state)
@@ -241,4 +264,3 @@ def test_name_clash_refuses_only_that_learner(model_file: Path, make_plugin, tmp
     meta, members = read_members(model_file)
     meta["learner"] = "lut"
     assert "provided twice" in load_error(write_members(tmp_path / "m.npz", meta, members))
-

@@ -9,9 +9,7 @@ from learners.errors import DatasetError, DemonstrationError
 from learners.metrics import outcome_measures, signed_peak, therapist_band
 from learners.splits import generalisation_combinations, monte_carlo_samplings
 
-LEVELS = {
-    f"{a}/{b}": (a, b) for a in ("close", "far") for b in ("external", "none", "internal")
-}
+LEVELS = {f"{a}/{b}": (a, b) for a in ("close", "far") for b in ("external", "none", "internal")}
 
 
 def reps_fixture():

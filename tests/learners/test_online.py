@@ -69,8 +69,13 @@ def config_for(receiver, **changes) -> PredictionConfig:
 def ticks(q, qdot, start=0):
     """InteractionSamples of one trial on the 100 Hz grid."""
     return [
-        InteractionSample(t_ns=T0_NS + (start + i) * 10_000_000, q=q[i].copy(), qdot=qdot[i].copy(),
-                          tau=np.zeros(10), wrenches=np.zeros((3, 6)))
+        InteractionSample(
+            t_ns=T0_NS + (start + i) * 10_000_000,
+            q=q[i].copy(),
+            qdot=qdot[i].copy(),
+            tau=np.zeros(10),
+            wrenches=np.zeros((3, 6)),
+        )
         for i in range(q.shape[0])
     ]
 
@@ -114,8 +119,11 @@ def test_online_step_over_a_replayed_trial_equals_batch_predict(learner, model_f
     with SessionWriter(path, {"pair": "1", "task": "cup"}) as writer:
         predictor = Predictor(config_for(receiver), recorder=writer)
         info = predictor.handle_command(
-            {"cmd": "model.load", "path": str(model_files[learner]),
-             "frames": {**frames_to_json(frames), "variation": "D"}}
+            {
+                "cmd": "model.load",
+                "path": str(model_files[learner]),
+                "frames": {**frames_to_json(frames), "variation": "D"},
+            }
         )
         assert info["learner"] == learner and info["variations"] == ["A", "B", "C"]
         samples = run_trial(predictor, unseen, "D")
@@ -263,10 +271,11 @@ class Misbehaving(Learner):
 FRAMES = {"q": [[0.0] * 10] * 2, "qdot": [[0.0] * 10] * 2}
 
 
-@pytest.mark.parametrize(("mode", "cause"), [("raise", out.FLAG_ERROR), ("nan", out.FLAG_NAN),
-                                             ("sleep", out.FLAG_OVERRUN), ("shape", out.FLAG_ERROR)])
-def test_a_misbehaving_step_disables_prediction_while_acquisition_and_recording_go_on(mode, cause, receiver,
-                                                                                       tmp_path):
+@pytest.mark.parametrize(
+    ("mode", "cause"),
+    [("raise", out.FLAG_ERROR), ("nan", out.FLAG_NAN), ("sleep", out.FLAG_OVERRUN), ("shape", out.FLAG_ERROR)],
+)
+def test_a_misbehaving_step_disables_prediction_while_acquisition_and_recording_go_on(mode, cause, receiver, tmp_path):
     path = tmp_path / "s.mcap"
     collect = Collect()
     with SessionWriter(path, {"pair": "1"}) as writer:
@@ -410,8 +419,13 @@ def test_datagram_layout_is_the_documented_one():
     assert d.flag_names == ["clamped", "stream_missing"] and d.valid
 
 
-@given(st.integers(0, 2**64 - 1), st.integers(-(2**63), 2**63 - 1), st.integers(-(2**63), 2**63 - 1),
-       st.lists(st.floats(allow_nan=False), min_size=10, max_size=10), st.integers(0, out.KNOWN_FLAGS))
+@given(
+    st.integers(0, 2**64 - 1),
+    st.integers(-(2**63), 2**63 - 1),
+    st.integers(-(2**63), 2**63 - 1),
+    st.lists(st.floats(allow_nan=False), min_size=10, max_size=10),
+    st.integers(0, out.KNOWN_FLAGS),
+)
 def test_datagram_round_trip(seq, t_ns, sent_ns, tau, flags):
     flags &= out.KNOWN_FLAGS
     d = out.decode_datagram(out.encode_datagram(seq, t_ns, sent_ns, tau, flags))
@@ -450,8 +464,9 @@ def test_arbitrary_frames_parameters_parse_or_raise_prediction_error(value):
         assert np.isfinite(frames.q).all()
 
 
-@given(_json | st.dictionaries(st.text(max_size=6), _json | st.fixed_dictionaries({"q": _rows, "qdot": _rows}),
-                               max_size=3))
+@given(
+    _json | st.dictionaries(st.text(max_size=6), _json | st.fixed_dictionaries({"q": _rows, "qdot": _rows}), max_size=3)
+)
 @settings(max_examples=300)
 def test_arbitrary_task_frames_in_a_model_provenance_load_or_raise_model_file_error(value):
     from learners.errors import ModelFileError

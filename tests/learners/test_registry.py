@@ -52,8 +52,12 @@ def failed_names() -> list[str]:
 
 
 def test_entry_point_plugin_is_discovered_with_its_package(make_plugin) -> None:
-    make_plugin("acme-learners", {"acme_plugin": plugin_source("Acme", "acme", "Acme's learner.\n\nMore.")},
-                {"acme": "acme_plugin"}, version="2.3.1")
+    make_plugin(
+        "acme-learners",
+        {"acme_plugin": plugin_source("Acme", "acme", "Acme's learner.\n\nMore.")},
+        {"acme": "acme_plugin"},
+        version="2.3.1",
+    )
     infos = registry.learner_infos()
     assert registry.available_learners()["acme"].__name__ == "Acme"
     assert infos["acme"].plugin.package == "acme-learners"
@@ -110,15 +114,18 @@ def test_allow_list_warns_about_names_not_installed(make_plugin, monkeypatch) ->
         ("raise ImportError('needs libfoo')\n", "needs libfoo"),
         ("def broken(:\n", "SyntaxError"),
         # a hookimpl for a hook that does not exist: caught by check_pending
-        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learnerz():\n    return []\n",
-         "rhhi_learnerz"),
+        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learnerz():\n    return []\n", "rhhi_learnerz"),
         # a hookimpl with an argument the spec does not have: caught by register
-        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learners(config):\n    return []\n",
-         "config"),
-        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learners():\n    raise RuntimeError('boom')\n",
-         "boom"),
-        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learners():\n    return [int]\n",
-         "not a Learner subclass"),
+        ("from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learners(config):\n    return []\n", "config"),
+        (
+            "from learners.hookspecs import hookimpl\n"
+            "@hookimpl\ndef rhhi_learners():\n    raise RuntimeError('boom')\n",
+            "boom",
+        ),
+        (
+            "from learners.hookspecs import hookimpl\n@hookimpl\ndef rhhi_learners():\n    return [int]\n",
+            "not a Learner subclass",
+        ),
     ],
     ids=["import-error", "syntax-error", "unknown-hook", "bad-signature", "hook-raises", "not-a-learner"],
 )
@@ -175,8 +182,11 @@ def test_create_learner_unknown_param_lists_accepted(make_plugin) -> None:
 
 
 def test_same_module_under_two_entry_point_names_is_reported(make_plugin) -> None:
-    make_plugin("twice", {"twice_plugin": plugin_source("Twice", "twice")},
-                {"twice_a": "twice_plugin", "twice_b": "twice_plugin"})
+    make_plugin(
+        "twice",
+        {"twice_plugin": plugin_source("Twice", "twice")},
+        {"twice_a": "twice_plugin", "twice_b": "twice_plugin"},
+    )
     with pytest.warns(RuntimeWarning, match="twice_b"):
         learners = registry.available_learners()
     assert "twice" in learners

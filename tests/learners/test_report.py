@@ -27,11 +27,23 @@ def planted_results(n_pairs: int = 6, seed: int = 0) -> pd.DataFrame:
                     gain = -0.2 if (method == "tpgmm" and case == "generalisation") else 0.0
                     for k in range(4):
                         eps = 0.8 + shift + gain + rng.normal(0, 0.05)
-                        rows.append({"pair": str(pair), "persona": persona, "task": f"task{persona}",
-                                     "method": method, "case": case, "combination": k, "sampling": 0,
-                                     "variation": "a/b", "repetition": 1, "epsilon": eps,
-                                     "delta_peak": eps + rng.normal(0, 0.05),
-                                     "coverage": 100 - 40 * eps + rng.normal(0, 1), "unseen": ""})
+                        rows.append(
+                            {
+                                "pair": str(pair),
+                                "persona": persona,
+                                "task": f"task{persona}",
+                                "method": method,
+                                "case": case,
+                                "combination": k,
+                                "sampling": 0,
+                                "variation": "a/b",
+                                "repetition": 1,
+                                "epsilon": eps,
+                                "delta_peak": eps + rng.normal(0, 0.05),
+                                "coverage": 100 - 40 * eps + rng.normal(0, 1),
+                                "unseen": "",
+                            }
+                        )
     return pd.DataFrame(rows)
 
 
@@ -66,9 +78,23 @@ def test_tables_laid_out_like_the_study() -> None:
 
 def test_summary_and_outcome_figure(tmp_path: Path) -> None:
     results = planted_results(4)
-    therapist = pd.DataFrame([{"pair": str(p), "persona": s, "task": "t", "method": "therapist", "variation": "a",
-                               "repetition": 1, "epsilon": 0.7, "delta_peak": 0.7, "coverage": 100.0}
-                              for p in range(1, 5) for s in ("P1", "P2", "P3")])
+    therapist = pd.DataFrame(
+        [
+            {
+                "pair": str(p),
+                "persona": s,
+                "task": "t",
+                "method": "therapist",
+                "variation": "a",
+                "repetition": 1,
+                "epsilon": 0.7,
+                "delta_peak": 0.7,
+                "coverage": 100.0,
+            }
+            for p in range(1, 5)
+            for s in ("P1", "P2", "P3")
+        ]
+    )
     summary = summary_table(results, therapist)
     assert len(summary) == 3 * (2 * 2 + 1)
     ref = summary[summary["method"] == "therapist"]
@@ -85,22 +111,58 @@ def test_rhhi_evaluate_end_to_end(tmp_path: Path, capsys) -> None:
     sessions.mkdir()
     write_session_file(cohort_session(1), sessions / "pair01_P1.mcap")
     out = tmp_path / "report"
-    status = main(["evaluate", str(sessions), "--out", str(out), "--learners", "lut,tpgmm",
-                   "--param", "tpgmm.n_components=1", "--param", "tpgmm.max_iter=5", "--no-progress"])
+    status = main(
+        [
+            "evaluate",
+            str(sessions),
+            "--out",
+            str(out),
+            "--learners",
+            "lut,tpgmm",
+            "--param",
+            "tpgmm.n_components=1",
+            "--param",
+            "tpgmm.max_iter=5",
+            "--no-progress",
+        ]
+    )
     assert status == 0
     assert "48 fits, 576 trial evaluations" in capsys.readouterr().out
     results = pd.read_csv(out / "results.csv")
     assert list(results.columns) == COLUMNS and len(results) == 2 * 288
-    for name in ("summary.csv", "anova.csv", "posthoc.csv", "therapist.csv", "report.md", "reconstruction.png",
-                 "outcomes.png"):
+    for name in (
+        "summary.csv",
+        "anova.csv",
+        "posthoc.csv",
+        "therapist.csv",
+        "report.md",
+        "reconstruction.png",
+        "outcomes.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     report = (out / "report.md").read_text()
     assert "No ANOVA could be run" in report  # one participant: reported, not a crash
     assert "no raw device topics" in report
     # a second run resumes: nothing to fit, same results
     before = (out / "results.csv").read_bytes()
-    assert main(["evaluate", str(sessions), "--out", str(out), "--learners", "lut,tpgmm",
-                 "--param", "tpgmm.n_components=1", "--param", "tpgmm.max_iter=5", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(sessions),
+                "--out",
+                str(out),
+                "--learners",
+                "lut,tpgmm",
+                "--param",
+                "tpgmm.n_components=1",
+                "--param",
+                "tpgmm.max_iter=5",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert (out / "results.csv").read_bytes() == before
 
 

@@ -19,9 +19,18 @@ def planted(seed=0, n_pairs=12, outlier=None):
                 for case in ("validation", "generalisation"):
                     for k in range(3):  # three evaluations to average
                         eps = 1.0 + subject + p_eff + m_eff + rng.normal(scale=0.1)
-                        rows.append({"pair": f"A{pair:02d}", "persona": persona, "method": method, "case": case,
-                                     "combination": k, "epsilon": eps, "delta_peak": eps * 0.5,
-                                     "coverage": 80 - 10 * eps})
+                        rows.append(
+                            {
+                                "pair": f"A{pair:02d}",
+                                "persona": persona,
+                                "method": method,
+                                "case": case,
+                                "combination": k,
+                                "epsilon": eps,
+                                "delta_peak": eps * 0.5,
+                                "coverage": 80 - 10 * eps,
+                            }
+                        )
     df = pd.DataFrame(rows)
     if outlier is not None:
         df.loc[(df.pair == outlier) & (df.persona == "P2") & (df.method == "lut"), "epsilon"] = 50.0
@@ -35,8 +44,9 @@ def test_anova_matches_pingouin_and_statsmodels():
     means = participant_means(planted())
     val = means[means.case == "validation"]
     ours = rm_anova(val, "epsilon").set_index("Source")
-    direct = pg.rm_anova(data=val, dv="epsilon", within=["persona", "method"], subject="pair",
-                         correction=True, detailed=True).set_index("Source")
+    direct = pg.rm_anova(
+        data=val, dv="epsilon", within=["persona", "method"], subject="pair", correction=True, detailed=True
+    ).set_index("Source")
     np.testing.assert_allclose(ours["F"], direct["F"])
     sm = AnovaRM(val, depvar="epsilon", subject="pair", within=["persona", "method"]).fit().anova_table
     np.testing.assert_allclose(ours.loc["persona", "F"], sm.loc["persona", "F Value"], rtol=1e-9)

@@ -163,8 +163,9 @@ def registered(make_plugin) -> None:
 
 
 def test_synthetic_demonstrations_shapes_and_seed() -> None:
-    demos = testing.synthetic_demonstrations(variations=("a", "b"), n_repetitions=3, n_samples=50,
-                                             n_task_points=4, seed=3)
+    demos = testing.synthetic_demonstrations(
+        variations=("a", "b"), n_repetitions=3, n_samples=50, n_task_points=4, seed=3
+    )
     assert len(demos) == 6
     assert [d.variation for d in demos] == ["a"] * 3 + ["b"] * 3
     assert [d.repetition for d in demos] == [1, 2, 3] * 2
@@ -172,8 +173,9 @@ def test_synthetic_demonstrations_shapes_and_seed() -> None:
         assert d.q.shape == d.qdot.shape == d.tau.shape == (50, N_DOF)
         assert d.task_points.tolist() == [0, 16, 33, 49]
         assert np.allclose(np.diff(d.t), testing.SAMPLE_PERIOD_S)
-    again = testing.synthetic_demonstrations(variations=("a", "b"), n_repetitions=3, n_samples=50,
-                                             n_task_points=4, seed=3)
+    again = testing.synthetic_demonstrations(
+        variations=("a", "b"), n_repetitions=3, n_samples=50, n_task_points=4, seed=3
+    )
     assert all(np.array_equal(x.tau, y.tau) for x, y in zip(demos, again, strict=True))
     # Variations differ in their task postures; repetitions only slightly.
     frames = [TaskFrames.from_demonstration(d).q for d in demos]

@@ -56,8 +56,7 @@ def test_sample_rate_from_t_or_100_hz_for_normalised_time(demos):
     d = demos[0]
     slow = Demonstration(t=d.t * 2.0 + 5.0, q=d.q, qdot=d.qdot, tau=d.tau, task_points=d.task_points)
     assert estimate_sample_rate([slow]) == pytest.approx(50.0)
-    norm = Demonstration(t=np.linspace(0, 1, d.n_samples), q=d.q, qdot=d.qdot, tau=d.tau,
-                         task_points=d.task_points)
+    norm = Demonstration(t=np.linspace(0, 1, d.n_samples), q=d.q, qdot=d.qdot, tau=d.tau, task_points=d.task_points)
     assert estimate_sample_rate([norm]) == 100.0
     assert Lut().fit([slow]).sample_rate_hz == pytest.approx(50.0)
 
@@ -71,8 +70,13 @@ def test_bad_filter_parameters_are_demonstration_errors(demos):
         Lut(sample_rate_hz=-1).fit(demos)
 
 
-@given(q=hnp.arrays(np.float64, st.sampled_from([(10,), (9,), (2, 10), ()]),
-                    elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
+@given(
+    q=hnp.arrays(
+        np.float64,
+        st.sampled_from([(10,), (9,), (2, 10), ()]),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    )
+)
 def test_step_accepts_valid_samples_and_rejects_others(demos, q):
     rep = Lut().fit(demos[:1]).reproduce(TaskFrames.from_demonstration(demos[0]))
     try:
@@ -87,12 +91,14 @@ def test_nearest_sample_is_exact_for_ties_far_queries_and_any_hint():
     rng = np.random.default_rng(3)
     path = np.cumsum(rng.normal(0.0, 0.02, size=(300, 20)), axis=0)  # one trajectory in (q, q̇)
     samples = np.vstack([path, path[50:120], path + 0.3])  # rows 300..369 repeat 50..119: exact ties
-    queries = np.vstack([
-        path[::7] + rng.normal(0.0, 0.01, size=path[::7].shape),  # near the stored trajectory
-        path[::11] + 2.0,  # far from every stored sample
-        samples[310:320],  # stored twice: the lower index wins
-        rng.normal(0.0, 5.0, size=(20, 20)),
-    ])
+    queries = np.vstack(
+        [
+            path[::7] + rng.normal(0.0, 0.01, size=path[::7].shape),  # near the stored trajectory
+            path[::11] + 2.0,  # far from every stored sample
+            samples[310:320],  # stored twice: the lower index wins
+            rng.normal(0.0, 5.0, size=(20, 20)),
+        ]
+    )
     want = np.argmin(((queries[:, None, :] - samples[None]) ** 2).sum(axis=2), axis=1)  # a plain scan
     index = NearestSample(samples)
     assert np.array_equal(index.nearest(queries), want)

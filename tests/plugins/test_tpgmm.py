@@ -94,8 +94,11 @@ def reproducer(demos):
 
 
 @given(
-    q=hnp.arrays(np.float64, hnp.array_shapes(min_dims=0, max_dims=2, max_side=11),
-                 elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+    q=hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=0, max_dims=2, max_side=11),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    ),
     qdot=hnp.arrays(np.float64, st.sampled_from([(10,), (9,), (1, 10)]), elements=st.floats(-10, 10)),
 )
 def test_step_accepts_valid_samples_and_rejects_others(reproducer, q, qdot):

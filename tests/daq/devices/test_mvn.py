@@ -18,13 +18,14 @@ from daq.errors import DeviceError, MvnFormatError
 def header(mtype, counter, index, last, items, tc, char, size):
     # written from the protocol table, not with the codec's own struct
     return (
-        b"MXTP" + mtype.encode()
+        b"MXTP"
+        + mtype.encode()
         + counter.to_bytes(4, "big")
         + bytes([index | (0x80 if last else 0), items])
         + tc.to_bytes(4, "big")
         + bytes([char, 23, 0, 0, 0, 0])
         + size.to_bytes(2, "big")
-    )  # fmt: skip
+    )
 
 
 def pose_datagram(counter, segments, index=0, last=True, tc=0, char=0):

@@ -19,8 +19,11 @@ from daq.errors import XbusFormatError
 def _find_fixtures() -> Path:
     """The real Xbus captures: $RHHI_XBUS_FIXTURES, or shared/ beside the repository (as CI lays it out)."""
     repo = Path(__file__).resolve().parents[3]
-    candidates = [os.environ.get("RHHI_XBUS_FIXTURES"), repo.parent / "shared" / "fixtures" / "xbus",
-                  Path("/work/shared/fixtures/xbus")]  # fmt: skip
+    candidates = [
+        os.environ.get("RHHI_XBUS_FIXTURES"),
+        repo.parent / "shared" / "fixtures" / "xbus",
+        Path("/work/shared/fixtures/xbus"),
+    ]
     for candidate in candidates:
         if candidate and Path(candidate).is_dir():
             return Path(candidate)
