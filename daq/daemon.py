@@ -61,7 +61,7 @@ IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
 TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
 CATCH_UP_TIMEOUT_S = 10.0  # how long a closing session waits for the processing to catch up (real seconds)
-STALL_ALLOWANCE_MAX_S = 0.5  # at most this much of a host stall is forgiven the streams (real seconds)
+STALL_ALLOWANCE_MAX_S = 2.0  # at most this much of a host stall is forgiven the streams (real seconds)
 GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
 

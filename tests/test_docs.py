@@ -24,8 +24,10 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -126,44 +128,55 @@ finally:
 sys.exit(status)
 """
 
-# Documented commands that are only parse-checked here: id -> why.
+# Documented commands that are only parse-checked here: id -> (the command there, why). The command is repeated so
+# that a line that moved is reported as such (test_parse_only_names_documented_commands says where it went),
+# never silently paired with another line's reason.
 LAB = "needs the lab: lab.toml names its real CAN bus and the trackers' serial ports"
 LAB_DAEMON = "talks to the lab daemon (`rhhi daq run --config lab.toml`); its request is checked against the protocol"
-PARSE_ONLY: dict[str, str] = {
-    "README.md:30": "./run demo: the whole job (2-3 min, and a first-time set-up); tests/test_demo.py runs its "
-                    "`rhhi demo --quick`",
-    "README.md:42": "./run test: the test suite itself",
-    "README.md:79": LAB + "; --readdress rewrites a new sensor's CAN IDs, the sensor alone on the bus",
-    "README.md:83": LAB,
-    "README.md:87": LAB + "; a person turns the cuffs to each prompted pose",
-    "README.md:90": LAB,
-    "README.md:91": LAB_DAEMON,
-    "README.md:94": LAB_DAEMON,
-    "README.md:95": LAB_DAEMON,
-    "docs/calibration.md:19": LAB + "; --readdress rewrites a new sensor's CAN IDs, the sensor alone on the bus",
-    "docs/calibration.md:23": LAB,
-    "docs/calibration.md:27": LAB + "; a person turns the cuffs to each prompted pose",
-    "docs/calibration.md:30": LAB,
-    "docs/calibration.md:31": LAB_DAEMON,
-    "docs/calibration.md:34": LAB_DAEMON,
-    "docs/calibration.md:35": LAB_DAEMON,
-    "docs/daemon.md:43": LAB,
-    "docs/evaluation.md:4": "a usage synopsis: its subcommand and every flag it names are checked",
-    "docs/evaluation.md:14": "125 s measured on the 1-pair cohort (144 fits; 55 s even with one task), over this "
-                             "file's budget; its learners and --param are built here, and tests/learners/"
-                             "test_report.py runs `rhhi evaluate` end to end",
+READDRESS = LAB + "; --readdress rewrites a new sensor's CAN IDs, the sensor alone on the bus"
+POSES = LAB + "; a person turns the cuffs to each prompted pose"
+PARSE_ONLY: dict[str, tuple[str, str]] = {
+    "README.md:30": (
+        "./run demo",
+        "the whole job (2-3 min, and a first-time set-up); tests/test_demo.py runs its `rhhi demo --quick`",
+    ),
+    "README.md:42": ("./run test", "the test suite itself"),
+    "README.md:80": ("rhhi calibrate sensors --config lab.toml --readdress 0x64 0xF0 0xF1 0xF2", READDRESS),
+    "README.md:84": ("rhhi calibrate sensors --config lab.toml", LAB),
+    "README.md:88": ("rhhi calibrate gravity --config lab.toml", POSES),
+    "README.md:91": ("rhhi daq run --config lab.toml", LAB),
+    "README.md:92": ("rhhi daq ctl --config lab.toml session.start pair=3 persona=P1 task=reach_cup", LAB_DAEMON),
+    "README.md:95": ("rhhi calibrate bias --config lab.toml --via-daemon --variation V1", LAB_DAEMON),
+    "README.md:96": ("rhhi daq ctl --config lab.toml trial.start variation=V1 repetition=1", LAB_DAEMON),
+    "docs/calibration.md:19": ("rhhi calibrate sensors --config lab.toml --readdress 0x64 0xF0 0xF1 0xF2", READDRESS),
+    "docs/calibration.md:23": ("rhhi calibrate sensors --config lab.toml", LAB),
+    "docs/calibration.md:27": ("rhhi calibrate gravity --config lab.toml", POSES),
+    "docs/calibration.md:30": ("rhhi daq run --config lab.toml", LAB),
+    "docs/calibration.md:31": (
+        "rhhi daq ctl --config lab.toml session.start pair=3 persona=P1 task=reach_cup",
+        LAB_DAEMON,
+    ),
+    "docs/calibration.md:34": ("rhhi calibrate bias --config lab.toml --via-daemon --variation V1", LAB_DAEMON),
+    "docs/calibration.md:35": ("rhhi daq ctl --config lab.toml trial.start variation=V1 repetition=1", LAB_DAEMON),
+    "docs/daemon.md:44": ("rhhi daq run --config lab.toml --calibration calibration.toml --out /data/sessions", LAB),
+    "docs/evaluation.md:4": (
+        "rhhi evaluate SESSIONS_DIR --out REPORT_DIR [--learners tpgmm,lut] [--workers N] [--dask ADDRESS] "
+        "[--seed S] [--pairs 1,2,...] [--param LEARNER.KEY=VALUE ...] [--no-progress]",
+        "a usage synopsis: its subcommand and every flag it names are checked",
+    ),
+    "docs/evaluation.md:14": (
+        "rhhi evaluate cohort/ --out report/ --workers 2 --param tpgmm.n_components=3",
+        "125 s measured on the 1-pair cohort (144 fits; 55 s even with one task), over this file's budget; its "
+        "learners and --param are built here, and tests/learners/test_report.py runs `rhhi evaluate` end to end",
+    ),
 }
 
 # Documented usage the CLI refuses today: a fragment of the command -> (the bug, what its failure says, a workaround
 # (regex, replacement) so an operator sequence can go on). Strict: such a command xfails while it fails with that
 # message and FAILS once it works (then drop the entry).
 KNOWN_BUGS: dict[str, tuple[str, str, tuple[str, str]]] = {
-    "session.start pair=3": (
-        "`rhhi daq ctl` reads pair=3 as the JSON number 3, and the control protocol wants pair as a string "
-        "(daq/control.py COMMANDS['session.start']); `rhhi daq ctl --help` shows the same example",
-        "pair: expected str, got int",
-        (r"\bpair=(\d+)", r"""pair='"\1"'"""),
-    ),
+    # documented command fragment -> (why it fails, the failure it gives, a (pattern, repl) workaround for
+    # the later commands of its sequence); each xfails only while it fails so, and fails the test once it works
 }
 SLOW = {  # executed commands that take seconds (measured on the shared 2-core host)
     DAQ_RUN: "14 s",
@@ -233,11 +246,15 @@ def extract(path: Path) -> list[DocCommand]:
             continue
         if fence is None or fence[1] not in SHELL_FENCES:
             continue
-        text = _strip_comment(stripped)
+        text = _strip_comment(stripped.removeprefix("$ "))  # a console prompt is not part of the command
         indent = len(raw) - len(raw.lstrip())
         last = found[-1] if found else None
-        if text and last and last[1] == fence[0] and last[3] == number - 1 and (
-            indent > last[4] or last[2].endswith("\\")
+        if (
+            text
+            and last
+            and last[1] == fence[0]
+            and last[3] == number - 1
+            and (indent > last[4] or last[2].endswith("\\"))
         ):
             last[2] = f"{last[2].removesuffix(chr(92)).rstrip()} {text}"  # a continuation line
             last[3] = number
@@ -252,8 +269,11 @@ BY_ID = {c.id: c for c in COMMANDS}
 
 def _is_operator_step(cmd: DocCommand) -> bool:
     argv = cmd.argv
-    return argv[:2] == ["daq", "ctl"] and len(argv) > 2 and argv[2] != "status" and not (
-        {"--config", "--socket"} & {a.split("=", 1)[0] for a in argv}
+    return (
+        argv[:2] == ["daq", "ctl"]
+        and len(argv) > 2
+        and argv[2] != "status"
+        and not ({"--config", "--socket"} & {a.split("=", 1)[0] for a in argv})
     )
 
 
@@ -360,9 +380,19 @@ def test_the_docs_have_command_lines() -> None:
     assert len(BY_ID) == len(COMMANDS)
 
 
-def test_parse_only_lists_only_documented_commands() -> None:
-    stale = {i: BY_ID[i].text if i in BY_ID else None for i in PARSE_ONLY if i not in BY_ID}
-    assert not stale, f"PARSE_ONLY names lines that are no command (moved or removed? update the ids): {stale}"
+def _parse_only(cmd: DocCommand) -> str | None:
+    """Why `cmd` is only parse-checked, if PARSE_ONLY lists it (at its id, with its text)."""
+    text, why = PARSE_ONLY.get(cmd.id, (None, None))
+    return why if text == cmd.key else None
+
+
+def test_parse_only_names_documented_commands() -> None:
+    moved = {}
+    for id_, (text, _) in PARSE_ONLY.items():
+        if id_ not in BY_ID or BY_ID[id_].key != text:
+            file = id_.rsplit(":", 1)[0]
+            moved[id_] = (text, [c.id for c in COMMANDS if c.file == file and c.key == text] or "gone")
+    assert not moved, f"PARSE_ONLY entries whose line no longer holds that command (id: (command, now at)): {moved}"
     executed = [i for i in PARSE_ONLY if BY_ID[i].key in EXECUTED or _is_operator_step(BY_ID[i])]
     assert not executed, f"these are executed; drop them from PARSE_ONLY: {executed}"
 
@@ -408,8 +438,15 @@ class Workspace:
             at = words.index(">")
             words, target = words[:at], words[at + 1]
         cwd = cwd or self.root
-        proc = subprocess.run([*RHHI, *words], cwd=cwd, capture_output=True, text=True, timeout=TIMEOUT_S,
-                              env=ENV, stdin=subprocess.DEVNULL)  # fmt: skip
+        proc = subprocess.run(
+            [*RHHI, *words],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+            env=ENV,
+            stdin=subprocess.DEVNULL,
+        )
         if target is not None:
             (cwd / target).write_text(proc.stdout, encoding="utf-8")
         return proc
@@ -417,8 +454,9 @@ class Workspace:
     def background(self, argv: list[str], cwd: Path, name: str) -> subprocess.Popen[str]:
         self.logs[name] = cwd / f"{name}.log"
         log = self.logs[name].open("w", encoding="utf-8")
-        proc = subprocess.Popen(argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, text=True, env=ENV,
-                                stdin=subprocess.DEVNULL)  # fmt: skip
+        proc = subprocess.Popen(
+            argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, text=True, env=ENV, stdin=subprocess.DEVNULL
+        )
         log.close()
         self.daemons.append(proc)
         return proc
@@ -456,15 +494,18 @@ class Workspace:
         (self.root / "killed.mcap").write_bytes(data[: len(data) * 2 // 3])
 
     def operator_step(self, cmd: DocCommand) -> subprocess.CompletedProcess[str]:
+        if _operator_name(cmd) not in self.logs:  # its block has not run yet
+            self._operator_block(
+                [c for c in COMMANDS if c.file == cmd.file and c.block == cmd.block and _is_operator_step(c)]
+            )
         if cmd.id not in self.results:
-            self._operator_block([c for c in COMMANDS if c.file == cmd.file and c.block == cmd.block
-                                  and _is_operator_step(c)])  # fmt: skip
+            pytest.fail(f"{cmd.id}: the operator's sequence stopped before it (see its first failure)")
         return self.results[cmd.id]
 
     def _operator_block(self, steps: list[DocCommand]) -> None:
         name = _operator_name(steps[0])
         where = self.root / name
-        where.mkdir()  # its cwd: the daemon's calibration.toml (bias.capture saves there) and sessions/
+        where.mkdir(exist_ok=True)  # its cwd: the daemon's calibration.toml (bias.capture saves there) and sessions/
         sock = where / "ctl.sock"
         daemon = self.background([sys.executable, "-c", OPERATOR_DAEMON, str(sock), "sessions"], where, name)
         self.wait_for_socket(sock, daemon)
@@ -499,9 +540,15 @@ class Workspace:
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory: pytest.TempPathFactory):
-    ws = Workspace(tmp_path_factory.mktemp("docs"))
+    root = tmp_path_factory.mktemp("docs")
+    short = len(str(root)) > 60  # its control sockets' paths must stay under AF_UNIX's 108 bytes
+    if short:
+        root = Path(tempfile.mkdtemp(prefix="rhhi-docs-"))
+    ws = Workspace(root)
     yield ws
     ws.close()
+    if short:
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def _judge(cmd: DocCommand, result: subprocess.CompletedProcess[str], logs: str = "") -> tuple[bool, str]:
@@ -515,15 +562,17 @@ def _judge(cmd: DocCommand, result: subprocess.CompletedProcess[str], logs: str 
                 problems.append('the reply is not "ok": true')
         except ValueError:
             problems.append("the reply is no JSON object")
-    detail = (f"{cmd.id}: `{cmd.text}` ran as `{shlex.join(map(str, result.args))}`: {'; '.join(problems)}\n"
-              f"--- stdout\n{result.stdout[-3000:]}\n--- stderr\n{result.stderr[-3000:]}{logs}")  # fmt: skip
+    detail = (
+        f"{cmd.id}: `{cmd.text}` ran as `{shlex.join(map(str, result.args))}`: {'; '.join(problems)}\n"
+        f"--- stdout\n{result.stdout[-3000:]}\n--- stderr\n{result.stderr[-3000:]}{logs}"
+    )
     return not problems, detail
 
 
 def _run_params() -> list:
     params = []
     for cmd in COMMANDS:
-        if cmd.id in PARSE_ONLY:
+        if _parse_only(cmd) is not None:
             continue
         slow = cmd.key in SLOW or _is_operator_step(cmd)
         params.append(pytest.param(cmd, id=cmd.id, marks=[pytest.mark.slow] if slow else []))
@@ -540,6 +589,8 @@ def test_runs(cmd: DocCommand, workspace: Workspace) -> None:
         log = workspace.logs.get(_operator_name(cmd))
         logs = f"\n--- the daemon\n{log.read_text()[-3000:]}" if log is not None else ""
     else:
-        pytest.fail(f"{cmd.id}: `{cmd.text}` is neither executed by this test (EXECUTED) nor listed, with why, in "
-                    "PARSE_ONLY; a documented command must be checked (a moved line: update its id)")
+        pytest.fail(
+            f"{cmd.id}: `{cmd.text}` is neither executed by this test (EXECUTED) nor listed in PARSE_ONLY "
+            "(id -> (command, why)); a documented command must be checked (a moved line: update its id)"
+        )
     _expect(cmd, *_judge(cmd, result, logs))

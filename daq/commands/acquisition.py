@@ -144,13 +144,23 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
 
 
 # -------------------------------------------------------------------------------------------- ctl
-def parse_params(items: list[str]) -> dict[str, Any]:
-    """key=value strings → request fields (JSON values where they parse, else strings)."""
+def parse_params(items: list[str], command: str | None = None) -> dict[str, Any]:
+    """key=value strings → request fields (JSON values where they parse, else strings).
+
+    A field the protocol declares as text for `command` (daq.control.COMMANDS) stays the text as typed:
+    `pair=3` is the pair named "3", not the number 3.
+    """
+    from daq.control import COMMANDS
+
+    fields = COMMANDS.get(command or "", {})
     params: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ControlError(f"parameter {item!r}: expected key=value")
+        if key in fields and fields[key][0] == (str,):
+            params[key] = text
+            continue
         try:
             value = json.loads(text)
         except ValueError:
@@ -170,7 +180,7 @@ def _socket_path(args: argparse.Namespace) -> str:
 def _ctl(args: argparse.Namespace) -> int:
     from daq.control import ControlClient
 
-    params = parse_params(args.params)
+    params = parse_params(args.params, args.command)
     with ControlClient(_socket_path(args), timeout_s=args.timeout) as client:
         reply = client.request(args.command, **params)
     print(json.dumps(reply, indent=2, default=str))

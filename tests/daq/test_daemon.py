@@ -554,3 +554,10 @@ def test_each_mvn_sample_is_one_pose_message_with_its_segments_and_joints(sessio
     segments_ok = np.isfinite(pose["quaternions"]).all(axis=(1, 2))
     complete = segments_ok & np.isfinite(pose["joint_angles_deg"]).all(axis=(1, 2))
     assert complete.mean() > 0.99  # a part whose partner was lost is kept alone
+
+
+def test_ctl_keeps_a_text_field_as_typed() -> None:
+    """`rhhi daq ctl session.start pair=3` (the docs' example): the pair is named "3", the protocol wants text."""
+    params = parse_params(["pair=3", "persona=P1", "task=reach_cup", "repetition=2"], "session.start")
+    assert params == {"pair": "3", "persona": "P1", "task": "reach_cup", "repetition": 2}
+    assert parse_params(["variation=1", "repetition=1"], "trial.start") == {"variation": "1", "repetition": 1}
