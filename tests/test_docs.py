@@ -355,7 +355,7 @@ def _check_ctl_request(cmd: DocCommand, args: argparse.Namespace) -> None:
 
     parse_params = importlib.import_module(args.func.__module__).parse_params  # ctl's own key=value reading
     try:
-        request = {"cmd": args.command, **parse_params(args.params)}  # ctl's COMMAND positional is args.command
+        request = {"cmd": args.command, **parse_params(args.params, args.command)}
         parse_request(json.dumps(request).encode())
     except ControlError as exc:
         _expect(cmd, False, f"{cmd.id}: `{cmd.text}`: the daemon would refuse it: {exc}")
