@@ -31,6 +31,7 @@ the therapist's true torque at a host time.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import socket
 import threading
@@ -55,6 +56,7 @@ from hw_sim import wrenches as wr
 from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 
+_CHANNELS = itertools.count(1)  # virtual CAN channel numbers of this process
 TASK_ALIASES = {"cup": "P1", "spoon": "P2", "jug": "P3"}
 LEAD_S = 0.5  # clock seconds between script() and the timeline's first sample
 
@@ -277,7 +279,9 @@ class SimulatedLab:
             interface, channel = cfg.can.interface, cfg.can.channel
             self._bus = _open_configured_bus(cfg)
         else:
-            channel = f"rhhi-sim-{os.getpid()}-{id(self):x}"
+            # unique per lab for the life of the process: id(self) is reused once a lab is collected, and a
+            # daemon on a reused channel would hear an earlier lab that is still sending
+            channel = f"rhhi-sim-{os.getpid()}-{next(_CHANNELS)}"
             # preserve_timestamps: the frames keep the simulators' sample times (the daemon's clock
             # base when the simulated clock is installed), as a timestamping CAN interface gives them
             self._bus = can.Bus(
