@@ -61,7 +61,6 @@ IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
 TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
 CATCH_UP_TIMEOUT_S = 10.0  # how long a closing session waits for the processing to catch up (real seconds)
-STALL_ALLOWANCE_MAX_S = 2.0  # at most this much of a host stall is forgiven the streams (real seconds)
 GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
 
@@ -282,22 +281,20 @@ class Daemon:
         starved by the host (this loop ran again much later than its own timeout), the readers' data is
         sitting in the OS buffers, so the stall is not held against the streams; the allowance is
         dropped as soon as the grid has caught up, so a stream that is really late still expires
-        after the configured wait. The allowance is capped (`STALL_ALLOWANCE_MAX_S`, clock time): a
-        process starved over and over without catching up must not postpone the bounded wait for good.
+        after the configured wait.
         """
         rs = self.resampler
         max_wait_ns = rs.max_wait_ns
         speed = clock.speed()
         period_ns = rs.period_ns
         stall_limit_ns = int(0.025e9 * speed)  # the loop's own timeout is at most 20 ms (real)
-        stall_cap_ns = int(STALL_ALLOWANCE_MAX_S * 1e9 * speed)
         stalled_ns = 0
         last_ns = clock.monotonic_ns()
         while not self._stop_processing.is_set():
             self._wake.clear()
             now = clock.monotonic_ns()
             if now - last_ns > stall_limit_ns:
-                stalled_ns = min(stalled_ns + now - last_ns - stall_limit_ns, stall_cap_ns)
+                stalled_ns += now - last_ns - stall_limit_ns
                 self.diagnostics.stalls += 1
             last_ns = now
             ticks = rs.poll(now - stalled_ns)
