@@ -28,7 +28,7 @@ class Diagnostics:
         self.speed = float(speed)
         self._lock = threading.Lock()
         self.samples = dict.fromkeys(self.streams, 0)
-        self.overload_samples: dict[str, int] = {}
+        self._overloads = dict.fromkeys(self.streams, 0)
         self.missing_ticks = dict.fromkeys(self.streams, 0)
         self.clock_resets: dict[str, int] = {}
         self._gap_open: dict[str, int] = {}  # stream -> grid time its gap started
@@ -47,10 +47,16 @@ class Diagnostics:
 
     # -- updates -----------------------------------------------------------------------------------
     def sample(self, stream: str, overload: int = 0) -> None:
-        with self._lock:
-            self.samples[stream] = self.samples.get(stream, 0) + 1
-            if overload:
-                self.overload_samples[stream] = self.overload_samples.get(stream, 0) + 1
+        """Count one sample (a driver's thread). No lock: each stream has one writer, its key exists from the
+        start, and the readers only copy; a reader thread must never queue behind the tick thread's summary."""
+        self.samples[stream] += 1
+        if overload:
+            self._overloads[stream] += 1
+
+    @property
+    def overload_samples(self) -> dict[str, int]:
+        """Samples with an overload bit set, by stream (streams with none left out)."""
+        return {name: n for name, n in self._overloads.items() if n}
 
     def clock_reset(self, stream: str) -> None:
         with self._lock:
@@ -112,7 +118,7 @@ class Diagnostics:
                 "drops": drops,
                 "dropped_total": sum(sum(r.values()) for r in drops.values()),
                 "parse_errors": parse_errors,
-                "overloads": dict(self.overload_samples),
+                "overloads": self.overload_samples,
                 "clock_resets": dict(self.clock_resets),
                 "gaps": gaps + open_gaps,
                 "gaps_total": self.gaps_total,

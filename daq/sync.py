@@ -122,7 +122,9 @@ class ClockMapper:
                 xs.append(d[k])
                 ys.append(resid[k])
         if len(xs) >= 2 and xs[-1] - xs[0] > 0:
-            slope, _ = np.polyfit(np.asarray(xs), np.asarray(ys), 1)
+            x, y = np.asarray(xs), np.asarray(ys)
+            dx = x - x.mean()
+            slope = float(dx @ (y - y.mean()) / (dx @ dx))  # least squares (np.polyfit's SVD costs 10x more)
             slope = float(np.clip(slope, -self._max_slope, self._max_slope))
             # the envelope line must stay below every observation
             intercept = float(np.min(resid - slope * d))
@@ -160,6 +162,7 @@ class DeviceClock:
         self._restart()
 
     def _restart(self) -> None:
+        self._last_device_s: float | None = None
         self._unwrap = None if self.bits is None else CounterUnwrapper(self.bits)
         self.mapper = ClockMapper()
 
@@ -168,14 +171,26 @@ class DeviceClock:
         return ticks / self.ticks_per_s
 
     def host_ns(self, value: float, arrival_ns: int) -> int:
-        """The host time of a sample whose device clock read `value` and which arrived at `arrival_ns`."""
+        """The host time of a sample whose device clock read `value` and which arrived at `arrival_ns`.
+
+        A restart shows in the device clock itself: it goes back (by more than a quarter of jump_ns), or
+        runs ahead of the host (a sample mapped after its own arrival). A sample that arrives long after
+        the mapping says it was taken is a reader that fell behind, not a restart: its mapped time is the
+        right one (restarting there stamped a whole backlog with its reception times); only a device clock
+        ten times jump_ns behind is taken for one that stopped.
+        """
         device_s = self._device_s(value)
-        self.mapper.add(device_s, arrival_ns)
-        t = self.mapper.to_host_ns(device_s)
-        if t > arrival_ns + self.jump_ns // 100 or arrival_ns - t > self.jump_ns:
+        last, self._last_device_s = self._last_device_s, device_s
+        restarted = last is not None and device_s < last - self.jump_ns / 4e9
+        if not restarted:
+            self.mapper.add(device_s, arrival_ns)
+            t = self.mapper.to_host_ns(device_s)
+            restarted = t > arrival_ns + self.jump_ns // 100 or arrival_ns - t > 10 * self.jump_ns
+        if restarted:
             self.resets += 1
             self._restart()
             device_s = self._device_s(value)
+            self._last_device_s = device_s
             self.mapper.add(device_s, arrival_ns)
             t = self.mapper.to_host_ns(device_s)
         return min(t, int(arrival_ns))

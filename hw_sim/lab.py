@@ -56,6 +56,7 @@ from hw_sim import wrenches as wr
 from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 
+BIAS_MARGIN_S = 1.0  # of the cohort's still window, left for the bias.capture command to arrive
 _CHANNELS = itertools.count(1)  # virtual CAN channel numbers of this process
 TASK_ALIASES = {"cup": "P1", "spoon": "P2", "jug": "P3"}
 LEAD_S = 0.5  # clock seconds between script() and the timeline's first sample
@@ -401,7 +402,9 @@ class SimulatedLab:
                     "notes": f"simulated session (hw_sim.lab, seed {self.seed})",
                 }
             elif kind == EVENT_BIAS_CAPTURE:
-                params = {"variation": str(fields["variation"]), "seconds": float(fields["seconds"])}
+                # the wearer holds still for the cohort's window; the capture asks for less, so a command that
+                # reaches a busy daemon late still averages a still wearer (the capture starts when it arrives)
+                params = {"variation": str(fields["variation"]), "seconds": float(fields["seconds"]) - BIAS_MARGIN_S}
             elif kind == EVENT_TRIAL_START:
                 params = {"variation": str(fields["variation"]), "repetition": int(fields["repetition"])}
                 in_trial = True

@@ -160,3 +160,20 @@ def test_bias_capture_takes_only_the_ticks_inside_its_window():
     assert values is not None and values.shape == (50, 3, 6)
     assert np.all(values == 2.0)
     assert BiasCapture(0, 1.0).wait(0.01) is None  # no tick at all: no bias
+
+
+def test_device_clock_keeps_its_mapping_through_a_reader_backlog_of_seconds():
+    """A reader 6 s behind (a starved host) is not a device restart: the backlog keeps its sampled times."""
+    from daq.sync import DeviceClock
+
+    dc = DeviceClock(jump_ns=2_000_000_000)  # seconds, no wrap (a CAN interface's timestamps)
+    host0 = 5_000_000_000_000
+    for k in range(1000):  # 10 s at 100 Hz, arriving 0.5 ms late
+        dc.host_ns(k * 0.01, host0 + k * 10_000_000 + 500_000)
+    stalled_until = host0 + 1000 * 10_000_000 + 6_000_000_000
+    errors = []
+    for k in range(1000, 1700):  # 6 s of samples handed on in a burst when the reader wakes up
+        arrival = max(stalled_until + (k - 1000) * 100_000, host0 + k * 10_000_000 + 500_000)
+        errors.append(dc.host_ns(k * 0.01, arrival) - (host0 + k * 10_000_000 + 500_000))
+    assert dc.resets == 0
+    assert max(abs(e) for e in errors) < 2_000_000

@@ -12,7 +12,7 @@ from daq.config import load_config
 from daq.rotations import matrix_to_quat
 from hw_sim import cohort
 from hw_sim.errors import SimError
-from hw_sim.lab import LEAD_S, SimulatedLab
+from hw_sim.lab import BIAS_MARGIN_S, LEAD_S, SimulatedLab
 from hw_sim.wrenches import DEFAULT_CUFFS
 
 
@@ -58,7 +58,7 @@ def test_a_cut_script_keeps_whole_trials_only(lab: SimulatedLab) -> None:
     ends = [lab.session.t_s[i] for i, kind, _ in lab.session.events if kind == "bias.capture"]
     for step, end in zip(captures, ends, strict=False):
         assert step.t_s - 100.0 == pytest.approx(end - cohort.BIAS_CAPTURE_S + 0.01, abs=1e-9)
-        assert step.params["seconds"] == cohort.BIAS_CAPTURE_S
+        assert step.params["seconds"] == cohort.BIAS_CAPTURE_S - BIAS_MARGIN_S  # slack for a late command
 
 
 def test_the_whole_session_script() -> None:
