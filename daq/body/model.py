@@ -201,11 +201,3 @@ class UpperBodyModel:
         if q.ndim == 1:
             return np.array(self._pin.computeGeneralizedGravity(self.model, self._data, q))
         return self._batch.gravity_torques(q)
-
-    # ----- export
-    def to_urdf(self) -> str:
-        """The scaled model as URDF (links per segment, massless links between the axes of a
-        multi-DOF joint, and one fixed child link per sensor frame)."""
-        from daq.body.urdf import model_to_urdf
-
-        return model_to_urdf(self)

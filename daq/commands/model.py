@@ -153,7 +153,9 @@ def run_model(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if args.urdf:
         try:
             with open(args.urdf, "w", encoding="utf-8") as fh:
-                fh.write(model.to_urdf())
+                from daq.body.urdf import model_to_urdf
+
+                fh.write(model_to_urdf(model))
         except OSError as exc:
             raise BodyModelError(f"{args.urdf}: cannot write the URDF ({exc.strerror})") from None
         print(f"\nwrote {args.urdf}", file=out)

@@ -4,14 +4,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from learners.gmm.models import GMM
-
 from learners.gmm.gaussians import NEGLIGIBLE_LOG_WEIGHT, GMMError, cholesky
+
+
+class Mixture(Protocol):
+    """What GMR needs of a fitted mixture (learners.gmm.models.GMM has it)."""
+
+    priors: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+    @property
+    def n_components(self) -> int: ...
+
+    @property
+    def n_features(self) -> int: ...
 
 
 class GMR:
@@ -23,7 +34,7 @@ class GMR:
     sample costs one (K·I + K·O) × I matrix–vector product plus O(K) work.
     """
 
-    def __init__(self, gmm: GMM, in_idx: Sequence[int] | np.ndarray, out_idx: Sequence[int] | np.ndarray) -> None:
+    def __init__(self, gmm: Mixture, in_idx: Sequence[int] | np.ndarray, out_idx: Sequence[int] | np.ndarray) -> None:
         in_idx = np.asarray(in_idx, dtype=np.int64)
         out_idx = np.asarray(out_idx, dtype=np.int64)
         f = gmm.n_features

@@ -26,6 +26,7 @@ from daq.body import (
     q_from_mvn_joint_angles,
     q_from_mvn_segments,
 )
+from daq.body.urdf import model_to_urdf
 from daq.errors import BodyModelError
 from rhhi.cli import main as rhhi_main
 
@@ -484,7 +485,7 @@ def test_mvn_segments_from_arbitrary_input_are_rejected_or_finite(segments: dict
 # --------------------------------------------------------------------------- URDF
 def test_urdf_parses_to_the_same_model(odd_model: UpperBodyModel) -> None:
     body = odd_model
-    urdf_model = pin.buildModelFromXML(body.to_urdf())
+    urdf_model = pin.buildModelFromXML(model_to_urdf(body))
     assert urdf_model.nq == urdf_model.nv == 10
     assert tuple(urdf_model.names)[1:] == JOINT_NAMES
     np.testing.assert_allclose(urdf_model.lowerPositionLimit, body.lower_limits)
@@ -510,7 +511,7 @@ def test_urdf_parses_to_the_same_model(odd_model: UpperBodyModel) -> None:
 def test_urdf_display_cylinders_span_their_segments(model: UpperBodyModel) -> None:
     import xml.etree.ElementTree as ET
 
-    root = ET.fromstring(model.to_urdf())
+    root = ET.fromstring(model_to_urdf(model))
     data = model.model.createData()
     pin.framesForwardKinematics(model.model, data, np.zeros(10))
     ends = {
