@@ -277,30 +277,26 @@ class Daemon:
     def _process_loop(self) -> None:
         """Emit ticks as they become ready.
 
-        The bounded wait counts only time this thread was awake to see: when the whole process was
-        starved by the host (this loop ran again much later than its own timeout), the readers' data is
-        sitting in the OS buffers, so the stall is not held against the streams; the allowance is
-        dropped as soon as the grid has caught up, so a stream that is really late still expires
-        after the configured wait.
+        When the whole process was starved by the host (this loop ran again much later than its own
+        timeout), the readers' data is sitting in the OS buffers and they have not had their turn yet:
+        for the next max_wait no stream is given up on. After that the resampler's own rule holds (it
+        waits longer only for a stream that is still delivering), so a stall never accumulates into a
+        grid that runs seconds behind its devices.
         """
         rs = self.resampler
         max_wait_ns = rs.max_wait_ns
         speed = clock.speed()
-        period_ns = rs.period_ns
         stall_limit_ns = int(0.025e9 * speed)  # the loop's own timeout is at most 20 ms (real)
-        stalled_ns = 0
+        hold_until_ns: int | None = None
         last_ns = clock.monotonic_ns()
         while not self._stop_processing.is_set():
             self._wake.clear()
             now = clock.monotonic_ns()
             if now - last_ns > stall_limit_ns:
-                stalled_ns += now - last_ns - stall_limit_ns
+                hold_until_ns = now + max_wait_ns
                 self.diagnostics.stalls += 1
             last_ns = now
-            ticks = rs.poll(now - stalled_ns)
-            nxt = rs.next_tick_ns()
-            if stalled_ns and (nxt is None or nxt > now - period_ns):
-                stalled_ns = 0  # caught up: the allowance has served
+            ticks = rs.poll(now, hold_until_ns)
             if len(ticks) > 3:
                 self.diagnostics.tick_overruns += 1
             for tick in ticks:

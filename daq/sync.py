@@ -263,20 +263,32 @@ class _Stream:
 class GridResampler:
     """Resample several streams onto one grid of period 1/rate_hz (host monotonic ns).
 
-    ``push(name, t_ns, value)`` adds a sample (t_ns already on the host
+    ``push(name, t_ns, value, arrival_ns)`` adds a sample (t_ns already on the host
     clock); ``poll(now_ns)`` returns the ticks that are ready. The grid starts
     at the first multiple of the period after the first sample of any stream.
     Thread-safe: drivers push from their threads without waiting on the processing loop's poll.
+
+    A tick waits for a stream that has not reached it yet for max_wait_s. It waits longer, up to
+    max_backlog_s, while that stream is still delivering (a sample arrived within the last max_wait_s):
+    a reader working through a backlog is late, not gone. Only a stream that has gone quiet for
+    max_wait_s is given up on, and the tick is emitted with that stream named in ``missing``.
     """
 
-    def __init__(self, streams: Iterable[StreamSpec], rate_hz: float = 100.0, max_wait_s: float = 0.05) -> None:
+    def __init__(
+        self,
+        streams: Iterable[StreamSpec],
+        rate_hz: float = 100.0,
+        max_wait_s: float = 0.05,
+        max_backlog_s: float = 2.0,
+    ) -> None:
         specs = list(streams)
         if not specs:
             raise DaqError("GridResampler: expected at least one stream")
-        if rate_hz <= 0 or max_wait_s < 0:
-            raise DaqError("GridResampler: expected rate_hz > 0 and max_wait_s >= 0")
+        if rate_hz <= 0 or max_wait_s < 0 or max_backlog_s < max_wait_s:
+            raise DaqError("GridResampler: expected rate_hz > 0 and 0 <= max_wait_s <= max_backlog_s")
         self.period_ns = int(round(1e9 / rate_hz))
         self.max_wait_ns = int(max_wait_s * 1e9)
+        self.max_backlog_ns = int(max_backlog_s * 1e9)
         self._streams = {s.name: _Stream(s) for s in specs}
         # push() appends to a per-stream inbox (deque appends are atomic) and poll() drains them: the
         # readers never wait on the lock poll holds while it builds a batch of ticks
@@ -323,14 +335,24 @@ class GridResampler:
     def next_tick_ns(self) -> int | None:
         return self._next_tick
 
-    def poll(self, now_ns: int) -> list[Tick]:
+    def _waits_for(self, stream: _Stream, t_ns: int, now_ns: int, hold_until_ns: int | None) -> bool:
+        """Does the tick at t_ns still wait for this stream, which has not reached it?"""
+        waited = now_ns - t_ns
+        if waited < self.max_wait_ns or (hold_until_ns is not None and now_ns < hold_until_ns):
+            return True
+        delivering = bool(stream.arrivals) and now_ns - stream.arrivals[-1] < self.max_wait_ns
+        return delivering and waited < self.max_backlog_ns
+
+    def poll(self, now_ns: int, hold_until_ns: int | None = None) -> list[Tick]:
+        """The ticks ready at host time now_ns. Until hold_until_ns no stream is given up on (the caller
+        was itself starved and the readers have not had their turn yet)."""
         ticks: list[Tick] = []
         with self._lock:
             self._drain()
             while self._next_tick is not None:
                 t = self._next_tick
                 late = tuple(n for n, s in self._streams.items() if not s.times or s.times[-1] < t)
-                if late and now_ns - t < self.max_wait_ns:
+                if late and any(self._waits_for(self._streams[n], t, now_ns, hold_until_ns) for n in late):
                     break
                 values: dict[str, np.ndarray] = {}
                 missing = list(late)

@@ -94,6 +94,35 @@ def test_grid_resampler_emits_after_the_bounded_wait_and_names_the_silent_stream
     assert rs.counters()["ticks_with_missing"] == len(ticks)
 
 
+def test_a_stream_working_through_a_backlog_is_waited_for_and_a_quiet_one_is_not():
+    """A reader 0.3 s behind that is delivering (its samples arrive now) is late, not gone; one that has
+    delivered nothing for the bounded wait is given up on. Before, both expired after max_wait and a
+    backlog became ticks with a held value."""
+    rs = GridResampler([StreamSpec("a"), StreamSpec("b")], rate_hz=100, max_wait_s=0.05, max_backlog_s=1.0)
+    for k in range(0, 100):  # a is on time up to 0.5 s
+        rs.push("a", k * 5_000_000, np.array([float(k)]), arrival_ns=k * 5_000_000)
+    now = 500_000_000
+    rs.push("b", 1_000_000, np.array([0.0]), arrival_ns=now - 1_000_000)  # b: its backlog, arriving now
+    assert rs.poll(now) == []  # the first tick has waited 490 ms, but b is delivering
+    rs.push("b", 200_000_000, np.array([1.0]), arrival_ns=now)
+    ticks = rs.poll(now)
+    assert [tk.t_ns for tk in ticks] == [10_000_000 * k for k in range(1, 21)]
+    assert all(tk.missing == () for tk in ticks)
+    quiet = rs.poll(now + 60_000_000)  # b has been quiet for 60 ms: given up on
+    assert quiet and all(tk.missing == ("b",) for tk in quiet if tk.t_ns <= 495_000_000)
+    assert quiet[-1].t_ns > 495_000_000
+
+
+def test_after_a_stall_of_the_caller_no_stream_is_given_up_on_until_the_hold_ends():
+    rs = GridResampler([StreamSpec("a"), StreamSpec("b")], rate_hz=100, max_wait_s=0.05)
+    rs.push("a", 1_000_000, np.array([0.0]), arrival_ns=1_000_000)
+    rs.push("b", 1_000_000, np.array([0.0]), arrival_ns=1_000_000)
+    rs.push("a", 300_000_000, np.array([1.0]), arrival_ns=2_000_000)
+    assert rs.poll(400_000_000, hold_until_ns=450_000_000) == []  # the readers have not had their turn
+    ticks = rs.poll(460_000_000, hold_until_ns=450_000_000)
+    assert len(ticks) == 41 and all(tk.missing == ("b",) for tk in ticks if tk.t_ns <= 300_000_000)
+
+
 def test_grid_resampler_counts_out_of_order_samples_and_rejects_unknown_streams():
     rs = GridResampler([StreamSpec("a")])
     rs.push("a", 10, np.array([0.0]))
