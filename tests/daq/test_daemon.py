@@ -158,40 +158,88 @@ def test_every_trial_mark_and_bias_capture_recorded(session: dict[str, Any]) -> 
     assert s.calibration_toml is not None and "forearm" in s.calibration_toml
 
 
-def test_tau_equals_ground_truth_within_the_injected_noise(session: dict[str, Any]) -> None:
+def white_noise_gain(filt: StreamingLowpass, n: int = 400) -> float:
+    """The RMS gain of a causal filter for white noise, sqrt(Σ h²) over its impulse response from rest.
+
+    The filter starts in steady state at its first sample, so that sample is a 0 (rest) and the impulse
+    comes second; an impulse as the first sample would act as a step (gain 2.13 instead of 0.45 here).
+    """
+    impulse = np.zeros(n)
+    impulse[1] = 1.0
+    return float(np.sqrt((filt.process(impulse) ** 2).sum()))
+
+
+def test_the_noise_gain_is_the_filters_and_not_a_step_response() -> None:
+    from scipy import signal
+
+    from daq.processing import butter_sos
+
+    gain = white_noise_gain(StreamingLowpass(4, 10.0, 100.0))
+    h = signal.sosfilt(butter_sos(4, 10.0, 100.0), np.r_[1.0, np.zeros(399)])  # from rest, independently
+    assert gain == pytest.approx(float(np.sqrt((h**2).sum())), rel=1e-9)
+    assert 0.40 < gain < 0.50  # ≈ sqrt(2 × 10 Hz / 100 Hz) for an ideal low-pass
+
+
+def tau_error_parts(session: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Per joint RMS (N·m) over the trial of: the error of the daemon's τ against the filtered truth; the part
+    of it that the sensors' bias drift since the capture explains (the simulator's true bias at each tick minus
+    its mean over the capture window, through the daemon's own Jᵀ and filter); and what remains."""
+    s, lab, daemon = session["session"], session["lab"], session["daemon"]
+    (trial,) = s.trials
+    t = s.interaction["t_ns"]
+    lowpass = lambda x: StreamingLowpass(4, 10.0, 100.0).process(x)  # noqa: E731 - the daemon's filter
+    truth = s.ground_truth
+    tau_true = lowpass(np.array([np.interp(t, truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T)
+    inside = np.isin(t, trial.t_ns)
+    err = trial.tau - tau_true[inside]
+    captures = [e.fields for e in s.events if e.kind == "bias.capture" and e.t_ns < trial.t_ns[0]]
+    assert captures, "the script's bias capture before the trial is recorded"
+    capture = captures[-1]
+    timeline_s = lab.t0 + lab.session.t_s  # the simulator's bias over its timeline, on the (simulated) clock
+    bias = lab.session.readings.bias  # (N, 3, 6)
+
+    def true_bias(times_s: np.ndarray) -> np.ndarray:
+        return np.stack(
+            [np.stack([np.interp(times_s, timeline_s, bias[:, k, a]) for a in range(6)], -1) for k in range(3)], 1
+        )
+
+    window = capture["start_ns"] / 1e9 + np.arange(0.0, capture["seconds"], 0.01)
+    drift = true_bias(t / 1e9) - true_bias(window).mean(axis=0)
+    q = s.interaction["q"]
+    drift_tau = lowpass(np.array([daemon.body.joint_torques(q[n], drift[n]) for n in range(len(t))]))[inside]
+    rms = lambda x: np.sqrt((x**2).mean(axis=0))  # noqa: E731
+    return {"error": rms(err), "drift": rms(drift_tau), "rest": rms(err - drift_tau), "truth": rms(tau_true[inside])}
+
+
+def test_tau_equals_ground_truth_within_the_injected_noise_and_the_bias_drift(session: dict[str, Any]) -> None:
     """τ recovered from the wrenches vs the simulator's true τ, both through the daemon's causal 10 Hz filter.
 
-    Bound per joint: 2 × the noise the simulator injected (per-axis white noise and count
-    quantisation, propagated through Jᵀ by hw_sim.wrenches.torque_noise_sd, times the 10 Hz filter's
-    white-noise gain) + 0.02 N·m for the bias drift between the capture and the trial (0.01 N/s
-    drift SD over ~10 s on levers of a few cm to the joints' axes). Measured figures in docs/daemon.md.
+    The error has two parts the daemon cannot remove: the sensors' bias drift since the capture (the
+    simulator drifts each axis as a real sensor's zero does) and the injected sensor noise (per-axis white
+    noise and count quantisation, through Jᵀ by hw_sim.wrenches.torque_noise_sd, times the filter's
+    white-noise gain). With the drift taken out, what remains is bounded by 1.75 × the filtered noise + 2 mN·m.
+    Measured, it is 1.0-1.5 × the noise; the excess is not traced yet (q's interpolation from MVN's 60 Hz
+    onto the 100 Hz grid, through the cuff-weight removal and Jᵀ, is the likely part). Figures over 5 runs
+    of the same seed in docs/daemon.md.
     """
     from hw_sim.wrenches import torque_noise_sd
 
     s = session["session"]
     lab = session["lab"]
     (trial,) = s.trials
-    truth = s.ground_truth
-    lp = StreamingLowpass(4, 10.0, 100.0)
-    # the true torque over the whole recording, filtered as the daemon filters the wrenches
-    tau_true_f = lp.process(
-        np.array([np.interp(s.interaction["t_ns"], truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T
-    )
-    inside = np.isin(s.interaction["t_ns"], trial.t_ns)
-    err = trial.tau - tau_true_f[inside]
-    rms = np.sqrt((err**2).mean(axis=0))
-    impulse = np.zeros(400)
-    impulse[0] = 1.0
-    gain = float(np.sqrt((StreamingLowpass(4, 10.0, 100.0).process(impulse) ** 2).sum()))
-    sigma = torque_noise_sd(lab.body, trial.q, lab.session.model).mean(axis=0)
-    bound = 2 * gain * sigma + 0.02
+    parts = tau_error_parts(session)
+    noise = white_noise_gain(StreamingLowpass(4, 10.0, 100.0)) * torque_noise_sd(
+        lab.body, trial.q, lab.session.model
+    ).mean(axis=0)
+    bound = 1.75 * noise + 0.002
     print(
-        f"\ntau rms error per joint (N·m): {rms.round(4).tolist()}\nbound: {bound.round(4).tolist()}\n"
-        f"noise sd after the filter: {(gain * sigma).round(4).tolist()}"
+        "\n".join(f"{k} rms per joint (N·m): {v.round(4).tolist()}" for k, v in parts.items())
+        + f"\nfiltered noise SD: {noise.round(4).tolist()}\nbound on the rest: {bound.round(4).tolist()}"
     )
-    assert np.all(rms <= bound), f"rms {rms.round(4)} > bound {bound.round(4)}"
+    assert np.all(parts["rest"] <= bound), f"rest {parts['rest'].round(4)} > bound {bound.round(4)}"
+    assert np.all(parts["error"] <= parts["drift"] + bound)
     # and the torque is not trivially small: the check has teeth
-    assert np.sqrt((tau_true_f[inside] ** 2).mean()) > 10 * float(np.sqrt((rms**2).mean()))
+    assert float(np.sqrt((parts["truth"] ** 2).mean())) > 10 * float(np.sqrt((parts["error"] ** 2).mean()))
 
 
 def test_mcap_streamed_without_seeking_every_channel_has_a_schema_and_counts_match(session: dict[str, Any]) -> None:
@@ -232,7 +280,7 @@ def test_mcap_streamed_without_seeking_every_channel_has_a_schema_and_counts_mat
         assert session["sent"][f"rft/{sensor}"] == c["received"] + c["dropped_total"]
         assert c["dropped_total"] == 0
     last = s.diagnostics[-1][1]
-    assert last["dropped_total"] == 0 and last["parse_errors"] == 0
+    assert last["dropped_total"] == 0 and last["parse_errors"] == 0, last
 
 
 def test_diagnostics_once_a_second_with_rates_and_latency(session: dict[str, Any]) -> None:
