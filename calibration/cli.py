@@ -213,6 +213,7 @@ def _bias(args: argparse.Namespace) -> int:
     with _hardware(args) as (config, _sim):
         path = _calibration_path(args, config)
         cal = load_calibration(path, missing_ok=True)
+        cal.check_sensors([s.name for s in config.sensors], str(path))
         streams = _open_streams(config)
         with streams:
             comp = Compensation.from_calibration(cal, streams.sensors, biases=False)
@@ -277,6 +278,7 @@ def _gravity(args: argparse.Namespace) -> int:
 
         path = _calibration_path(args, config)
         cal = load_calibration(path, missing_ok=True)
+        cal.check_sensors([s.name for s in config.sensors], str(path))
         streams = _open_streams(config)
         with streams:
             fits = identify_gravity(

@@ -198,6 +198,16 @@ class Calibration:
                 mounts[frame] = cuff.mount.to_sensor_mount()
         return mounts
 
+    def check_sensors(self, sensors: Sequence[str], source: str) -> None:
+        """Refuse entries for sensors the lab configuration does not have (a misspelt cuff: no compensation)."""
+        known = set(sensors)
+        keys = [join_key("cuffs", name) for name in self.cuffs if name not in known]
+        for variation, entries in self.variations.items():
+            keys += [join_key(join_key("variations", variation), n) for n in entries if n not in known]
+        if keys:
+            expected = "a sensor of the lab configuration (" + ", ".join(sensors) + ")"
+            raise _file_error(source, keys[0], expected)
+
     def has_bias(self, variation: str | int) -> bool:
         return str(variation) in self.variations
 

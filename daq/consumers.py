@@ -109,7 +109,7 @@ class ConsumerSet:
                 continue
             try:
                 getattr(consumer, method)(*args)
-            except Exception as exc:
+            except BaseException as exc:  # SystemExit/KeyboardInterrupt of consumer code too: not fatal
                 self.failures[name] = self.failures.get(name, 0) + 1
                 self.consecutive[name] = self.consecutive.get(name, 0) + 1
                 self.last_error[name] = "".join(traceback.format_exception_only(type(exc), exc)).strip()

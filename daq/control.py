@@ -230,7 +230,7 @@ class ControlServer:
             with self._lock:
                 self.errors += 1
             return {"ok": False, "error": str(exc)}
-        except Exception as exc:  # a bug in a handler must not take the control socket down
+        except BaseException as exc:  # a bug (or a SystemExit of plugin code) must not take the socket down
             with self._lock:
                 self.errors += 1
             return {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}

@@ -43,6 +43,9 @@ from daq.events import (
     EVENT_MARK,
     EVENT_SESSION_START,
     EVENT_SESSION_STOP,
+    EVENT_STREAM_REFUSED,
+    EVENT_STREAM_RESTART,
+    EVENT_THREAD_DIED,
     EVENT_TRIAL_START,
     EVENT_TRIAL_STOP,
 )
@@ -51,6 +54,7 @@ from daq.processing import Compensation
 from daq.recording.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
+from daq.supervision import ThreadWatch
 from daq.sync import DeviceClock, GridResampler, StreamSpec, Tick
 
 if TYPE_CHECKING:
@@ -94,6 +98,7 @@ class Daemon:
         self.config = config
         self.calibration = NO_CALIBRATION if calibration is None else calibration
         self.calibration_path = None if calibration_path is None else Path(calibration_path)
+        self.calibration.check_sensors([s.name for s in config.sensors], str(calibration_path or "calibration"))
         self.out_dir = Path(config.recording.directory if out_dir is None else out_dir)
         self.allow_missing = allow_missing
         self.startup_timeout_s = startup_timeout_s
@@ -137,6 +142,29 @@ class Daemon:
         self.last_session: dict[str, Any] | None = None
         self.pose_errors = 0
         self.tick_errors = 0
+        self.thread_watch = ThreadWatch(self._thread_died)  # deaths: the command exits non-zero
+
+    @property
+    def faults(self) -> list[dict[str, str]]:
+        """The daemon's threads that died ({thread, error}); non-empty means `rhhi daq run` exits 1."""
+        return list(self.thread_watch.deaths)
+
+    def _thread_died(self, thread: str, error: str) -> None:
+        self._warn(f"thread {thread} died ({error}); the daemon goes on without it and will exit non-zero")
+        self._event(EVENT_THREAD_DIED, thread=thread, error=error)
+
+    def _device_notice(self, device: str, kind: str, fields: dict[str, Any]) -> None:
+        """A stream restarted (a gap, its clock mapping starts afresh) or all its data is being refused."""
+        if kind in ("restart", "source"):
+            self._mvn_clock = DeviceClock(int(2e9 * self.speed), 32, 1000.0)
+            self.diagnostics.clock_reset("q")
+            self._warn(f"{device}: a new stream ({kind} {fields}); the gap is recorded, samples accepted again")
+            self._event(EVENT_STREAM_RESTART, device=device, cause=kind, **fields)
+        elif kind == "rejecting":
+            self._warn(f"{device}: every datagram refused for {fields['seconds']} s ({fields['text']}): q is stale")
+            self._event(EVENT_STREAM_REFUSED, device=device, seconds=fields["seconds"], refused=fields["refused"])
+        elif kind == "accepting":
+            self._warn(f"{device}: samples accepted again after {fields['after_s']:.2f} s")
 
     # ------------------------------------------------------------------------------------ set-up
     def _warn(self, text: str) -> None:
@@ -168,6 +196,7 @@ class Daemon:
         if self._started:
             raise DaqError("daemon: already started")
         self._started = True
+        self.thread_watch.install()
         from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
 
         self._q_from_joints, self._q_from_segments = q_from_mvn_joint_angles, q_from_mvn_segments
@@ -204,7 +233,12 @@ class Daemon:
 
     def _start_devices(self) -> None:
         self.devices = LabDevices(
-            self.config, [t for t in self.trackers if t is not None], self.speed, self.startup_timeout_s, self._warn
+            self.config,
+            [t for t in self.trackers if t is not None],
+            self.speed,
+            self.startup_timeout_s,
+            self._warn,
+            self._device_notice,
         )
         self.devices.start(self._on_wrench, self._on_imu, self._on_pose)
         self.devices_info, self.missing = self.devices.info, self.devices.missing
@@ -306,7 +340,7 @@ class Daemon:
             for tick in ticks:
                 try:
                     self._handle_tick(tick)
-                except Exception as exc:  # a bug in one tick must not stop acquisition
+                except BaseException as exc:  # a bug (or a SystemExit of plugin code) in one tick: not fatal
                     self.tick_errors += 1
                     self._warn(f"tick {tick.t_ns}: {type(exc).__name__}: {exc}")
                 with self._processed:
@@ -590,6 +624,7 @@ class Daemon:
             "stale": stale_streams(self.device_counters()),
             "missing_at_start": list(self.missing),
             "prediction": None if self.predictor is None else self.predictor.status(),
+            "faults": self.faults,
         }
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -632,6 +667,9 @@ class Daemon:
         self._stopped = True
         if self.control is not None:
             self.control.stop()
+        if self._thread is not None and not self._thread.is_alive() and not self._stop_processing.is_set():
+            if not any(d["thread"] == self._thread.name for d in self.thread_watch.deaths):
+                self.thread_watch.died(self._thread.name, "ended without an error")
         if self.state.session is not None and self._thread is not None:
             self._catch_up(clock.monotonic_ns())  # the devices' last second is still being processed
         self._stop_devices()
@@ -645,6 +683,7 @@ class Daemon:
                 result = self._close_session(reason=reason)
                 self.state = SessionState()
         self.consumers.close()
+        self.thread_watch.uninstall()
         return result
 
     def __enter__(self) -> Daemon:

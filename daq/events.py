@@ -17,3 +17,6 @@ EVENT_MODEL_LOAD = "model.load"  # fields: learner, path, variations, command_fr
 EVENT_MODEL_UNLOAD = "model.unload"  # fields: unloaded
 EVENT_PREDICTION_DISABLED = "prediction.disabled"  # fields: cause, reason (a safety stop)
 EVENT_PREDICTION_ENABLED = "prediction.enabled"  # fields: after (the safety stop it ends)
+EVENT_STREAM_RESTART = "stream.restart"  # fields: device, cause (restart | source), message_type, from/to counter
+EVENT_STREAM_REFUSED = "stream.refused"  # fields: device, seconds, refused (reason -> count): all data refused
+EVENT_THREAD_DIED = "thread.died"  # fields: thread, error (the daemon exits non-zero at the end)

@@ -34,12 +34,14 @@ class LabDevices:
         speed: float = 1.0,
         startup_timeout_s: float = 5.0,
         warn: Callable[[str], None] = print,
+        notice: Callable[[str, str, dict[str, Any]], None] | None = None,
     ) -> None:
         self.config = config
         self.trackers = trackers
         self.speed = speed
         self.startup_timeout_s = startup_timeout_s
         self.warn = warn
+        self.notice = notice  # notice(device, kind, fields): a stream restarted, or is being refused
         self.info: dict[str, Any] = {}
         self.missing: list[str] = []
         self._bus: can.BusABC | None = None
@@ -100,8 +102,15 @@ class LabDevices:
             d.start()
             self.xbus[t.name] = d
         mvn = self.config.xsens.mvn
+        notice = self.notice
         self.mvn = MvnReceiver(
-            on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id, stale_timeout_s=0.5 * speed
+            on_pose,
+            host=mvn.host,
+            port=mvn.port,
+            character_id=mvn.character_id,
+            stale_timeout_s=0.5 * speed,
+            on_notice=None if notice is None else (lambda kind, fields: notice("mvn", kind, fields)),
+            reject_warn_s=1.0 * speed,
         )
         self.mvn.start()
 

@@ -296,6 +296,10 @@ def read_model_file(path: str | Path) -> ModelFile:
         meta = json.loads(str(raw))
     except json.JSONDecodeError as exc:
         raise ModelFileError(f"{path}: {META_KEY}: invalid JSON ({exc.msg})") from exc
+    except RecursionError:
+        raise ModelFileError(f"{path}: {META_KEY}: invalid JSON (nested too deeply)") from None
+    except ValueError as exc:  # an integer of more digits than Python converts (int_max_str_digits)
+        raise ModelFileError(f"{path}: {META_KEY}: invalid JSON ({_one_line_text(exc)})") from None
     if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
         raise ModelFileError(f"{path}: format: expected {MODEL_FORMAT!r}")
     version = meta.get("format_version")
@@ -327,6 +331,11 @@ def read_model_file(path: str | Path) -> ModelFile:
         provenance=meta["provenance"],
         arrays=members,
     )
+
+
+def _one_line_text(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 def expect_shape(

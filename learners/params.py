@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-from learners.errors import DatasetError, PluginError
+from learners.errors import DatasetError, LearnerError, PluginError
 
 
 def natural_key(text: Any) -> tuple:
@@ -71,3 +71,74 @@ def parse_learner_params(items: Sequence[str] | None, learners: Sequence[str]) -
             raise PluginError(f"--param {name}.{key}: given twice")
         out[name][key] = value
     return out
+
+
+class Bound:
+    """What one learner parameter may be: a number in [low, high] (int only, or any real), a choice, or a list.
+
+    A learner class lists its parameters' bounds in ``param_bounds`` ({name: Bound}); the registry checks
+    every given value against them before constructing the learner, from the command line and from a
+    model file alike, so that a crafted file cannot ask for a filter of order 10**6 (or any cost without
+    bound) and hang whoever loads it.
+    """
+
+    def __init__(
+        self,
+        low: float | None = None,
+        high: float | None = None,
+        *,
+        integer: bool = False,
+        optional: bool = False,
+        choices: Sequence[str] | None = None,
+        length: int | None = None,
+        low_open: bool = False,
+    ) -> None:
+        self.low, self.high, self.integer, self.optional = low, high, integer, optional
+        self.choices = None if choices is None else tuple(choices)
+        self.length, self.low_open = length, low_open
+
+    def describe(self) -> str:
+        if self.choices is not None:
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        else:
+            kind = "an integer" if self.integer else "a number"
+            lo = "" if self.low is None else f"{self.low:g} {'<' if self.low_open else '<='} "
+            hi = "" if self.high is None else f" <= {self.high:g}"
+            text = f"{kind} {lo}x{hi}" if lo or hi else kind
+            if self.length is not None:
+                text = f"a list of {self.length} items, each {text}"
+        return text + (" or null" if self.optional else "")
+
+    def _number_ok(self, value: Any) -> bool:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if self.integer and not isinstance(value, int):
+            return False
+        if isinstance(value, float) and value != value:  # NaN
+            return False
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return self.high is None or value <= self.high
+
+    def accepts(self, value: Any) -> bool:
+        if value is None:
+            return self.optional
+        if self.choices is not None:
+            return isinstance(value, str) and value in self.choices
+        if self.length is not None:
+            return (
+                isinstance(value, list | tuple) and len(value) == self.length and all(self._number_ok(v) for v in value)
+            )
+        return self._number_ok(value)
+
+
+def check_param_bounds(
+    params: Mapping[str, Any], bounds: Mapping[str, Bound], where: str, error: type[LearnerError] = PluginError
+) -> None:
+    """Every bounded parameter in `params` within its Bound; `error` naming the first one that is not."""
+    for key, value in params.items():
+        bound = bounds.get(key)
+        if bound is not None and not bound.accepts(value):
+            shown = repr(value)
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            raise error(f"{where}: {key}: expected {bound.describe()}, got {shown}")

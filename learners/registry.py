@@ -36,6 +36,7 @@ import pluggy
 from learners import hookspecs
 from learners.base import Learner, read_model_file
 from learners.errors import LearnerError, ModelFileError, PluginError
+from learners.params import check_param_bounds
 
 ALLOW_LIST_ENV = "RHHI_LOAD_PLUGINS"
 
@@ -311,12 +312,17 @@ def _construct(cls: type[Learner], params: Mapping[str, Any], error: type[Learne
     if unknown:
         accepted = ", ".join(names) if names else "none"
         raise error(f"{where}: unknown parameter(s) {', '.join(unknown)} (accepted: {accepted})")
+    bounds = getattr(cls, "param_bounds", None)
+    if isinstance(bounds, Mapping):
+        check_param_bounds(params, bounds, where, error)
     try:
         return cls(**params)
     except LearnerError as exc:
         raise error(f"{where}: {_one_line(str(exc))}") from exc
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise error(f"{where}: bad parameters {dict(params)!r}: {_one_line(str(exc))}") from exc
+    except (Exception, SystemExit) as exc:  # plugin code: its failure on these parameters is theirs
+        raise error(f"{where}: the learner's constructor raised {type(exc).__name__}: {_one_line(str(exc))}") from exc
 
 
 def learner_parameters(name: str) -> list[str]:
@@ -394,7 +400,7 @@ def load_model(path: str | Path) -> Learner:
     learner = _construct(cls, model.params, ModelFileError, f"{path}: params")
     try:
         learner.set_state(model.arrays)
-    except Exception as exc:  # any plugin failure on a bad file is the file's fault
+    except (Exception, SystemExit) as exc:  # any plugin failure on a bad file is the file's fault
         message = _one_line(str(exc)) or type(exc).__name__
         if not isinstance(exc, ModelFileError):
             message = f"{type(exc).__name__}: {message}"

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping, Sequence
+from typing import ClassVar
 
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
@@ -37,6 +38,7 @@ from learners.base import (
 )
 from learners.errors import DemonstrationError, ModelFileError
 from learners.hookspecs import hookimpl
+from learners.params import Bound
 
 DEFAULT_SAMPLE_RATE_HZ = 100.0
 
@@ -315,6 +317,12 @@ class Lut(Learner):
 
     name = "lut"
     version = "1"
+    # checked by the registry before construction (a model file's parameters too): no unbounded cost
+    param_bounds: ClassVar[dict[str, Bound]] = {
+        "cutoff_hz": Bound(0.0, 1000.0, low_open=True),
+        "filter_order": Bound(1, 16, integer=True),
+        "sample_rate_hz": Bound(0.0, 100_000.0, low_open=True, optional=True),
+    }
 
     def __init__(self, cutoff_hz: float = 3.0, filter_order: int = 4, sample_rate_hz: float | None = None) -> None:
         super().__init__(cutoff_hz=cutoff_hz, filter_order=filter_order, sample_rate_hz=sample_rate_hz)

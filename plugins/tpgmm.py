@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from typing import ClassVar
 
 import numpy as np
 
@@ -45,6 +46,7 @@ from learners.base import (
 from learners.errors import DemonstrationError, ModelFileError
 from learners.gmm import GMR, TPGMM, GMMError, ShiftedData, select_tpgmm
 from learners.hookspecs import hookimpl
+from learners.params import Bound
 
 N_FEATURES = 3 * N_DOF
 IN_IDX = tuple(range(2 * N_DOF))
@@ -102,6 +104,18 @@ class TpGmm(Learner):
 
     name = "tpgmm"
     version = "1"
+    # checked by the registry before construction (a model file's parameters too): no unbounded cost
+    param_bounds: ClassVar[dict[str, Bound]] = {
+        "n_components": Bound(1, 64, integer=True, optional=True),
+        "k_range": Bound(1, 64, integer=True, length=2),
+        "reg_covar": Bound(0.0, 1e3, low_open=True),
+        "tol": Bound(0.0, 1e3, low_open=True),
+        "max_iter": Bound(1, 100_000, integer=True),
+        "init": Bound(choices=("time", "kmeans++")),
+        "search_step": Bound(1, 10_000, integer=True),
+        "refit_max_iter": Bound(1, 100_000, integer=True),
+        "random_state": Bound(0, 2**32 - 1, integer=True),
+    }
 
     def __init__(
         self,

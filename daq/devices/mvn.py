@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import socket
 import threading
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -18,14 +19,26 @@ from daq.devices.mvn_codec import DEFAULT_PORT, TYPE_JOINT_ANGLES, TYPE_POSE_QUA
 from daq.errors import DeviceError, MvnFormatError
 from daq.samples import PoseSample
 
+COUNTER_MODULUS = 1 << 32  # the sample counter is a uint32
+REORDER_WINDOW = 64  # samples: a counter at most this far behind the newest is a late datagram, not a restart
+MAX_FORWARD_JUMP = 1 << 20  # samples (over an hour at 240 Hz): further ahead is another stream, not a loss
+
 
 class MvnReceiver(Device):
     """UDP receiver of MVN streaming: reassembles each sample's datagrams and emits `PoseSample`s.
 
     Keeps the newest complete sample per message type (`latest(type)`). Counts: lost_samples (gaps in
-    completed sample counters), dropped late (older than the newest complete sample), malformed,
-    other_character, duplicate, other_type (message types not asked for), incomplete (datagrams of
-    samples overtaken before they completed).
+    completed sample counters), dropped late (up to REORDER_WINDOW samples older than the newest
+    complete sample), malformed, other_character, other_source, duplicate, other_type (message types not
+    asked for), incomplete (datagrams of samples overtaken before they completed), restarts.
+
+    A counter further back than the reordering window (MVN restarted, counter back to 0) or implausibly
+    far ahead (a stray datagram) starts a new stream: the old one is forgotten and samples are accepted
+    again, with an ``on_notice("restart", ...)``. The first sender is the stream: datagrams from another
+    address are refused (other_source) unless the first has been silent for the stale timeout (then
+    ``on_notice("source", ...)``). Datagrams arriving while every one is refused for `reject_warn_s`
+    give ``on_notice("rejecting", ...)`` once, and ``on_notice("accepting", ...)`` when one is accepted.
+    `on_notice(kind, fields)` runs on the receiver's thread, before the sample that follows it.
     """
 
     kind = "mvn"
@@ -40,6 +53,8 @@ class MvnReceiver(Device):
         stale_timeout_s: float = 0.5,
         name: str = "mvn",
         max_pending_samples: int = 4,
+        on_notice: Callable[[str, dict[str, Any]], None] | None = None,
+        reject_warn_s: float = 1.0,
     ) -> None:
         super().__init__(name, sink, stale_timeout_s)
         self.host = host
@@ -49,6 +64,14 @@ class MvnReceiver(Device):
         self.max_pending_samples = max_pending_samples
         self.lost_samples = 0
         self.datagrams = 0
+        self.restarts = 0
+        self.on_notice = on_notice
+        self.reject_warn_ns = int(reject_warn_s * 1e9)
+        self._source: Any = None  # the sender's address, once one sent a datagram of ours
+        self._source_ns = 0
+        self._rejecting_since_ns: int | None = None  # first refusal since the last accepted sample
+        self._rejecting_reported = False
+        self._rejected_by: Counter[str] = Counter()
         self._latest: dict[str, PoseSample] = {}
         self._newest: dict[str, int] = {}
         self._partial: dict[str, dict[int, dict[int, MvnDatagram]]] = {t: {} for t in self.message_types}
@@ -69,43 +92,63 @@ class MvnReceiver(Device):
             return self._latest.get(message_type)
 
     # -- reassembly (no I/O; also fed directly in tests) ----------------------------------------
-    def feed(self, data: bytes, host_ns: int) -> PoseSample | None:
-        """One datagram in; the PoseSample it completes (also sent to the sink), if any."""
+    def feed(self, data: bytes, host_ns: int, source: Any = None) -> PoseSample | None:
+        """One datagram in (from `source`, the sender's address); the PoseSample it completes, if any.
+
+        The completed sample also goes to the sink. Never raises for anything in the datagram.
+        """
         self.datagrams += 1
+        sample = self._reassemble(data, host_ns, source)
+        if sample is None:
+            self._watch_rejections(host_ns)
+        return sample
+
+    def _reassemble(self, data: bytes, host_ns: int, source: Any) -> PoseSample | None:
         try:
             d = parse_datagram(data)
         except MvnFormatError as exc:
-            self.drop("malformed")
+            self._refuse("malformed", host_ns)
             self.note_error(str(exc))
             return None
         if d.message_type not in self._partial:
-            self.drop("other_type")
+            self.drop("other_type")  # not asked for: not a refusal of the stream
             return None
         if self.character_id is not None and d.character_id != self.character_id:
-            self.drop("other_character")
+            self._refuse("other_character", host_ns)
             return None
-        newest = self._newest.get(d.message_type)
-        if newest is not None and d.sample_counter <= newest:
-            self.drop("late")
+        if not self._from_our_source(source, host_ns):
+            self._refuse("other_source", host_ns)
             return None
-        pending = self._partial[d.message_type]
+        mtype = d.message_type
+        newest = self._newest.get(mtype)
+        if newest is not None:
+            ahead = (d.sample_counter - newest) % COUNTER_MODULUS
+            behind = (newest - d.sample_counter) % COUNTER_MODULUS
+            if behind <= REORDER_WINDOW:  # the newest itself, or a reordered/late datagram
+                self._refuse("late", host_ns)
+                return None
+            if ahead > MAX_FORWARD_JUMP:  # back by more than the window, or far ahead: another stream
+                self._new_stream(mtype, newest, d.sample_counter, host_ns)
+                newest = None
+        pending = self._partial[mtype]
         parts = pending.setdefault(d.sample_counter, {})
         if d.datagram_index in parts:
-            self.drop("duplicate")
+            self._refuse("duplicate", host_ns)
             return None
         parts[d.datagram_index] = d
-        if len(pending) > self.max_pending_samples:
-            oldest = min(pending)
-            self.drop("incomplete", len(pending.pop(oldest)))
         last = next((p.datagram_index for p in parts.values() if p.is_last), None)
         if last is None or len(parts) != last + 1 or any(i not in parts for i in range(last + 1)):
+            if len(pending) > self.max_pending_samples:  # the oldest waits no longer (may be this one)
+                ref = min(pending) if newest is None else newest + 1
+                oldest = min(pending, key=lambda sc: (sc - ref) % COUNTER_MODULUS)
+                self.drop("incomplete", len(pending.pop(oldest)))
             return None
         del pending[d.sample_counter]
-        for sc in [sc for sc in pending if sc < d.sample_counter]:
-            self.drop("incomplete", len(pending.pop(sc)))
+        for sc in [sc for sc in pending if 0 < (d.sample_counter - sc) % COUNTER_MODULUS <= MAX_FORWARD_JUMP]:
+            self.drop("incomplete", len(pending.pop(sc)))  # older samples overtaken by this one
         if newest is not None:
-            self.lost_samples += max(0, d.sample_counter - newest - 1)
-        self._newest[d.message_type] = d.sample_counter
+            self.lost_samples += (d.sample_counter - newest) % COUNTER_MODULUS - 1
+        self._newest[mtype] = d.sample_counter
         segments: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         joints: dict[tuple[int, int], np.ndarray] = {}
         for i in range(last + 1):
@@ -113,9 +156,61 @@ class MvnReceiver(Device):
             joints.update(parts[i].joints)
         sample = PoseSample(host_ns, d.sample_counter, parts[0].time_code_ms, segments, joints)
         with self._latest_lock:
-            self._latest[d.message_type] = sample
+            self._latest[mtype] = sample
+        if self._rejecting_reported:
+            self._notice("accepting", {"after_s": (host_ns - self._rejecting_since_ns) / 1e9})
+        self._rejecting_since_ns = None
+        self._rejecting_reported = False
+        self._rejected_by = Counter()
         self._emit(sample, host_ns)
         return sample
+
+    def _refuse(self, reason: str, host_ns: int) -> None:
+        """A datagram of the stream refused: counted, and watched (all refused for long is a warning)."""
+        self.drop(reason)
+        self._rejected_by[reason] += 1
+        if self._rejecting_since_ns is None:
+            self._rejecting_since_ns = host_ns
+
+    def _watch_rejections(self, host_ns: int) -> None:
+        since = self._rejecting_since_ns
+        if since is None or self._rejecting_reported or host_ns - since < self.reject_warn_ns:
+            return
+        self._rejecting_reported = True
+        reasons = ", ".join(f"{k} {n}" for k, n in sorted(self._rejected_by.items()))
+        self._notice(
+            "rejecting",
+            {"seconds": round((host_ns - since) / 1e9, 3), "refused": dict(self._rejected_by), "text": reasons},
+        )
+
+    def _from_our_source(self, source: Any, host_ns: int) -> bool:
+        """The first sender is the stream; another is refused, unless ours fell silent (then it takes over)."""
+        if source is None:
+            return True
+        if self._source is None or source == self._source:
+            self._source, self._source_ns = source, host_ns
+            return True
+        if host_ns - self._source_ns > self.watch.timeout_ns:
+            self._notice("source", {"from": list(self._source), "to": list(source)})
+            self._source, self._source_ns = source, host_ns
+            for mtype, newest in list(self._newest.items()):
+                self._new_stream(mtype, newest, None, host_ns, notice=False)
+            return True
+        return False
+
+    def _new_stream(self, mtype: str, old: int, new: int | None, host_ns: int, notice: bool = True) -> None:
+        """MVN restarted (counter back to 0), or another stream: forget the old one and accept this one."""
+        self.restarts += 1
+        self._newest.pop(mtype, None)
+        pending = self._partial[mtype]
+        for sc in list(pending):
+            self.drop("incomplete", len(pending.pop(sc)))
+        if notice:
+            self._notice("restart", {"message_type": mtype, "from_counter": old, "to_counter": new})
+
+    def _notice(self, kind: str, fields: dict[str, Any]) -> None:
+        if self.on_notice is not None:
+            self.on_notice(kind, fields)
 
     # -- I/O -----------------------------------------------------------------------------------------
     def _start(self) -> None:
@@ -145,7 +240,7 @@ class MvnReceiver(Device):
         assert sock is not None  # _start binds it before starting this thread
         while not self._stop_event.is_set():
             try:
-                data = sock.recv(65535)
+                data, source = sock.recvfrom(65535)
             except TimeoutError:
                 self.watch.check(clock.monotonic_ns())
                 continue
@@ -155,7 +250,7 @@ class MvnReceiver(Device):
                 continue
             now = clock.monotonic_ns()
             try:
-                self.feed(data, now)
+                self.feed(data, now, source)
             except Exception as exc:  # noqa: BLE001 - a sink error must not stop acquisition
                 self.drop("handler_error")
                 self.note_error(f"MVN sample handling: {type(exc).__name__}: {exc}")
@@ -163,7 +258,13 @@ class MvnReceiver(Device):
 
     def counters(self) -> dict[str, Any]:
         out = super().counters()
-        out.update(lost_samples=self.lost_samples, datagrams=self.datagrams, address=list(self.address))
+        out.update(
+            lost_samples=self.lost_samples,
+            datagrams=self.datagrams,
+            restarts=self.restarts,
+            address=list(self.address),
+            source=None if self._source is None else list(self._source),
+        )
         return out
 
 

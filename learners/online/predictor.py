@@ -139,6 +139,7 @@ class Predictor(ControlledConsumer):
     """
 
     name = "predictor"
+    load_timeout_s = 30.0  # model.load refuses a file that takes longer (real seconds)
 
     def __init__(
         self,
@@ -198,11 +199,29 @@ class Predictor(ControlledConsumer):
         from learners.registry import load_model  # the plugins load only when a model is
 
         command = parse_frames(frames) if frames is not None else None
-        try:
-            learner = load_model(path)
-        except LearnerError as exc:
-            raise PredictionError(f"model.load: {exc}") from None
-        return self.use_learner(learner, frames=command, path=str(path))
+        result: list[Any] = []
+
+        def read() -> None:  # its own thread: a file that takes too long is refused, not waited for
+            try:
+                result.append(load_model(path))
+            except BaseException as exc:  # plugin code: even SystemExit is a refusal of this file
+                result.append(exc)
+
+        reader = threading.Thread(target=read, name="rhhi-model-load", daemon=True)
+        reader.start()
+        reader.join(self.load_timeout_s)
+        if not result:
+            raise PredictionError(
+                f"model.load: {path}: loading did not finish within {self.load_timeout_s:g} s; refused "
+                "(prediction is unchanged)"
+            )
+        loaded = result[0]
+        if isinstance(loaded, LearnerError):
+            raise PredictionError(f"model.load: {loaded}") from None
+        if isinstance(loaded, BaseException):
+            reason = " ".join(str(loaded).split())[:200]
+            raise PredictionError(f"model.load: {path}: the plugin raised {type(loaded).__name__}: {reason}") from None
+        return self.use_learner(loaded, frames=command, path=str(path))
 
     def use_learner(
         self, learner: Any, frames: CommandFrames | Mapping[str, Any] | None = None, path: str | None = None
@@ -297,7 +316,7 @@ class Predictor(ControlledConsumer):
             # one step off the tick path: first-call costs (caches, lazy set-up) must not count as an overrun
             reproducer.step(np.array(frames.q[0], dtype=np.float64), np.array(frames.qdot[0], dtype=np.float64))
             reproducer.reset()
-        except Exception as exc:
+        except BaseException as exc:  # plugin code: even SystemExit/KeyboardInterrupt is a safety stop
             self._trip(out.FLAG_ERROR, f"reproduce({label}) raised {type(exc).__name__}: {exc}", clock.monotonic_ns())
             return
         model.reproducer = reproducer
@@ -357,7 +376,7 @@ class Predictor(ControlledConsumer):
         t0 = self.timer()
         try:
             value = reproducer.step(q, qdot)
-        except Exception as exc:
+        except BaseException as exc:  # plugin code: even SystemExit/KeyboardInterrupt is a safety stop
             return self._zeros, self._trip(out.FLAG_ERROR, f"step raised {type(exc).__name__}: {exc}", t_ns) | flags
         elapsed = self.timer() - t0
         self._step_ns[self._n_step % _LATENCY_WINDOW] = elapsed

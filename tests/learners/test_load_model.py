@@ -264,3 +264,69 @@ def test_name_clash_refuses_only_that_learner(model_file: Path, make_plugin, tmp
     meta, members = read_members(model_file)
     meta["learner"] = "lut"
     assert "provided twice" in load_error(write_members(tmp_path / "m.npz", meta, members))
+
+
+def _lut_file(tmp_path: Path) -> Path:
+    return registry.create_learner("lut").fit(synthetic_demonstrations()).save(tmp_path / "lut.npz")
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("filter_order", 1_000_000), ("filter_order", 10**200), ("cutoff_hz", -1.0), ("cutoff_hz", "fast")],
+)
+def test_unbounded_parameters_in_a_crafted_file_are_refused_at_load(tmp_path: Path, key: str, value: object) -> None:
+    """Issue 15 item 3: a LUT with filter_order=1000000 used to never finish loading."""
+    meta, members = read_members(_lut_file(tmp_path))
+    meta["params"][key] = value
+    message = load_error(write_members(tmp_path / "crafted.npz", meta, members))
+    assert f"params: {key}: expected" in message
+
+
+def test_tpgmm_parameters_are_bounded_too() -> None:
+    with pytest.raises(PluginError, match="max_iter: expected an integer 1 <= x <= 100000"):
+        registry.create_learner("tpgmm", max_iter=10**9)
+    with pytest.raises(PluginError, match="init: expected one of 'time', 'kmeans\\+\\+'"):
+        registry.create_learner("tpgmm", init="random")
+
+
+@pytest.mark.parametrize("text", ["[" * 100_000 + "]" * 100_000, '{"format": ' + "9" * 5000 + "}"])
+def test_deep_nesting_and_huge_integers_in_the_metadata_are_one_line(tmp_path: Path, text: str) -> None:
+    """Issue 15 item 11: RecursionError / ValueError (int digits limit) used to escape as tracebacks."""
+    path = tmp_path / "m.npz"
+    with open(path, "wb") as fh:
+        np.savez(fh, **{META_KEY: np.array(text)})
+    assert "invalid JSON" in load_error(path)
+
+
+def test_a_plugin_raising_system_exit_in_set_state_is_a_model_file_error(make_plugin, tmp_path: Path) -> None:
+    source = """
+import sys
+import numpy as np
+from learners.base import Learner
+from learners.hookspecs import hookimpl
+
+class Quitter(Learner):
+    name = "quitter"
+    def __init__(self):
+        super().__init__()
+        self._w = None
+    @property
+    def is_fitted(self):
+        return self._w is not None
+    def fit(self, demos):
+        self._w = np.ones(3)
+        return self
+    def reproduce(self, frames):
+        raise NotImplementedError
+    def get_state(self):
+        return {"w": self._w}
+    def set_state(self, arrays):
+        sys.exit(4)
+
+@hookimpl
+def rhhi_learners():
+    return [Quitter]
+"""
+    make_plugin("quitter", {"quitter_plugin": source}, {"quitter": "quitter_plugin"})
+    path = registry.create_learner("quitter").fit([]).save(tmp_path / "q.npz")
+    assert "SystemExit" in load_error(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import socket
+import threading
 import time
 
 import numpy as np
@@ -236,6 +237,10 @@ class _Broken(Reproducer):
                 time.sleep(self.sleep_s)
             if self.mode == "shape":
                 return np.zeros(3)
+            if self.mode == "exit":  # issue 15 item 2: a plugin calling sys.exit() in step
+                raise SystemExit(3)
+            if self.mode == "interrupt":
+                raise KeyboardInterrupt
         return np.full(10, 0.5)
 
     def reset(self):
@@ -273,7 +278,14 @@ FRAMES = {"q": [[0.0] * 10] * 2, "qdot": [[0.0] * 10] * 2}
 
 @pytest.mark.parametrize(
     ("mode", "cause"),
-    [("raise", out.FLAG_ERROR), ("nan", out.FLAG_NAN), ("sleep", out.FLAG_OVERRUN), ("shape", out.FLAG_ERROR)],
+    [
+        ("raise", out.FLAG_ERROR),
+        ("nan", out.FLAG_NAN),
+        ("sleep", out.FLAG_OVERRUN),
+        ("shape", out.FLAG_ERROR),
+        ("exit", out.FLAG_ERROR),
+        ("interrupt", out.FLAG_ERROR),
+    ],
 )
 def test_a_misbehaving_step_disables_prediction_while_acquisition_and_recording_go_on(mode, cause, receiver, tmp_path):
     path = tmp_path / "s.mcap"
@@ -508,3 +520,20 @@ def test_lsl_outlets_publish_interaction_and_predictions(model_files, demos, rec
     assert sample is not None and len(sample) == 30
     assert "lut" in predictor.lsl.predictions
     predictor.close()
+
+
+def test_model_load_that_does_not_finish_in_time_is_refused(receiver, tmp_path, monkeypatch):
+    """Issue 15 item 3: model.load runs off the acquisition path with a time limit; the reply comes."""
+    import learners.registry
+
+    release = threading.Event()
+    monkeypatch.setattr(learners.registry, "load_model", lambda path: release.wait(30))
+    predictor = Predictor(config_for(receiver))
+    predictor.load_timeout_s = 0.2
+    started = time.monotonic()
+    try:
+        with pytest.raises(ControlError, match="did not finish within 0.2 s"):
+            predictor.handle_command({"cmd": "model.load", "path": str(tmp_path / "slow.npz")})
+    finally:
+        release.set()
+    assert time.monotonic() - started < 10 and predictor.state == "no_model"

@@ -184,3 +184,82 @@ def test_pose_parts_are_joined_by_sample_counter_and_a_lone_part_is_kept() -> No
     assert lone.sample_counter == 8 and not lone.joints
     whole = PoseSample(40, 10, 100, segments=seg, joints=joints)
     assert [p.sample_counter for p in joiner.join(whole)] == [9, 10]
+
+
+def test_a_restart_of_mvn_is_a_new_stream_not_the_end_of_q() -> None:
+    """Issue 15 item 1: counter back to 0 (MVN restarted) -> a restart notice, samples accepted again."""
+    got, notices = [], []
+    r = mvn.MvnReceiver(sink=got.append, on_notice=lambda kind, fields: notices.append((kind, fields)))
+    for c in range(1000, 1010):
+        r.feed(pose_datagram(c, SEG), c)
+    assert r.feed(pose_datagram(1005, SEG), 2000) is None and r.dropped["late"] == 1  # reordering: late
+    for c in range(0, 5):  # MVN restarted: its counter starts again at 0
+        assert r.feed(pose_datagram(c, SEG), 3000 + c) is not None
+    assert [g.sample_counter for g in got][-5:] == [0, 1, 2, 3, 4]
+    assert r.restarts == 1 and notices[0][0] == "restart" and notices[0][1]["from_counter"] == 1009
+    assert r.lost_samples == 0  # a restart is not counted as lost samples
+
+
+def test_one_stray_datagram_with_a_huge_counter_does_not_freeze_the_stream() -> None:
+    got = []
+    r = mvn.MvnReceiver(sink=got.append)
+    for c in range(10):
+        r.feed(pose_datagram(c, SEG), c)
+    r.feed(pose_datagram(3_000_000_000, SEG), 10)  # a stray sample far ahead
+    for c in range(10, 20):
+        r.feed(pose_datagram(c, SEG), 11 + c)
+    assert [g.sample_counter for g in got][-10:] == list(range(10, 20))
+    assert r.lost_samples == 0
+
+
+def test_the_counter_wrap_continues_the_stream() -> None:
+    got = []
+    r = mvn.MvnReceiver(sink=got.append)
+    for i, c in enumerate([2**32 - 2, 2**32 - 1, 0, 2]):
+        r.feed(pose_datagram(c, SEG), i)
+    assert [g.sample_counter for g in got] == [2**32 - 2, 2**32 - 1, 0, 2]
+    assert r.restarts == 0 and r.lost_samples == 1
+
+
+def test_a_second_source_on_the_port_is_refused_and_counted() -> None:
+    got = []
+    r = mvn.MvnReceiver(sink=got.append, stale_timeout_s=0.5)
+    a, b = ("127.0.0.1", 5000), ("127.0.0.1", 6000)
+    r.feed(pose_datagram(1, SEG), 0, a)
+    r.feed(pose_datagram(500, SEG), 1, b)  # another MVN on the same port
+    r.feed(pose_datagram(2, SEG), 2, a)
+    assert [g.sample_counter for g in got] == [1, 2] and r.dropped["other_source"] == 1
+    # the first source silent for longer than the stale timeout: the other one takes over
+    assert r.feed(pose_datagram(7, SEG), 2 + 10**9, b) is not None and r.counters()["source"] == list(b)
+
+
+def test_a_stream_refused_for_over_a_second_is_reported_once() -> None:
+    notices = []
+    r = mvn.MvnReceiver(character_id=0, on_notice=lambda kind, fields: notices.append((kind, fields)))
+    for i in range(30):  # every datagram is of another character
+        r.feed(pose_datagram(i, SEG, char=3), i * 100_000_000)
+    kinds = [k for k, _ in notices]
+    assert kinds == ["rejecting"] and notices[0][1]["refused"] == {"other_character": 11}
+    r.feed(pose_datagram(99, SEG), 4 * 10**9)
+    assert [k for k, _ in notices] == ["rejecting", "accepting"]
+
+
+def test_overflowing_pending_table_evicting_the_completing_sample_does_not_raise() -> None:
+    """Issue 15 item 5 (found by fuzzing): four split samples pending, then a late one-datagram sample."""
+    got = []
+    r = mvn.MvnReceiver(sink=got.append, max_pending_samples=4)
+    r.feed(pose_datagram(0, SEG), 0)
+    for c in (5, 6, 7, 8):
+        r.feed(split_pose(c)[0], c)
+    sample = r.feed(pose_datagram(3, SEG), 9)  # complete in one datagram, older than every pending one
+    assert sample is not None and sample.sample_counter == 3 and r.dropped["handler_error"] == 0
+    # and with the table full of newer samples, a late first part is the one evicted
+    r.feed(split_pose(9)[0], 10)
+    assert r.feed(split_pose(4)[0], 11) is None and r.dropped["incomplete"] >= 1
+
+
+@given(st.lists(st.tuples(st.integers(0, 12), st.integers(0, 2), st.booleans()), max_size=40))
+def test_reassembly_of_any_interleaving_never_raises(parts) -> None:
+    r = mvn.MvnReceiver(max_pending_samples=4)
+    for counter, index, last in parts:
+        r.feed(pose_datagram(counter, {1: SEG[1]}, index=index, last=last), 0)
