@@ -246,7 +246,7 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         if result and result.get("path"):
             _print_done(result)
         print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {config.processing.rate_hz:g} Hz")
-        return 0
+        return _exit_status(daemon, result, 0)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -295,8 +295,20 @@ def _run_simulated(
         _print_done(result)
     print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {sim_config.processing.rate_hz:g} Hz")
     if stop_reason:
-        return 130 if stop_reason[0] == "SIGINT" else 143
-    return 0
+        return _exit_status(daemon, result, 130 if stop_reason[0] == "SIGINT" else 143)
+    return _exit_status(daemon, result, 0)
+
+
+def _exit_status(daemon: Daemon, result: dict[str, Any] | None, status: int) -> int:
+    """1 when data was lost (recording stopped early) or a thread of the daemon died, else `status`."""
+    failed = False
+    if result and result.get("recording_error"):
+        print(f"rhhi daq: error: the session was not fully recorded: {result['recording_error']}", file=sys.stderr)
+        failed = True
+    for death in daemon.faults:
+        print(f"rhhi daq: error: thread {death['thread']} died: {death['error']}", file=sys.stderr)
+        failed = True
+    return 1 if failed and status == 0 else status
 
 
 def _prepare(daemon: Daemon, args: argparse.Namespace, extensions: Sequence[DaemonExtension]) -> None:
@@ -380,8 +392,13 @@ def _print_done(result: dict[str, Any]) -> None:
     if counts:
         print("  " + ", ".join(f"{topic} {n}" for topic, n in sorted(counts.items())))
     if result.get("recording_error"):
+        import os
+
+        size = os.path.getsize(path) if os.path.exists(path) else 0
+        name = os.path.basename(path)[:-5]
         print(f"  recording stopped early: {result['recording_error']}")
-        print(f"  save what was written: rhhi recover {path} {path[:-5]}-recovered.mcap")
+        print(f"  saved: {size} bytes in {path} (the messages above; the rest of the session is lost)")
+        print(f"  recover it onto a disk with free space: rhhi recover {path} OTHER_DISK/{name}-recovered.mcap")
     print("open it in Foxglove: File > Open local file... (plot /interaction.tau, 3D panel on /tf)")
     print("read it back in Python:")
     print("  from daq.recording import read_session")

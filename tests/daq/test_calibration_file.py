@@ -529,3 +529,25 @@ def test_the_documented_example_loads():
     assert cal.cuff_mass_kg("forearm") == 0.41
     assert cal.cuff("forearm").mount.segment == "forearm"
     assert np.allclose(cal.bias_for("V1")[2], [1.2, -0.4, 3.1, 0.02, 0.0, 0.01])
+
+
+def test_entries_for_sensors_the_lab_does_not_have_are_refused(tmp_path) -> None:
+    """Issue 15 item 4: a misspelt cuff name used to mean silently no compensation."""
+    from daq.calibration_file import NO_CALIBRATION, load_calibration, save_calibration
+    from daq.config import load_config
+    from daq.daemon import Daemon
+
+    config = load_config()
+    names = [s.name for s in config.sensors]
+    good = NO_CALIBRATION.with_gravity(names[0], 0.4, [0.0, 0.0, 0.03], [0.0] * 6)
+    good.check_sensors(names, "cal.toml")  # known sensors pass
+    path = tmp_path / "cal.toml"
+    save_calibration(good.with_gravity("forarm", 0.4, [0.0, 0.0, 0.03], [0.0] * 6), path)
+    cal = load_calibration(path)
+    with pytest.raises(CalibrationFileError, match=r"cal.toml: cuffs.forarm: expected a sensor of the lab"):
+        cal.check_sensors(names, str(path))
+    with pytest.raises(CalibrationFileError, match="cuffs.forarm"):
+        Daemon(config, cal, tmp_path, calibration_path=path)
+    biased = good.with_bias("V1", {"upperarm": np.zeros(6)})
+    with pytest.raises(CalibrationFileError, match=r"variations.V1.upperarm"):
+        biased.check_sensors(names, "cal.toml")

@@ -353,6 +353,7 @@ def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
             replies.append(json.loads(reader.readline()))
         sock.sendall(b'{"cmd": "status"}\n')
         status = json.loads(reader.readline())
+    _second_mvn_source_a_dying_thread_and_a_restart(daemon, cfg)
     ticks_before = daemon.diagnostics.ticks
     lab.clock.sleep(0.5 * lab.speed)
     return {
@@ -362,6 +363,26 @@ def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
         "ctl_status": main(["daq", "ctl", "--socket", path, "status"]),
         "ctl_refused": main(["daq", "ctl", "--socket", path, "prediction.enable"]),  # no model loaded
     }
+
+
+def _second_mvn_source_a_dying_thread_and_a_restart(daemon: Daemon, cfg: Any) -> None:
+    """Issue 15 items 1 and 2: another MVN on the port, a thread of the process that dies, an MVN restart."""
+    import threading
+
+    from tests.daq.devices.test_mvn import SEG, pose_datagram
+
+    mvn = cfg.xsens.mvn
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        for counter in range(20):
+            other.sendto(pose_datagram(10**6 + counter, SEG), (mvn.host, mvn.port))
+
+    def rogue() -> None:
+        raise SystemExit(5)  # what a plugin's sys.exit() does to the thread it runs on
+
+    thread = threading.Thread(target=rogue, name="rhhi-test-rogue")
+    thread.start()
+    thread.join()
+    daemon._device_notice("mvn", "restart", {"message_type": "02", "from_counter": 900, "to_counter": 0})
 
 
 @pytest.fixture(scope="module")
@@ -392,6 +413,21 @@ def test_garbage_on_the_control_socket_gets_error_replies_and_changes_nothing(fa
     assert during["ctl_status"] == 0 and during["ctl_refused"] == 2
     s = faulty_session["session"]
     assert [tr.task_point_ids.tolist() for tr in s.trials] == [[0, 1, 2]]
+
+
+def test_a_second_mvn_source_is_refused_and_a_dead_thread_is_recorded_and_fails_the_run(
+    faulty_session: dict[str, Any],
+) -> None:
+    from daq.commands.acquisition import _exit_status
+
+    daemon, s = faulty_session["daemon"], faulty_session["session"]
+    mvn = faulty_session["devices"]["mvn"]
+    assert mvn["dropped"].get("other_source", 0) == 20 and mvn["received"] > 500
+    assert daemon.faults == [{"thread": "rhhi-test-rogue", "error": "SystemExit: 5"}]
+    kinds = [e.kind for e in s.events]
+    assert "thread.died" in kinds and "stream.restart" in kinds
+    assert any("rhhi-test-rogue died" in w for w in daemon.warnings)
+    assert _exit_status(daemon, faulty_session["reply"], 0) == 1  # rhhi daq run exits non-zero
 
 
 def test_a_sensor_silent_for_2_s_is_a_gap_and_a_diagnostics_entry(faulty_session: dict[str, Any]) -> None:

@@ -129,9 +129,13 @@ def test_full_disk_stops_recording_keeps_what_was_written_and_acquisition_goes_o
     runs: dict[str, dict[str, Any]], tmp_path: Path
 ) -> None:
     run = runs["disk"]
-    assert run["rc"] == 0, run["stderr"]
+    assert run["rc"] == 1, run["stderr"]  # issue 15 item 8: data was lost, so not a success
     assert "recording stopped" in run["stderr"] and "acquisition continues" in run["stderr"]
+    assert "the session was not fully recorded" in run["stderr"]
     assert "recording stopped early" in run["stdout"] and "rhhi recover" in run["stdout"]
+    saved = next(line for line in run["stdout"].splitlines() if line.strip().startswith("saved:"))
+    assert f"{os.path.getsize(run['file'])} bytes in {run['file']}" in saved
+    assert "onto a disk with free space" in run["stdout"] and "OTHER_DISK/" in run["stdout"]
     assert os.path.getsize(run["file"]) <= FSIZE_LIMIT
     fixed = tmp_path / "disk-fixed.mcap"
     recover(run["file"], fixed)
