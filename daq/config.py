@@ -194,9 +194,12 @@ class RecordingConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """The daemon's Unix-domain control socket (at most 107 bytes: checked in `_check`)."""
+    """The daemon's Unix-domain control socket (at most 107 bytes: checked in `_check`).
 
-    socket_path: Annotated[Path, Meta(description="a Unix socket path")] = Path("/tmp/rhhi-daq.sock")
+    A leading ``$XDG_RUNTIME_DIR`` is the user's private runtime directory (daq.control.resolve_socket_path).
+    """
+
+    socket_path: Annotated[Path, Meta(description="a Unix socket path")] = Path("$XDG_RUNTIME_DIR/rhhi-daq.sock")
 
 
 @dataclass(frozen=True)

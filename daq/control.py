@@ -25,10 +25,13 @@ Commands (parameters, with types):
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import socket
+import stat
 import threading
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +40,12 @@ from typing import Any
 from daq.errors import ControlError
 
 MAX_LINE_BYTES = 64 * 1024
+MAX_SOCKET_PATH_BYTES = 107  # sun_path is 108 bytes with its terminating NUL
+LISTEN_BACKLOG = 128  # clients waiting to be accepted (fifty `status` calls at once must all get in)
+RUNTIME_DIR_VARIABLE = "$XDG_RUNTIME_DIR"
+# Text parameters: longest accepted, in characters. A name ends up in the session's file name.
+MAX_NAME_CHARS = 64
+MAX_TEXT_CHARS = {"notes": 4000, "path": 4096}
 
 # name -> {parameter: (types, required)}
 COMMANDS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
@@ -58,6 +67,33 @@ COMMANDS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     "prediction.enable": {},
     "shutdown": {},
 }
+
+
+def resolve_socket_path(path: str | Path) -> Path:
+    """A configured socket path with a leading ``$XDG_RUNTIME_DIR`` (and ``~``) expanded.
+
+    ``$XDG_RUNTIME_DIR`` is the user's private runtime directory (mode 0700, /run/user/UID); where the
+    variable is unset, a directory of the user's own, /tmp/rhhi-UID, created 0700 by the server (a shared,
+    world-writable /tmp would let another local user squat the socket).
+    """
+    text = str(path)
+    if text == RUNTIME_DIR_VARIABLE or text.startswith(RUNTIME_DIR_VARIABLE + "/"):
+        runtime = os.environ.get("XDG_RUNTIME_DIR") or f"/tmp/rhhi-{os.getuid()}"
+        text = runtime + text[len(RUNTIME_DIR_VARIABLE) :]
+    return Path(os.path.expanduser(text))
+
+
+def _check_text(cmd: str, key: str, value: str) -> None:
+    """A text parameter of sane length without control characters (a name goes into a file name)."""
+    limit = MAX_TEXT_CHARS.get(key, MAX_NAME_CHARS)
+    if len(value) > limit:
+        raise ControlError(f"{cmd}: {key}: expected at most {limit} characters, got {len(value)}")
+    allowed = "\n\t" if key == "notes" else ""
+    bad = next((ch for ch in value if not ch.isprintable() and ch not in allowed), None)
+    if bad is not None:
+        raise ControlError(f"{cmd}: {key}: expected printable text, got the control character {bad!r}")
+    if key != "notes" and key != "path" and not value.strip():
+        raise ControlError(f"{cmd}: {key}: expected a non-empty name")
 
 
 def parse_request(line: bytes) -> dict[str, Any]:
@@ -94,6 +130,8 @@ def parse_request(line: bytes) -> dict[str, Any]:
         if isinstance(value, bool) or not isinstance(value, types):
             names = " or ".join(t.__name__ for t in types)
             raise ControlError(f"{cmd}: {key}: expected {names}, got {type(value).__name__}")
+        if isinstance(value, str):
+            _check_text(cmd, key, value)
     if cmd == "trial.start" and request["repetition"] < 1:
         raise ControlError("trial.start: repetition: expected an integer >= 1")
     if cmd == "mark" and request["task_point"] < 0:
@@ -163,7 +201,7 @@ class ControlServer:
     """
 
     def __init__(self, path: str | Path, handler: Handler) -> None:
-        self.path = Path(path)
+        self.path = resolve_socket_path(path)
         self.handler = handler
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
@@ -173,30 +211,55 @@ class ControlServer:
         self._lock = threading.Lock()
 
     def start(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.exists() or self.path.is_symlink():
-            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            try:
-                probe.connect(str(self.path))
-            except OSError:
-                self.path.unlink()  # stale socket of a dead daemon
-            else:
-                probe.close()
-                raise ControlError(f"{self.path}: another daemon is already listening there")
-            finally:
-                probe.close()
+        check_socket_path(self.path)
+        try:
+            self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ControlError(f"{self.path}: cannot create its directory ({exc.strerror or exc})") from None
+        if self.path.parent == Path(f"/tmp/rhhi-{os.getuid()}"):  # the fallback runtime directory: ours alone
+            info = os.lstat(self.path.parent)
+            if not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid() or info.st_mode & 0o077:
+                raise ControlError(f"{self.path.parent}: expected a directory of this user's with mode 0700")
+        self._remove_stale()
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old_umask = os.umask(0o177)  # the socket is created 0600: only the lab user may drive the daemon
         try:
             sock.bind(str(self.path))
+            os.chmod(self.path, 0o600)
+        except OSError as exc:
+            sock.close()
+            raise ControlError(f"{self.path}: cannot create the control socket ({exc.strerror or exc})") from None
         finally:
             os.umask(old_umask)
-        os.chmod(self.path, 0o600)
-        sock.listen(8)
+        sock.listen(LISTEN_BACKLOG)
         sock.settimeout(0.2)
         self._sock = sock
         self._thread = threading.Thread(target=self._accept_loop, name="rhhi-control", daemon=True)
         self._thread.start()
+
+    def _remove_stale(self) -> None:
+        """Remove the socket of a dead daemon at our path; refuse anything that is not a socket."""
+        try:
+            info = os.lstat(self.path)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise ControlError(f"{self.path}: cannot check it ({exc.strerror or exc})") from None
+        if not stat.S_ISSOCK(info.st_mode):
+            raise ControlError(
+                f"{self.path}: exists and is not a socket; refusing to replace it (give another --socket "
+                "or control.socket_path)"
+            )
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(str(self.path))
+        except OSError:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()  # stale socket of a dead daemon
+        else:
+            raise ControlError(f"{self.path}: another daemon is already listening there")
+        finally:
+            probe.close()
 
     def stop(self) -> None:
         self._stop.set()
@@ -275,11 +338,20 @@ class ControlServer:
             conn.sendall(json.dumps(reply, default=str).encode() + b"\n")
 
 
+def check_socket_path(path: Path) -> None:
+    """The AF_UNIX limit, as one line rather than an OSError from bind/connect."""
+    size = len(os.fsencode(path))
+    if size > MAX_SOCKET_PATH_BYTES:
+        raise ControlError(f"{path}: a Unix socket path of at most {MAX_SOCKET_PATH_BYTES} bytes, got {size}")
+
+
 class ControlClient:
     """A client of the control socket (what `rhhi daq ctl` uses)."""
 
     def __init__(self, path: str | Path, timeout_s: float = 10.0) -> None:
-        self.path = Path(path)
+        if not (timeout_s > 0 and timeout_s < float("inf")):
+            raise ControlError(f"timeout: expected a number of seconds > 0, got {timeout_s}")
+        self.path = resolve_socket_path(path)
         self.timeout_s = timeout_s
         self._sock: socket.socket | None = None
         self._buffer = b""
@@ -292,15 +364,31 @@ class ControlClient:
         self.close()
 
     def connect(self) -> None:
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        sock.settimeout(self.timeout_s)
-        try:
-            sock.connect(str(self.path))
-        except OSError as exc:
-            sock.close()
-            reason = exc.strerror or exc
-            raise ControlError(f"{self.path}: cannot reach the daemon ({reason}); is `rhhi daq run` running?") from None
-        self._sock = sock
+        """Connect, retrying while the daemon's backlog is full (EAGAIN) within the timeout."""
+        check_socket_path(self.path)
+        with contextlib.suppress(OSError):
+            owner = os.stat(self.path).st_uid
+            if owner != os.getuid():
+                raise ControlError(f"{self.path}: the socket belongs to another user (uid {owner}); not connecting")
+        deadline = time.monotonic() + self.timeout_s
+        delay = 0.005
+        while True:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            sock.settimeout(self.timeout_s)
+            try:
+                sock.connect(str(self.path))
+            except OSError as exc:
+                sock.close()
+                if exc.errno == errno.EAGAIN and time.monotonic() + delay < deadline:
+                    time.sleep(delay)  # the listen backlog is full: the daemon is accepting, try again
+                    delay = min(2 * delay, 0.1)
+                    continue
+                reason = exc.strerror or exc
+                raise ControlError(
+                    f"{self.path}: cannot reach the daemon ({reason}); is `rhhi daq run` running?"
+                ) from None
+            self._sock = sock
+            return
 
     def close(self) -> None:
         if self._sock is not None:
@@ -311,17 +399,25 @@ class ControlClient:
         if self._sock is None:
             self.connect()
         assert self._sock is not None
-        self._sock.sendall(line.rstrip(b"\n") + b"\n")
-        while b"\n" not in self._buffer:
-            try:
+        try:
+            self._sock.sendall(line.rstrip(b"\n") + b"\n")
+            while b"\n" not in self._buffer:
                 chunk = self._sock.recv(65536)
-            except TimeoutError:
-                raise ControlError(f"{self.path}: no reply within {self.timeout_s} s") from None
-            if not chunk:
-                raise ControlError(f"{self.path}: the daemon closed the connection")
-            self._buffer += chunk
+                if not chunk:
+                    raise ControlError(f"{self.path}: the daemon closed the connection")
+                self._buffer += chunk
+        except TimeoutError:
+            raise ControlError(f"{self.path}: no reply within {self.timeout_s} s") from None
+        except OSError as exc:
+            raise ControlError(f"{self.path}: the connection to the daemon failed ({exc.strerror or exc})") from None
         line_out, self._buffer = self._buffer.split(b"\n", 1)
-        return json.loads(line_out)
+        try:
+            reply = json.loads(line_out)
+        except ValueError:
+            raise ControlError(f"{self.path}: the daemon's reply is not JSON") from None
+        if not isinstance(reply, dict):
+            raise ControlError(f"{self.path}: the daemon's reply is not a JSON object")
+        return reply
 
     def request(self, cmd: str, **params: Any) -> dict[str, Any]:
         return self.send_line(json.dumps({"cmd": cmd, **params}).encode())

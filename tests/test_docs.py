@@ -76,7 +76,7 @@ EXECUTED: dict[str, Run] = {
         "rhhi daq run --simulate --duration 16 --speed 2 --sensor-rate 100 --out recordings --socket {tmp}/ctl.sock",
         "the same code path, ~4x shorter: 16 s still hold every step of the 60 s (session.start, a bias capture, "
         "a trial with its task-point marks, trial.stop, session.stop; the first trial ends ~14.5 s in), only the "
-        "later trials are left out; --socket: not the shared default /tmp/rhhi-daq.sock another daemon may hold",
+        "later trials are left out; --socket: not the user's default socket another daemon may hold",
     ),
     DAQ_STATUS: Run(
         "rhhi daq ctl --socket {tmp}/ctl.sock status",

@@ -119,8 +119,8 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "Send one control command to the daemon's Unix socket and print the JSON reply.\n"
-            "Parameters are key=value; values are read as JSON when they parse (numbers, objects),\n"
-            "else as text. Exit status 2 on an error reply.\n\n"
+            'Parameters are key=value, typed by the command: text as typed (pair=3 is the pair "3"),\n'
+            "integers, numbers, or a JSON object (subject={...}). Exit status 2 on an error reply.\n\n"
             "commands: status, session.start pair= persona= task= [subject={...}] [notes=],\n"
             "  trial.start variation= repetition=, mark task_point=, trial.stop,\n"
             "  bias.capture [seconds=5] [variation=], session.stop, model.load path=, model.unload,\n"
@@ -145,27 +145,58 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
 
 # -------------------------------------------------------------------------------------------- ctl
 def parse_params(items: list[str], command: str | None = None) -> dict[str, Any]:
-    """key=value strings → request fields (JSON values where they parse, else strings).
+    """key=value strings → request fields, typed by the command's schema (daq.control.COMMANDS).
 
-    A field the protocol declares as text for `command` (daq.control.COMMANDS) stays the text as typed:
-    `pair=3` is the pair named "3", not the number 3.
+    A text field stays the text as typed (`pair=3` is the pair named "3"), an integer field must be an
+    integer, a number field a finite number, an object field a JSON object. Keys the command does not
+    have are refused here with the ones it has; for an unknown command values are read as JSON where they
+    parse (the daemon then names the commands it knows).
     """
+    import math
+
     from daq.control import COMMANDS
 
-    fields = COMMANDS.get(command or "", {})
+    fields = COMMANDS.get(command or "")
     params: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ControlError(f"parameter {item!r}: expected key=value")
-        if key in fields and fields[key][0] == (str,):
-            params[key] = text
+        if key in params:
+            raise ControlError(f"parameter {key!r}: given twice")
+        if fields is None:
+            try:
+                params[key] = json.loads(text)
+            except ValueError:
+                params[key] = text
             continue
-        try:
-            value = json.loads(text)
-        except ValueError:
-            value = text
-        params[key] = value
+        if key not in fields:
+            allowed = ", ".join(fields) or "none"
+            raise ControlError(f"{command}: unknown parameter {key!r}; expected {allowed}")
+        types = fields[key][0]
+        if types == (str,):
+            params[key] = text
+        elif types == (int,):
+            try:
+                params[key] = int(text, 10)
+            except ValueError:
+                raise ControlError(f"{command}: {key}: expected an integer, got {text!r}") from None
+        elif float in types:
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise ControlError(f"{command}: {key}: expected a finite number, got {text!r}")
+            params[key] = int(value) if value.is_integer() and "." not in text else value
+        else:  # an object: JSON
+            try:
+                value = json.loads(text)
+            except (ValueError, RecursionError):
+                value = None
+            if not isinstance(value, dict):
+                raise ControlError(f'{command}: {key}: expected a JSON object such as {{"height_m": 1.7}}')
+            params[key] = value
     return params
 
 
@@ -235,7 +266,8 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         daemon.start()
         try:
             print(
-                f"rhhi daq: running; control socket {config.control.socket_path} (try `rhhi daq ctl status`); "
+                f"rhhi daq: running; control socket {daemon.control.path if daemon.control else ''} "
+                "(try `rhhi daq ctl status`); "
                 f"sessions go to {out_dir}/",
                 file=sys.stderr,
                 flush=True,

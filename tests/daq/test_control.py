@@ -185,3 +185,105 @@ def test_stale_socket_file_is_replaced(tmp_path):
 def test_client_error_when_no_daemon(tmp_path):
     with pytest.raises(ControlError, match="cannot reach the daemon"):
         ControlClient(tmp_path / "none.sock").request("status")
+
+
+# ---------------------------------------------------------------- issue 15: nothing deleted, 100 clients, bad text
+
+
+@pytest.mark.parametrize("kind", ["file", "directory", "symlink"])
+def test_a_path_that_is_not_a_socket_is_refused_and_left_alone(tmp_path, kind):
+    """Issue 15 item 6: `--socket PATH` used to unlink a regular file given by mistake."""
+    path = tmp_path / "notes.txt"
+    if kind == "file":
+        path.write_text("a week of notes")
+    elif kind == "directory":
+        path.mkdir()
+    else:
+        (tmp_path / "target").write_text("x")
+        path.symlink_to(tmp_path / "target")
+    with pytest.raises(ControlError, match="exists and is not a socket; refusing to replace it"):
+        ControlServer(path, lambda r: {}).start()
+    assert path.exists() or path.is_symlink()
+    if kind == "file":
+        assert path.read_text() == "a week of notes"
+
+
+def test_the_default_socket_is_in_the_users_private_runtime_directory(tmp_path, monkeypatch):
+    from daq.config import load_config
+    from daq.control import resolve_socket_path
+
+    default = load_config().control.socket_path
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    assert resolve_socket_path(default) == tmp_path / "rhhi-daq.sock"
+    monkeypatch.delenv("XDG_RUNTIME_DIR")
+    fallback = resolve_socket_path(f"$XDG_RUNTIME_DIR/test-{os.getpid()}.sock")
+    assert fallback.parent == type(tmp_path)(f"/tmp/rhhi-{os.getuid()}")
+    srv = ControlServer(fallback, lambda r: {})
+    srv.start()
+    try:
+        assert stat.S_IMODE(os.stat(fallback.parent).st_mode) == 0o700
+    finally:
+        srv.stop()
+    assert resolve_socket_path("/run/x.sock") == type(tmp_path)("/run/x.sock")
+
+
+def test_socket_paths_over_the_unix_limit_are_one_line(tmp_path):
+    long = tmp_path / ("s" * 120)
+    with pytest.raises(ControlError, match="at most 107 bytes"):
+        ControlServer(long, lambda r: {}).start()
+    with pytest.raises(ControlError, match="at most 107 bytes"):
+        ControlClient(long).request("status")
+    with pytest.raises(ControlError, match="timeout: expected a number of seconds > 0"):
+        ControlClient(tmp_path / "x.sock", timeout_s=-1)
+
+
+def test_a_hundred_clients_at_once_all_get_their_reply(tmp_path):
+    """Issue 15 item 10: 38 of 50 simultaneous `status` calls failed with EAGAIN (backlog 8)."""
+    import threading
+
+    gate = threading.Event()
+
+    def slow_status(request):
+        gate.wait(0.2)  # replies come late: connections pile up in the backlog
+        return {"pong": True}
+
+    srv = ControlServer(tmp_path / "busy.sock", slow_status)
+    srv.start()
+    results: list[object] = []
+    lock = threading.Lock()
+
+    def call():
+        try:
+            with ControlClient(srv.path, timeout_s=60.0) as c:
+                reply = c.request("status")
+        except ControlError as exc:
+            reply = str(exc)
+        with lock:
+            results.append(reply)
+
+    threads = [threading.Thread(target=call) for _ in range(100)]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(120)
+    finally:
+        srv.stop()
+    assert results == [{"ok": True, "pong": True}] * 100
+
+
+@pytest.mark.parametrize(
+    ("request_", "message"),
+    [
+        ({"cmd": "session.start", "pair": "p" * 300, "persona": "P1", "task": "cup"}, "pair: expected at most 64"),
+        ({"cmd": "trial.start", "variation": "V\x1b[2J", "repetition": 1}, "variation: expected printable text"),
+        ({"cmd": "session.start", "pair": " ", "persona": "P1", "task": "cup"}, "pair: expected a non-empty name"),
+        ({"cmd": "model.load", "path": "a\x00b"}, "path: expected printable text"),
+    ],
+)
+def test_bad_text_parameters_are_refused_at_the_request(request_, message):
+    """Issue 15 item 12: refused when parsed, not as an internal error after the work."""
+    with pytest.raises(ControlError, match=message):
+        parse_request(json.dumps(request_).encode())
+    notes = {"cmd": "session.start", "pair": "3", "persona": "P1", "task": "cup", "notes": "line one\nline two"}
+    assert parse_request(json.dumps(notes).encode())["notes"] == "line one\nline two"

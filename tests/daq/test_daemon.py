@@ -319,7 +319,7 @@ def test_ctl_parameters_are_parsed_or_rejected_with_a_control_error(items: list[
     try:
         params = parse_params(items)
     except ControlError as exc:
-        assert "expected key=value" in str(exc)
+        assert "expected key=value" in str(exc) or "given twice" in str(exc)
     else:
         assert set(params) <= {i.partition("=")[0] for i in items}
         assert all(json.dumps(params, default=str))
@@ -594,6 +594,25 @@ def test_each_mvn_sample_is_one_pose_message_with_its_segments_and_joints(sessio
 
 def test_ctl_keeps_a_text_field_as_typed() -> None:
     """`rhhi daq ctl session.start pair=3` (the docs' example): the pair is named "3", the protocol wants text."""
-    params = parse_params(["pair=3", "persona=P1", "task=reach_cup", "repetition=2"], "session.start")
-    assert params == {"pair": "3", "persona": "P1", "task": "reach_cup", "repetition": 2}
+    params = parse_params(["pair=3", "persona=P1", "task=reach_cup"], "session.start")
+    assert params == {"pair": "3", "persona": "P1", "task": "reach_cup"}
     assert parse_params(["variation=1", "repetition=1"], "trial.start") == {"variation": "1", "repetition": 1}
+
+
+@pytest.mark.parametrize(
+    ("command", "items", "message"),
+    [
+        ("mark", ["task_point=first"], "mark: task_point: expected an integer, got 'first'"),
+        ("trial.start", ["variation=V1", "repetition=1.5"], "repetition: expected an integer"),
+        ("bias.capture", ["seconds=nan"], "seconds: expected a finite number"),
+        ("session.start", ["subject=tall"], "subject: expected a JSON object"),
+        ("session.start", ["pair=3", "repetition=2"], "session.start: unknown parameter 'repetition'; expected pair"),
+        ("mark", ["task_point=1", "task_point=2"], "given twice"),
+    ],
+)
+def test_ctl_parameters_are_typed_by_the_commands_schema(command: str, items: list[str], message: str) -> None:
+    """Issue 15 item 9: typed by the schema, not by guessing JSON."""
+    with pytest.raises(ControlError, match=message):
+        parse_params(items, command)
+    assert parse_params(["seconds=5", "variation=2"], "bias.capture") == {"seconds": 5, "variation": "2"}
+    assert parse_params(['subject={"height_m": 1.7, "mass_kg": 60}'], "session.start")["subject"]["mass_kg"] == 60
