@@ -5,6 +5,7 @@ The bytes are framed and decoded by the pure codec in daq.devices.xbus_codec.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -40,6 +41,9 @@ from daq.devices.xbus_codec import (
 )
 from daq.errors import DeviceError, DeviceTimeout, XbusFormatError
 from daq.samples import ImuSample
+
+# a unit quaternion, give or take a fixed-point format's rounding; outside (NaN, inf, zero) it is no orientation
+QUATERNION_NORM_RANGE = (0.5, 2.0)
 
 if TYPE_CHECKING:
     import serial
@@ -217,6 +221,10 @@ class XbusTrackerDriver(Device):
             self.lost += step - 1
         if counter is not None:
             self._last_counter = counter
+        norm = math.sqrt(sum(float(v) * float(v) for v in quat))
+        if not QUATERNION_NORM_RANGE[0] <= norm <= QUATERNION_NORM_RANGE[1]:  # NaN fails too
+            self.drop("bad_quaternion")  # NaN, inf or zero norm: never handed to the kinematics
+            return
         sample = ImuSample(self.name, host_ns, quat, counter, values.get("SampleTimeFine"))
         self._emit(sample, host_ns)
 

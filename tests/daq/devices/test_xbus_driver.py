@@ -67,3 +67,15 @@ def test_missing_port_is_reported_not_raised() -> None:
         while drv.port_errors < 1 and time.monotonic() < deadline:
             time.sleep(0.01)
     assert drv.port_errors >= 1 and "does-not-exist" in drv.counters()["last_error"]
+
+
+def test_non_finite_or_zero_norm_quaternions_are_counted_and_dropped() -> None:
+    """Issue 15 item 13: NaN/inf or zero-norm quaternions used to reach the kinematics."""
+    got = []
+    drv = xbus.XbusTrackerDriver("/nonexistent", "t", sink=got.append)
+    bad = [(float("nan"), 0.0, 0.0, 0.0), (float("inf"), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (1e30, 0, 0, 0)]
+    for c, quat in enumerate(bad):
+        drv.handle_message(mtdata2(c, quat=quat), host_ns=c)
+    drv.handle_message(mtdata2(len(bad), quat=(0.0, 0.0, 0.0, 1.0)), host_ns=10)
+    assert drv.dropped["bad_quaternion"] == 4 and [g.packet_counter for g in got] == [4]
+    assert drv.lost == 0  # dropped as bad, not lost on the wire
