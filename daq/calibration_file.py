@@ -39,9 +39,7 @@ measured. A file of another schema_version, or any malformed field, is a
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -55,7 +53,7 @@ from msgspec import Meta
 from daq.body import SEGMENT_NAMES
 from daq.body.joints import CuffSegment
 from daq.config_fields import FiniteFloat, number, text, to_document
-from daq.errors import CalibrationDataError, CalibrationFileError
+from daq.errors import CalibrationDataError, CalibrationFileError, OutputError
 from daq.samples import SENSOR_NAMES
 from daq.tomlcheck import DATETIME_WHAT, Checker, Refused, decode, parse_toml, read_toml
 from daq.tomlwriter import dumps, join_key
@@ -333,28 +331,19 @@ def loads_calibration(raw: bytes, source: str) -> Calibration:
 
 
 def save_calibration(cal: Calibration, path: str | Path) -> None:
-    """Write atomically: a temporary file in the same directory, fsync'd, then renamed over `path`."""
+    """Write atomically (daq.output.atomic_output): a temporary file in the same directory, fsync'd, renamed.
+
+    An existing file is replaced: a calibration file is read, extended by one measurement and written back.
+    """
+    from daq.output import atomic_output
+
     path = Path(path)
     text = cal.to_toml()
-    directory = path.parent if str(path.parent) else Path(".")
     try:
-        fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise _file_error(str(path), "<file>", "a writable directory", exc.strerror) from exc
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+        with atomic_output(path, force=True, text=True) as handle:
             handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError):
-            raise _file_error(str(path), "<file>", "a writable file", exc.strerror) from exc
-        raise
+    except OutputError as exc:
+        raise CalibrationFileError(str(exc)) from None
 
 
 # ---------------------------------------------------------------- reading

@@ -68,3 +68,7 @@ class CalibrationFileError(CalibrationDataError):
 
 class PredictionError(DaqError):
     """On-line prediction cannot start: a model file that does not load, task frames of the wrong shape."""
+
+
+class OutputError(DaqError):
+    """An output file that would overwrite one without --force, or that cannot be written (daq.output)."""

@@ -48,6 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="worker processes, one session file each at a time (default: CPU count, at most 4)",
     )
     cohort.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    cohort.add_argument("--force", action="store_true", help="overwrite session files already in --out")
     cohort.set_defaults(func=_run_cohort)
 
     run = actions.add_parser(
@@ -92,7 +93,9 @@ def _run_cohort(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise SimError(f"--out: {out}: expected a directory, got a file")
-    paths = write_cohort(out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress)
+    paths = write_cohort(
+        out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress, force=args.force
+    )
     print(f"wrote {len(paths)} session files to {out}", file=sys.stderr)
     return 0
 
@@ -109,6 +112,10 @@ def _run_lab(args: argparse.Namespace) -> int:
         raise SimError(f"--pair: expected a 1-based pair number, got {args.pair}")
     config = load_config(args.config)
     persona = sc.task_spec(args.task).persona
+    if args.ports_json:
+        from daq.output import check_output
+
+        check_output(args.ports_json, force=True)  # a directory or a missing one: now, not once running
 
     def ready(ports: dict[str, str]) -> None:
         for name, path in ports.items():
@@ -116,7 +123,9 @@ def _run_lab(args: argparse.Namespace) -> int:
         if args.ports_json:
             import json
 
-            with open(args.ports_json, "w", encoding="utf-8") as f:
+            from daq.output import atomic_output
+
+            with atomic_output(args.ports_json, force=True, text=True) as f:  # a directory: one line
                 json.dump(ports, f, indent=1)
         print(
             f"simulated lab running ({config.can.interface}:{config.can.channel}, MVN to "

@@ -210,8 +210,10 @@ def session_filename(pair: int, spec: sc.TaskSpec) -> str:
     return f"pair{pair:02d}_{spec.persona}_{spec.name}.mcap"
 
 
-def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
+def write_session(session: SimSession, path: str | Path, body: Any, force: bool = True) -> Path:
     """Write a SimSession to `path` with daq.recording.SessionWriter. Returns the path.
+
+    Written whole or not at all (daq.output.atomic_output); force=False refuses an existing file.
 
     Written a second at a time, every topic of that second together, as the daemon's
     recorder sees it: each MCAP chunk holds one second of all topics.
@@ -238,9 +240,14 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     spec = session.model.sensor
     # The decoded wrench is exactly raw / divider: the writer stores the counts only.
     dividers = {name: (spec.force_divider, spec.torque_divider) for name in wr.SENSOR_NAMES}
-    with SessionWriter(
-        path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
-    ) as writer:
+    from daq.output import atomic_output
+
+    with (
+        atomic_output(path, force=force) as tmp,  # the writer opens the temporary file by its name
+        SessionWriter(
+            tmp.name, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
+        ) as writer,
+    ):
         for a in range(0, n, block):
             b = min(a + block, n)
             while next_event < len(events) and events[next_event][0] < b:
@@ -314,13 +321,13 @@ def mvn_pose_arrays(
     return quats, positions, joints
 
 
-def _one(args: tuple[int, int, str, str]) -> str:
-    seed, index, persona, out = args
+def _one(args: tuple[int, int, str, str, bool]) -> str:
+    seed, index, persona, out, force = args
     pair = sc.make_pair(seed, index)
     body = sc.patient_body(pair)
     session = build_session(pair, persona, body)
     path = Path(out) / session_filename(index, session.spec)
-    write_session(session, path, body)
+    write_session(session, path, body, force=force)
     return str(path)
 
 
@@ -331,8 +338,12 @@ def write_cohort(
     tasks: Sequence[str] = ("P1", "P2", "P3"),
     jobs: int = 1,
     progress: bool = True,
+    force: bool = True,
 ) -> list[Path]:
-    """Write every pair's session of every task under `out`. Returns the file paths in order."""
+    """Write every pair's session of every task under `out`. Returns the file paths in order.
+
+    force=False refuses, before any work, to overwrite a session file that is already there.
+    """
     from tqdm import tqdm
 
     out = Path(out)
@@ -342,7 +353,13 @@ def write_cohort(
         raise SimError(f"--out: {out}: cannot create the directory: {exc.strerror or exc}") from exc
     personas = [sc.task_spec(t).persona for t in tasks]
     sc.make_cohort(pairs, seed)  # validates pairs
-    work = [(seed, i, p, str(out)) for i in range(1, pairs + 1) for p in personas]
+    if not force:
+        from daq.output import check_output
+
+        for i in range(1, pairs + 1):
+            for t in tasks:
+                check_output(out / session_filename(i, sc.task_spec(t)), flag="--force")
+    work = [(seed, i, p, str(out), force) for i in range(1, pairs + 1) for p in personas]
     bar = tqdm(total=len(work), desc="sim cohort", unit="session", disable=not progress)
     paths: list[Path] = []
     try:

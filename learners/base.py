@@ -32,6 +32,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from daq.output import atomic_output
 from learners.errors import DemonstrationError, ModelFileError, NotFittedError
 
 N_DOF = 10
@@ -224,10 +225,13 @@ class Learner(ABC):
     def set_state(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Restore the fitted state; raise ModelFileError naming any array of the wrong shape."""
 
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted model to `path` (.npz, see the module docstring); returns the path."""
+    def save(self, path: str | Path, *, force: bool = True) -> Path:
+        """Write the fitted model to `path` (.npz, see the module docstring); returns the path.
+
+        Written whole or not at all (daq.output.atomic_output); force=False refuses an existing file.
+        """
         self._require_fitted()
-        return write_model_file(path, self)
+        return write_model_file(path, self, force=force)
 
 
 def _json_default(value: Any) -> Any:
@@ -240,8 +244,14 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
-def write_model_file(path: str | Path, learner: Learner) -> Path:
+def model_path(path: str | Path) -> Path:
+    """Where a model file asked for as `path` is written: with the .npz suffix added if missing."""
     path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
+def write_model_file(path: str | Path, learner: Learner, *, force: bool = True) -> Path:
+    path = model_path(path)
     arrays = {k: np.ascontiguousarray(v) for k, v in learner.get_state().items()}
     for key, arr in arrays.items():
         if key == META_KEY or arr.dtype.kind not in "biuf":
@@ -256,10 +266,8 @@ def write_model_file(path: str | Path, learner: Learner) -> Path:
         "arrays": {k: list(v.shape) for k, v in arrays.items()},
     }
     text = json.dumps(meta, default=_json_default, allow_nan=False)
-    if path.suffix != ".npz":
-        path = path.with_name(path.name + ".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
+    with atomic_output(path, force=force) as fh:
         # numpy declares savez(*args, allow_pickle: bool, **kwds): mypy matches the arrays against allow_pickle too
         np.savez(fh, **{META_KEY: np.array(text)}, **arrays)  # type: ignore[arg-type]
     return path

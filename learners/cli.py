@@ -247,9 +247,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     import datetime
     import importlib.metadata
 
+    from daq.output import check_output
     from learners import registry
+    from learners.base import model_path
 
     _quiet_registry()
+    out_path = check_output(model_path(args.out), force=args.force)  # before the fit, not after it
     params = parse_params(args.param)
     learner = registry.create_learner(args.learner, **params)  # fail fast on names and parameters
     variations = parse_variations(args.variations)
@@ -273,7 +276,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from learners.task_frames import store_task_frames
 
     store_task_frames(learner, demos)
-    out = learner.save(args.out)
+    out = learner.save(out_path, force=args.force)
     print(f"wrote {out} ({learner.name}, {len(demos)} demonstrations)")
     return 0
 
@@ -366,7 +369,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="V1,V2,...",
         help="the variations to train on (labels as recorded in trial.start events)",
     )
-    train.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (.npz)")
+    train.add_argument(
+        "--out",
+        required=True,
+        metavar="MODEL",
+        help="the model file to write (.npz; written whole or not at all, an existing one needs --force)",
+    )
+    train.add_argument("--force", action="store_true", help="overwrite MODEL if it exists")
     _add_param_flag(train)
     train.add_argument("--pair", default=None, help="use only sessions of this therapist-patient pair")
     train.add_argument("--task", default=None, help="use only sessions of this task")

@@ -88,3 +88,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rhhi: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `rhhi model ... | head`: the reader left; no traceback for that
+        _silence_stdout()
+        print("rhhi: error: the output pipe was closed before the output ended", file=sys.stderr)
+        return 2
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush does not raise again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout without a file descriptor (captured in tests)
+        pass

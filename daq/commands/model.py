@@ -52,7 +52,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="W",
         help="18 comma-separated numbers, or SENSOR=6 numbers (repeatable); needs --q",
     )
-    parser.add_argument("--urdf", metavar="FILE", help="also write the scaled model as URDF to FILE")
+    parser.add_argument(
+        "--urdf", metavar="FILE", help="also write the scaled model as URDF to FILE (an existing one needs --force)"
+    )
+    parser.add_argument("--force", action="store_true", help="overwrite the --urdf FILE if it exists")
     parser.set_defaults(func=run_model)
 
 
@@ -105,6 +108,10 @@ def run_model(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if args.wrench and q_values is None:
         raise BodyModelError("--wrench: needs --q (the torques depend on the posture)")
     wrench_rows = parse_wrenches(args.wrench) if args.wrench else None
+    if args.urdf:
+        from daq.output import check_output
+
+        check_output(args.urdf, force=args.force)
 
     import numpy as np
 
@@ -151,12 +158,10 @@ def run_model(args: argparse.Namespace, out: TextIO | None = None) -> int:
             print(line, file=out)
 
     if args.urdf:
-        try:
-            with open(args.urdf, "w", encoding="utf-8") as fh:
-                from daq.body.urdf import model_to_urdf
+        from daq.body.urdf import model_to_urdf
+        from daq.output import atomic_output
 
-                fh.write(model_to_urdf(model))
-        except OSError as exc:
-            raise BodyModelError(f"{args.urdf}: cannot write the URDF ({exc.strerror})") from None
+        with atomic_output(args.urdf, force=args.force, text=True) as fh:
+            fh.write(model_to_urdf(model))
         print(f"\nwrote {args.urdf}", file=out)
     return 0

@@ -22,14 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import os
-
-    from daq.errors import RecordingError
+    from daq.output import check_output
     from daq.recording import recover
 
-    if os.path.exists(args.output) and not args.force:
-        raise RecordingError(f"{args.output}: exists; pass --force to overwrite it")
-    report = recover(args.input, args.output)
+    check_output(args.output, force=args.force)  # before reading the whole input
+    report = recover(args.input, args.output, force=args.force)
     print(
         f"{args.output}: kept {report['messages']} messages in {report['chunks']} chunks; "
         f"dropped {report['chunks_dropped']} corrupt chunks and {report['bytes_dropped']} trailing bytes"

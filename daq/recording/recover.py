@@ -7,38 +7,36 @@ metadata and attachments.
 
 from __future__ import annotations
 
-import contextlib
 import os
 from typing import Any
 
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from daq.errors import RecordingError
+from daq.errors import OutputError, RecordingError
+from daq.output import atomic_output
 from daq.recording.scan import PARSE_ERRORS, describe_error, scan_file
 
 
-def recover(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict[str, int]:
+def recover(in_path: str | os.PathLike, out_path: str | os.PathLike, *, force: bool = True) -> dict[str, int]:
     """Rewrite a damaged session (killed writer: no summary/footer, torn last chunk) into a valid file.
 
     Every complete chunk that passes its checks is kept with its messages, as
     its own chunk; metadata and attachments are kept. Returns
     {"messages": kept, "chunks": kept, "chunks_dropped": corrupt ones,
-    "bytes_dropped": bytes after the last complete record}.
+    "bytes_dropped": bytes after the last complete record}. OUT is written whole or not at all
+    (daq.output.atomic_output); force=False refuses an existing OUT.
     """
     in_path, out_path = os.fspath(in_path), os.fspath(out_path)
     if os.path.abspath(in_path) == os.path.abspath(out_path):
         raise RecordingError(f"{out_path}: recover needs a different output file than its input")
-    part_path = out_path + ".part"  # renamed over OUT only once complete
-    try:
-        out = open(part_path, "wb")  # noqa: SIM115
-    except OSError as exc:
-        raise RecordingError(f"{out_path}: cannot create: {exc.strerror or exc}") from exc
+    if not os.path.exists(in_path):
+        raise RecordingError(f"{in_path}: no such file")
     counts = {"messages": 0, "chunks": 0}
     schema_map: dict[int, int] = {}
     channel_map: dict[int, int] = {}
     schemas: dict[int, Schema] = {}
-    writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=1 << 62)
+    writer: Writer
 
     def copy(item: Any) -> None:
         # Written as it is read: the output grows chunk by chunk, memory stays one chunk.
@@ -77,21 +75,15 @@ def recover(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict[str
             counts["chunks"] += 1
             writer.flush()  # keep the original chunk boundaries (each ≤ 1 s)
 
-    ok = False
     try:
-        with out:
+        with atomic_output(out_path, force=force) as out:  # renamed over OUT only once complete
+            writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=1 << 62)
             scan = scan_file(in_path, tolerate_damage=True, sink=copy)
             writer.finish()
-        os.replace(part_path, out_path)
-        ok = True
-    except OSError as exc:
-        raise RecordingError(f"{out_path}: writing the recovered file failed: {exc.strerror or exc}") from exc
+    except OutputError as exc:
+        raise RecordingError(str(exc)) from None
     except PARSE_ERRORS as exc:
         raise RecordingError(f"{in_path}: cannot be recovered ({describe_error(exc)})") from exc
-    finally:
-        if not ok:
-            with contextlib.suppress(OSError):
-                os.remove(part_path)
     return {
         "messages": counts["messages"],
         "chunks": counts["chunks"],

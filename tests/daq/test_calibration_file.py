@@ -169,7 +169,7 @@ def test_save_failure_is_one_line_and_leaves_nothing(tmp_path):
         save_calibration(full_calibration(), target)
     assert "\n" not in str(info.value) and str(target) in str(info.value)
     assert [p.name for p in tmp_path.iterdir()] == ["is_a_dir"] and not any(target.iterdir())
-    with pytest.raises(CalibrationFileError, match="writable directory"):
+    with pytest.raises(CalibrationFileError, match="its directory .*missing does not exist"):
         save_calibration(full_calibration(), tmp_path / "missing" / "cal.toml")
 
 
