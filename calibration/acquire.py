@@ -12,6 +12,7 @@ import numpy as np
 from calibration.errors import CalibrationError
 from calibration.stillness import Stillness, StillnessThresholds, assess_stillness
 from daq import clock
+from daq.can_bus import describe_bus
 from daq.config import LabConfig
 from daq.errors import DaqError
 from daq.samples import ImuSample, WrenchSample
@@ -65,12 +66,12 @@ class LabStreams:
 
     def open(self, *, trackers: bool = True) -> None:
         """Open the CAN bus and the trackers' ports and start streaming; CalibrationError naming what fails."""
-        from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
+        from daq.can_bus import open_lab_bus
+        from daq.devices.rft80 import Rft80Bus, Rft80Sensor
         from daq.devices.xbus import XbusTrackerDriver
 
-        can_cfg = self.config.can
         try:
-            self.bus = open_bus(interface=can_cfg.interface, channel=can_cfg.channel, bitrate=can_cfg.bitrate)
+            self.bus = open_lab_bus(self.config)
             self.rft = Rft80Bus(
                 self.bus,
                 [Rft80Sensor.from_config(s) for s in self.sensor_configs],
@@ -156,8 +157,8 @@ class LabStreams:
                 w = self._wrenches[s.name]
                 if not w or w[-1][0] < since_ns:
                     out.append(
-                        f"sensor {s.name!r} (command ID 0x{s.command_id:02X} on {self.config.can.interface} "
-                        f"{self.config.can.channel}) sends no wrenches"
+                        f"sensor {s.name!r} (command ID 0x{s.command_id:02X} on {describe_bus(self.config)}) "
+                        "sends no wrenches"
                     )
                 if self.trackers:
                     q = self._quats[s.name]

@@ -298,10 +298,10 @@ def _gravity(args: argparse.Namespace) -> int:
 
 def _sensors(args: argparse.Namespace) -> int:
     from calibration.sensors import check_sensors, readdress
-    from daq.devices.rft80 import open_bus
+    from daq.can_bus import open_lab_bus
 
     with _hardware(args) as (config, _sim):
-        bus = open_bus(interface=config.can.interface, channel=config.can.channel, bitrate=config.can.bitrate)
+        bus = open_lab_bus(config)
         try:
             if args.readdress:
                 old, *new = args.readdress

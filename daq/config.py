@@ -82,13 +82,55 @@ def can_interfaces() -> frozenset[str]:
     return can.interfaces.VALID_INTERFACES
 
 
+# Keys of [can] that are rhhi's own fields; every other key is a python-can Bus keyword, passed through.
+CAN_FIELDS = ("interface", "channel", "bitrate")
+# Bus() keywords that would change how python-can resolves the configuration, not the bus: refused in [can].
+CAN_RESERVED = ("bustype", "context", "config_context", "ignore_config")
+CanOption = str | int | float | bool
+
+
 @dataclass(frozen=True)
 class CanConfig:
-    """The CAN bus all three sensors share: python-can interface name, channel and bitrate (bit/s)."""
+    """The CAN bus all three sensors share, as python-can opens it.
 
-    interface: Annotated[str, text("a python-can interface name")] = "virtual"
-    channel: Annotated[str, text("a non-empty channel name")] = "rhhi"
-    bitrate: Annotated[int, Meta(ge=10_000, le=1_000_000, description="a bitrate (bit/s)")] = 1_000_000
+    A [can] table names the python-can `interface` (required in it), its `channel` and `bitrate`
+    (bit/s); every further key (``fd``, ``data_bitrate``, ``serial``, ``app_name``, ``tty_baudrate``...)
+    is passed to ``can.Bus`` as it is (`options`), and python-can's own configuration is ignored.
+    A lab file without a [can] table (interface None) leaves the bus to python-can's configuration
+    (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``~/.canrc``, ``can.ini``) exactly as
+    ``can.Bus()`` resolves it; `daq.can_bus` opens and describes both.
+    """
+
+    interface: Annotated[str, text("a python-can interface name")] | None = None
+    channel: Annotated[str, text("a non-empty channel name")] | None = None
+    bitrate: Annotated[int, Meta(ge=10_000, le=1_000_000, description="a bitrate (bit/s)")] | None = None
+    options: Annotated[tuple[tuple[str, CanOption], ...], Meta(extra={"in_file": False})] = ()
+
+    @property
+    def from_python_can(self) -> bool:
+        """True when the bus is python-can's own configuration (no [can] table)."""
+        return self.interface is None
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """The keywords for ``can.Bus`` (with ``ignore_config=True``); {} for python-can's own configuration."""
+        if self.interface is None:
+            return {}
+        out: dict[str, Any] = {"interface": self.interface}
+        if self.channel is not None:
+            out["channel"] = self.channel
+        if self.bitrate is not None:
+            out["bitrate"] = self.bitrate
+        out.update(self.options)
+        return out
+
+    def describe(self) -> str:
+        """One short text naming the bus, for messages: ``pcan PCAN_USBBUS1 at 1000000 bit/s``."""
+        if self.interface is None:
+            return "python-can's own configuration (no [can] table)"
+        words = [self.interface, self.channel or "(its default channel)"]
+        if self.bitrate is not None:
+            words.append(f"at {self.bitrate} bit/s")
+        return " ".join(words)
 
 
 @dataclass(frozen=True)
@@ -278,29 +320,85 @@ class LabConfig:
         return tuple(by_frame[frame] for frame in SENSOR_NAMES)
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str) -> LabConfig:
-        """Build from parsed TOML (`tomllib` output); any wrong value raises `ConfigError`."""
-        return _read_lab(data, Checker(source, ConfigError))
+    def from_mapping(cls, data: Mapping[str, Any], source: str, lab: bool = True) -> LabConfig:
+        """Build from parsed TOML (`tomllib` output); any wrong value raises `ConfigError`.
+
+        lab: the document is a lab's (it must name its devices: `DEVICE_TABLES`); False for the
+        embedded simulated lab's.
+        """
+        return _read_lab(data, Checker(source, ConfigError), lab)
 
 
 # ---------------------------------------------------------------- reading
 
+# What a lab file must name itself: left out, a default would be the simulated lab's (a virtual bus,
+# /dev/ttyUSB0-2, MVN on 127.0.0.1), and the failure would show only later, far from its cause.
+DEVICE_TABLES: dict[str, str] = {
+    "sensors": "three [[sensors]] tables, one per RFT80 (its name, frame and CAN IDs)",
+    "xsens.trackers": "one [[xsens.trackers]] table per sensor (its serial port)",
+    "xsens.mvn": "an [xsens.mvn] table (the UDP host and port MVN streams to)",
+}
+CONFIG_INIT_HINT = "`rhhi config init --out lab.toml` writes a commented one to start from"
+
 
 def load_config(path: str | Path | None = None) -> LabConfig:
-    """Read a lab configuration file; None reads the embedded default (the simulated lab)."""
+    """Read a lab configuration file; None reads the embedded default (the simulated lab).
+
+    A file must name its devices (`DEVICE_TABLES`); its [can] table may be left out, and then the
+    bus is python-can's own configuration.
+    """
     if path is None:
         raw = resources.files("daq").joinpath(DEFAULT_CONFIG_NAME).read_bytes()
         checker = Checker(EMBEDDED_SOURCE, ConfigError)
         data = parse_toml(raw, checker)
-    else:
-        data, checker = read_toml(path, ConfigError)
-    return _read_lab(data, checker)
+        return _read_lab(data, checker, lab=False)
+    data, checker = read_toml(path, ConfigError)
+    return _read_lab(data, checker, lab=True)
 
 
-def _read_lab(data: object, checker: Checker) -> LabConfig:
+def _read_lab(data: object, checker: Checker, lab: bool) -> LabConfig:
+    options: tuple[tuple[str, CanOption], ...] = ()
+    if isinstance(data, Mapping):
+        if lab:
+            _require_devices(data, checker)
+        if isinstance(data.get("can"), Mapping):
+            table = data["can"]
+            options = _can_options(table, checker)
+            data = {**data, "can": {k: v for k, v in table.items() if k in CAN_FIELDS}}
+            if "interface" not in table:
+                checker.fail(
+                    "can.interface",
+                    "a python-can interface name (a [can] table names its bus; leave the table out to use "
+                    "python-can's own configuration: CAN_INTERFACE, ~/.canrc, can.ini)",
+                )
     cfg = replace(decode(data, LabConfig, checker), source=checker.source)
+    if options:
+        cfg = replace(cfg, can=replace(cfg.can, options=options))
     _check(cfg, checker)
     return cfg
+
+
+def _require_devices(data: Mapping[str, Any], checker: Checker) -> None:
+    for key, what in DEVICE_TABLES.items():
+        table: Any = data
+        for part in key.split("."):
+            table = table.get(part) if isinstance(table, Mapping) else None
+        if table is None:
+            checker.fail(key, f"{what}: a lab configuration names its devices ({CONFIG_INIT_HINT})")
+
+
+def _can_options(table: Mapping[str, Any], checker: Checker) -> tuple[tuple[str, CanOption], ...]:
+    """The [can] keys that are python-can Bus keywords (everything but `CAN_FIELDS`), checked for type."""
+    out: list[tuple[str, CanOption]] = []
+    for key, value in table.items():
+        if key in CAN_FIELDS:
+            continue
+        if key in CAN_RESERVED or not key.isidentifier():
+            checker.fail(f"can.{key}", "a python-can Bus keyword (interface, channel, bitrate or the interface's own)")
+        if not isinstance(value, str | int | float | bool):
+            checker.fail(f"can.{key}", "a string, number or boolean (passed to python-can's Bus)", value)
+        out.append((key, value))
+    return tuple(out)
 
 
 class HexShown(int):
@@ -313,7 +411,7 @@ class HexShown(int):
 def _check(cfg: LabConfig, checker: Checker) -> None:
     """The checks across fields and those msgspec cannot state, in the order of the file."""
     interfaces = can_interfaces()
-    if cfg.can.interface not in interfaces:
+    if cfg.can.interface is not None and cfg.can.interface not in interfaces:
         checker.fail("can.interface", "one of " + ", ".join(repr(n) for n in sorted(interfaces)), cfg.can.interface)
     _check_sensors(cfg.sensors, checker)
     _check_trackers(cfg.xsens.trackers or (), cfg.sensors, checker)
@@ -367,8 +465,17 @@ def _check_trackers(trackers: tuple[TrackerConfig, ...], sensors: tuple[SensorCo
 
 
 def config_to_mapping(cfg: LabConfig) -> dict[str, Any]:
-    """The TOML document of `cfg`, every key written (defaults filled in)."""
-    return to_document(cfg)
+    """The TOML document of `cfg`, every key written (defaults filled in).
+
+    The [can] table is written only when the configuration has one (python-can's own configuration
+    otherwise), its python-can keywords beside interface, channel and bitrate.
+    """
+    doc = to_document(cfg)
+    if cfg.can.from_python_can:
+        doc.pop("can", None)
+    else:
+        doc["can"] = {**doc.get("can", {}), **dict(cfg.can.options)}
+    return doc
 
 
 def config_to_toml(cfg: LabConfig) -> str:

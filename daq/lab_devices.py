@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 from daq.config import LabConfig, TrackerConfig
 from daq.devices.mvn import MvnReceiver
-from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
+from daq.can_bus import describe_bus, open_lab_bus
+from daq.devices.rft80 import Rft80Bus, Rft80Sensor
 from daq.devices.xbus import XbusTrackerDriver
 from daq.errors import DaqError, DeviceError
 from daq.samples import ImuSample, PoseSample, WrenchSample
@@ -60,10 +61,8 @@ class LabDevices:
 
     def _start_rft80(self, on_wrench: Callable[[WrenchSample], None]) -> None:
         cfg, speed = self.config, self.speed
-        kwargs: dict[str, Any] = {"interface": cfg.can.interface, "channel": cfg.can.channel}
-        if cfg.can.interface not in ("virtual",):
-            kwargs["bitrate"] = cfg.can.bitrate
-        self._bus = open_bus(**kwargs)
+        self._bus = open_lab_bus(cfg)
+        bus = describe_bus(cfg)
         self.rft80 = Rft80Bus(
             self._bus,
             [Rft80Sensor.from_config(s) for s in cfg.sensors],
@@ -72,7 +71,7 @@ class LabDevices:
             restart_interval_s=0.5 * speed,
         )
         self.rft80.start()
-        for s in cfg.sensors:
+        for i, s in enumerate(cfg.sensors):
             driver = self.rft80[s.name]
             try:
                 info: dict[str, Any] = driver.identity()
@@ -81,7 +80,10 @@ class LabDevices:
                 info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)
                 self.info[f"rft80/{s.name}"] = info
             except DeviceError as exc:
-                self.missing.append(f"RFT80 {s.name}: {exc}")
+                self.missing.append(
+                    f"RFT80 {s.name} (command ID 0x{s.command_id:02X}, {cfg.source} sensors[{i}].command_id) "
+                    f"on {bus}: {exc}"
+                )
         for s in cfg.sensors:
             self.rft80[s.name].start_streaming()  # a sensor that did not answer starts when it comes
 
@@ -117,18 +119,20 @@ class LabDevices:
                 elif self.xbus[name].device_id is not None and self.xbus[name].received:
                     pending.discard(name)
             time.sleep(0.02)
+        keys = {t.name: f"xsens.trackers[{i}].port" for i, t in enumerate(self.config.xsens.trackers or ())}
         for name, d in self.xbus.items():
             if name in pending:
                 self.missing.append(
-                    f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
-                    f"({d.errors[-1] if d.errors else 'no answer'})"
+                    f"tracker {name} on {d.port} ({self.config.source} {keys.get(name, 'xsens.trackers')}): "
+                    f"not configured within {self.startup_timeout_s} s ({d.errors[-1] if d.errors else 'no answer'})"
                 )
             else:
                 self.info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port, "rate_hz": d.rate_hz}
         mvn = self.config.xsens.mvn
         if "mvn" in pending:
             self.missing.append(
-                f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} within {self.startup_timeout_s} s"
+                f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} ({self.config.source} xsens.mvn.host, "
+                f".port, .character_id {mvn.character_id}) within {self.startup_timeout_s} s"
             )
         else:
             self.info["mvn"] = {"host": mvn.host, "port": mvn.port, "character_id": mvn.character_id}

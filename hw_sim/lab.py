@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from daq.config import CanConfig
 from daq.events import (
     EVENT_BIAS_CAPTURE,
     EVENT_MARK,
@@ -97,11 +98,13 @@ def _open_configured_bus(cfg: Any) -> Any:
         # the channel is the multicast group when it is an address, else the simulator's default group
         is_group = cfg.can.channel.count(".") == 3 or ":" in cfg.can.channel
         return open_udp_multicast_bus(cfg.can.channel) if is_group else open_udp_multicast_bus()
+    if cfg.can.from_python_can:
+        raise SimError(f"{cfg.source}: can: the simulated sensors need a [can] table naming their bus")
     try:
         extra = {"preserve_timestamps": True} if cfg.can.interface == "virtual" else {}
-        return can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, **extra)
-    except (OSError, can.CanError, ValueError) as exc:
-        raise SimError(f"{cfg.source}: can: cannot open {cfg.can.interface}:{cfg.can.channel} ({exc})") from exc
+        return can.Bus(ignore_config=True, **{**cfg.can.bus_kwargs(), **extra})
+    except (OSError, can.CanError, ValueError, TypeError) as exc:
+        raise SimError(f"{cfg.source}: can: cannot open {cfg.can.describe()} ({exc})") from exc
 
 
 class SimulatedLab:
@@ -333,7 +336,7 @@ class SimulatedLab:
         return dataclasses.replace(
             cfg,
             name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
-            can=dataclasses.replace(cfg.can, interface=interface, channel=channel),
+            can=cfg.can if interface == cfg.can.interface else CanConfig(interface=interface, channel=channel),
             xsens=dataclasses.replace(
                 cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host=host, port=int(port))
             ),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import copy
 import os
 import re
@@ -159,7 +161,11 @@ def test_every_key_is_parsed():
 
 def test_embedded_default_is_the_simulated_lab():
     cfg = load_config()
-    assert cfg == LabConfig() == LabConfig.from_mapping({}, "empty.toml")
+    # LabConfig()'s bus is python-can's own configuration; the embedded file names the simulator's virtual bus
+    assert cfg == dataclasses.replace(LabConfig(), can=CanConfig("virtual", "rhhi", 1_000_000))
+    assert cfg == LabConfig.from_mapping(
+        {"can": {"interface": "virtual", "channel": "rhhi", "bitrate": 1_000_000}}, "e.toml", lab=False
+    )
     assert cfg.source == cfgmod.EMBEDDED_SOURCE
     assert cfg.can.interface == "virtual" and cfg.can.bitrate == 1_000_000
     assert [s.can_ids for s in cfg.sensors] == [(0xF0, 0xF1, 0xF2), (0xF8, 0xF9, 0xFA), (0xE6, 0xE7, 0xE8)]
@@ -188,7 +194,7 @@ def _flat_keys(mapping, prefix=""):
 
 
 def test_every_key_is_in_the_commented_default_and_the_docs():
-    all_keys = _flat_keys(config_to_mapping(LabConfig()))
+    all_keys = _flat_keys(config_to_mapping(load_config()))
     assert _flat_keys(tomllib.loads(DEFAULT_TOML.read_text())) == all_keys
     doc = DOC.read_text()
     # The reference page holds a complete example that loads, and names every key.
@@ -219,7 +225,7 @@ def test_a_plugin_interface_is_accepted(tmp_path):
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: rhhi-test-canplugin\nVersion: 1.0\n")
     (dist / "entry_points.txt").write_text("[can.interface]\nrhhi_test_bus = rhhi_test_canplugin:TestBus\n")
     lab = tmp_path / "lab.toml"
-    lab.write_text('[can]\ninterface = "rhhi_test_bus"\nchannel = "x"\n', encoding="utf-8")
+    lab.write_text(EVERY_KEY.replace('"socketcan"', '"rhhi_test_bus"'), encoding="utf-8")
     code = f"from daq.config import load_config; print(load_config({str(lab)!r}).can.interface)"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(REPO), os.environ.get("PYTHONPATH", "")])}
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
@@ -281,7 +287,7 @@ def _values(table):
 
 
 def _mapping():
-    return tomllib.loads(config_to_toml(LabConfig()))
+    return tomllib.loads(config_to_toml(load_config()))
 
 
 def _error(mutate) -> ConfigError:
@@ -440,8 +446,7 @@ def test_any_value_at_any_key_is_valid_or_one_line_error(path, value):
 @given(
     where=st.sampled_from(
         [
-            (),
-            ("can",),
+            (),  # [can] takes any python-can Bus keyword: tests/daq/test_can_bus.py
             ("sensors", 1),
             ("xsens",),
             ("xsens", "trackers", 2),
@@ -602,7 +607,7 @@ def test_cli_check_ok_and_show(tmp_path, capsys):
     shown = capsys.readouterr().out
     assert LabConfig.from_mapping(tomllib.loads(shown), "shown") == load_config(path)
     assert rhhi_main(["config", "show"]) == 0
-    assert LabConfig.from_mapping(tomllib.loads(capsys.readouterr().out), "s") == LabConfig()
+    assert LabConfig.from_mapping(tomllib.loads(capsys.readouterr().out), "s", lab=False) == load_config()
     assert rhhi_main(["config", "show", "--commented"]) == 0
     assert capsys.readouterr().out == DEFAULT_TOML.read_text(encoding="utf-8")
 

@@ -1,0 +1,67 @@
+"""The lab's CAN bus as python-can opens it: from the [can] table as written, or python-can's own configuration.
+
+A [can] table is the whole truth: its keys go to ``can.Bus(..., ignore_config=True)``, so nothing of
+``~/.canrc`` or ``CAN_*`` leaks into a bus the file names. Without a [can] table, ``can.Bus()`` resolves
+everything itself (``can.util.load_config``: ``can.rc``, ``CAN_INTERFACE`` / ``CAN_CHANNEL`` /
+``CAN_BITRATE``, ``/etc/can.conf``, ``~/.can``, ``~/.canrc``, ``can.ini``), exactly as any python-can
+tool does; `resolved_bus` shows what that gives, for ``rhhi config show``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from daq.errors import DeviceError
+
+if TYPE_CHECKING:
+    import can
+
+    from daq.config import LabConfig
+
+
+def resolved_bus(config: LabConfig) -> dict[str, Any]:
+    """The keywords the bus will be opened with (python-can's resolution when the file has no [can]).
+
+    Raises DeviceError when python-can's configuration names no usable interface.
+    """
+    if not config.can.from_python_can:
+        return config.can.bus_kwargs()
+    import can
+
+    try:
+        resolved = dict(can.util.load_config())
+    except (can.CanError, ValueError, TypeError) as exc:  # an unknown interface, a bad port or state
+        raise DeviceError(f"{config.source}: no [can] table, and python-can's configuration is unusable: {exc}") from exc
+    if resolved.get("interface") is None:
+        raise DeviceError(
+            f"{config.source}: no [can] table, and python-can's configuration names no interface "
+            "(set CAN_INTERFACE and CAN_CHANNEL, write ~/.canrc, or add a [can] table)"
+        )
+    return {k: v for k, v in resolved.items() if v is not None}
+
+
+def describe_bus(config: LabConfig) -> str:
+    """The bus for a message: ``CAN bus pcan:PCAN_USBBUS1 (lab.toml [can])``."""
+    where = f"{config.source} [can]" if not config.can.from_python_can else "python-can's configuration"
+    try:
+        kwargs = resolved_bus(config)
+    except DeviceError:
+        return f"CAN bus (unresolved, {where})"
+    return f"CAN bus {kwargs.get('interface')}:{kwargs.get('channel', '(default channel)')} ({where})"
+
+
+def open_lab_bus(config: LabConfig, **extra: Any) -> can.BusABC:
+    """Open the configuration's bus; `extra` (e.g. ``preserve_timestamps``) is added to a [can] table's keywords.
+
+    Raises DeviceError naming the bus and the configuration key that set it.
+    """
+    import can
+
+    try:
+        if config.can.from_python_can:
+            resolved_bus(config)  # a clear error when python-can's configuration names no bus
+            return can.Bus()
+        kwargs = {**config.can.bus_kwargs(), **extra}
+        return can.Bus(ignore_config=True, **kwargs)
+    except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
+        raise DeviceError(f"{describe_bus(config)}: cannot open: {exc}") from exc
