@@ -41,7 +41,7 @@ def _positive(text: str) -> float:
 
 
 def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
-    p.add_argument("--config", metavar="FILE", help="lab configuration file (default: the embedded simulated lab)")
+    p.add_argument("--config", metavar="FILE", help="lab configuration file (required unless --simulate; `rhhi config init` writes one)")
     if out:
         p.add_argument(
             "--out",
@@ -146,9 +146,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _hardware(args: argparse.Namespace) -> Iterator[tuple[LabConfig, Any]]:
     """(lab configuration that reaches the hardware, simulator or None) for the duration of a command."""
     from daq import clock
-    from daq.config import load_config
+    from daq.config import load_lab_config
 
-    config = load_config(args.config)
+    config = load_lab_config(args.config, args.simulate, f"rhhi calibrate {args.calibrate_command}")
     if not args.simulate:
         yield config, None
         return

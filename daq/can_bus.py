@@ -28,11 +28,16 @@ def resolved_bus(config: LabConfig) -> dict[str, Any]:
         return config.can.bus_kwargs()
     import can
 
+    no_interface = False
     try:
         resolved = dict(can.util.load_config())
-    except (can.CanError, ValueError, TypeError) as exc:  # an unknown interface, a bad port or state
-        raise DeviceError(f"{config.source}: no [can] table, and python-can's configuration is unusable: {exc}") from exc
-    if resolved.get("interface") is None:
+    except can.CanInterfaceNotImplementedError as exc:
+        no_interface = '"None"' in str(exc)  # python-can's words when no source names an interface
+        if not no_interface:
+            raise DeviceError(f"{config.source}: no [can] table, and python-can's configuration: {exc}") from exc
+    except (can.CanError, ValueError, TypeError) as exc:  # a bad port or state in ~/.canrc
+        raise DeviceError(f"{config.source}: no [can] table, and python-can's configuration: {exc}") from exc
+    if no_interface or resolved.get("interface") is None:
         raise DeviceError(
             f"{config.source}: no [can] table, and python-can's configuration names no interface "
             "(set CAN_INTERFACE and CAN_CHANNEL, write ~/.canrc, or add a [can] table)"

@@ -34,7 +34,7 @@ from daq.settings import (
     ProcessingSettings,
 )
 from daq.tomlcheck import Checker, decode, number_expected, parse_toml, read_toml
-from daq.tomlwriter import dumps
+from daq.tomlwriter import dumps, join_key
 
 DEFAULT_CONFIG_NAME = "default_lab.toml"
 EMBEDDED_SOURCE = "<embedded default_lab.toml>"
@@ -394,9 +394,9 @@ def _can_options(table: Mapping[str, Any], checker: Checker) -> tuple[tuple[str,
         if key in CAN_FIELDS:
             continue
         if key in CAN_RESERVED or not key.isidentifier():
-            checker.fail(f"can.{key}", "a python-can Bus keyword (interface, channel, bitrate or the interface's own)")
+            checker.fail(join_key("can", key), "a python-can Bus keyword (interface, channel, bitrate or its own)")
         if not isinstance(value, str | int | float | bool):
-            checker.fail(f"can.{key}", "a string, number or boolean (passed to python-can's Bus)", value)
+            checker.fail(join_key("can", key), "a string, number or boolean (passed to python-can's Bus)", value)
         out.append((key, value))
     return tuple(out)
 
@@ -493,3 +493,27 @@ def _one_line(text: str) -> str:
 def default_config_text() -> str:
     """The embedded default configuration file, comments included."""
     return resources.files("daq").joinpath(DEFAULT_CONFIG_NAME).read_text(encoding="utf-8")
+
+
+LAB_TEMPLATE_NAME = "lab_template.toml"
+
+
+def lab_template_text() -> str:
+    """The commented starting configuration `rhhi config init` writes (a lab's, not the simulator's)."""
+    return resources.files("daq").joinpath(LAB_TEMPLATE_NAME).read_text(encoding="utf-8")
+
+
+def load_lab_config(path: str | Path | None, simulate: bool, command: str) -> LabConfig:
+    """The configuration a command that opens devices runs with: a lab file, or the embedded lab with --simulate.
+
+    No silent fallback: without --config the embedded default is the simulated lab, and its
+    devices (a virtual bus, /dev/ttyUSB0-2, MVN on 127.0.0.1) are only the simulator's.
+    """
+    if path is None and not simulate:
+        raise ConfigError(
+            command,
+            "--config",
+            f"a lab configuration FILE naming the lab's devices ({CONFIG_INIT_HINT}), "
+            "or --simulate for the embedded simulated lab",
+        )
+    return load_config(path)

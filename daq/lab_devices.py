@@ -80,10 +80,7 @@ class LabDevices:
                 info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)
                 self.info[f"rft80/{s.name}"] = info
             except DeviceError as exc:
-                self.missing.append(
-                    f"RFT80 {s.name} (command ID 0x{s.command_id:02X}, {cfg.source} sensors[{i}].command_id) "
-                    f"on {bus}: {exc}"
-                )
+                self.missing.append(f"{exc} (on {bus}; ID set by {cfg.source} sensors[{i}].command_id)")
         for s in cfg.sensors:
             self.rft80[s.name].start_streaming()  # a sensor that did not answer starts when it comes
 

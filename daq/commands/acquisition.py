@@ -65,7 +65,12 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
             "  rhhi daq ctl status"
         ),
     )
-    run.add_argument("--config", metavar="FILE", help="lab configuration TOML (default: the embedded simulated lab)")
+    run.add_argument(
+        "--config",
+        metavar="FILE",
+        help="lab configuration TOML, required unless --simulate (`rhhi config init` writes one; with "
+        "--simulate the default is the embedded simulated lab)",
+    )
     run.add_argument(
         "--calibration",
         metavar="FILE",
@@ -194,9 +199,9 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     from pathlib import Path
 
     from daq.calibration_file import load_calibration
-    from daq.config import load_config
+    from daq.config import load_lab_config
 
-    config = load_config(args.config)
+    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
     if args.socket:
         config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if not args.simulate:
