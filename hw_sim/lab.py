@@ -336,7 +336,11 @@ class SimulatedLab:
         return dataclasses.replace(
             cfg,
             name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
-            can=cfg.can if interface == cfg.can.interface else CanConfig(interface=interface, channel=channel),
+            can=(  # another interface: the file's python-can keywords were for its own
+                dataclasses.replace(cfg.can, channel=channel)
+                if interface == cfg.can.interface
+                else CanConfig(interface=interface, channel=channel)
+            ),
             xsens=dataclasses.replace(
                 cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host=host, port=int(port))
             ),

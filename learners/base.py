@@ -197,8 +197,48 @@ class Learner(ABC):
         self.params: dict[str, Any] = dict(params)
         self.provenance: dict[str, Any] = {}
 
-    def get_params(self) -> dict[str, Any]:
-        return dict(self.params)
+    # scikit-learn's parameter conventions (sklearn/base.py): get_params(deep), set_params(**p), clone.
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The constructor parameters by name; with `deep`, a parameter that has get_params adds ``name__key``."""
+        out = dict(self.params)
+        if deep:
+            for name, value in self.params.items():
+                if hasattr(value, "get_params") and not isinstance(value, type):
+                    out.update((f"{name}__{k}", v) for k, v in value.get_params(deep=True).items())
+        return out
+
+    def set_params(self, **params: Any) -> Learner:
+        """Change constructor parameters (``name__key`` for a nested one); returns self, as scikit-learn's.
+
+        The new values go through the constructor, so they are checked and normalised as there; an
+        unknown name raises ValueError naming the valid ones. Learned state is kept (as in sklearn)
+        until the next `fit`.
+        """
+        if not params:
+            return self
+        own = dict(self.params)
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in params.items():
+            name, sep, sub = key.partition("__")
+            if name not in own:
+                raise ValueError(
+                    f"{self.name or type(self).__name__}: invalid parameter {name!r}; "
+                    f"valid parameters are {sorted(own)}"
+                )
+            if sep:
+                nested.setdefault(name, {})[sub] = value
+            else:
+                own[name] = value
+        for name, sub_params in nested.items():
+            own[name].set_params(**sub_params)
+        self.params = type(self)(**own).params
+        return self
+
+    def __sklearn_clone__(self) -> Learner:
+        """A new unfitted learner of the same parameters (``sklearn.base.clone`` calls this)."""
+        import copy
+
+        return type(self)(**copy.deepcopy(self.get_params(deep=False)))
 
     @property
     def is_fitted(self) -> bool:

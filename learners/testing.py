@@ -238,6 +238,30 @@ def check_constructor_stores_params(factory: Factory, demos: Sequence[Demonstrat
         assert attr in params, f"{label}: the constructor set attribute {attr!r}, which is not a parameter"
 
 
+def check_sklearn_params(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
+    """scikit-learn's conventions: get_params(deep=...), set_params(**p) returns self, an unfitted equal clone."""
+    learner = _new(factory)
+    label = _label(learner)
+    shallow = learner.get_params(deep=False)
+    assert isinstance(shallow, dict), f"{label}: get_params(deep=False) returned {type(shallow).__name__}"
+    deep = learner.get_params(deep=True)
+    assert all(deep[k] == v or deep[k] is v for k, v in shallow.items()), f"{label}: get_params(deep=True) drops keys"
+    assert learner.set_params() is learner and learner.set_params(**shallow) is learner, (
+        f"{label}: set_params must return self"
+    )
+    assert _json_round_trip(learner.get_params(deep=False)) == _json_round_trip(shallow), (
+        f"{label}: set_params(**get_params()) changed the parameters"
+    )
+    _expect_error(ValueError, "set_params(no_such_parameter=1)", lambda: learner.set_params(no_such_parameter=1))
+    fitted = _fitted(factory, _split(demos)[0])
+    twin = fitted.__sklearn_clone__()
+    assert type(twin) is type(fitted) and twin is not fitted, f"{label}: the clone is not a new {type(fitted).__name__}"
+    assert not twin.is_fitted, f"{label}: a clone must be unfitted"
+    assert _json_round_trip(twin.get_params(deep=False)) == _json_round_trip(fitted.get_params(deep=False)), (
+        f"{label}: the clone's parameters differ"
+    )
+
+
 def check_fit_returns_self(factory: Factory, demos: Sequence[Demonstration] | None = None) -> None:
     """fit returns the learner itself, leaves it fitted and does not modify the demonstrations."""
     train, _ = _split(demos)
@@ -475,6 +499,7 @@ def check_reproduce_other_variation(factory: Factory, demos: Sequence[Demonstrat
 
 CHECKS: tuple[Check, ...] = (
     check_constructor_stores_params,
+    check_sklearn_params,
     check_fit_returns_self,
     check_output_shapes,
     check_predict_step_agree,
