@@ -262,13 +262,20 @@ DEFAULT_TORQUE_LIMITS_NM: tuple[float, ...] = (
 )
 
 
+# 20 N·m/s: 0.2 N·m a 10 ms tick, where TP-GMM's output was seen to step by up to 0.9 N·m at a task
+# point; a therapist's torques change far slower (seconds per reach).
+DEFAULT_RATE_LIMIT_NM_PER_S = 20.0
+
+
 @dataclass(frozen=True)
 class PredictionConfig:
     """On-line prediction output: UDP destination of τ̂, per-joint |τ̂| limits (N·m), step budget.
 
     torque_limits_nm: (10,) in JOINT_NAMES order; τ̂ is clipped to ±limit before it is sent.
     In the file, a table keyed by joint name. step_budget_ms: time one learner `step` may take
-    before it is counted as late.
+    before it is counted as late. rate_limit_nm_per_s: the most any joint's sent τ̂ may change per
+    second (a learner's step at a task point must not reach the robot as a step); None ("off") sends
+    the learner's output unchanged. Ticks where it acted carry the flag ``rate_limited``.
     """
 
     host: Host = "127.0.0.1"
@@ -277,6 +284,28 @@ class PredictionConfig:
         tuple[Annotated[float, number("a torque limit in N·m", gt=0.0)], ...], Meta(extra={"keys": JOINT_NAMES})
     ] = DEFAULT_TORQUE_LIMITS_NM
     step_budget_ms: Annotated[float, number("a time in ms", gt=0.0, le=1000.0)] = 5.0
+    rate_limit_nm_per_s: Annotated[
+        Annotated[float, number("a torque rate in N·m/s", gt=0.0, le=1e6)] | None, Meta(extra={"none": "off"})
+    ] = DEFAULT_RATE_LIMIT_NM_PER_S
+
+
+@dataclass(frozen=True)
+class LslOutputConfig:
+    """Lab Streaming Layer outlets (needs the extra ``lsl``): /interaction, each predictor's τ̂, the events.
+
+    enabled: publish them (``rhhi daq run --lsl`` turns it on too). source_id: the prefix of the
+    streams' source IDs, which LabRecorder uses to find a stream again after a restart.
+    """
+
+    enabled: bool = False
+    source_id: Name = "rhhi"
+
+
+@dataclass(frozen=True)
+class OutputsConfig:
+    """Streams for the lab's other tools."""
+
+    lsl: LslOutputConfig = field(default_factory=LslOutputConfig)
 
 
 @dataclass(frozen=True)
@@ -295,6 +324,7 @@ class LabConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
     source: Annotated[str, Meta(extra={"in_file": False})] = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:

@@ -46,6 +46,7 @@ FLAG_IDLE = 1 << 6  # a model is loaded but no trial is running (τ̂ = 0)
 FLAG_NO_FRAMES = 1 << 7  # a trial is running but its variation has no task frames (τ̂ = 0)
 FLAG_BAD_INPUT = 1 << 8  # the tick's q or q̇ was not finite (τ̂ = 0 for this tick only)
 FLAG_STREAM_MISSING = 1 << 9  # the tick was emitted with a stream missing (τ̂ computed as usual)
+FLAG_RATE_LIMITED = 1 << 10  # at least one joint's τ̂ was held to the configured rate limit (a ramp, not a step)
 
 FLAG_NAMES: dict[int, str] = {
     FLAG_CLAMPED: "clamped",
@@ -58,6 +59,7 @@ FLAG_NAMES: dict[int, str] = {
     FLAG_NO_FRAMES: "no_frames",
     FLAG_BAD_INPUT: "bad_input",
     FLAG_STREAM_MISSING: "stream_missing",
+    FLAG_RATE_LIMITED: "rate_limited",
 }
 KNOWN_FLAGS = 0
 for _bit in FLAG_NAMES:
@@ -263,6 +265,7 @@ __all__ = [
     "FLAG_NO_FRAMES",
     "FLAG_NO_MODEL",
     "FLAG_OVERRUN",
+    "FLAG_RATE_LIMITED",
     "FLAG_STREAM_MISSING",
     "INVALID_FLAGS",
     "LslOutlets",

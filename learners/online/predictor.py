@@ -65,6 +65,10 @@ if TYPE_CHECKING:
     from daq.daemon import Daemon
 
 _LATENCY_WINDOW = 4096
+# The rate limit's time step: a first tick is taken as one 100 Hz grid period; a gap counts at most 50 ms
+# (after a stall the output must not jump by a whole stall's worth of ramp).
+_RATE_DT_DEFAULT_S = 0.01
+_RATE_DT_MAX_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -160,6 +164,13 @@ class Predictor(ControlledConsumer):
         if limits.shape != (N_JOINTS,) or not np.all(limits > 0):
             raise PredictionError(f"prediction: torque_limits_nm: expected {N_JOINTS} positive limits, got {limits}")
         self.limits_nm = limits
+        rate = getattr(config, "rate_limit_nm_per_s", None)
+        if rate is not None and not (np.isfinite(rate) and rate > 0):
+            raise PredictionError(f"prediction: rate_limit_nm_per_s: expected a rate > 0 N·m/s or None, got {rate}")
+        self.rate_limit_nm_per_s: float | None = None if rate is None else float(rate)
+        self.rate_limited = 0
+        self._sent_tau = np.zeros(N_JOINTS)  # the τ̂ last sent as valid (zeros after an invalid tick)
+        self._sent_t_ns: int | None = None
         self.budget_ns = int(float(config.step_budget_ms) * 1e6)
         self.recording: RecordingSink | None = recorder
         self.udp = out.UdpPredictionSender(config.host, config.port) if udp else None
@@ -349,7 +360,29 @@ class Predictor(ControlledConsumer):
                 flags |= out.FLAG_BAD_INPUT
             else:
                 tau, flags = self._step(reproducer, q, qdot, flags, sample.t_ns)
+        tau, flags = self._limit_rate(tau, flags, sample.t_ns)
         self._publish(model, sample, tau, flags, t_start)
+
+    def _limit_rate(self, tau: np.ndarray, flags: int, t_ns: int) -> tuple[np.ndarray, int]:
+        """Hold each joint's change of the sent τ̂ to rate_limit_nm_per_s × the time since the last tick.
+
+        Only a valid τ̂ is limited: an invalid tick (idle, safety stop, ...) sends 0 at once, as the
+        datagram's flags say, and the next valid output ramps up from 0 again.
+        """
+        last_t, self._sent_t_ns = self._sent_t_ns, t_ns
+        if flags & out.INVALID_FLAGS:
+            self._sent_tau = self._zeros
+            return tau, flags
+        if self.rate_limit_nm_per_s is not None:
+            dt_s = _RATE_DT_DEFAULT_S if last_t is None else min(max((t_ns - last_t) / 1e9, 0.0), _RATE_DT_MAX_S)
+            step = self.rate_limit_nm_per_s * dt_s
+            delta = tau - self._sent_tau
+            if np.any(np.abs(delta) > step):
+                tau = self._sent_tau + np.clip(delta, -step, step)
+                flags |= out.FLAG_RATE_LIMITED
+                self.rate_limited += 1
+        self._sent_tau = tau
+        return tau, flags
 
     def _step(
         self, reproducer: Reproducer, q: np.ndarray, qdot: np.ndarray, flags: int, t_ns: int
@@ -493,6 +526,8 @@ class Predictor(ControlledConsumer):
             "ticks": self.ticks,
             "predicted": self.predicted,
             "clamped": self.clamped,
+            "rate_limited": self.rate_limited,
+            "rate_limit_nm_per_s": self.rate_limit_nm_per_s,
             "safety_stops": self.trips,
             "overruns": self.overruns,
             "sequence": self.sequence,

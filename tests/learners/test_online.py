@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daq.config import PredictionConfig
+from daq.config import LabConfig, PredictionConfig
 from daq.consumers import Consumer, ConsumerSet
-from daq.errors import ControlError, PredictionError, ProtocolError
+from daq.errors import ControlError, DaqError, PredictionError, ProtocolError
 from daq.recording import SessionWriter, read_session
 from daq.samples import InteractionSample
 from learners.base import Learner, Reproducer, TaskFrames
@@ -62,7 +62,15 @@ def receiver():
 def config_for(receiver, **changes) -> PredictionConfig:
     port = receiver.getsockname()[1]
     # a generous step budget unless a test is about it: a loaded CI host must not trip a safety stop
-    values = {"host": "127.0.0.1", "port": port, "torque_limits_nm": BIG_LIMITS, "step_budget_ms": 1000.0, **changes}
+    # and no rate limit unless a test is about it: these compare the sent τ̂ with the learner's own
+    values = {
+        "host": "127.0.0.1",
+        "port": port,
+        "torque_limits_nm": BIG_LIMITS,
+        "step_budget_ms": 1000.0,
+        "rate_limit_nm_per_s": None,
+        **changes,
+    }
     return dataclasses.replace(PredictionConfig(), **values)
 
 
@@ -508,3 +516,62 @@ def test_lsl_outlets_publish_interaction_and_predictions(model_files, demos, rec
     assert sample is not None and len(sample) == 30
     assert "lut" in predictor.lsl.predictions
     predictor.close()
+
+
+# --------------------------------------------------------------------------- the rate limit of the output
+
+
+def test_rate_limit_is_on_by_default_and_configurable():
+    from daq.config import DEFAULT_RATE_LIMIT_NM_PER_S, load_config
+
+    assert PredictionConfig().rate_limit_nm_per_s == DEFAULT_RATE_LIMIT_NM_PER_S > 0
+    assert load_config().prediction.rate_limit_nm_per_s == DEFAULT_RATE_LIMIT_NM_PER_S
+    data = {"can": {"interface": "virtual"}, "prediction": {"rate_limit_nm_per_s": "off"}}
+    assert LabConfig.from_mapping(data, "x.toml", lab=False).prediction.rate_limit_nm_per_s is None
+    with pytest.raises(DaqError, match=r"prediction\.rate_limit_nm_per_s: expected \"off\" or a torque rate in N·m/s > 0"):
+        LabConfig.from_mapping({**data, "prediction": {"rate_limit_nm_per_s": -1.0}}, "x.toml", lab=False)
+
+
+@pytest.mark.parametrize("learner", ["tpgmm", "lut"])
+def test_rate_limit_ramps_the_output_and_flags_the_ticks_it_acted_on(model_files, demos, receiver, learner, tmp_path):
+    rate = 5.0  # N·m/s: 0.05 N·m a tick, so it acts on the trial's first ticks (a ramp up from 0) and more
+    demo = next(d for d in demos if d.variation == "A")
+    free = Predictor(config_for(receiver))
+    free.load(model_files[learner])
+    run_trial(free, demo, "A")
+    unlimited = np.array([d.tau_hat for d in receive(receiver, demo.q.shape[0])])
+    free.close()
+    path = tmp_path / "session.mcap"
+    with SessionWriter(path, {"pair": "1", "task": "reach_cup"}) as writer:
+        predictor = Predictor(config_for(receiver, rate_limit_nm_per_s=rate), recorder=writer)
+        predictor.load(model_files[learner])
+        run_trial(predictor, demo, "A")
+        predictor.close()
+    got = receive(receiver, demo.q.shape[0])
+    sent = np.array([d.tau_hat for d in got])
+    step = rate * 0.01
+    deltas = np.abs(np.diff(np.vstack([np.zeros(10), sent]), axis=0))
+    assert deltas.max() <= step + 1e-12  # never a step, from the first tick (from 0) on
+    limited = np.array([bool(d.flags & out.FLAG_RATE_LIMITED) for d in got])
+    assert limited[0] and limited.any() and predictor.rate_limited == limited.sum()
+    assert all(d.valid for d in got)  # a ramp is a valid output
+    # where it did not act, the output is the learner's own; where it did, one joint moved by exactly the step
+    np.testing.assert_allclose(sent[~limited], unlimited[~limited], atol=1e-12)
+    assert np.all(np.isclose(deltas[limited], step).any(axis=1))
+    assert predictor.counters()["rate_limited"] == limited.sum()
+    # and it is recorded: the flag names of each tick are in the session file
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        flags = [json.loads(m.data)["flags"] for _, _, m in make_reader(f).iter_messages(topics=[f"/prediction/{learner}"])]
+    assert ["rate_limited" in f for f in flags] == limited.tolist()
+
+
+def test_rate_limit_does_not_hold_a_safety_stop_or_idle_output_off_zero(model_files, demos, receiver):
+    predictor = Predictor(config_for(receiver, rate_limit_nm_per_s=1.0))
+    predictor.load(model_files["lut"])
+    demo = next(d for d in demos if d.variation == "A")
+    samples = run_trial(predictor, demo, "A")
+    predictor.on_interaction(ticks(demo.q[:1], demo.qdot[:1], start=len(samples))[0])  # after trial.stop: idle
+    got = receive(receiver, len(samples) + 1)
+    assert got[-1].flags == out.FLAG_IDLE and not got[-1].tau_hat.any()
