@@ -39,6 +39,7 @@ def rhhi_without_study(*args: str, timeout: float = 120.0) -> subprocess.Complet
         ("calibrate", "bias", "--help"),
         ("calibrate", "gravity", "--help"),
         ("config", "show"),
+        ("config", "init"),
         ("daq", "run", "--help"),
     ],
 )

@@ -19,9 +19,10 @@ Layer when pylsl (the optional extra ``lsl``) is installed.
 
 from __future__ import annotations
 
+import json
 import socket
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -178,11 +179,14 @@ def lsl_available() -> bool:
 
 
 class LslOutlets:
-    """Lab Streaming Layer outlets: ``rhhi.interaction`` (q, q̇, τ: 30 channels) and ``rhhi.prediction.<learner>``.
+    """Lab Streaming Layer outlets for LabRecorder: interaction, each learner's τ̂, and the session's events.
 
-    Sample times are LSL's own clock (`pylsl.local_clock`) at push time, so
-    LabRecorder aligns them with the lab's other streams. Raises PredictionError
-    when pylsl is missing (check `lsl_available` first).
+    ``rhhi.interaction`` (30 channels: q rad, q̇ rad/s, τ N·m per joint, labelled in the stream's XML
+    description), ``rhhi.prediction.<learner>`` (τ̂ N·m per joint and the flags) and ``rhhi.events``
+    (an irregular string marker stream: one JSON object {"kind", ...fields} per event). Each sample is
+    stamped with its own time — the grid time of its tick, the host time of its event — on LSL's clock
+    (`pylsl.local_clock`, the host's monotonic clock), so LabRecorder aligns it with EMG/EEG and it
+    matches the session file's log time. Raises PredictionError when pylsl is missing.
     """
 
     def __init__(self, source_id: str = "rhhi", rate_hz: float = 100.0) -> None:
@@ -207,9 +211,19 @@ class LslOutlets:
                 ch = channels.append_child("channel")
                 ch.append_child_value("label", f"{kind}.{name}")
                 ch.append_child_value("unit", unit)
+                ch.append_child_value("type", {"q": "Angle", "qdot": "AngularVelocity", "tau": "Torque"}[kind])
         self.interaction = pylsl.StreamOutlet(info)
+        events = pylsl.StreamInfo("rhhi.events", "Markers", 1, pylsl.IRREGULAR_RATE, "string", f"{source_id}.events")
+        events.desc().append_child_value("format", "one JSON object per marker: {kind, ...its fields}")
+        self.events = pylsl.StreamOutlet(events)
         self.predictions: dict[str, Any] = {}
         self.pushed = 0
+
+    def lsl_time(self, t_ns: int) -> float:
+        """A daq clock time (ns) on LSL's clock: its age now, subtracted from `pylsl.local_clock()`."""
+        from daq import clock
+
+        return float(self._pylsl.local_clock() - (clock.monotonic_ns() - t_ns) * 1e-9)
 
     def _prediction_outlet(self, learner: str) -> Any:
         outlet = self.predictions.get(learner)
@@ -230,20 +244,29 @@ class LslOutlets:
                 ch.append_child_value("unit", "N.m")
             ch = channels.append_child("channel")
             ch.append_child_value("label", "flags")
+            ch.append_child_value("unit", "bits (docs/prediction.md)")
             outlet = pylsl.StreamOutlet(info)
             self.predictions[learner] = outlet
         return outlet
 
-    def push_interaction(self, q: np.ndarray, qdot: np.ndarray, tau: np.ndarray) -> None:
-        self.interaction.push_sample(np.concatenate([q, qdot, tau]).tolist())
+    def push_interaction(self, q: np.ndarray, qdot: np.ndarray, tau: np.ndarray, t_ns: int | None = None) -> None:
+        stamp = 0.0 if t_ns is None else self.lsl_time(t_ns)  # 0.0: pylsl stamps it now
+        self.interaction.push_sample(np.concatenate([q, qdot, tau]).tolist(), stamp)
         self.pushed += 1
 
-    def push_prediction(self, learner: str, tau_hat: np.ndarray, flags: int) -> None:
-        self._prediction_outlet(learner).push_sample([*np.asarray(tau_hat, dtype=float).tolist(), float(flags)])
+    def push_prediction(self, learner: str, tau_hat: np.ndarray, flags: int, t_ns: int | None = None) -> None:
+        stamp = 0.0 if t_ns is None else self.lsl_time(t_ns)
+        self._prediction_outlet(learner).push_sample([*np.asarray(tau_hat, dtype=float).tolist(), float(flags)], stamp)
+        self.pushed += 1
+
+    def push_event(self, kind: str, host_ns: int, fields: Mapping[str, Any]) -> None:
+        marker = json.dumps({"kind": kind, **fields}, default=str, separators=(",", ":"))
+        self.events.push_sample([marker], self.lsl_time(host_ns))
         self.pushed += 1
 
     def close(self) -> None:
         self.interaction = None
+        self.events = None
         self.predictions.clear()
 
 

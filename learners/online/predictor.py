@@ -150,7 +150,7 @@ class Predictor(ControlledConsumer):
         *,
         recorder: RecordingSink | None = None,
         udp: bool = True,
-        lsl: bool = False,
+        lsl: bool | out.LslOutlets = False,
         report: Callable[[int, dict[str, Any]], None] | None = None,
         timer: Callable[[], int] = time.perf_counter_ns,
         overrun_tolerance: int = 0,
@@ -174,7 +174,7 @@ class Predictor(ControlledConsumer):
         self.budget_ns = int(float(config.step_budget_ms) * 1e6)
         self.recording: RecordingSink | None = recorder
         self.udp = out.UdpPredictionSender(config.host, config.port) if udp else None
-        self.lsl = out.LslOutlets() if lsl else None
+        self.lsl: out.LslOutlets | None = lsl if isinstance(lsl, out.LslOutlets) else out.LslOutlets() if lsl else None
         self.report = report
         self.timer = timer
         self.overrun_tolerance = int(overrun_tolerance)
@@ -316,6 +316,8 @@ class Predictor(ControlledConsumer):
 
     # -- consumer interface ------------------------------------------------------------------------
     def on_event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
+        if self.lsl is not None:
+            self.lsl.push_event(kind, host_ns, fields)
         if kind == EVENT_TRIAL_START:
             with self._lock:
                 self._trial = dict(fields)
@@ -459,9 +461,9 @@ class Predictor(ControlledConsumer):
         if model is not None and self.recording is not None:
             self.recording.write_prediction(model.name, sample.t_ns, tau, out.flag_names(flags))
         if self.lsl is not None:
-            self.lsl.push_interaction(sample.q, sample.qdot, sample.tau)
+            self.lsl.push_interaction(sample.q, sample.qdot, sample.tau, sample.t_ns)
             if model is not None:
-                self.lsl.push_prediction(model.name, tau, flags)
+                self.lsl.push_prediction(model.name, tau, flags, sample.t_ns)
 
     def on_diagnostics(self, host_ns: int, diagnostics: dict[str, Any]) -> None:
         if self._model is not None:
@@ -477,6 +479,8 @@ class Predictor(ControlledConsumer):
     def _emit(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
         if self.recording is not None:
             self.recording.write_event(kind, host_ns, **fields)
+        if self.lsl is not None:
+            self.lsl.push_event(kind, host_ns, fields)
 
     def _note(self, host_ns: int, entry: dict[str, Any], periodic: bool = False) -> None:
         record = {"prediction": entry}
@@ -555,8 +559,12 @@ def install_predictor(
 
     What ``rhhi daq run --model FILE`` does; raises PredictionError (a DaqError: exit status 2) for a bad model.
     """
+    lsl_config = daemon.config.outputs.lsl
+    outlets: bool | out.LslOutlets = False
+    if lsl or lsl_config.enabled:  # --lsl, or [outputs.lsl] enabled = true
+        outlets = out.LslOutlets(source_id=lsl_config.source_id, rate_hz=daemon.config.processing.rate_hz)
     predictor = Predictor(
-        daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl, overrun_tolerance=overrun_tolerance
+        daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=outlets, overrun_tolerance=overrun_tolerance
     )
     if model is not None:
         try:

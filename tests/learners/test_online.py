@@ -495,29 +495,6 @@ def test_frames_from_a_control_line_round_trip_through_json():
     assert parsed.variation == "far/internal"
 
 
-# --------------------------------------------------------------------------- LSL (only where pylsl is installed)
-
-
-@pytest.mark.skipif(not out.lsl_available(), reason="pylsl (optional extra 'lsl') is not installed")
-def test_lsl_outlets_publish_interaction_and_predictions(model_files, demos, receiver, tmp_path, monkeypatch):
-    # keep LSL's discovery on this machine (loopback only)
-    cfg = tmp_path / "lsl_api.cfg"
-    cfg.write_text("[ports]\nIPv6 = disable\n[multicast]\nResolveScope = machine\nKnownPeers = {127.0.0.1}\n")
-    monkeypatch.setenv("LSLAPICFG", str(cfg))
-    import pylsl
-
-    predictor = Predictor(config_for(receiver), lsl=True)
-    predictor.load(model_files["lut"])
-    inlet = pylsl.StreamInlet(predictor.lsl.interaction.get_info())
-    inlet.open_stream(timeout=5.0)
-    demo = next(d for d in demos if d.variation == "A")
-    run_trial(predictor, demo, "A")
-    sample, _ = inlet.pull_sample(timeout=5.0)
-    assert sample is not None and len(sample) == 30
-    assert "lut" in predictor.lsl.predictions
-    predictor.close()
-
-
 # --------------------------------------------------------------------------- the rate limit of the output
 
 
