@@ -65,6 +65,10 @@ if TYPE_CHECKING:
     from daq.daemon import Daemon
 
 _LATENCY_WINDOW = 4096
+# The rate limit's time step: a first tick is taken as one 100 Hz grid period; a gap counts at most 50 ms
+# (after a stall the output must not jump by a whole stall's worth of ramp).
+_RATE_DT_DEFAULT_S = 0.01
+_RATE_DT_MAX_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -147,7 +151,7 @@ class Predictor(ControlledConsumer):
         *,
         recorder: RecordingSink | None = None,
         udp: bool = True,
-        lsl: bool = False,
+        lsl: bool | out.LslOutlets = False,
         report: Callable[[int, dict[str, Any]], None] | None = None,
         timer: Callable[[], int] = time.perf_counter_ns,
         overrun_tolerance: int = 0,
@@ -161,10 +165,17 @@ class Predictor(ControlledConsumer):
         if limits.shape != (N_JOINTS,) or not np.all(limits > 0):
             raise PredictionError(f"prediction: torque_limits_nm: expected {N_JOINTS} positive limits, got {limits}")
         self.limits_nm = limits
+        rate = getattr(config, "rate_limit_nm_per_s", None)
+        if rate is not None and not (np.isfinite(rate) and rate > 0):
+            raise PredictionError(f"prediction: rate_limit_nm_per_s: expected a rate > 0 N·m/s or None, got {rate}")
+        self.rate_limit_nm_per_s: float | None = None if rate is None else float(rate)
+        self.rate_limited = 0
+        self._sent_tau = np.zeros(N_JOINTS)  # the τ̂ last sent as valid (zeros after an invalid tick)
+        self._sent_t_ns: int | None = None
         self.budget_ns = int(float(config.step_budget_ms) * 1e6)
         self.recording: RecordingSink | None = recorder
         self.udp = out.UdpPredictionSender(config.host, config.port) if udp else None
-        self.lsl = out.LslOutlets() if lsl else None
+        self.lsl: out.LslOutlets | None = lsl if isinstance(lsl, out.LslOutlets) else out.LslOutlets() if lsl else None
         self.report = report
         self.timer = timer
         self.overrun_tolerance = int(overrun_tolerance)
@@ -324,6 +335,8 @@ class Predictor(ControlledConsumer):
 
     # -- consumer interface ------------------------------------------------------------------------
     def on_event(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
+        if self.lsl is not None:
+            self.lsl.push_event(kind, host_ns, fields)
         if kind == EVENT_TRIAL_START:
             with self._lock:
                 self._trial = dict(fields)
@@ -368,7 +381,29 @@ class Predictor(ControlledConsumer):
                 flags |= out.FLAG_BAD_INPUT
             else:
                 tau, flags = self._step(reproducer, q, qdot, flags, sample.t_ns)
+        tau, flags = self._limit_rate(tau, flags, sample.t_ns)
         self._publish(model, sample, tau, flags, t_start)
+
+    def _limit_rate(self, tau: np.ndarray, flags: int, t_ns: int) -> tuple[np.ndarray, int]:
+        """Hold each joint's change of the sent τ̂ to rate_limit_nm_per_s × the time since the last tick.
+
+        Only a valid τ̂ is limited: an invalid tick (idle, safety stop, ...) sends 0 at once, as the
+        datagram's flags say, and the next valid output ramps up from 0 again.
+        """
+        last_t, self._sent_t_ns = self._sent_t_ns, t_ns
+        if flags & out.INVALID_FLAGS:
+            self._sent_tau = self._zeros
+            return tau, flags
+        if self.rate_limit_nm_per_s is not None:
+            dt_s = _RATE_DT_DEFAULT_S if last_t is None else min(max((t_ns - last_t) / 1e9, 0.0), _RATE_DT_MAX_S)
+            step = self.rate_limit_nm_per_s * dt_s
+            delta = tau - self._sent_tau
+            if np.any(np.abs(delta) > step):
+                tau = self._sent_tau + np.clip(delta, -step, step)
+                flags |= out.FLAG_RATE_LIMITED
+                self.rate_limited += 1
+        self._sent_tau = tau
+        return tau, flags
 
     def _step(
         self, reproducer: Reproducer, q: np.ndarray, qdot: np.ndarray, flags: int, t_ns: int
@@ -445,9 +480,9 @@ class Predictor(ControlledConsumer):
         if model is not None and self.recording is not None:
             self.recording.write_prediction(model.name, sample.t_ns, tau, out.flag_names(flags))
         if self.lsl is not None:
-            self.lsl.push_interaction(sample.q, sample.qdot, sample.tau)
+            self.lsl.push_interaction(sample.q, sample.qdot, sample.tau, sample.t_ns)
             if model is not None:
-                self.lsl.push_prediction(model.name, tau, flags)
+                self.lsl.push_prediction(model.name, tau, flags, sample.t_ns)
 
     def on_diagnostics(self, host_ns: int, diagnostics: dict[str, Any]) -> None:
         if self._model is not None:
@@ -463,6 +498,8 @@ class Predictor(ControlledConsumer):
     def _emit(self, kind: str, host_ns: int, fields: dict[str, Any]) -> None:
         if self.recording is not None:
             self.recording.write_event(kind, host_ns, **fields)
+        if self.lsl is not None:
+            self.lsl.push_event(kind, host_ns, fields)
 
     def _note(self, host_ns: int, entry: dict[str, Any], periodic: bool = False) -> None:
         record = {"prediction": entry}
@@ -512,6 +549,8 @@ class Predictor(ControlledConsumer):
             "ticks": self.ticks,
             "predicted": self.predicted,
             "clamped": self.clamped,
+            "rate_limited": self.rate_limited,
+            "rate_limit_nm_per_s": self.rate_limit_nm_per_s,
             "safety_stops": self.trips,
             "overruns": self.overruns,
             "sequence": self.sequence,
@@ -539,8 +578,12 @@ def install_predictor(
 
     What ``rhhi daq run --model FILE`` does; raises PredictionError (a DaqError: exit status 2) for a bad model.
     """
+    lsl_config = daemon.config.outputs.lsl
+    outlets: bool | out.LslOutlets = False
+    if lsl or lsl_config.enabled:  # --lsl, or [outputs.lsl] enabled = true
+        outlets = out.LslOutlets(source_id=lsl_config.source_id, rate_hz=daemon.config.processing.rate_hz)
     predictor = Predictor(
-        daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=lsl, overrun_tolerance=overrun_tolerance
+        daemon.config.prediction, recorder=daemon.recorder, udp=udp, lsl=outlets, overrun_tolerance=overrun_tolerance
     )
     if model is not None:
         try:
