@@ -95,10 +95,14 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
             yield "diagnostics", (t, {"rates_hz": {s: 1000.0 for s in SENSOR_NAMES}, "drops": {}, "latency_ms": 1.2})
 
 
-def _write(path: str, items, counts_only: bool, only: str | None = None) -> tuple[float, int]:
+def _write(
+    path: str, items, counts_only: bool, only: str | None = None, encoding: str = "protobuf", level: int = 3
+) -> tuple[float, int]:
     dividers = {name: (50.0, 1000.0) for name in SENSOR_NAMES} if counts_only else None
     start = time.process_time()
-    with SessionWriter(path, {"pair": "bench"}, wrench_dividers=dividers) as w:
+    with SessionWriter(
+        path, {"pair": "bench"}, wrench_dividers=dividers, encoding=encoding, zstd_level=level
+    ) as w:
         for kind, sample in items:
             if only is not None and kind != only:
                 continue

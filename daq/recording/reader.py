@@ -16,6 +16,7 @@ import numpy as np
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema, Statistics
 
 from daq.errors import RecordingError
+from daq.recording.binary_read import decode_binary_topics
 from daq.recording.decode import (
     decode_diagnostics,
     decode_events,
@@ -112,6 +113,7 @@ class _Collected:
     metadata_records: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: dict[str, bytes] = field(default_factory=dict)
     per_topic: _Bodies = field(default_factory=dict)  # in file order
+    binary_topics: dict[str, list[bytes]] = field(default_factory=dict)  # protobuf payloads, in file order
     counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages read
     tf_count: int = 0
 
@@ -149,6 +151,9 @@ class _Collected:
                 return
         if not self.raw and (topic.startswith(("/rft/", "/xsens/")) or topic == TOPIC_DIAGNOSTICS):
             return
+        if channel.message_encoding == "protobuf":
+            self.binary_topics.setdefault(topic, []).append(record.data)
+            return
         if channel.message_encoding != "json":
             return
         body = json.loads(record.data)
@@ -177,6 +182,12 @@ def _build_session(path: str, scan: FileScan, collected: _Collected) -> Session:
     interaction, interaction_missing = decode_interaction(_sorted_bodies(per_topic, TOPIC_INTERACTION))
     wrench, imu, predictions = _device_and_prediction_streams(per_topic, collected.channels)
     pose = decode_pose(_sorted_bodies(per_topic, TOPIC_POSE)) if TOPIC_POSE in per_topic else None
+    binary_wrench, binary_imu, binary_pose = decode_binary_topics(
+        path, collected.binary_topics, collected.channels, collected.schemas
+    )
+    wrench.update(binary_wrench)
+    imu.update(binary_imu)
+    pose = binary_pose if binary_pose is not None else pose
     ground_truth = None
     if TOPIC_GROUND_TRUTH in per_topic:
         ground_truth = decode_ground_truth(_sorted_bodies(per_topic, TOPIC_GROUND_TRUTH))

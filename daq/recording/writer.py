@@ -21,10 +21,13 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+import mcap.writer
 import numpy as np
+import zstandard
 from mcap.writer import CompressionType, IndexType, Writer
 
 from daq.errors import RecordingError
+from daq.recording import binary
 from daq.recording.encode import (
     FMT_GROUND_TRUTH,
     FMT_IMU,
@@ -47,7 +50,6 @@ from daq.recording.schema import (
     PREDICTION_TOPIC,
     PROFILE,
     SCHEMAS,
-    SESSION_FORMAT_VERSION,
     TOPIC_DIAGNOSTICS,
     TOPIC_EVENTS,
     TOPIC_GROUND_TRUTH,
@@ -58,6 +60,48 @@ from daq.recording.schema import (
     divider_metadata,
 )
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
+
+ENCODINGS = ("protobuf", "json")  # format 2 (binary device topics) and format 1 (JSON throughout)
+ZSTD_LEVELS = range(1, 23)
+
+
+def schema_record(schema_name: str) -> tuple[str, str, bytes]:
+    """(message encoding, schema encoding, schema data) of a schema name: the MCAP channel and schema records."""
+    if schema_name in binary.SCHEMA_NAMES.values():
+        return "protobuf", "protobuf", binary.SCHEMA_DATA
+    return "json", "jsonschema", json.dumps(SCHEMAS[schema_name]).encode()
+
+
+class _LevelledZstd:
+    """Stands in for the zstandard module inside mcap.writer, whose chunks always use zstd's default level 3.
+
+    mcap.writer calls `zstandard.compress(data)` when it closes a chunk, which
+    happens only inside the writer calls a SessionWriter makes under its lock;
+    each SessionWriter sets its level for its thread before those calls.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def set_level(self, level: int) -> None:
+        self._local.level = level
+
+    def compress(self, data: bytes, level: int | None = None) -> bytes:
+        chosen = getattr(self._local, "level", 3) if level is None else level
+        compressors = getattr(self._local, "compressors", None)
+        if compressors is None:
+            compressors = self._local.compressors = {}
+        compressor = compressors.get(chosen)
+        if compressor is None:
+            compressor = compressors[chosen] = zstandard.ZstdCompressor(level=chosen)
+        return compressor.compress(data)  # type: ignore[no-any-return]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(zstandard, name)
+
+
+_ZSTD = _LevelledZstd()
+mcap.writer.zstandard = _ZSTD  # type: ignore[attr-defined]
 
 
 class SessionWriter:
@@ -83,6 +127,11 @@ class SessionWriter:
     per 10 ms). Per-message overhead (record header, message index) dominated
     the file at one message per sample; 1 gives one sample per message.
     Buffered samples are written on flush/close, so a kill loses ≤ 10 ms more.
+    encoding: "protobuf" (format 2: the device topics /rft, /xsens/imu and
+    /xsens/mvn/pose as protobuf blocks, `daq.recording.binary`; the rest JSON) or
+    "json" (format 1, JSON throughout, as files before format 2). imu_block,
+    pose_block: tracker and MVN samples per message in format 2 (10: 100 ms).
+    zstd_level: the chunks' zstd level, 1-22 (bench/README.md: size and CPU per level).
     """
 
     def __init__(
@@ -96,8 +145,26 @@ class SessionWriter:
         tf_max_rate_hz: float | None = 30.0,
         wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
         wrench_block: int = 10,
+        encoding: str = "protobuf",
+        zstd_level: int = 3,
+        imu_block: int = 10,
+        pose_block: int = 10,
     ) -> None:
         self.path = os.fspath(path)
+        if encoding not in ENCODINGS:
+            raise RecordingError(f"{self.path}: encoding: expected one of {', '.join(ENCODINGS)}, got {encoding!r}")
+        if not isinstance(zstd_level, int) or zstd_level not in ZSTD_LEVELS:
+            raise RecordingError(f"{self.path}: zstd_level: expected an integer 1-22, got {zstd_level!r}")
+        self.encoding = encoding
+        self.format_version = "2" if encoding == "protobuf" else "1"
+        self._zstd_level = zstd_level
+        for name, value in (("imu_block", imu_block), ("pose_block", pose_block)):
+            if int(value) < 1:
+                raise RecordingError(f"{self.path}: {name}: expected ≥ 1 samples, got {value!r}")
+        self._imu_block = int(imu_block)
+        self._pose_block = int(pose_block)
+        self._imu_buffers: dict[str, list[ImuSample]] = {}
+        self._pose_buffer: list[PoseSample] = []
         if not chunk_interval_s > 0:
             raise RecordingError(f"{self.path}: chunk_interval_s: expected > 0, got {chunk_interval_s!r}")
         if wall_minus_monotonic_ns is None:
@@ -126,7 +193,8 @@ class SessionWriter:
             self._writer = Writer(
                 self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
             )
-            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{SESSION_FORMAT_VERSION}")
+            _ZSTD.set_level(self._zstd_level)
+            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{self.format_version}")
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
         meta = dict(metadata or {})
@@ -137,7 +205,7 @@ class SessionWriter:
                 "wall_minus_monotonic_ns": str(self.wall_minus_monotonic_ns),
                 "start_wall_ns": str(start_wall_ns),
                 "start_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_wall_ns / 1e9)),
-                "format_version": SESSION_FORMAT_VERSION,
+                "format_version": self.format_version,
                 "software_version": _software_version(),
             },
         )
@@ -157,9 +225,10 @@ class SessionWriter:
         with self._lock:
             if self._closed:
                 return
-            self._emit_wrench_blocks()
+            self._emit_blocks()
             self._closed = True
             try:
+                _ZSTD.set_level(self._zstd_level)
                 self._writer.finish()
                 self._file.flush()
                 os.fsync(self._file.fileno())
@@ -172,8 +241,9 @@ class SessionWriter:
         """Close the open chunk now and hand it to the OS (survives SIGKILL of this process)."""
         with self._lock:
             self._check_open()
-            self._emit_wrench_blocks()
+            self._emit_blocks()
             try:
+                _ZSTD.set_level(self._zstd_level)
                 self._writer.flush()
             except OSError as exc:
                 self._fail(exc)
@@ -210,13 +280,12 @@ class SessionWriter:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             schema_id = self._schemas.get(schema_name)
+            encoding, schema_encoding, data = schema_record(schema_name)
             if schema_id is None:
-                schema_id = self._writer.register_schema(
-                    name=schema_name, encoding="jsonschema", data=json.dumps(SCHEMAS[schema_name]).encode()
-                )
+                schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=data)
                 self._schemas[schema_name] = schema_id
             channel_id = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id, metadata=dict(metadata or {})
+                topic=topic, message_encoding=encoding, schema_id=schema_id, metadata=dict(metadata or {})
             )
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
@@ -231,6 +300,7 @@ class SessionWriter:
             raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono_ns}")
         with self._lock:
             self._check_open()
+            _ZSTD.set_level(self._zstd_level)
             try:
                 channel_id = self._channel(topic, schema_name, channel_meta)
                 lo = self._chunk_min_ns
@@ -279,25 +349,58 @@ class SessionWriter:
             return
         self._wrench_buffers[sensor] = []
         dividers = self._dividers.get(sensor)
-        self._add(
-            WRENCH_TOPIC.format(sensor),
-            "rhhi.RftWrench",
-            samples[0].host_ns,
-            encode_wrench_block(samples, decoded=dividers is None),
-            divider_metadata(dividers),
-        )
+        if self.encoding == "protobuf":
+            schema, payload = binary.SCHEMA_WRENCH, binary.encode_wrench_samples(samples, decoded=dividers is None)
+        else:
+            schema, payload = "rhhi.RftWrench", encode_wrench_block(samples, decoded=dividers is None)
+        self._add(WRENCH_TOPIC.format(sensor), schema, samples[0].host_ns, payload, divider_metadata(dividers))
 
-    def _emit_wrench_blocks(self) -> None:
+    def _emit_blocks(self) -> None:
         for sensor in list(self._wrench_buffers):
             self._emit_wrench_block(sensor)
+        for tracker in list(self._imu_buffers):
+            self._emit_imu_block(tracker)
+        self._emit_pose_block()
 
     def write_imu(self, sample: ImuSample) -> None:
-        """One tracker orientation on /xsens/imu/<tracker>."""
-        self._add(IMU_TOPIC.format(sample.tracker), "rhhi.XsensImu", sample.host_ns, encode_imu(sample))
+        """One tracker orientation on /xsens/imu/<tracker> (format 2: buffered into blocks of imu_block)."""
+        if self.encoding == "json":
+            self._add(IMU_TOPIC.format(sample.tracker), "rhhi.XsensImu", sample.host_ns, encode_imu(sample))
+            return
+        with self._lock:
+            self._check_open()
+            buffer = self._imu_buffers.setdefault(sample.tracker, [])
+            buffer.append(sample)
+            if len(buffer) >= self._imu_block:
+                self._emit_imu_block(sample.tracker)
+
+    def _emit_imu_block(self, tracker: str) -> None:
+        samples = self._imu_buffers.get(tracker)
+        if samples:
+            self._imu_buffers[tracker] = []
+            self._add(
+                IMU_TOPIC.format(tracker), binary.SCHEMA_IMU, samples[0].host_ns, binary.encode_imu_samples(samples)
+            )
 
     def write_pose(self, sample: PoseSample) -> None:
-        """One MVN sample on /xsens/mvn/pose."""
-        self._add(TOPIC_POSE, "rhhi.MvnPose", sample.host_ns, encode_pose(sample))
+        """One MVN sample on /xsens/mvn/pose (format 2: buffered into blocks of pose_block with the same segments)."""
+        if self.encoding == "json":
+            self._add(TOPIC_POSE, "rhhi.MvnPose", sample.host_ns, encode_pose(sample))
+            return
+        with self._lock:
+            self._check_open()
+            buffer = self._pose_buffer
+            if buffer and binary.pose_layout(buffer[0]) != binary.pose_layout(sample):
+                self._emit_pose_block()
+            self._pose_buffer.append(sample)
+            if len(self._pose_buffer) >= self._pose_block:
+                self._emit_pose_block()
+
+    def _emit_pose_block(self) -> None:
+        samples = self._pose_buffer
+        if samples:
+            self._pose_buffer = []
+            self._add(TOPIC_POSE, binary.SCHEMA_POSE, samples[0].host_ns, binary.encode_pose_samples(samples))
 
     def write_interaction(self, sample: InteractionSample) -> None:
         """One 100 Hz tick on /interaction (log time = the grid time)."""
@@ -438,6 +541,21 @@ class SessionWriter:
         meta = divider_metadata(self._dividers.get(sensor))
         with self._lock:
             self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
+        if self.encoding == "protobuf":
+            counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
+            values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
+            bits = np.asarray(ovl, dtype=np.int64)
+            for lo in range(0, n, self._wrench_block):
+                hi = min(n, lo + self._wrench_block)
+                payload = binary.encode_wrench_arrays(
+                    t[lo:hi],
+                    None if counts is None else counts[lo:hi],
+                    values[lo:hi] if decoded else None,
+                    bits[lo:hi],
+                    None,
+                )
+                self._add(topic, binary.SCHEMA_WRENCH, int(t[lo]), payload, meta)
+            return
         times = t.tolist()
         for lo in range(0, n, self._wrench_block):
             hi = min(n, lo + self._wrench_block)
@@ -480,8 +598,49 @@ class SessionWriter:
             if sample_time_fine is None
             else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
         )
+        if self.encoding == "protobuf":
+            with self._lock:
+                self._emit_imu_block(tracker)
+            quats = np.asarray(rows, dtype=np.float64)
+            pcs = [None if v == "null" else int(v) for v in pc]
+            stfs = [None if v == "null" else int(v) for v in stf]
+            for lo in range(0, n, self._imu_block):
+                hi = min(n, lo + self._imu_block)
+                payload = binary.encode_imu_arrays(t[lo:hi], quats[lo:hi], pcs[lo:hi], stfs[lo:hi])
+                self._add(topic, binary.SCHEMA_IMU, int(t[lo]), payload)
+            return
         for i, ti in enumerate(t.tolist()):
             self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
+
+    def write_pose_batch(
+        self,
+        host_ns: np.ndarray,
+        sample_counter: np.ndarray,
+        time_code_ms: np.ndarray,
+        segments: Mapping[int, tuple[np.ndarray, np.ndarray]],
+        joints: Mapping[tuple[int, int], np.ndarray] | None = None,
+    ) -> None:
+        """N MVN samples: host_ns, sample_counter, time_code_ms (N,); segments {ID: (positions (N, 3) m,
+        quaternions (N, 4) w-x-y-z)}; joints {(parent, child): angles (N, 3) degrees}."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        counters = np.asarray(sample_counter, dtype=np.int64).reshape(n).tolist()
+        codes = np.asarray(time_code_ms, dtype=np.int64).reshape(n).tolist()
+        seg = {
+            int(k): (_rows(self.path, TOPIC_POSE, p, n, 3), _rows(self.path, TOPIC_POSE, q, n, 4))
+            for k, (p, q) in segments.items()
+        }
+        jts = {(int(a), int(b)): _rows(self.path, TOPIC_POSE, v, n, 3) for (a, b), v in (joints or {}).items()}
+        for i, ti in enumerate(t.tolist()):
+            self.write_pose(
+                PoseSample(
+                    ti,
+                    counters[i],
+                    codes[i],
+                    {k: (np.asarray(p[i]), np.asarray(q[i])) for k, (p, q) in seg.items()},
+                    {k: np.asarray(v[i]) for k, v in jts.items()},
+                )
+            )
 
 
 def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:

@@ -61,6 +61,15 @@ def _strict_json(data: bytes):
     return json.loads(data, parse_constant=reject)
 
 
+def _protobuf_class(name: str, data: bytes):
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
 def _profile(n: int, rng: np.random.Generator):
     t = T0 + DT * np.arange(n, dtype=np.int64)
     q = rng.uniform(-1.5, 1.5, (n, 10))
@@ -192,14 +201,21 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
     with open(path, "rb") as f:
         counts: dict[str, int] = {}
         for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-            assert schema is not None and schema.encoding == "jsonschema"
+            assert schema is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema.encoding == "protobuf":  # the device blocks (format 2): decodable from the file's schema alone
+                assert channel.message_encoding == "protobuf"
+                assert channel.topic.startswith(("/rft/", "/xsens/"))
+                block = _protobuf_class(schema.name, schema.data).FromString(message.data)
+                assert message.log_time == block.mono_ns + OFFSET_NS
+                continue
+            assert schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
             assert json.loads(schema.data)["type"] == "object"
             body = _strict_json(message.data)
-            if "mono_ns" in body:  # a wrench block is logged at its first sample
+            if "mono_ns" in body:
                 first = body["mono_ns"][0] if isinstance(body["mono_ns"], list) else body["mono_ns"]
                 assert message.log_time == first + OFFSET_NS
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == w["counts"]
     with open(path, "rb") as f:
         summary = SeekingReader(f).get_summary()
@@ -459,11 +475,14 @@ def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
             w.write_tf(T0 + i * DT, [Transform("world", "pelvis", np.zeros(3), np.array([1.0, 0, 0, 0]))])
     with open(path, "rb") as f:
         bodies = {}
-        for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-            bodies.setdefault(channel.topic, []).append(json.loads(message.data))
+        for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+            if schema.encoding == "protobuf":
+                bodies.setdefault(channel.topic, []).append(
+                    _protobuf_class(schema.name, schema.data).FromString(message.data)
+                )
             if channel.topic == "/rft/forearm/wrench":
                 assert channel.metadata == {"force_divider": "50.0", "torque_divider": "1000.0"}
-    assert bodies["/rft/forearm/wrench"][0]["wrench"] == [] and bodies["/rft/clavicle/wrench"][0]["wrench"]
+    assert not bodies["/rft/forearm/wrench"][0].wrench_e4 and bodies["/rft/clavicle/wrench"][0].wrench_e4
     s = read_session(path)
     np.testing.assert_allclose(s.wrench["forearm"]["wrench"], [raw[0] / scale, np.full(6, 0.5), raw[1] / scale])
     np.testing.assert_allclose(s.wrench["clavicle"]["wrench"], [raw[0] / scale])

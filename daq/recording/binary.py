@@ -1,0 +1,438 @@
+"""The binary encoding of the raw device topics (format 2): protobuf blocks of samples, encoded and decoded with numpy.
+
+/rft/<sensor>/wrench, /xsens/imu/<tracker> and /xsens/mvn/pose carry most of a
+session's bytes and messages. Each message is a block of consecutive samples of
+one device (packed repeated fields, sample after sample), so a block is one
+protobuf message Foxglove decodes natively (schema encoding "protobuf", the
+FileDescriptorSet below) and one numpy conversion per field when read back.
+
+Values are written exactly as format 1's JSON text wrote them: integer counts
+as they are, quantities as integers in units of their decimals (a field named
+`..._e5` holds round(value * 1e5)), and read back as integer / 10^decimals, the
+same double the JSON text parsed to. A value that is not finite (JSON null in
+format 1) is written as `MISSING` and reads back as NaN. Times are the block's
+first host monotonic ns plus per-sample offsets.
+
+No official Foxglove schema covers these messages (a block of F/T samples, a
+tracker's quaternions, an MVN pose); the 100 Hz topics and the low-rate ones stay
+JSON, where Foxglove's plots and any JSON tool read them as they are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+from daq.recording.schema import DECIMALS_DEG, DECIMALS_MVN_QUAT, DECIMALS_POSITION, DECIMALS_QUAT, DECIMALS_WRENCH
+from daq.samples import ImuSample, PoseSample, WrenchSample
+
+MISSING = -(1 << 63)  # int64 min: the value was not finite (NaN / inf)
+_MISSING32 = -(1 << 31)  # the same in sint32 fields (time offsets, counters)
+
+_F = descriptor_pb2.FieldDescriptorProto
+# (name, number, type, repeated) per field; every message is proto3, package rhhi. "delta-coded": the
+# block's first sample as it is, then each sample minus the one before (per component; exact integers,
+# read back with a cumulative sum); "..._missing": the flat indices of values that were not finite.
+_MESSAGES: dict[str, list[tuple[str, int, int, bool]]] = {
+    "RftWrenchBlock": [
+        ("mono_ns", 1, _F.TYPE_INT64, False),  # host monotonic ns of the first sample
+        ("dt_ns", 2, _F.TYPE_SINT64, True),  # (n) host ns minus the previous sample's (0 for the first)
+        ("raw", 3, _F.TYPE_SINT32, True),  # (n 6) int16 counts, delta-coded; empty if the driver gave none
+        ("wrench_e4", 4, _F.TYPE_SINT64, True),  # (n 6) N, N·m × 1e4, delta-coded; empty: raw / channel dividers
+        ("overload", 5, _F.TYPE_UINT32, True),  # (n) OVL bits
+        ("bus_time_us", 6, _F.TYPE_SINT64, True),  # (n) CAN interface timestamps, µs, delta-coded
+        ("bus_time_missing", 7, _F.TYPE_UINT32, True),  # samples without a CAN timestamp
+        ("wrench_missing", 8, _F.TYPE_UINT32, True),
+    ],
+    "XsensImuBlock": [
+        ("mono_ns", 1, _F.TYPE_INT64, False),
+        ("dt_ns", 2, _F.TYPE_SINT64, True),
+        ("quaternion_e7", 3, _F.TYPE_SINT64, True),  # (n 4) [w, x, y, z] world<-sensor × 1e7, delta-coded
+        ("packet_counter", 4, _F.TYPE_SINT32, True),  # (n) uint16 PacketCounter, -1: none
+        ("sample_time_fine", 5, _F.TYPE_SINT64, True),  # (n) 10 kHz ticks, -1: none
+        ("quaternion_missing", 6, _F.TYPE_UINT32, True),
+    ],
+    "MvnPoseBlock": [
+        ("mono_ns", 1, _F.TYPE_INT64, False),
+        ("dt_ns", 2, _F.TYPE_SINT64, True),
+        ("sample_counter", 3, _F.TYPE_INT64, True),  # (n)
+        ("time_code_ms", 4, _F.TYPE_INT64, True),  # (n)
+        ("segment_ids", 5, _F.TYPE_UINT32, True),  # (S) MVN segment IDs, the same for every sample of a block
+        ("position_e3", 6, _F.TYPE_SINT64, True),  # (n S 3) m × 1e3, MVN world frame, delta-coded
+        ("quaternion_e5", 7, _F.TYPE_SINT64, True),  # (n S 4) [w, x, y, z] × 1e5, delta-coded
+        ("joint_parent", 8, _F.TYPE_UINT32, True),  # (J) parent point IDs
+        ("joint_child", 9, _F.TYPE_UINT32, True),  # (J) child point IDs
+        ("angles_e3", 10, _F.TYPE_SINT64, True),  # (n J 3) ZXY Euler angles, degrees × 1e3, delta-coded
+        ("position_missing", 11, _F.TYPE_UINT32, True),
+        ("quaternion_missing", 12, _F.TYPE_UINT32, True),
+        ("angles_missing", 13, _F.TYPE_UINT32, True),
+    ],
+}
+SCHEMA_NAMES = {name: f"rhhi.{name}" for name in _MESSAGES}
+SCHEMA_WRENCH, SCHEMA_IMU, SCHEMA_POSE = (SCHEMA_NAMES[n] for n in ("RftWrenchBlock", "XsensImuBlock", "MvnPoseBlock"))
+
+
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    fd = descriptor_pb2.FileDescriptorProto(name="rhhi/blocks.proto", package="rhhi", syntax="proto3")
+    for name, fields in _MESSAGES.items():
+        msg = fd.message_type.add(name=name)
+        for field_name, number, kind, repeated in fields:
+            msg.field.add(
+                name=field_name,
+                number=number,
+                type=kind,
+                label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
+                json_name=field_name,
+            )
+    return fd
+
+
+_FILE = _file_descriptor()
+# the MCAP schema data of each block type: a FileDescriptorSet holding the one file
+SCHEMA_DATA: bytes = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString()
+_pool = descriptor_pool.DescriptorPool()
+_pool.Add(_FILE)
+_CLASSES: dict[str, Any] = {
+    SCHEMA_NAMES[name]: message_factory.GetMessageClass(_pool.FindMessageTypeByName(f"rhhi.{name}"))
+    for name in _MESSAGES
+}
+
+
+def message_class(schema_name: str, schema_data: bytes | None = None) -> Any:
+    """The protobuf class of a block schema: this module's, or built from a file's own FileDescriptorSet."""
+    if schema_data is None or schema_data == SCHEMA_DATA:
+        return _CLASSES[schema_name]
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+
+
+# --------------------------------------------------------------------------- quantisation
+
+
+def _split(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = 134217729.0 * a  # Veltkamp: a = high + low, each with 26 significant bits
+    high = c - (c - a)
+    return high, a - high
+
+
+def quantize(values: Any, decimals: int) -> list[int]:
+    """round(value * 10^decimals) as ints (MISSING where not finite): the digits printf("%.{decimals}f") writes.
+
+    The product is rounded once more than the exact value is: where it lands on a
+    half exactly, the product's rounding error (Dekker's exact product) says which
+    way the exact value lies, so the integer is the one printf's decimal rounding gives.
+    """
+    x = np.asarray(values, dtype=np.float64).reshape(-1)
+    scale = 10.0**decimals
+    with np.errstate(invalid="ignore", over="ignore"):
+        p = x * scale
+        n = np.rint(p)
+        half = np.abs(p - np.trunc(p)) == 0.5
+        if half.any():
+            xh, xl = _split(x[half])
+            sh, sl = _split(np.array(scale))
+            ph = p[half]
+            err = ((xh * sh - ph) + xh * sl + xl * sh) + xl * sl
+            n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
+    ok = np.isfinite(n) & (np.abs(n) < 4.6e18)  # 2^62: deltas of two stay inside int64
+    if ok.all():
+        return n.astype(np.int64).tolist()  # type: ignore[no-any-return]
+    out = np.full(x.shape, MISSING, dtype=np.int64)
+    out[ok] = n[ok].astype(np.int64)
+    return out.tolist()  # type: ignore[no-any-return]
+
+
+def dequantize(values: Any, decimals: int) -> np.ndarray:
+    """integer / 10^decimals (correctly rounded: the double the decimal text parses to), NaN where MISSING."""
+    v = np.asarray(values, dtype=np.int64)
+    out = v / 10.0**decimals
+    out[v == MISSING] = np.nan
+    return out
+
+
+def _deltas(values: Any, n: int, decimals: int | None = None) -> tuple[list[int], list[int]]:
+    """Delta-code (n, w) values along the samples: (flat deltas, flat indices of non-finite values).
+
+    decimals None: the values are integers already (counts)."""
+    if decimals is None:
+        q = np.asarray(values, dtype=np.int64).reshape(n, -1)
+        missing: list[int] = []
+    else:
+        flat = np.array(quantize(values, decimals), dtype=np.int64)
+        gone = flat == MISSING
+        missing = np.flatnonzero(gone).tolist()
+        flat[gone] = 0
+        q = flat.reshape(n, -1)
+    d = np.diff(q, axis=0, prepend=np.zeros((1, q.shape[1]), dtype=np.int64))
+    return d.reshape(-1).tolist(), missing
+
+
+def _undelta(deltas: Any, n: int, decimals: int | None, missing: Any = ()) -> np.ndarray:
+    """The inverse of `_deltas`: (n, w) integers (decimals None) or values (NaN at the missing indices)."""
+    q = np.cumsum(np.array(deltas, dtype=np.int64).reshape(n, -1), axis=0)
+    if decimals is None:
+        return q
+    out = q / 10.0**decimals
+    if len(missing):
+        out.reshape(-1)[np.array(missing, dtype=np.int64)] = np.nan
+    return out
+
+
+def _times_of(message: Any, host_ns: Any) -> None:
+    t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+    message.mono_ns = int(t[0])
+    message.dt_ns.extend(np.diff(t, prepend=t[:1]).tolist())
+
+
+# --------------------------------------------------------------------------- encoders (one block per message)
+
+
+def encode_wrench_arrays(
+    host_ns: np.ndarray,
+    raw: np.ndarray | None,
+    wrench: np.ndarray | None,
+    overload: np.ndarray,
+    bus_time_s: np.ndarray | None,
+) -> bytes:
+    """A /rft block from arrays: host_ns (n,), raw (n, 6) counts or None, wrench (n, 6) or None, bus_time_s (n,)."""
+    m = _CLASSES[SCHEMA_WRENCH]()
+    n = len(host_ns)
+    _times_of(m, host_ns)
+    if raw is not None:
+        m.raw.extend(_deltas(raw, n)[0])
+    if wrench is not None:
+        deltas, missing = _deltas(wrench, n, DECIMALS_WRENCH)
+        m.wrench_e4.extend(deltas)
+        m.wrench_missing.extend(missing)
+    m.overload.extend(np.asarray(overload, dtype=np.int64).reshape(-1).tolist())
+    if bus_time_s is None:
+        m.bus_time_missing.extend(range(n))
+    else:
+        deltas, missing = _deltas(bus_time_s, n, 6)
+        if len(missing) < n:
+            m.bus_time_us.extend(deltas)
+        m.bus_time_missing.extend(missing)
+    return m.SerializeToString()  # type: ignore[no-any-return]
+
+
+def encode_wrench_samples(samples: Sequence[WrenchSample], decoded: bool) -> bytes:
+    """A /rft block of WrenchSamples (all with counts, or all without); decoded=False leaves N/N·m out of counts."""
+    with_raw = all(s.raw is not None for s in samples)
+    raw = np.array([s.raw for s in samples], dtype=np.int64) if with_raw else None
+    wrench = np.array([s.wrench for s in samples], dtype=np.float64) if decoded or not with_raw else None
+    bus = np.array([np.nan if s.bus_time_s is None else s.bus_time_s for s in samples], dtype=np.float64)
+    return encode_wrench_arrays(
+        np.array([s.host_ns for s in samples], dtype=np.int64),
+        raw,
+        wrench,
+        np.array([s.overload for s in samples], dtype=np.int64),
+        bus,
+    )
+
+
+def _none_as(values: Sequence[int | None] | np.ndarray | None, n: int) -> list[int]:
+    if values is None:
+        return [-1] * n
+    return [-1 if v is None else int(v) for v in (values.tolist() if isinstance(values, np.ndarray) else values)]
+
+
+def encode_imu_arrays(
+    host_ns: np.ndarray,
+    quaternion: np.ndarray,
+    packet_counter: Sequence[int | None] | np.ndarray | None,
+    sample_time_fine: Sequence[int | None] | np.ndarray | None,
+) -> bytes:
+    """A /xsens/imu block: host_ns (n,), quaternion (n, 4), counters (n,) (None: none)."""
+    m = _CLASSES[SCHEMA_IMU]()
+    n = len(host_ns)
+    _times_of(m, host_ns)
+    deltas, missing = _deltas(quaternion, n, DECIMALS_QUAT)
+    m.quaternion_e7.extend(deltas)
+    m.quaternion_missing.extend(missing)
+    m.packet_counter.extend(_none_as(packet_counter, n))
+    m.sample_time_fine.extend(_none_as(sample_time_fine, n))
+    return m.SerializeToString()  # type: ignore[no-any-return]
+
+
+def encode_imu_samples(samples: Sequence[ImuSample]) -> bytes:
+    return encode_imu_arrays(
+        np.array([s.host_ns for s in samples], dtype=np.int64),
+        np.array([s.quaternion for s in samples], dtype=np.float64),
+        [s.packet_counter for s in samples],
+        [s.sample_time_fine for s in samples],
+    )
+
+
+def pose_layout(sample: PoseSample) -> tuple[tuple[int, ...], tuple[tuple[int, int], ...]]:
+    """The segment IDs and joints of an MVN sample: samples of one block share them."""
+    return tuple(sorted(int(k) for k in sample.segments)), tuple(sorted((int(a), int(b)) for a, b in sample.joints))
+
+
+def encode_pose_arrays(
+    host_ns: Any,
+    sample_counter: Any,
+    time_code_ms: Any,
+    segment_ids: Sequence[int],
+    positions: np.ndarray,
+    quaternions: np.ndarray,
+    joints: Sequence[tuple[int, int]],
+    angles: np.ndarray,
+) -> bytes:
+    """A /xsens/mvn/pose block: (n,) times and counters; positions (n, S, 3),
+    quaternions (n, S, 4), angles (n, J, 3)."""
+    m = _CLASSES[SCHEMA_POSE]()
+    n = len(host_ns)
+    _times_of(m, host_ns)
+    m.sample_counter.extend(np.asarray(sample_counter, dtype=np.int64).reshape(n).tolist())
+    m.time_code_ms.extend(np.asarray(time_code_ms, dtype=np.int64).reshape(n).tolist())
+    m.segment_ids.extend([int(i) for i in segment_ids])
+    m.joint_parent.extend([int(a) for a, _ in joints])
+    m.joint_child.extend([int(b) for _, b in joints])
+    for field, values, decimals, count in (
+        ("position", positions, DECIMALS_POSITION, len(segment_ids)),
+        ("quaternion", quaternions, DECIMALS_MVN_QUAT, len(segment_ids)),
+        ("angles", angles, DECIMALS_DEG, len(joints)),
+    ):
+        if count:
+            deltas, missing = _deltas(values, n, decimals)
+            getattr(m, f"{field}_e{decimals}").extend(deltas)
+            getattr(m, f"{field}_missing").extend(missing)
+    return m.SerializeToString()  # type: ignore[no-any-return]
+
+
+def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
+    """A /xsens/mvn/pose block of samples with the same segments and joints (`pose_layout`)."""
+    ids, joints = pose_layout(samples[0])
+    n = len(samples)
+    return encode_pose_arrays(
+        [s.host_ns for s in samples],
+        [s.sample_counter for s in samples],
+        [s.time_code_ms for s in samples],
+        ids,
+        np.array([[s.segments[i][0] for i in ids] for s in samples], dtype=np.float64).reshape(n, len(ids), 3),
+        np.array([[s.segments[i][1] for i in ids] for s in samples], dtype=np.float64).reshape(n, len(ids), 4),
+        joints,
+        np.array([[s.joints[j] for j in joints] for s in samples], dtype=np.float64).reshape(n, len(joints), 3),
+    )
+
+
+# --------------------------------------------------------------------------- decoders (all blocks of one topic)
+
+
+def _ints(values: Any) -> np.ndarray:
+    return np.array(values, dtype=np.int64)
+
+
+def _times(m: Any) -> np.ndarray:
+    return m.mono_ns + np.cumsum(_ints(m.dt_ns))
+
+
+def _by_time(times: list[np.ndarray], **columns: list[np.ndarray]) -> dict[str, np.ndarray]:
+    t = np.concatenate(times) if times else _ints([])
+    order = np.argsort(t, kind="stable")
+    return {"t_ns": t[order], **{k: np.concatenate(v)[order] for k, v in columns.items()}}
+
+
+def decode_wrench_blocks(cls: Any, payloads: Sequence[bytes], scale: np.ndarray | None, topic: str) -> dict[str, Any]:
+    """The /rft blocks of one sensor -> the arrays of `daq.recording.decode.decode_wrench_blocks`, by time."""
+    from daq.errors import RecordingError
+
+    t, raw, wrench, overload, bus = [], [np.zeros((0, 6))], [np.zeros((0, 6))], [_ints([])], [np.zeros(0)]
+    for payload in payloads:
+        m = cls.FromString(payload)
+        times = _times(m)
+        n = times.size
+        counts = _undelta(m.raw, n, None).astype(np.float64) if len(m.raw) else np.full((n, 6), np.nan)
+        if len(m.wrench_e4):
+            values = _undelta(m.wrench_e4, n, DECIMALS_WRENCH, m.wrench_missing)
+        elif scale is not None and len(m.raw):
+            values = counts / scale
+        else:
+            raise RecordingError(f"{topic}: a block has neither wrench values nor counts with dividers")
+        b = _undelta(m.bus_time_us, n, 6, m.bus_time_missing).reshape(n) if len(m.bus_time_us) else np.full(n, np.nan)
+        t.append(times)
+        raw.append(counts)
+        wrench.append(values)
+        overload.append(_ints(m.overload).reshape(n))
+        bus.append(b)
+    return _by_time(t, wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
+
+
+def decode_imu_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, np.ndarray]:
+    """The /xsens/imu blocks of one tracker -> {"t_ns", "quaternion" (M, 4), counters (M,) (nan: none)}, by time."""
+    t, quat, pc, stf = [], [np.zeros((0, 4))], [_ints([])], [_ints([])]
+    for payload in payloads:
+        m = cls.FromString(payload)
+        times = _times(m)
+        t.append(times)
+        quat.append(_undelta(m.quaternion_e7, times.size, DECIMALS_QUAT, m.quaternion_missing))
+        pc.append(_ints(m.packet_counter))
+        stf.append(_ints(m.sample_time_fine))
+    out = _by_time(t, quaternion=quat, packet_counter=pc, sample_time_fine=stf)
+    for key in ("packet_counter", "sample_time_fine"):
+        counter = out[key].astype(np.float64)
+        counter[counter < 0] = np.nan
+        out[key] = counter
+    return out
+
+
+def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
+    """The /xsens/mvn/pose blocks -> the arrays of `daq.recording.decode.decode_pose`, by time."""
+    blocks = []
+    for payload in payloads:
+        m = cls.FromString(payload)
+        times = _times(m)
+        n = times.size
+        ids = [int(i) for i in m.segment_ids]
+        joints = list(zip((int(a) for a in m.joint_parent), (int(b) for b in m.joint_child), strict=True))
+        empty = np.zeros((n, 0))
+        pos = _undelta(m.position_e3, n, DECIMALS_POSITION, m.position_missing) if ids else empty
+        quat = _undelta(m.quaternion_e5, n, DECIMALS_MVN_QUAT, m.quaternion_missing) if ids else empty
+        ang = _undelta(m.angles_e3, n, DECIMALS_DEG, m.angles_missing) if joints else empty
+        blocks.append(
+            (
+                times,
+                _ints(m.sample_counter),
+                _ints(m.time_code_ms),
+                ids,
+                joints,
+                pos.reshape(n, len(ids), 3),
+                quat.reshape(n, len(ids), 4),
+                ang.reshape(n, len(joints), 3),
+            )
+        )
+    segment_ids = sorted({i for b in blocks for i in b[3]})
+    joints = sorted({j for b in blocks for j in b[4]})
+    seg_index = {sid: k for k, sid in enumerate(segment_ids)}
+    joint_index = {j: k for k, j in enumerate(joints)}
+    m_total = sum(b[0].size for b in blocks)
+    positions = np.full((m_total, len(segment_ids), 3), np.nan)
+    quaternions = np.full((m_total, len(segment_ids), 4), np.nan)
+    angles = np.full((m_total, len(joints), 3), np.nan)
+    row = 0
+    for times, _, _, ids, block_joints, pos, quat, ang in blocks:
+        rows = slice(row, row + times.size)
+        cols = [seg_index[i] for i in ids]
+        positions[rows, cols] = pos
+        quaternions[rows, cols] = quat
+        angles[rows, [joint_index[j] for j in block_joints]] = ang
+        row += times.size
+    out = _by_time(
+        [b[0] for b in blocks],
+        sample_counter=[_ints([])] + [b[1] for b in blocks],
+        time_code_ms=[_ints([])] + [b[2] for b in blocks],
+    )
+    order = np.argsort(np.concatenate([b[0] for b in blocks]) if blocks else _ints([]), kind="stable")
+    out.update(
+        segment_ids=np.array(segment_ids, dtype=np.int64),
+        positions=positions[order],
+        quaternions=quaternions[order],
+        joints=joints,
+        joint_angles_deg=angles[order],
+    )
+    return out
