@@ -33,6 +33,7 @@ import numpy as np
 
 from daq import clock
 from daq.bias_capture import BiasCapture
+from daq.body.urdf import model_to_urdf
 from daq.consumers import Consumer, ConsumerSet, ControlledConsumer
 from daq.control import ControlServer, SessionState
 from daq.devices.mvn import MvnSampleJoiner
@@ -341,15 +342,16 @@ class Daemon:
                 f"stream {gap['stream']}: gap of {gap['ticks']} ticks "
                 f"({gap['ticks'] / self.settings.rate_hz:.2f} s), data is back"
             )
-        if self.recorder.recording:
+        if self.recorder.recording or getattr(self.recorder, "mirror", None) is not None:
             if self.ground_truth is not None:
                 tau = self.ground_truth(tick.t_ns)
                 if tau is not None:
                     self.recorder.write_ground_truth(tick.t_ns, tau)
             if self._tick_index % TF_EVERY_TICKS == 0:
-                from daq.recording import tf_from_poses
+                from daq.recording.native import body_transforms
 
-                self.recorder.write_tf(tick.t_ns, tf_from_poses(self.body.segment_poses(sample.q)))
+                self.recorder.write_tf(tick.t_ns, body_transforms(self.body, sample.q))
+                self.recorder.write_scene(tick.t_ns, sample.wrenches)
         self._tick_index += 1
         if self._next_diag_ns is None:
             self._next_diag_ns = tick.t_ns + 1_000_000_000
@@ -437,6 +439,19 @@ class Daemon:
             k += 1
         return path
 
+    def serve_live(self, host: str, port: int) -> Any:
+        """Serve the stream over the Foxglove WebSocket protocol (daq.recording.live); returns the server."""
+        from daq.recording.live import LiveServer
+
+        server = LiveServer(
+            host,
+            port,
+            wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
+            wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
+        )
+        self.recorder.mirror = server
+        return server
+
     def _cmd_session_start(self, request: dict[str, Any]) -> dict[str, Any]:
         cfg = self.config
         subject = dict(request.get("subject") or {"height_m": cfg.subject.height_m, "mass_kg": cfg.subject.mass_kg})
@@ -478,6 +493,8 @@ class Daemon:
             metadata,
             calibration_toml=self.calibration.to_toml(),
             extra_metadata={f"device/{name}": info for name, info in devices.items()},
+            urdf=model_to_urdf(self.body),
+            zstd_level=cfg.recording.zstd_level,
             wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
             wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
         )

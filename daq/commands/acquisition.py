@@ -80,6 +80,13 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         help="start even if a device does not answer (a warning, and a gap in its stream)",
     )
     run.add_argument("--socket", metavar="PATH", help="control socket path (default: the config's control.socket_path)")
+    run.add_argument(
+        "--live",
+        metavar="[HOST:]PORT",
+        help="also serve the stream over the Foxglove WebSocket protocol (open ws://HOST:PORT in the Foxglove "
+        "app): the recording's channels and schemas, with or without a session open; HOST defaults to "
+        "127.0.0.1 (this machine only; 0.0.0.0 for the lab network). Needs the `live` extra (foxglove-sdk)",
+    )
     for extension in extensions:
         extension.add_arguments(run)
     sim = run.add_argument_group("simulation (--simulate)")
@@ -216,6 +223,10 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         raise DaqError(f"--duration: expected a number of seconds > 0, got {args.duration}")
     if not args.speed > 0:
         raise DaqError(f"--speed: expected a factor > 0, got {args.speed}")
+    if args.live:
+        from daq.recording.live import parse_address
+
+        parse_address(args.live)  # a bad address stops here, before any device is opened
     calibration_path = Path(args.calibration) if args.calibration else config.calibration.file
     calibration = load_calibration(calibration_path, missing_ok=not args.calibration)
     out_dir = Path(args.out) if args.out else config.recording.directory
@@ -230,6 +241,7 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         daemon = Daemon(
             config, calibration, out_dir, allow_missing=args.allow_missing, calibration_path=calibration_path
         )
+        _serve_live(daemon, args)
         _prepare(daemon, args, extensions)
         _install_stop(daemon, stop_reason)
         daemon.start()
@@ -281,6 +293,7 @@ def _run_simulated(
                 ground_truth=getattr(lab, "ground_truth_tau", None),
                 simulated=True,
             )
+            _serve_live(daemon, args)
             _prepare(daemon, args, extensions)
             _install_stop(daemon, stop_reason)
             daemon.start()
@@ -297,6 +310,23 @@ def _run_simulated(
     if stop_reason:
         return 130 if stop_reason[0] == "SIGINT" else 143
     return 0
+
+
+def _serve_live(daemon: Daemon, args: argparse.Namespace) -> None:
+    """--live [HOST:]PORT: the daemon's recorder mirrors every write to a Foxglove WebSocket server."""
+    if not getattr(args, "live", None):
+        return
+    from daq.recording.live import parse_address
+
+    host, port = parse_address(args.live)
+    try:
+        server = daemon.serve_live(host, port)
+    except BaseException:
+        daemon.stop()
+        raise
+    print(
+        f"rhhi daq: live on ws://{host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)", file=sys.stderr
+    )
 
 
 def _prepare(daemon: Daemon, args: argparse.Namespace, extensions: Sequence[DaemonExtension]) -> None:

@@ -152,7 +152,8 @@ class _Collected:
         if not self.raw and (topic.startswith(("/rft/", "/xsens/")) or topic == TOPIC_DIAGNOSTICS):
             return
         if channel.message_encoding == "protobuf":
-            self.binary_topics.setdefault(topic, []).append(record.data)
+            if topic.startswith(("/rft/", "/xsens/")):  # the device blocks; /tf, /scene, /log are for viewers
+                self.binary_topics.setdefault(topic, []).append(record.data)
             return
         if channel.message_encoding != "json":
             return

@@ -42,8 +42,14 @@ class Recorder(Consumer):
 
     name = "recorder"
 
-    def __init__(self, writer_factory: WriterFactory | None = None, max_queue: int = 200_000) -> None:
+    def __init__(
+        self, writer_factory: WriterFactory | None = None, max_queue: int = 200_000, mirror: Any = None
+    ) -> None:
         self.writer_factory = writer_factory or _default_factory
+        # a SessionWriter-like object that gets every write too, with or without a session file
+        # (daq.recording.live.LiveServer: the session served to the Foxglove app); its failures are counted
+        self.mirror = mirror
+        self.mirror_errors = 0
         self.max_queue = max_queue
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._writer: Any = None
@@ -66,14 +72,16 @@ class Recorder(Consumer):
         *,
         calibration_toml: str | None = None,
         extra_metadata: Mapping[str, Mapping[str, str]] | None = None,
+        urdf: str | None = None,
         **options: Any,
     ) -> None:
-        """Open the session file; raises RecordingError if it cannot be created."""
+        """Open the session file; raises RecordingError if it cannot be created (urdf: the body's URDF to attach)."""
         self.error = None
         self.queue_drops = self.dropped_after_error = 0
         self.handed = {}
         done: dict[str, Any] = {}
-        self._call(("open", Path(path), dict(metadata), calibration_toml, dict(extra_metadata or {}), options, done))
+        extra = dict(extra_metadata or {})
+        self._call(("open", Path(path), dict(metadata), calibration_toml, extra, urdf, options, done))
         if "error" in done:
             raise RecordingError(done["error"])
         self._active = True
@@ -96,10 +104,11 @@ class Recorder(Consumer):
         return self._active and self.error is None
 
     def _submit(self, method: str, *args: Any, **kwargs: Any) -> None:
-        """Queue one SessionWriter call for the writer thread (nothing while no session file is open)."""
+        """Queue one SessionWriter call for the writer thread (nothing while no session file is open nor a mirror)."""
         if not self._active:
-            return
-        if self.error is not None:
+            if self.mirror is None:
+                return
+        elif self.error is not None and self.mirror is None:
             self.dropped_after_error += 1
             return
         if self._queue.qsize() >= self.max_queue:
@@ -122,8 +131,12 @@ class Recorder(Consumer):
         self._submit("write_ground_truth", t_ns, tau)
 
     def write_tf(self, host_ns: int, transforms: Any) -> None:
-        """The body model's segment poses on /tf (daq.recording.tf_from_poses)."""
+        """The body model's frames on /tf (daq.recording.native.body_transforms)."""
         self._submit("write_tf", host_ns, transforms)
+
+    def write_scene(self, host_ns: int, wrenches: np.ndarray) -> None:
+        """The cuffs' forces as arrows on /scene/cuffs (wrenches (3, 6), sensor frames)."""
+        self._submit("write_scene", host_ns, np.array(wrenches, dtype=np.float64))
 
     # -- Consumer ----------------------------------------------------------------------------------
     def on_raw(self, sample: Any) -> None:
@@ -155,6 +168,8 @@ class Recorder(Consumer):
             self.close_session()
         self._queue.put(("stop", ()))
         self._thread.join(timeout=30)
+        if self.mirror is not None:
+            self.mirror.close()
 
     def counters(self) -> dict[str, Any]:
         return {
@@ -166,6 +181,7 @@ class Recorder(Consumer):
             "handed": dict(self.handed),
             "queue_drops": self.queue_drops,
             "dropped_after_error": self.dropped_after_error,
+            **({"live": {"url": self.mirror.path, "errors": self.mirror_errors}} if self.mirror is not None else {}),
         }
 
     # -- the writer thread -------------------------------------------------------------------------
@@ -184,16 +200,30 @@ class Recorder(Consumer):
                 if kind == "call":
                     self._control(item[1])
                     item[2].set()
-                elif self._writer is not None:
+                else:
                     self._write(kind, item[1], item[2])
             now = time.monotonic()
-            if self._writer is not None and now - last_flush_check > 0.1:
+            if now - last_flush_check > 0.1:
                 last_flush_check = now
-                self._guard(self._writer.flush_if_due)
+                if self._writer is not None:
+                    self._guard(self._writer.flush_if_due)
+                if self.mirror is not None:
+                    self._mirror_call("flush_if_due", (), {})
 
     def _write(self, method: str, args: tuple, kwargs: dict[str, Any]) -> None:
-        self._guard(getattr(self._writer, method), *args, **kwargs)
-        self.written += 1
+        if self._writer is not None:
+            self._guard(getattr(self._writer, method), *args, **kwargs)
+            self.written += 1
+        if self.mirror is not None:
+            self._mirror_call(method, args, kwargs)
+
+    def _mirror_call(self, method: str, args: tuple, kwargs: dict[str, Any]) -> None:
+        try:
+            getattr(self.mirror, method)(*args, **kwargs)
+        except Exception as exc:  # a live view must never stop the recording
+            self.mirror_errors += 1
+            if self.mirror_errors == 1:
+                print(f"rhhi daq: live view: {type(exc).__name__}: {exc} (counted, recording goes on)", file=sys.stderr)
 
     def _guard(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
         try:
@@ -216,7 +246,7 @@ class Recorder(Consumer):
 
     def _control(self, item: tuple) -> None:
         if item[0] == "open":
-            _, path, metadata, calibration_toml, extra, options, done = item
+            _, path, metadata, calibration_toml, extra, urdf, options, done = item
             if self._writer is not None:
                 self._finish({})
             try:
@@ -226,6 +256,8 @@ class Recorder(Consumer):
                     writer.write_metadata(name, record)
                 if calibration_toml is not None:
                     writer.attach_calibration(calibration_toml)
+                if urdf is not None:
+                    writer.attach_urdf(urdf)
             except (RecordingError, OSError) as exc:
                 done["error"] = str(exc)
                 return

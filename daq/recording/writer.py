@@ -28,24 +28,29 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from daq.errors import RecordingError
 from daq.recording import binary
+from daq.recording.bulk import BulkWrites
 from daq.recording.encode import (
     FMT_GROUND_TRUTH,
-    FMT_IMU,
     FMT_PREDICTION,
-    FMT_WRENCH_BLOCK,
     Transform,
     compact_json,
     encode_imu,
     encode_interaction,
-    encode_interaction_values,
     encode_pose,
     encode_tf,
     encode_wrench_block,
     finish_payload,
-    vec_format,
+)
+from daq.recording.native import (
+    NATIVE_SCHEMA_DATA,
+    TOPIC_LOG,
+    TOPIC_SCENE,
+    encode_cuff_arrows,
+    encode_frame_transforms,
+    encode_log,
+    event_text,
 )
 from daq.recording.schema import (
-    DECIMALS_WRENCH,
     IMU_TOPIC,
     PREDICTION_TOPIC,
     PROFILE,
@@ -59,16 +64,21 @@ from daq.recording.schema import (
     WRENCH_TOPIC,
     divider_metadata,
 )
-from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
+from daq.samples import N_JOINTS, ImuSample, InteractionSample, PoseSample, WrenchSample
 
 ENCODINGS = ("protobuf", "json")  # format 2 (binary device topics) and format 1 (JSON throughout)
 ZSTD_LEVELS = range(1, 23)
 
 
-def schema_record(schema_name: str) -> tuple[str, str, bytes]:
-    """(message encoding, schema encoding, schema data) of a schema name: the MCAP channel and schema records."""
+def schema_record(schema_name: str, encoding: str = "protobuf") -> tuple[str, str, bytes]:
+    """(message encoding, schema encoding, schema data) of a schema name in a file of `encoding`.
+
+    Format 2 writes the device blocks and Foxglove's own types (/tf, /scene/cuffs, /log) as protobuf
+    with their schemas as FileDescriptorSets; everything else is JSON with a JSON Schema."""
     if schema_name in binary.SCHEMA_NAMES.values():
         return "protobuf", "protobuf", binary.SCHEMA_DATA
+    if encoding == "protobuf" and schema_name in NATIVE_SCHEMA_DATA:
+        return "protobuf", "protobuf", NATIVE_SCHEMA_DATA[schema_name]
     return "json", "jsonschema", json.dumps(SCHEMAS[schema_name]).encode()
 
 
@@ -104,7 +114,7 @@ _ZSTD = _LevelledZstd()
 mcap.writer.zstandard = _ZSTD  # type: ignore[attr-defined]
 
 
-class SessionWriter:
+class SessionWriter(BulkWrites):
     """Write one session to an MCAP file; thread-safe; a context manager.
 
     path: the .mcap file (created/overwritten). metadata: the session metadata
@@ -187,16 +197,7 @@ class SessionWriter:
         self._chunk_max_ns = 0
         self._chunk_opened_real_ns = 0
         self._closed = False
-        try:
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
-            self._writer = Writer(
-                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
-            )
-            _ZSTD.set_level(self._zstd_level)
-            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{self.format_version}")
-        except OSError as exc:
-            raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
+        self._open_output(chunk_size_bytes)
         meta = dict(metadata or {})
         start_wall_ns = time.monotonic_ns() + self.wall_minus_monotonic_ns
         self.write_metadata(
@@ -213,6 +214,19 @@ class SessionWriter:
         self.write_metadata("rhhi.session", {"json": compact_json(meta)})
 
     # -- lifecycle
+
+    def _open_output(self, chunk_size_bytes: int) -> None:
+        """Create the file and start the MCAP writer (a live mirror publishes instead: daq.recording.live)."""
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
+            self._writer = Writer(
+                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
+            )
+            _ZSTD.set_level(self._zstd_level)
+            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{self.format_version}")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
 
     def __enter__(self) -> SessionWriter:
         return self
@@ -280,7 +294,7 @@ class SessionWriter:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             schema_id = self._schemas.get(schema_name)
-            encoding, schema_encoding, data = schema_record(schema_name)
+            encoding, schema_encoding, data = schema_record(schema_name, self.encoding)
             if schema_id is None:
                 schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=data)
                 self._schemas[schema_name] = schema_id
@@ -426,6 +440,9 @@ class SessionWriter:
             raise RecordingError(f"{self.path}: /events: 'kind' and 'mono_ns' are reserved field names")
         body = {"kind": str(kind), "mono_ns": int(host_ns), **fields}
         self._add(TOPIC_EVENTS, "rhhi.Event", host_ns, compact_json(body).encode())
+        if self.encoding == "protobuf":  # the same event as a line in Foxglove's Log panel
+            wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+            self._add(TOPIC_LOG, "foxglove.Log", host_ns, encode_log(wall_ns, event_text(str(kind), fields)))
 
     def write_diagnostics(self, host_ns: int, diagnostics: Mapping[str, Any]) -> None:
         """A free-form diagnostics dict (rates, drops, parse errors, overloads, latency) on /diagnostics."""
@@ -443,8 +460,23 @@ class SessionWriter:
                 # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
                 due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
                 self._tf_due_ns = due
-        payload = encode_tf(int(host_ns) + self.wall_minus_monotonic_ns, transforms)
+        wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+        payload = (
+            encode_frame_transforms(wall_ns, transforms)
+            if self.encoding == "protobuf"
+            else encode_tf(wall_ns, transforms)
+        )
         self._add(TOPIC_TF, "foxglove.FrameTransforms", host_ns, payload)
+
+    def write_scene(self, host_ns: int, wrenches: np.ndarray) -> None:
+        """The cuffs' forces (compensated wrenches (3, 6), sensor frames) as arrows on /scene/cuffs
+        (foxglove.SceneUpdate; call at a low rate, e.g. with /tf)."""
+        wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+        self._add(TOPIC_SCENE, "foxglove.SceneUpdate", host_ns, encode_cuff_arrows(wall_ns, wrenches))
+
+    def attach_urdf(self, urdf_text: str, name: str = "body.urdf") -> None:
+        """Attach the session's body model as URDF (`rhhi model --urdf`), for viewers such as Foxglove."""
+        self._attach(name, "application/xml", urdf_text.encode())
 
     def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """An MCAP metadata record (string values), e.g. sensor identities found at start-up."""
@@ -458,196 +490,16 @@ class SessionWriter:
     def attach_calibration(self, toml_text: str | bytes, name: str = "calibration.toml") -> None:
         """Attach the calibration file (TOML text) as it was when the session ran."""
         data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
+        self._attach(name, "application/toml", data)
+
+    def _attach(self, name: str, media_type: str, data: bytes) -> None:
         now = time.time_ns()
         with self._lock:
             self._check_open()
             try:
-                self._writer.add_attachment(
-                    create_time=now, log_time=now, name=name, media_type="application/toml", data=data
-                )
+                self._writer.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type, data=data)
             except OSError as exc:
                 self._fail(exc)
-
-    # -- bulk writes (offline writers: hw_sim cohort)
-
-    def write_interaction_batch(
-        self,
-        t_ns: np.ndarray,
-        q: np.ndarray,
-        qdot: np.ndarray,
-        tau: np.ndarray,
-        wrenches: np.ndarray,
-        missing: Sequence[Sequence[str]] | None = None,
-    ) -> None:
-        """N ticks at once. t_ns: (N,) monotonic ns; q, qdot, tau: (N, 10); wrenches: (N, 3, 6)."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        try:
-            values = np.concatenate(
-                [
-                    np.asarray(q, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(qdot, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(tau, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(wrenches, dtype=float).reshape(n, len(SENSOR_NAMES) * 6),
-                ],
-                axis=1,
-            ).tolist()
-        except ValueError as exc:
-            raise RecordingError(
-                f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
-                f"wrenches (N, 3, 6): {exc}"
-            ) from exc
-        for i, ti in enumerate(t.tolist()):
-            self._add(
-                TOPIC_INTERACTION,
-                "rhhi.Interaction",
-                ti,
-                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ()),
-            )
-
-    def write_ground_truth_batch(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
-        """t_ns: (N,), tau: (N, 10) N·m."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        rows = _rows(self.path, TOPIC_GROUND_TRUTH, tau, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", ti, finish_payload(FMT_GROUND_TRUTH % (ti, *row)))
-
-    def write_prediction_batch(self, learner: str, t_ns: np.ndarray, tau_hat: np.ndarray) -> None:
-        """t_ns: (N,), tau_hat: (N, 10) N·m."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        topic = PREDICTION_TOPIC.format(learner)
-        rows = _rows(self.path, topic, tau_hat, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(topic, "rhhi.Prediction", ti, finish_payload(FMT_PREDICTION % (ti, *row, "[]")))
-
-    def write_wrench_batch(
-        self,
-        sensor: str,
-        host_ns: np.ndarray,
-        wrench: np.ndarray,
-        raw: np.ndarray | None = None,
-        overload: np.ndarray | None = None,
-    ) -> None:
-        """host_ns: (N,), wrench: (N, 6) N/N·m, raw: (N, 6) int counts, overload: (N,) int bits."""
-        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        topic = WRENCH_TOPIC.format(sensor)
-        rows = _rows(self.path, topic, wrench, n, 6)
-        raws = []
-        if raw is not None:
-            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
-        ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
-        decoded = self._dividers.get(sensor) is None or raw is None
-        meta = divider_metadata(self._dividers.get(sensor))
-        with self._lock:
-            self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
-        if self.encoding == "protobuf":
-            counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
-            values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
-            bits = np.asarray(ovl, dtype=np.int64)
-            for lo in range(0, n, self._wrench_block):
-                hi = min(n, lo + self._wrench_block)
-                payload = binary.encode_wrench_arrays(
-                    t[lo:hi],
-                    None if counts is None else counts[lo:hi],
-                    values[lo:hi] if decoded else None,
-                    bits[lo:hi],
-                    None,
-                )
-                self._add(topic, binary.SCHEMA_WRENCH, int(t[lo]), payload, meta)
-            return
-        times = t.tolist()
-        for lo in range(0, n, self._wrench_block):
-            hi = min(n, lo + self._wrench_block)
-            wrench_text = ""
-            if decoded:
-                values = [v for row in rows[lo:hi] for v in row]
-                wrench_text = vec_format(len(values), DECIMALS_WRENCH) % tuple(values)
-            payload = finish_payload(
-                FMT_WRENCH_BLOCK
-                % (
-                    ",".join(map(str, times[lo:hi])),
-                    ",".join(["null"] * (hi - lo)),
-                    ",".join(raws[lo:hi]),
-                    wrench_text,
-                    ",".join(map(str, ovl[lo:hi])),
-                )
-            )
-            self._add(topic, "rhhi.RftWrench", times[lo], payload, meta)
-
-    def write_imu_batch(
-        self,
-        tracker: str,
-        host_ns: np.ndarray,
-        quaternion: np.ndarray,
-        packet_counter: np.ndarray | None = None,
-        sample_time_fine: np.ndarray | None = None,
-    ) -> None:
-        """host_ns: (N,), quaternion: (N, 4) [w, x, y, z], counters: (N,) ints."""
-        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        topic = IMU_TOPIC.format(tracker)
-        rows = _rows(self.path, topic, quaternion, n, 4)
-        pc = (
-            ["null"] * n
-            if packet_counter is None
-            else [str(v) for v in np.asarray(packet_counter).astype(np.int64).tolist()]
-        )
-        stf = (
-            ["null"] * n
-            if sample_time_fine is None
-            else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
-        )
-        if self.encoding == "protobuf":
-            with self._lock:
-                self._emit_imu_block(tracker)
-            quats = np.asarray(rows, dtype=np.float64)
-            pcs = [None if v == "null" else int(v) for v in pc]
-            stfs = [None if v == "null" else int(v) for v in stf]
-            for lo in range(0, n, self._imu_block):
-                hi = min(n, lo + self._imu_block)
-                payload = binary.encode_imu_arrays(t[lo:hi], quats[lo:hi], pcs[lo:hi], stfs[lo:hi])
-                self._add(topic, binary.SCHEMA_IMU, int(t[lo]), payload)
-            return
-        for i, ti in enumerate(t.tolist()):
-            self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
-
-    def write_pose_batch(
-        self,
-        host_ns: np.ndarray,
-        sample_counter: np.ndarray,
-        time_code_ms: np.ndarray,
-        segments: Mapping[int, tuple[np.ndarray, np.ndarray]],
-        joints: Mapping[tuple[int, int], np.ndarray] | None = None,
-    ) -> None:
-        """N MVN samples: host_ns, sample_counter, time_code_ms (N,); segments {ID: (positions (N, 3) m,
-        quaternions (N, 4) w-x-y-z)}; joints {(parent, child): angles (N, 3) degrees}."""
-        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        counters = np.asarray(sample_counter, dtype=np.int64).reshape(n).tolist()
-        codes = np.asarray(time_code_ms, dtype=np.int64).reshape(n).tolist()
-        seg = {
-            int(k): (_rows(self.path, TOPIC_POSE, p, n, 3), _rows(self.path, TOPIC_POSE, q, n, 4))
-            for k, (p, q) in segments.items()
-        }
-        jts = {(int(a), int(b)): _rows(self.path, TOPIC_POSE, v, n, 3) for (a, b), v in (joints or {}).items()}
-        for i, ti in enumerate(t.tolist()):
-            self.write_pose(
-                PoseSample(
-                    ti,
-                    counters[i],
-                    codes[i],
-                    {k: (np.asarray(p[i]), np.asarray(q[i])) for k, (p, q) in seg.items()},
-                    {k: np.asarray(v[i]) for k, v in jts.items()},
-                )
-            )
-
-
-def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:
-    try:
-        return np.asarray(values, dtype=float).reshape(n, width).tolist()
-    except ValueError as exc:
-        raise RecordingError(f"{path}: {topic} batch: expected ({n}, {width}) values: {exc}") from exc
 
 
 def _software_version() -> str:

@@ -205,9 +205,12 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if schema.encoding == "protobuf":  # the device blocks (format 2): decodable from the file's schema alone
                 assert channel.message_encoding == "protobuf"
+                decoded = _protobuf_class(schema.name, schema.data).FromString(message.data)
+                if schema.name.startswith("foxglove."):  # Foxglove's own types: /tf, /log (stamped in wall time)
+                    assert channel.topic in ("/tf", "/log")
+                    continue
                 assert channel.topic.startswith(("/rft/", "/xsens/"))
-                block = _protobuf_class(schema.name, schema.data).FromString(message.data)
-                assert message.log_time == block.mono_ns + OFFSET_NS
+                assert message.log_time == decoded.mono_ns + OFFSET_NS
                 continue
             assert schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
@@ -225,8 +228,8 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
     assert by_topic == w["counts"]
     assert summary.schemas[summary.channels[1].schema_id].name in SCHEMAS
     tf_schema = next(s for s in summary.schemas.values() if s.name == "foxglove.FrameTransforms")
-    item = json.loads(tf_schema.data)["properties"]["transforms"]["items"]["properties"]
-    assert set(item) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
+    item = _protobuf_class(tf_schema.name, tf_schema.data).DESCRIPTOR.fields_by_name["transforms"].message_type
+    assert set(item.fields_by_name) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
     with open(path, "rb") as f:
         meta = {m.name: m.metadata for m in SeekingReader(f).iter_metadata()}
     assert meta["session"]["subject.height_m"] == "1.72" and meta["session"]["pair"] == "P03"
@@ -319,7 +322,7 @@ def test_copy_mid_session_then_recover_keeps_all_but_the_open_chunk(tmp_path):
     report = recover(snapshot, tmp_path / "fixed.mcap")
     s = read_session(tmp_path / "fixed.mcap")
     kept = s.interaction["t_ns"]
-    assert report["messages"] == kept.size + 1 and report["bytes_dropped"] == 0
+    assert report["messages"] == kept.size + 2 and report["bytes_dropped"] == 0  # + the event on /events and /log
     np.testing.assert_array_equal(kept, t[: kept.size])  # a prefix, nothing out of order
     assert t[-1] - kept[-1] <= 1_000_000_000
     assert s.metadata == METADATA and s.calibration_toml == "a = 1\n"
@@ -518,5 +521,5 @@ def test_flush_if_due_closes_the_chunk_after_the_interval(tmp_path):
     assert w.flush_if_due(time.monotonic_ns() + 600_000_000)
     assert path.stat().st_size > size_before  # the chunk reached the file without close()
     recovered = recover(path, tmp_path / "fixed.mcap")
-    assert recovered["messages"] == 1
+    assert recovered["messages"] == 2  # the event on /events and on /log
     w.close()

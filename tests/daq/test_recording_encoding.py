@@ -74,7 +74,7 @@ def test_format_2_blocks_decode_with_the_protobuf_runtime_from_the_files_own_sch
     seen = set()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
-            if schema.encoding != "protobuf":
+            if schema.encoding != "protobuf" or schema.name.startswith("foxglove."):
                 continue
             pool = descriptor_pool.DescriptorPool()
             for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:

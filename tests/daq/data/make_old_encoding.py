@@ -28,8 +28,9 @@ def write(path: Path) -> None:
     rng = np.random.default_rng(11)
     n = 60  # 0.6 s at 100 Hz, 600 RFT80 samples per sensor
     dividers = {"clavicle": (50.0, 1000.0), "upper_arm": (50.0, 1000.0)}  # forearm: counts and N/N·m
-    with SessionWriter(path, {"pair": "P01", "task": "reach_cup"}, wall_minus_monotonic_ns=OFFSET_NS,
-                       wrench_dividers=dividers) as w:
+    with SessionWriter(
+        path, {"pair": "P01", "task": "reach_cup"}, wall_minus_monotonic_ns=OFFSET_NS, wrench_dividers=dividers
+    ) as w:
         w.write_event("session.start", T0 - 5)
         w.write_event("trial.start", T0 + 10_000_000, variation="v1", repetition=1)
         w.write_event("mark", T0 + 200_000_000, index=0)
@@ -41,8 +42,16 @@ def write(path: Path) -> None:
                 host = t + 50_000 * k + int(rng.integers(0, 200_000))
                 bus = None if ms % 97 == 0 else 1.765e9 + t / 1e9 + float(rng.uniform(0, 2e-5))
                 ovl = int(ms % 50 == 0)
-                w.write_wrench(WrenchSample(sensor, host, raw / np.array([50, 50, 50, 1000, 1000, 1000.0]), ovl,
-                                            raw if ms % 131 else None, bus))
+                w.write_wrench(
+                    WrenchSample(
+                        sensor,
+                        host,
+                        raw / np.array([50, 50, 50, 1000, 1000, 1000.0]),
+                        ovl,
+                        raw if ms % 131 else None,
+                        bus,
+                    )
+                )
             if ms % 10:
                 continue
             i = ms // 10

@@ -1,0 +1,239 @@
+"""SessionWriter's bulk writes: N samples of one topic from arrays at once (offline writers: the hw_sim cohort).
+
+The same encodings as the per-sample writes (`daq.recording.writer`), built from
+whole arrays: format 2's device blocks straight from array slices.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from daq.errors import RecordingError
+from daq.recording import binary
+from daq.recording.encode import (
+    FMT_GROUND_TRUTH,
+    FMT_IMU,
+    FMT_PREDICTION,
+    FMT_WRENCH_BLOCK,
+    encode_interaction_values,
+    finish_payload,
+    vec_format,
+)
+from daq.recording.schema import (
+    DECIMALS_WRENCH,
+    IMU_TOPIC,
+    PREDICTION_TOPIC,
+    TOPIC_GROUND_TRUTH,
+    TOPIC_INTERACTION,
+    TOPIC_POSE,
+    WRENCH_TOPIC,
+    divider_metadata,
+)
+from daq.samples import N_JOINTS, SENSOR_NAMES, PoseSample
+
+
+class BulkWrites:
+    """The write_*_batch methods of SessionWriter (a mixin: SessionWriter provides the state and _add)."""
+
+    path: str
+    encoding: str
+    _lock: threading.RLock
+    _dividers: dict[str, tuple[float, float]]
+    _wrench_block: int
+    _imu_block: int
+
+    def _add(
+        self, topic: str, schema_name: str, mono_ns: int, payload: bytes, channel_meta: Mapping[str, str] | None = None
+    ) -> None:
+        raise NotImplementedError
+
+    def _emit_wrench_block(self, sensor: str) -> None:
+        raise NotImplementedError
+
+    def _emit_imu_block(self, tracker: str) -> None:
+        raise NotImplementedError
+
+    def write_pose(self, sample: PoseSample) -> None:
+        raise NotImplementedError
+
+    def write_interaction_batch(
+        self,
+        t_ns: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        tau: np.ndarray,
+        wrenches: np.ndarray,
+        missing: Sequence[Sequence[str]] | None = None,
+    ) -> None:
+        """N ticks at once. t_ns: (N,) monotonic ns; q, qdot, tau: (N, 10); wrenches: (N, 3, 6)."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        try:
+            values = np.concatenate(
+                [
+                    np.asarray(q, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(qdot, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(tau, dtype=float).reshape(n, N_JOINTS),
+                    np.asarray(wrenches, dtype=float).reshape(n, len(SENSOR_NAMES) * 6),
+                ],
+                axis=1,
+            ).tolist()
+        except ValueError as exc:
+            raise RecordingError(
+                f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
+                f"wrenches (N, 3, 6): {exc}"
+            ) from exc
+        for i, ti in enumerate(t.tolist()):
+            self._add(
+                TOPIC_INTERACTION,
+                "rhhi.Interaction",
+                ti,
+                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ()),
+            )
+
+    def write_ground_truth_batch(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
+        """t_ns: (N,), tau: (N, 10) N·m."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        rows = _rows(self.path, TOPIC_GROUND_TRUTH, tau, t.shape[0], N_JOINTS)
+        for ti, row in zip(t.tolist(), rows, strict=True):
+            self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", ti, finish_payload(FMT_GROUND_TRUTH % (ti, *row)))
+
+    def write_prediction_batch(self, learner: str, t_ns: np.ndarray, tau_hat: np.ndarray) -> None:
+        """t_ns: (N,), tau_hat: (N, 10) N·m."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        topic = PREDICTION_TOPIC.format(learner)
+        rows = _rows(self.path, topic, tau_hat, t.shape[0], N_JOINTS)
+        for ti, row in zip(t.tolist(), rows, strict=True):
+            self._add(topic, "rhhi.Prediction", ti, finish_payload(FMT_PREDICTION % (ti, *row, "[]")))
+
+    def write_wrench_batch(
+        self,
+        sensor: str,
+        host_ns: np.ndarray,
+        wrench: np.ndarray,
+        raw: np.ndarray | None = None,
+        overload: np.ndarray | None = None,
+    ) -> None:
+        """host_ns: (N,), wrench: (N, 6) N/N·m, raw: (N, 6) int counts, overload: (N,) int bits."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        topic = WRENCH_TOPIC.format(sensor)
+        rows = _rows(self.path, topic, wrench, n, 6)
+        raws = []
+        if raw is not None:
+            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
+        ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
+        decoded = self._dividers.get(sensor) is None or raw is None
+        meta = divider_metadata(self._dividers.get(sensor))
+        with self._lock:
+            self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
+        if self.encoding == "protobuf":
+            counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
+            values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
+            bits = np.asarray(ovl, dtype=np.int64)
+            for lo in range(0, n, self._wrench_block):
+                hi = min(n, lo + self._wrench_block)
+                payload = binary.encode_wrench_arrays(
+                    t[lo:hi],
+                    None if counts is None else counts[lo:hi],
+                    values[lo:hi] if decoded else None,
+                    bits[lo:hi],
+                    None,
+                )
+                self._add(topic, binary.SCHEMA_WRENCH, int(t[lo]), payload, meta)
+            return
+        times = t.tolist()
+        for lo in range(0, n, self._wrench_block):
+            hi = min(n, lo + self._wrench_block)
+            wrench_text = ""
+            if decoded:
+                values = [v for row in rows[lo:hi] for v in row]
+                wrench_text = vec_format(len(values), DECIMALS_WRENCH) % tuple(values)
+            payload = finish_payload(
+                FMT_WRENCH_BLOCK
+                % (
+                    ",".join(map(str, times[lo:hi])),
+                    ",".join(["null"] * (hi - lo)),
+                    ",".join(raws[lo:hi]),
+                    wrench_text,
+                    ",".join(map(str, ovl[lo:hi])),
+                )
+            )
+            self._add(topic, "rhhi.RftWrench", times[lo], payload, meta)
+
+    def write_imu_batch(
+        self,
+        tracker: str,
+        host_ns: np.ndarray,
+        quaternion: np.ndarray,
+        packet_counter: np.ndarray | None = None,
+        sample_time_fine: np.ndarray | None = None,
+    ) -> None:
+        """host_ns: (N,), quaternion: (N, 4) [w, x, y, z], counters: (N,) ints."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        topic = IMU_TOPIC.format(tracker)
+        rows = _rows(self.path, topic, quaternion, n, 4)
+        pc = (
+            ["null"] * n
+            if packet_counter is None
+            else [str(v) for v in np.asarray(packet_counter).astype(np.int64).tolist()]
+        )
+        stf = (
+            ["null"] * n
+            if sample_time_fine is None
+            else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
+        )
+        if self.encoding == "protobuf":
+            with self._lock:
+                self._emit_imu_block(tracker)
+            quats = np.asarray(rows, dtype=np.float64)
+            pcs = [None if v == "null" else int(v) for v in pc]
+            stfs = [None if v == "null" else int(v) for v in stf]
+            for lo in range(0, n, self._imu_block):
+                hi = min(n, lo + self._imu_block)
+                payload = binary.encode_imu_arrays(t[lo:hi], quats[lo:hi], pcs[lo:hi], stfs[lo:hi])
+                self._add(topic, binary.SCHEMA_IMU, int(t[lo]), payload)
+            return
+        for i, ti in enumerate(t.tolist()):
+            self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
+
+    def write_pose_batch(
+        self,
+        host_ns: np.ndarray,
+        sample_counter: np.ndarray,
+        time_code_ms: np.ndarray,
+        segments: Mapping[int, tuple[np.ndarray, np.ndarray]],
+        joints: Mapping[tuple[int, int], np.ndarray] | None = None,
+    ) -> None:
+        """N MVN samples: host_ns, sample_counter, time_code_ms (N,); segments {ID: (positions (N, 3) m,
+        quaternions (N, 4) w-x-y-z)}; joints {(parent, child): angles (N, 3) degrees}."""
+        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
+        n = t.shape[0]
+        counters = np.asarray(sample_counter, dtype=np.int64).reshape(n).tolist()
+        codes = np.asarray(time_code_ms, dtype=np.int64).reshape(n).tolist()
+        seg = {
+            int(k): (_rows(self.path, TOPIC_POSE, p, n, 3), _rows(self.path, TOPIC_POSE, q, n, 4))
+            for k, (p, q) in segments.items()
+        }
+        jts = {(int(a), int(b)): _rows(self.path, TOPIC_POSE, v, n, 3) for (a, b), v in (joints or {}).items()}
+        for i, ti in enumerate(t.tolist()):
+            self.write_pose(
+                PoseSample(
+                    ti,
+                    counters[i],
+                    codes[i],
+                    {k: (np.asarray(p[i]), np.asarray(q[i])) for k, (p, q) in seg.items()},
+                    {k: np.asarray(v[i]) for k, v in jts.items()},
+                )
+            )
+
+
+def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:
+    try:
+        return np.asarray(values, dtype=float).reshape(n, width).tolist()
+    except ValueError as exc:
+        raise RecordingError(f"{path}: {topic} batch: expected ({n}, {width}) values: {exc}") from exc
