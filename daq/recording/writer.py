@@ -21,33 +21,40 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+import mcap.writer
 import numpy as np
+import zstandard
 from mcap.writer import CompressionType, IndexType, Writer
 
 from daq.errors import RecordingError
+from daq.recording import binary
+from daq.recording.bulk import BulkWrites
 from daq.recording.encode import (
     FMT_GROUND_TRUTH,
-    FMT_IMU,
     FMT_PREDICTION,
-    FMT_WRENCH_BLOCK,
     Transform,
     compact_json,
     encode_imu,
     encode_interaction,
-    encode_interaction_values,
     encode_pose,
     encode_tf,
     encode_wrench_block,
     finish_payload,
-    vec_format,
+)
+from daq.recording.native import (
+    NATIVE_SCHEMA_DATA,
+    TOPIC_LOG,
+    TOPIC_SCENE,
+    encode_cuff_arrows,
+    encode_frame_transforms,
+    encode_log,
+    event_text,
 )
 from daq.recording.schema import (
-    DECIMALS_WRENCH,
     IMU_TOPIC,
     PREDICTION_TOPIC,
     PROFILE,
     SCHEMAS,
-    SESSION_FORMAT_VERSION,
     TOPIC_DIAGNOSTICS,
     TOPIC_EVENTS,
     TOPIC_GROUND_TRUTH,
@@ -57,10 +64,57 @@ from daq.recording.schema import (
     WRENCH_TOPIC,
     divider_metadata,
 )
-from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample
+from daq.samples import N_JOINTS, ImuSample, InteractionSample, PoseSample, WrenchSample
+
+ENCODINGS = ("protobuf", "json")  # format 2 (binary device topics) and format 1 (JSON throughout)
+ZSTD_LEVELS = range(1, 23)
 
 
-class SessionWriter:
+def schema_record(schema_name: str, encoding: str = "protobuf") -> tuple[str, str, bytes]:
+    """(message encoding, schema encoding, schema data) of a schema name in a file of `encoding`.
+
+    Format 2 writes the device blocks and Foxglove's own types (/tf, /scene/cuffs, /log) as protobuf
+    with their schemas as FileDescriptorSets; everything else is JSON with a JSON Schema."""
+    if schema_name in binary.SCHEMA_NAMES.values():
+        return "protobuf", "protobuf", binary.SCHEMA_DATA
+    if encoding == "protobuf" and schema_name in NATIVE_SCHEMA_DATA:
+        return "protobuf", "protobuf", NATIVE_SCHEMA_DATA[schema_name]
+    return "json", "jsonschema", json.dumps(SCHEMAS[schema_name]).encode()
+
+
+class _LevelledZstd:
+    """Stands in for the zstandard module inside mcap.writer, whose chunks always use zstd's default level 3.
+
+    mcap.writer calls `zstandard.compress(data)` when it closes a chunk, which
+    happens only inside the writer calls a SessionWriter makes under its lock;
+    each SessionWriter sets its level for its thread before those calls.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def set_level(self, level: int) -> None:
+        self._local.level = level
+
+    def compress(self, data: bytes, level: int | None = None) -> bytes:
+        chosen = getattr(self._local, "level", 3) if level is None else level
+        compressors = getattr(self._local, "compressors", None)
+        if compressors is None:
+            compressors = self._local.compressors = {}
+        compressor = compressors.get(chosen)
+        if compressor is None:
+            compressor = compressors[chosen] = zstandard.ZstdCompressor(level=chosen)
+        return compressor.compress(data)  # type: ignore[no-any-return]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(zstandard, name)
+
+
+_ZSTD = _LevelledZstd()
+mcap.writer.zstandard = _ZSTD  # type: ignore[attr-defined]
+
+
+class SessionWriter(BulkWrites):
     """Write one session to an MCAP file; thread-safe; a context manager.
 
     path: the .mcap file (created/overwritten). metadata: the session metadata
@@ -83,6 +137,11 @@ class SessionWriter:
     per 10 ms). Per-message overhead (record header, message index) dominated
     the file at one message per sample; 1 gives one sample per message.
     Buffered samples are written on flush/close, so a kill loses ≤ 10 ms more.
+    encoding: "protobuf" (format 2: the device topics /rft, /xsens/imu and
+    /xsens/mvn/pose as protobuf blocks, `daq.recording.binary`; the rest JSON) or
+    "json" (format 1, JSON throughout, as files before format 2). imu_block,
+    pose_block: tracker and MVN samples per message in format 2 (10: 100 ms).
+    zstd_level: the chunks' zstd level, 1-22 (bench/README.md: size and CPU per level).
     """
 
     def __init__(
@@ -96,8 +155,26 @@ class SessionWriter:
         tf_max_rate_hz: float | None = 30.0,
         wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
         wrench_block: int = 10,
+        encoding: str = "protobuf",
+        zstd_level: int = 3,
+        imu_block: int = 10,
+        pose_block: int = 10,
     ) -> None:
         self.path = os.fspath(path)
+        if encoding not in ENCODINGS:
+            raise RecordingError(f"{self.path}: encoding: expected one of {', '.join(ENCODINGS)}, got {encoding!r}")
+        if not isinstance(zstd_level, int) or zstd_level not in ZSTD_LEVELS:
+            raise RecordingError(f"{self.path}: zstd_level: expected an integer 1-22, got {zstd_level!r}")
+        self.encoding = encoding
+        self.format_version = "2" if encoding == "protobuf" else "1"
+        self._zstd_level = zstd_level
+        for name, value in (("imu_block", imu_block), ("pose_block", pose_block)):
+            if int(value) < 1:
+                raise RecordingError(f"{self.path}: {name}: expected ≥ 1 samples, got {value!r}")
+        self._imu_block = int(imu_block)
+        self._pose_block = int(pose_block)
+        self._imu_buffers: dict[str, list[ImuSample]] = {}
+        self._pose_buffer: list[PoseSample] = []
         if not chunk_interval_s > 0:
             raise RecordingError(f"{self.path}: chunk_interval_s: expected > 0, got {chunk_interval_s!r}")
         if wall_minus_monotonic_ns is None:
@@ -120,15 +197,7 @@ class SessionWriter:
         self._chunk_max_ns = 0
         self._chunk_opened_real_ns = 0
         self._closed = False
-        try:
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
-            self._writer = Writer(
-                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
-            )
-            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{SESSION_FORMAT_VERSION}")
-        except OSError as exc:
-            raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
+        self._open_output(chunk_size_bytes)
         meta = dict(metadata or {})
         start_wall_ns = time.monotonic_ns() + self.wall_minus_monotonic_ns
         self.write_metadata(
@@ -137,7 +206,7 @@ class SessionWriter:
                 "wall_minus_monotonic_ns": str(self.wall_minus_monotonic_ns),
                 "start_wall_ns": str(start_wall_ns),
                 "start_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_wall_ns / 1e9)),
-                "format_version": SESSION_FORMAT_VERSION,
+                "format_version": self.format_version,
                 "software_version": _software_version(),
             },
         )
@@ -145,6 +214,19 @@ class SessionWriter:
         self.write_metadata("rhhi.session", {"json": compact_json(meta)})
 
     # -- lifecycle
+
+    def _open_output(self, chunk_size_bytes: int) -> None:
+        """Create the file and start the MCAP writer (a live mirror publishes instead: daq.recording.live)."""
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            # All indexes: Foxglove's indexed reader refuses chunks without message indexes.
+            self._writer = Writer(
+                self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD, index_types=IndexType.ALL
+            )
+            _ZSTD.set_level(self._zstd_level)
+            self._writer.start(profile=PROFILE, library=f"rhhi-daq.recording/{self.format_version}")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot create the session file: {exc.strerror or exc}") from exc
 
     def __enter__(self) -> SessionWriter:
         return self
@@ -157,9 +239,10 @@ class SessionWriter:
         with self._lock:
             if self._closed:
                 return
-            self._emit_wrench_blocks()
+            self._emit_blocks()
             self._closed = True
             try:
+                _ZSTD.set_level(self._zstd_level)
                 self._writer.finish()
                 self._file.flush()
                 os.fsync(self._file.fileno())
@@ -172,8 +255,9 @@ class SessionWriter:
         """Close the open chunk now and hand it to the OS (survives SIGKILL of this process)."""
         with self._lock:
             self._check_open()
-            self._emit_wrench_blocks()
+            self._emit_blocks()
             try:
+                _ZSTD.set_level(self._zstd_level)
                 self._writer.flush()
             except OSError as exc:
                 self._fail(exc)
@@ -210,13 +294,12 @@ class SessionWriter:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             schema_id = self._schemas.get(schema_name)
+            encoding, schema_encoding, data = schema_record(schema_name, self.encoding)
             if schema_id is None:
-                schema_id = self._writer.register_schema(
-                    name=schema_name, encoding="jsonschema", data=json.dumps(SCHEMAS[schema_name]).encode()
-                )
+                schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=data)
                 self._schemas[schema_name] = schema_id
             channel_id = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id, metadata=dict(metadata or {})
+                topic=topic, message_encoding=encoding, schema_id=schema_id, metadata=dict(metadata or {})
             )
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
@@ -231,6 +314,7 @@ class SessionWriter:
             raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono_ns}")
         with self._lock:
             self._check_open()
+            _ZSTD.set_level(self._zstd_level)
             try:
                 channel_id = self._channel(topic, schema_name, channel_meta)
                 lo = self._chunk_min_ns
@@ -279,25 +363,58 @@ class SessionWriter:
             return
         self._wrench_buffers[sensor] = []
         dividers = self._dividers.get(sensor)
-        self._add(
-            WRENCH_TOPIC.format(sensor),
-            "rhhi.RftWrench",
-            samples[0].host_ns,
-            encode_wrench_block(samples, decoded=dividers is None),
-            divider_metadata(dividers),
-        )
+        if self.encoding == "protobuf":
+            schema, payload = binary.SCHEMA_WRENCH, binary.encode_wrench_samples(samples, decoded=dividers is None)
+        else:
+            schema, payload = "rhhi.RftWrench", encode_wrench_block(samples, decoded=dividers is None)
+        self._add(WRENCH_TOPIC.format(sensor), schema, samples[0].host_ns, payload, divider_metadata(dividers))
 
-    def _emit_wrench_blocks(self) -> None:
+    def _emit_blocks(self) -> None:
         for sensor in list(self._wrench_buffers):
             self._emit_wrench_block(sensor)
+        for tracker in list(self._imu_buffers):
+            self._emit_imu_block(tracker)
+        self._emit_pose_block()
 
     def write_imu(self, sample: ImuSample) -> None:
-        """One tracker orientation on /xsens/imu/<tracker>."""
-        self._add(IMU_TOPIC.format(sample.tracker), "rhhi.XsensImu", sample.host_ns, encode_imu(sample))
+        """One tracker orientation on /xsens/imu/<tracker> (format 2: buffered into blocks of imu_block)."""
+        if self.encoding == "json":
+            self._add(IMU_TOPIC.format(sample.tracker), "rhhi.XsensImu", sample.host_ns, encode_imu(sample))
+            return
+        with self._lock:
+            self._check_open()
+            buffer = self._imu_buffers.setdefault(sample.tracker, [])
+            buffer.append(sample)
+            if len(buffer) >= self._imu_block:
+                self._emit_imu_block(sample.tracker)
+
+    def _emit_imu_block(self, tracker: str) -> None:
+        samples = self._imu_buffers.get(tracker)
+        if samples:
+            self._imu_buffers[tracker] = []
+            self._add(
+                IMU_TOPIC.format(tracker), binary.SCHEMA_IMU, samples[0].host_ns, binary.encode_imu_samples(samples)
+            )
 
     def write_pose(self, sample: PoseSample) -> None:
-        """One MVN sample on /xsens/mvn/pose."""
-        self._add(TOPIC_POSE, "rhhi.MvnPose", sample.host_ns, encode_pose(sample))
+        """One MVN sample on /xsens/mvn/pose (format 2: buffered into blocks of pose_block with the same segments)."""
+        if self.encoding == "json":
+            self._add(TOPIC_POSE, "rhhi.MvnPose", sample.host_ns, encode_pose(sample))
+            return
+        with self._lock:
+            self._check_open()
+            buffer = self._pose_buffer
+            if buffer and binary.pose_layout(buffer[0]) != binary.pose_layout(sample):
+                self._emit_pose_block()
+            self._pose_buffer.append(sample)
+            if len(self._pose_buffer) >= self._pose_block:
+                self._emit_pose_block()
+
+    def _emit_pose_block(self) -> None:
+        samples = self._pose_buffer
+        if samples:
+            self._pose_buffer = []
+            self._add(TOPIC_POSE, binary.SCHEMA_POSE, samples[0].host_ns, binary.encode_pose_samples(samples))
 
     def write_interaction(self, sample: InteractionSample) -> None:
         """One 100 Hz tick on /interaction (log time = the grid time)."""
@@ -323,6 +440,9 @@ class SessionWriter:
             raise RecordingError(f"{self.path}: /events: 'kind' and 'mono_ns' are reserved field names")
         body = {"kind": str(kind), "mono_ns": int(host_ns), **fields}
         self._add(TOPIC_EVENTS, "rhhi.Event", host_ns, compact_json(body).encode())
+        if self.encoding == "protobuf":  # the same event as a line in Foxglove's Log panel
+            wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+            self._add(TOPIC_LOG, "foxglove.Log", host_ns, encode_log(wall_ns, event_text(str(kind), fields)))
 
     def write_diagnostics(self, host_ns: int, diagnostics: Mapping[str, Any]) -> None:
         """A free-form diagnostics dict (rates, drops, parse errors, overloads, latency) on /diagnostics."""
@@ -340,8 +460,23 @@ class SessionWriter:
                 # keep the average rate at tf_max_rate_hz: the next slot follows the last, not the last call
                 due = host_ns + step if due is None or host_ns >= due + step or host_ns < due - step else due + step
                 self._tf_due_ns = due
-        payload = encode_tf(int(host_ns) + self.wall_minus_monotonic_ns, transforms)
+        wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+        payload = (
+            encode_frame_transforms(wall_ns, transforms)
+            if self.encoding == "protobuf"
+            else encode_tf(wall_ns, transforms)
+        )
         self._add(TOPIC_TF, "foxglove.FrameTransforms", host_ns, payload)
+
+    def write_scene(self, host_ns: int, wrenches: np.ndarray) -> None:
+        """The cuffs' forces (compensated wrenches (3, 6), sensor frames) as arrows on /scene/cuffs
+        (foxglove.SceneUpdate; call at a low rate, e.g. with /tf)."""
+        wall_ns = int(host_ns) + self.wall_minus_monotonic_ns
+        self._add(TOPIC_SCENE, "foxglove.SceneUpdate", host_ns, encode_cuff_arrows(wall_ns, wrenches))
+
+    def attach_urdf(self, urdf_text: str, name: str = "body.urdf") -> None:
+        """Attach the session's body model as URDF (`rhhi model --urdf`), for viewers such as Foxglove."""
+        self._attach(name, "application/xml", urdf_text.encode())
 
     def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """An MCAP metadata record (string values), e.g. sensor identities found at start-up."""
@@ -355,140 +490,16 @@ class SessionWriter:
     def attach_calibration(self, toml_text: str | bytes, name: str = "calibration.toml") -> None:
         """Attach the calibration file (TOML text) as it was when the session ran."""
         data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
+        self._attach(name, "application/toml", data)
+
+    def _attach(self, name: str, media_type: str, data: bytes) -> None:
         now = time.time_ns()
         with self._lock:
             self._check_open()
             try:
-                self._writer.add_attachment(
-                    create_time=now, log_time=now, name=name, media_type="application/toml", data=data
-                )
+                self._writer.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type, data=data)
             except OSError as exc:
                 self._fail(exc)
-
-    # -- bulk writes (offline writers: hw_sim cohort)
-
-    def write_interaction_batch(
-        self,
-        t_ns: np.ndarray,
-        q: np.ndarray,
-        qdot: np.ndarray,
-        tau: np.ndarray,
-        wrenches: np.ndarray,
-        missing: Sequence[Sequence[str]] | None = None,
-    ) -> None:
-        """N ticks at once. t_ns: (N,) monotonic ns; q, qdot, tau: (N, 10); wrenches: (N, 3, 6)."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        try:
-            values = np.concatenate(
-                [
-                    np.asarray(q, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(qdot, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(tau, dtype=float).reshape(n, N_JOINTS),
-                    np.asarray(wrenches, dtype=float).reshape(n, len(SENSOR_NAMES) * 6),
-                ],
-                axis=1,
-            ).tolist()
-        except ValueError as exc:
-            raise RecordingError(
-                f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
-                f"wrenches (N, 3, 6): {exc}"
-            ) from exc
-        for i, ti in enumerate(t.tolist()):
-            self._add(
-                TOPIC_INTERACTION,
-                "rhhi.Interaction",
-                ti,
-                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ()),
-            )
-
-    def write_ground_truth_batch(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
-        """t_ns: (N,), tau: (N, 10) N·m."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        rows = _rows(self.path, TOPIC_GROUND_TRUTH, tau, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", ti, finish_payload(FMT_GROUND_TRUTH % (ti, *row)))
-
-    def write_prediction_batch(self, learner: str, t_ns: np.ndarray, tau_hat: np.ndarray) -> None:
-        """t_ns: (N,), tau_hat: (N, 10) N·m."""
-        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        topic = PREDICTION_TOPIC.format(learner)
-        rows = _rows(self.path, topic, tau_hat, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(topic, "rhhi.Prediction", ti, finish_payload(FMT_PREDICTION % (ti, *row, "[]")))
-
-    def write_wrench_batch(
-        self,
-        sensor: str,
-        host_ns: np.ndarray,
-        wrench: np.ndarray,
-        raw: np.ndarray | None = None,
-        overload: np.ndarray | None = None,
-    ) -> None:
-        """host_ns: (N,), wrench: (N, 6) N/N·m, raw: (N, 6) int counts, overload: (N,) int bits."""
-        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        topic = WRENCH_TOPIC.format(sensor)
-        rows = _rows(self.path, topic, wrench, n, 6)
-        raws = []
-        if raw is not None:
-            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
-        ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
-        decoded = self._dividers.get(sensor) is None or raw is None
-        meta = divider_metadata(self._dividers.get(sensor))
-        with self._lock:
-            self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
-        times = t.tolist()
-        for lo in range(0, n, self._wrench_block):
-            hi = min(n, lo + self._wrench_block)
-            wrench_text = ""
-            if decoded:
-                values = [v for row in rows[lo:hi] for v in row]
-                wrench_text = vec_format(len(values), DECIMALS_WRENCH) % tuple(values)
-            payload = finish_payload(
-                FMT_WRENCH_BLOCK
-                % (
-                    ",".join(map(str, times[lo:hi])),
-                    ",".join(["null"] * (hi - lo)),
-                    ",".join(raws[lo:hi]),
-                    wrench_text,
-                    ",".join(map(str, ovl[lo:hi])),
-                )
-            )
-            self._add(topic, "rhhi.RftWrench", times[lo], payload, meta)
-
-    def write_imu_batch(
-        self,
-        tracker: str,
-        host_ns: np.ndarray,
-        quaternion: np.ndarray,
-        packet_counter: np.ndarray | None = None,
-        sample_time_fine: np.ndarray | None = None,
-    ) -> None:
-        """host_ns: (N,), quaternion: (N, 4) [w, x, y, z], counters: (N,) ints."""
-        t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
-        n = t.shape[0]
-        topic = IMU_TOPIC.format(tracker)
-        rows = _rows(self.path, topic, quaternion, n, 4)
-        pc = (
-            ["null"] * n
-            if packet_counter is None
-            else [str(v) for v in np.asarray(packet_counter).astype(np.int64).tolist()]
-        )
-        stf = (
-            ["null"] * n
-            if sample_time_fine is None
-            else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
-        )
-        for i, ti in enumerate(t.tolist()):
-            self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
-
-
-def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list[list[float]]:
-    try:
-        return np.asarray(values, dtype=float).reshape(n, width).tolist()
-    except ValueError as exc:
-        raise RecordingError(f"{path}: {topic} batch: expected ({n}, {width}) values: {exc}") from exc
 
 
 def _software_version() -> str:

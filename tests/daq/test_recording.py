@@ -61,6 +61,15 @@ def _strict_json(data: bytes):
     return json.loads(data, parse_constant=reject)
 
 
+def _protobuf_class(name: str, data: bytes):
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
 def _profile(n: int, rng: np.random.Generator):
     t = T0 + DT * np.arange(n, dtype=np.int64)
     q = rng.uniform(-1.5, 1.5, (n, 10))
@@ -192,14 +201,24 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
     with open(path, "rb") as f:
         counts: dict[str, int] = {}
         for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-            assert schema is not None and schema.encoding == "jsonschema"
+            assert schema is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema.encoding == "protobuf":  # the device blocks (format 2): decodable from the file's schema alone
+                assert channel.message_encoding == "protobuf"
+                decoded = _protobuf_class(schema.name, schema.data).FromString(message.data)
+                if schema.name.startswith("foxglove."):  # Foxglove's own types: /tf, /log (stamped in wall time)
+                    assert channel.topic in ("/tf", "/log")
+                    continue
+                assert channel.topic.startswith(("/rft/", "/xsens/"))
+                assert message.log_time == decoded.mono_ns + OFFSET_NS
+                continue
+            assert schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
             assert json.loads(schema.data)["type"] == "object"
             body = _strict_json(message.data)
-            if "mono_ns" in body:  # a wrench block is logged at its first sample
+            if "mono_ns" in body:
                 first = body["mono_ns"][0] if isinstance(body["mono_ns"], list) else body["mono_ns"]
                 assert message.log_time == first + OFFSET_NS
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == w["counts"]
     with open(path, "rb") as f:
         summary = SeekingReader(f).get_summary()
@@ -209,8 +228,8 @@ def test_other_mcap_readers_see_schemas_and_all_messages(full_session):
     assert by_topic == w["counts"]
     assert summary.schemas[summary.channels[1].schema_id].name in SCHEMAS
     tf_schema = next(s for s in summary.schemas.values() if s.name == "foxglove.FrameTransforms")
-    item = json.loads(tf_schema.data)["properties"]["transforms"]["items"]["properties"]
-    assert set(item) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
+    item = _protobuf_class(tf_schema.name, tf_schema.data).DESCRIPTOR.fields_by_name["transforms"].message_type
+    assert set(item.fields_by_name) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
     with open(path, "rb") as f:
         meta = {m.name: m.metadata for m in SeekingReader(f).iter_metadata()}
     assert meta["session"]["subject.height_m"] == "1.72" and meta["session"]["pair"] == "P03"
@@ -303,7 +322,7 @@ def test_copy_mid_session_then_recover_keeps_all_but_the_open_chunk(tmp_path):
     report = recover(snapshot, tmp_path / "fixed.mcap")
     s = read_session(tmp_path / "fixed.mcap")
     kept = s.interaction["t_ns"]
-    assert report["messages"] == kept.size + 1 and report["bytes_dropped"] == 0
+    assert report["messages"] == kept.size + 2 and report["bytes_dropped"] == 0  # + the event on /events and /log
     np.testing.assert_array_equal(kept, t[: kept.size])  # a prefix, nothing out of order
     assert t[-1] - kept[-1] <= 1_000_000_000
     assert s.metadata == METADATA and s.calibration_toml == "a = 1\n"
@@ -459,11 +478,14 @@ def test_counts_only_wrench_channels_and_tf_rate_limit(tmp_path):
             w.write_tf(T0 + i * DT, [Transform("world", "pelvis", np.zeros(3), np.array([1.0, 0, 0, 0]))])
     with open(path, "rb") as f:
         bodies = {}
-        for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-            bodies.setdefault(channel.topic, []).append(json.loads(message.data))
+        for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+            if schema.encoding == "protobuf":
+                bodies.setdefault(channel.topic, []).append(
+                    _protobuf_class(schema.name, schema.data).FromString(message.data)
+                )
             if channel.topic == "/rft/forearm/wrench":
                 assert channel.metadata == {"force_divider": "50.0", "torque_divider": "1000.0"}
-    assert bodies["/rft/forearm/wrench"][0]["wrench"] == [] and bodies["/rft/clavicle/wrench"][0]["wrench"]
+    assert not bodies["/rft/forearm/wrench"][0].wrench_e4 and bodies["/rft/clavicle/wrench"][0].wrench_e4
     s = read_session(path)
     np.testing.assert_allclose(s.wrench["forearm"]["wrench"], [raw[0] / scale, np.full(6, 0.5), raw[1] / scale])
     np.testing.assert_allclose(s.wrench["clavicle"]["wrench"], [raw[0] / scale])
@@ -499,5 +521,5 @@ def test_flush_if_due_closes_the_chunk_after_the_interval(tmp_path):
     assert w.flush_if_due(time.monotonic_ns() + 600_000_000)
     assert path.stat().st_size > size_before  # the chunk reached the file without close()
     recovered = recover(path, tmp_path / "fixed.mcap")
-    assert recovered["messages"] == 1
+    assert recovered["messages"] == 2  # the event on /events and on /log
     w.close()
