@@ -37,6 +37,7 @@ from learners.base import (
 )
 from learners.errors import DemonstrationError, ModelFileError
 from learners.hookspecs import hookimpl
+from plugins import lut_kernels
 
 DEFAULT_SAMPLE_RATE_HZ = 100.0
 
@@ -57,6 +58,7 @@ _BLOCK = 16  # stored samples per block of the on-line search (consecutive sampl
 _SLACK = 1e-10  # relative margin of the pruning bounds: rounding never prunes a possible nearest sample
 _FAR = 1e300  # squared norms beyond this may overflow: a scaled scan instead
 _QUERY_CHUNK = 128  # queries per block of the batch search
+_GROUP = 16  # blocks per group of the compiled on-line search (plugins.lut_kernels)
 
 
 def _filter_state_space(sos: np.ndarray) -> np.ndarray:
@@ -143,6 +145,29 @@ class NearestSample:
         # the on-line test in one product: [−2c, const, r, 1] · [x, 1, −2U, −s] ≤ 0 keeps a block
         self._bound_ext = np.asfortranarray(np.hstack([self._bound, radii[:, None], np.ones((nb, 1))]))
         self._norms = np.einsum("mf,mf->m", Xc, Xc)  # |p|² of every stored (centred) sample
+        # the compiled search's operands (plugins.lut_kernels), None without numba
+        self._kernel = None
+        if lut_kernels.AVAILABLE:
+            groups = np.arange(0, nb + _GROUP, _GROUP).clip(max=nb)
+            groups = groups[np.r_[True, np.diff(groups) > 0]]
+            g_centres = np.stack([centres[a:e].mean(axis=0) for a, e in zip(groups[:-1], groups[1:], strict=True)])
+            g_radii = np.array(
+                [
+                    (np.sqrt(((centres[a:e] - g_centres[g]) ** 2).sum(axis=1)) + radii[a:e]).max()
+                    for g, (a, e) in enumerate(zip(groups[:-1], groups[1:], strict=True))
+                ]
+            )
+            self._kernel = (
+                self._data,
+                np.ascontiguousarray(centres),
+                np.ascontiguousarray(radii),
+                groups.astype(np.intp),
+                g_centres,
+                g_radii * (1.0 + _SLACK) + 1e-300,
+                np.ascontiguousarray(padded.transpose(0, 2, 1)),
+                np.ascontiguousarray(self._slot_index),
+            )
+        self._d = np.empty(self.block)
         self._xa = np.empty(f + 3)
         self._xa[f] = 1.0
         self._x = self._xa[:f]
@@ -158,6 +183,7 @@ class NearestSample:
         other._x = other._xa[: self.n_features]
         other._y = np.empty_like(self._y)
         other._t = np.empty_like(self._t)
+        other._d = np.empty_like(self._d)
         other._xt = np.empty_like(self._xt)
         other._xt_slots = other._xt.reshape(self.block, self.n_features)
         return other
@@ -171,6 +197,11 @@ class NearestSample:
     def _nearest_centred(self, hint: int) -> int:
         """The search for the query already centred in self._x; −1 when it is not finite."""
         xc = self._x
+        if self._kernel is not None:
+            i = int(lut_kernels.nearest_kernel(xc, hint, _SLACK, _FAR, *self._kernel, self._d))
+            if i >= 0:
+                return i
+            # too large for squared distances, or not finite: the numpy path's own handling below
         xn = float(np.dot(xc, xc))
         if not xn <= _FAR:  # NaN, inf, or so large that squared distances may overflow
             return self._far_nearest(xc) if np.isfinite(xc).all() else -1
@@ -251,7 +282,7 @@ class NearestSample:
 
 def _sqdist(diff: np.ndarray) -> np.ndarray:
     """Squared norms (nb, B) of the differences diff (nb, B, F): the one formula both search paths use."""
-    return np.einsum("ijk,ijk->ij", diff, diff)
+    return lut_kernels.sqdist(diff)
 
 
 class LutReproducer(Reproducer):
@@ -365,6 +396,7 @@ class Lut(Learner):
         del frames  # the LUT does not use task frames
         self._require_fitted()
         assert self._index is not None and self._torques is not None
+        lut_kernels.warm_up()  # compiles on first use: here, not in the first 100 Hz step
         return LutReproducer(self._index.searcher(), self._torques, self._sos())
 
     def get_state(self) -> dict[str, np.ndarray]:

@@ -12,6 +12,7 @@ from scipy.signal import butter, sosfilt, sosfilt_zi
 from learners.base import Demonstration, TaskFrames
 from learners.errors import DemonstrationError
 from learners.testing import synthetic_demonstrations
+from plugins import lut_kernels
 from plugins.lut import Lut, NearestSample, estimate_sample_rate
 
 
@@ -118,3 +119,30 @@ def test_step_and_predict_pick_the_same_sample_among_duplicates(demos):
     online = np.stack([rep.step(a, b) for a, b in zip(d.q, d.qdot, strict=True)])
     assert np.allclose(batch, online, rtol=0, atol=1e-12)
     assert np.allclose(rep.predict(d.q[:1].repeat(80, axis=0), d.qdot[:1].repeat(80, axis=0)), d.tau[0], atol=1e-9)
+
+
+@pytest.mark.skipif(not lut_kernels.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+def test_the_compiled_search_finds_the_numpy_search_s_sample():
+    rng = np.random.default_rng(11)
+    path = np.cumsum(rng.normal(0.0, 0.02, size=(900, 20)), axis=0)
+    samples = np.vstack([path, path[100:180], path[::3] + 0.05])  # exact ties and near neighbours
+    queries = np.vstack(
+        [
+            path[::5] + rng.normal(0.0, 0.01, size=path[::5].shape),
+            samples[905:915],
+            path[::50] + 3.0,
+            rng.normal(0.0, 1e151, size=(3, 20)),  # beyond the squared-distance range: the scan
+        ]
+    )
+    compiled = NearestSample(samples).searcher()
+    plain = NearestSample(samples).searcher()
+    plain._kernel = None
+    assert compiled._kernel is not None
+    hint = -1
+    for x in queries:
+        want = plain.nearest_one(x, hint)
+        assert compiled.nearest_one(x, hint) == want
+        assert compiled.nearest_one(x, -1) == want
+        assert compiled.nearest_one(x, int(rng.integers(samples.shape[0]))) == want
+        hint = want
+    assert compiled.nearest_one(np.full(20, np.nan), 3) == -1
