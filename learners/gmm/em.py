@@ -131,9 +131,19 @@ class _Accumulator:
     def add(self, h: np.ndarray, x: np.ndarray, o: np.ndarray, pieces: list[tuple[int, int, int]]) -> None:
         hs = h.sum(axis=0)
         self.nk += hs
-        hx = h.T @ x
-        self.sx += hx
-        self.so += h.T @ o
+        # a block of consecutive samples lies near few components (2-4 of 10 on trajectories): the others'
+        # responsibilities are exactly 0 here (flushed below 1e-300), so their products are skipped
+        active = np.flatnonzero(hs > 0.0)
+        if active.size < hs.size:
+            ha = h[:, active]
+            hx = np.zeros((hs.size, x.shape[1]))
+            hx[active] = ha.T @ x
+            self.sx[active] += hx[active]
+            self.so[active] += ha.T @ o
+        else:
+            hx = h.T @ x
+            self.sx += hx
+            self.so += h.T @ o
         if len(pieces) == 1:
             s = pieces[0][0]
             self.nks[s] += hs
