@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from calibration.errors import CalibrationError
+from daq import cli_values
 from daq.errors import DaqError
 
 if TYPE_CHECKING:
@@ -54,11 +55,16 @@ def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
         help="run against simulated hardware in this process (the 'rhhi.simulators' provider), no lab needed",
     )
     p.add_argument("--simulator", default="lab", metavar="NAME", help="simulated-hardware provider name (default: lab)")
-    p.add_argument("--seed", type=int, default=0, help="simulator seed (with --simulate)")
+    p.add_argument("--seed", type=cli_values.seed, default=0, help="simulator seed (with --simulate)")
 
 
 def _still(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
+    p.add_argument(
+        "--timeout",
+        type=cli_values.number(0.0, 3600.0, low_open=True, what="a number of seconds"),
+        default=60.0,
+        help="seconds to wait for stillness (default: 60)",
+    )
     p.add_argument(
         "--still-window",
         type=_positive,
@@ -105,7 +111,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     _common(gravity)
-    gravity.add_argument("--poses", type=int, default=None, help="number of poses, 4-14 (default: 10)")
+    gravity.add_argument(
+        "--poses",
+        type=cli_values.integer(what="a number of poses"),
+        default=None,
+        help="number of poses, 4-14 (default: 10)",
+    )
     gravity.add_argument("--seconds", type=_positive, default=2.0, help="recording per pose in seconds (default: 2)")
     gravity.add_argument(
         "--non-interactive",
@@ -181,7 +192,10 @@ def _thresholds(args: argparse.Namespace) -> StillnessThresholds:
 
 
 def _calibration_path(args: argparse.Namespace, config: LabConfig) -> Path:
-    return Path(args.out) if args.out else Path(config.calibration.file)
+    from daq.output import check_output
+
+    # the file is read, extended and written back (daq.output.atomic_output): refuse a directory now
+    return check_output(Path(args.out) if args.out else Path(config.calibration.file), force=True)
 
 
 def _open_streams(config: LabConfig) -> LabStreams:

@@ -345,6 +345,19 @@ def check_socket_path(path: Path) -> None:
         raise ControlError(f"{path}: a Unix socket path of at most {MAX_SOCKET_PATH_BYTES} bytes, got {size}")
 
 
+def check_socket_target(path: str | Path) -> Path:
+    """What ControlServer.start would refuse about `path` (too long, not a socket), checked early; resolved."""
+    resolved = resolve_socket_path(path)
+    check_socket_path(resolved)
+    with contextlib.suppress(OSError):
+        if not stat.S_ISSOCK(os.lstat(resolved).st_mode):
+            raise ControlError(
+                f"{resolved}: exists and is not a socket; refusing to replace it (give another --socket "
+                "or control.socket_path)"
+            )
+    return resolved
+
+
 class ControlClient:
     """A client of the control socket (what `rhhi daq ctl` uses)."""
 

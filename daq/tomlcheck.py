@@ -115,10 +115,33 @@ def parse_toml(raw: bytes, checker: Checker) -> dict[str, Any]:
     except UnicodeDecodeError as exc:
         checker.fail("<file>", "UTF-8 text", f"byte 0x{raw[exc.start]:02X} at offset {exc.start}")
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message ends with "(at line L, column C)"; keep it on one line.
         checker.fail("<file>", "valid TOML", " ".join(str(exc).split()))
+    except RecursionError:  # tomllib recurses per nested array or inline table
+        checker.fail("<file>", f"TOML nested at most {MAX_NESTING} levels deep", "deeper")
+    if _nesting(data) > MAX_NESTING:  # what the checks after parsing (recursive too) would choke on
+        checker.fail("<file>", f"TOML nested at most {MAX_NESTING} levels deep", "deeper")
+    return data
+
+
+MAX_NESTING = 32  # tables and arrays inside each other; the deepest legitimate file needs 5
+
+
+def _nesting(data: object) -> int:
+    """How deeply tables and arrays nest in `data` (without recursion)."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        item, depth = stack.pop()
+        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        if children is None:
+            continue
+        deepest = max(deepest, depth)
+        if depth > MAX_NESTING:
+            break
+        stack.extend((child, depth + 1) for child in children)
+    return deepest
 
 
 # ---------------------------------------------------------------- decoding

@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from daq import cli_values
 from hw_sim.errors import SimError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (SimError,)
@@ -31,8 +32,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "same --seed gives the same cohort."
         ),
     )
-    cohort.add_argument("--pairs", type=int, default=14, help="number of therapist-patient pairs (default 14)")
-    cohort.add_argument("--seed", type=int, default=0, help="cohort seed (default 0)")
+    cohort.add_argument(
+        "--pairs",
+        type=cli_values.integer(1, 10_000, "a number of pairs"),
+        default=14,
+        help="number of therapist-patient pairs (default 14)",
+    )
+    cohort.add_argument("--seed", type=cli_values.seed, default=0, help="cohort seed (default 0)")
     cohort.add_argument("--out", required=True, help="output directory (created if missing)")
     cohort.add_argument(
         "--tasks",
@@ -43,7 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cohort.add_argument(
         "--jobs",
-        type=int,
+        type=cli_values.integer(1, 64, "a number of workers"),
         default=None,
         help="worker processes, one session file each at a time (default: CPU count, at most 4)",
     )
@@ -65,12 +71,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     run.add_argument("--config", required=True, help="lab configuration TOML file (see `rhhi config show`)")
-    run.add_argument("--pair", type=int, default=1, help="which pair of the cohort plays (default 1)")
-    run.add_argument("--seed", type=int, default=0, help="cohort seed (default 0)")
-    run.add_argument("--task", default="P1", help="P1 (reach_cup), P2 (spoon_transport) or P3 (jug_pour); default P1")
-    run.add_argument("--speed", type=float, default=1.0, help="simulated seconds per real second (default 1)")
     run.add_argument(
-        "--duration", type=float, default=None, help="stop after this many simulated seconds (default: until Ctrl-C)"
+        "--pair",
+        type=cli_values.integer(1, 10_000, "a 1-based pair number"),
+        default=1,
+        help="which pair of the cohort plays (default 1)",
+    )
+    run.add_argument("--seed", type=cli_values.seed, default=0, help="cohort seed (default 0)")
+    run.add_argument("--task", default="P1", help="P1 (reach_cup), P2 (spoon_transport) or P3 (jug_pour); default P1")
+    run.add_argument(
+        "--speed", type=cli_values.speed_factor, default=1.0, help="simulated seconds per real second (default 1)"
+    )
+    run.add_argument(
+        "--duration",
+        type=cli_values.positive_seconds,
+        default=None,
+        help="stop after this many simulated seconds (default: until Ctrl-C)",
     )
     run.add_argument("--mvn-rate", type=int, default=100, choices=(60, 100, 240), help="MVN stream rate (Hz)")
     run.add_argument("--ports-json", default=None, help="write {tracker name: pty path} to this JSON file")

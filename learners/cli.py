@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from daq import cli_values
 from learners.errors import DatasetError, LearnerError
 from learners.params import parse_learner_names, parse_learner_params, parse_params, parse_variations
 
@@ -90,6 +91,9 @@ def cmd_learners_check(args: argparse.Namespace) -> int:
         except AssertionError as exc:
             failures += 1
             print(f"FAIL {check.__name__}: {' '.join(str(exc).split())}")
+        except (Exception, SystemExit) as exc:  # the plugin broke the check itself: a failure, the run goes on
+            failures += 1
+            print(f"FAIL {check.__name__}: raised {type(exc).__name__}: {' '.join(str(exc).split())}")
         else:
             print(f"ok   {check.__name__}")
     print(f"{args.name}: {len(CHECKS) - failures}/{len(CHECKS)} conformance checks passed")
@@ -293,6 +297,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     pairs = [p.strip() for p in args.pairs.split(",") if p.strip()] if args.pairs else None
     if args.workers < 1:
         raise LearnerError(f"--workers {args.workers}: expected a positive number of workers")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise LearnerError(f"--out: {args.out}: expected a directory for the report, got a file")
+    if not Path(args.sessions).is_dir():
+        raise DatasetError(f"{args.sessions}: expected a directory of session files")
     out = run_evaluate(
         args.sessions,
         args.out,
@@ -407,14 +415,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="a learner constructor parameter, e.g. tpgmm.n_components=3 (VALUE as for `rhhi train`); "
         "repeat for several",
     )
-    ev.add_argument("--workers", type=int, default=1, metavar="N", help="parallel fits with joblib (default 1)")
+    ev.add_argument(
+        "--workers",
+        type=cli_values.integer(1, 1024, "a number of workers"),
+        default=1,
+        metavar="N",
+        help="parallel fits with joblib (default 1)",
+    )
     ev.add_argument(
         "--dask",
         default=None,
         metavar="ADDRESS",
         help="run the fits on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786) instead",
     )
-    ev.add_argument("--seed", type=int, default=0, help="seed of the DTW references and samplings (default 0)")
+    ev.add_argument(
+        "--seed", type=cli_values.seed, default=0, help="seed of the DTW references and samplings (default 0)"
+    )
     ev.add_argument("--pairs", default=None, metavar="P,P", help="only these pairs (as in the session metadata)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     ev.set_defaults(func=cmd_evaluate)

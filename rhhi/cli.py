@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from rhhi import __version__
 
@@ -44,8 +45,18 @@ EXTRAS: dict[str, str] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit 2), not a usage block and then the line.
+
+    Sub-parsers are of the same class (argparse makes them of their parent's), so every subcommand's.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="rhhi",
         description=(
             "Robot-mediated human-human interaction: record a therapist guiding a patient "
@@ -71,7 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(func(args) or 0)
+        status = int(func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at the interpreter's exit
+        return status
     except user_errors as exc:
         print(f"rhhi: error: {exc}", file=sys.stderr)
         return 2

@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from daq import cli_values
 from daq.errors import DaqError
 from learners.errors import LearnerError
 from rhhi.demo_replay import stage_replay
@@ -464,6 +465,8 @@ def print_outputs(result: DemoResult) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise DaqError(f"--out: {args.out}: expected a directory for the demo's outputs, got a file")
     run_demo(args.out, quick=args.quick, speed=args.speed, progress=not args.no_progress)
     return 0
 
@@ -489,7 +492,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     demo.add_argument(
         "--speed",
-        type=float,
+        type=cli_values.speed_factor,
         default=None,
         metavar="X",
         help=f"simulated seconds per real second while recording (default {SIM_SPEED:g}; the "

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from daq import cli_values
 from daq.errors import ControlError, DaqError
 
 if TYPE_CHECKING:
@@ -86,14 +87,14 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
     sim.add_argument(
         "--duration",
-        type=float,
+        type=cli_values.positive_seconds,
         metavar="S",
         help="cut the scripted session after S simulated seconds; only trials that finish inside are "
         "played (the first ends ~14.5 s in; default: the whole session, ~4 min)",
     )
     sim.add_argument(
         "--speed",
-        type=float,
+        type=cli_values.speed_factor,
         default=1.0,
         metavar="X",
         help="simulated seconds per real second (default 1). The simulators share this process, "
@@ -107,8 +108,14 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         help="the simulated RFT80s' output rate instead of the config's (10, 20, 50, 100, 200, 333, "
         "500 or 1000; the 100 Hz grid needs no more than 100)",
     )
-    sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
-    sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
+    sim.add_argument("--seed", type=cli_values.seed, default=0, metavar="N", help="cohort seed (default 0)")
+    sim.add_argument(
+        "--pair",
+        type=cli_values.integer(1, 10_000, "a 1-based pair number"),
+        default=1,
+        metavar="N",
+        help="therapist-patient pair, 1-based (default 1)",
+    )
     sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
@@ -139,7 +146,13 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     ctl.add_argument("params", nargs="*", metavar="key=value", help="its parameters")
     ctl.add_argument("--config", metavar="FILE", help="lab configuration TOML (for its control.socket_path)")
     ctl.add_argument("--socket", metavar="PATH", help="control socket path (overrides the config)")
-    ctl.add_argument("--timeout", type=float, default=30.0, metavar="S", help="reply timeout (default 30 s)")
+    ctl.add_argument(
+        "--timeout",
+        type=cli_values.number(0.0, 86_400.0, low_open=True, what="a number of seconds"),
+        default=30.0,
+        metavar="S",
+        help="reply timeout (default 30 s)",
+    )
     ctl.set_defaults(func=_ctl)
 
 
@@ -250,6 +263,11 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     calibration_path = Path(args.calibration) if args.calibration else config.calibration.file
     calibration = load_calibration(calibration_path, missing_ok=not args.calibration)
     out_dir = Path(args.out) if args.out else config.recording.directory
+    if out_dir.exists() and not out_dir.is_dir():
+        raise DaqError(f"--out: {out_dir}: expected a directory for the session files, got a file")
+    from daq.control import check_socket_target
+
+    check_socket_target(config.control.socket_path)  # before any device is opened
 
     stop_reason: list[str] = []
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -255,3 +255,40 @@ def test_cli_param_parser_accepts_or_rejects_cleanly(text: str) -> None:
         assert "--param" in str(exc) and "\n" not in str(exc)
     else:
         assert key.isidentifier() and text.partition("=")[0].strip() == key
+
+
+def test_learners_check_reports_a_check_that_raises_something_else_and_goes_on(make_plugin, capsys) -> None:
+    """Issue 15 item 11: a plugin raising e.g. KeyError (or calling sys.exit) inside a check is a FAIL line."""
+    source = """
+import sys
+import numpy as np
+from learners.base import Learner
+from learners.hookspecs import hookimpl
+
+class Broken(Learner):
+    name = "broken"
+    def __init__(self):
+        super().__init__()
+        self._w = None
+    @property
+    def is_fitted(self):
+        return self._w is not None
+    def fit(self, demos):
+        raise KeyError("no such column")
+    def reproduce(self, frames):
+        sys.exit(3)
+    def get_state(self):
+        return {"w": self._w}
+    def set_state(self, arrays):
+        self._w = arrays["w"]
+
+@hookimpl
+def rhhi_learners():
+    return [Broken]
+"""
+    make_plugin("broken", {"broken_plugin": source}, {"broken": "broken_plugin"})
+    code, out, err = run(["learners", "check", "broken"], capsys)
+    lines = out.strip().splitlines()
+    assert code == 1 and "Traceback" not in err
+    assert any(line.startswith("FAIL ") and "raised KeyError" in line for line in lines)
+    assert lines[-1].startswith("broken: ") and "conformance checks passed" in lines[-1]
