@@ -77,7 +77,8 @@ def atomic_output(
     try:
         os.fchmod(fd, _mode_for(path))
         os.close(fd)  # reopened by name: the handle's .name is then the temporary file's path
-        with open(tmp_name, "w" if text else "wb", **({"encoding": "utf-8"} if text else {})) as handle:
+        handle: IO[Any] = open(tmp_name, "w", encoding="utf-8") if text else open(tmp_name, "wb")  # noqa: SIM115
+        with handle:
             yield handle
             handle.flush()
             if fsync:

@@ -157,8 +157,9 @@ class MvnReceiver(Device):
         sample = PoseSample(host_ns, d.sample_counter, parts[0].time_code_ms, segments, joints)
         with self._latest_lock:
             self._latest[mtype] = sample
-        if self._rejecting_reported:
-            self._notice("accepting", {"after_s": (host_ns - self._rejecting_since_ns) / 1e9})
+        since = self._rejecting_since_ns
+        if self._rejecting_reported and since is not None:
+            self._notice("accepting", {"after_s": (host_ns - since) / 1e9})
         self._rejecting_since_ns = None
         self._rejecting_reported = False
         self._rejected_by = Counter()
