@@ -551,3 +551,18 @@ def test_entries_for_sensors_the_lab_does_not_have_are_refused(tmp_path) -> None
     biased = good.with_bias("V1", {"upperarm": np.zeros(6)})
     with pytest.raises(CalibrationFileError, match=r"variations.V1.upperarm"):
         biased.check_sensors(names, "cal.toml")
+
+
+@pytest.mark.parametrize("depth", [40, 5000])
+def test_deeply_nested_toml_is_one_line_not_a_recursion_error(tmp_path, depth: int) -> None:
+    """Issue 15 item 11: RecursionError from tomllib (or from the checks after it) escaped as a traceback."""
+    from daq.calibration_file import load_calibration
+    from daq.config import load_config
+    from daq.errors import ConfigError
+
+    path = tmp_path / "deep.toml"
+    path.write_text("schema_version = 1\nx = " + "[" * depth + "]" * depth + "\n")
+    with pytest.raises(CalibrationFileError, match="TOML nested at most 32 levels deep"):
+        load_calibration(path)
+    with pytest.raises(ConfigError, match="TOML nested at most 32 levels deep"):
+        load_config(path)
