@@ -41,7 +41,11 @@ def _positive(text: str) -> float:
 
 
 def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
-    p.add_argument("--config", metavar="FILE", help="lab configuration file (required unless --simulate; `rhhi config init` writes one)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="lab configuration file (required unless --simulate; `rhhi config init` writes one)",
+    )
     if out:
         p.add_argument(
             "--out",
@@ -137,6 +141,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="re-address the one sensor on the bus answering OLD_CMD_ID (factory: 0x64); then power-cycle it",
     )
     sensors.set_defaults(func=_sensors)
+
+    mvn = steps.add_parser(
+        "mvn",
+        help="estimate MVN's joint-angle signs and offsets from a recorded session; write them to the calibration file",
+        description=(
+            "Read SESSION.mcap's MVN stream (segment poses and joint angles both: MVN's Network Streamer sends "
+            "'Position + Quaternion' and 'Joint Angles'), compare q from the joint angles with q from the segment "
+            "poses for the shoulder, elbow and forearm, and store the sign (+1/-1) and zero offset (deg) per joint "
+            "that make them agree in the calibration file's [mvn] table, which the daemon applies. The daemon "
+            "makes the same comparison on-line (/diagnostics, `rhhi daq ctl status`, stderr warnings)."
+        ),
+    )
+    mvn.add_argument("session", metavar="SESSION.mcap", help="a recorded session with MVN poses and joint angles")
+    mvn.add_argument("--config", metavar="FILE", help="lab configuration (for its [calibration] file)")
+    mvn.add_argument(
+        "--out", metavar="FILE", help="calibration file to update (default: the configuration's [calibration] file)"
+    )
+    mvn.add_argument("--dry-run", action="store_true", help="print the estimate, write nothing")
+    mvn.set_defaults(func=_mvn)
 
 
 # ---------------------------------------------------------------- shared plumbing
@@ -234,6 +257,32 @@ def _bias(args: argparse.Namespace) -> int:
         print(f"{name}: bias F [{b[0]:.3f}, {b[1]:.3f}, {b[2]:.3f}] N  T [{b[3]:.4f}, {b[4]:.4f}, {b[5]:.4f}] N·m")
     save_calibration(capture.apply_to(cal, args.variation), path)
     print(f"wrote variation {args.variation}'s bias to {path} ({capture.n_samples} samples, {capture.seconds:g} s)")
+    return 0
+
+
+def _mvn(args: argparse.Namespace) -> int:
+    from calibration.mvn import estimate_mvn_convention
+    from daq.calibration_file import load_calibration, save_calibration
+    from daq.config import load_config
+
+    config = load_config(args.config)
+    path = Path(args.out) if args.out else config.calibration.file
+    cal = load_calibration(path, missing_ok=True)
+    estimate = estimate_mvn_convention(args.session, None if cal.mvn is None else cal.mvn.table())
+    print(f"{args.session}: {estimate.samples} MVN samples with segment poses and joint angles")
+    for line in estimate.lines():
+        print("  " + line)
+    if args.dry_run:
+        return 0
+    save_calibration(
+        cal.with_mvn(
+            {**(cal.mvn.signs if cal.mvn else {}), **estimate.signs},
+            {**(cal.mvn.offsets_deg if cal.mvn else {}), **estimate.offsets_deg},
+            method=f"rhhi calibrate mvn {Path(args.session).name}, {estimate.samples} samples",
+        ),
+        path,
+    )
+    print(f"wrote MVN signs and offsets of {', '.join(estimate.signs)} to {path}")
     return 0
 
 

@@ -149,16 +149,43 @@ class SensorBias(Measured):
     bias: Vector6
 
 
+MvnSign = Annotated[int, Meta(ge=-1, le=1, description="+1 or -1")]
+
+
+@dataclass(frozen=True)
+class MvnConvention(Measured):
+    """MVN's joint-angle convention measured on a recording (`rhhi calibrate mvn`): per q joint name, the
+    sign (+1 / -1) and zero offset (deg) that map MVN's joint angles onto q. Joints not named keep the
+    built-in table's (daq.body.mvn.MVN_TO_Q)."""
+
+    signs: Mapping[str, MvnSign] = field(default_factory=dict)
+    offsets_deg: Mapping[str, Annotated[float, number("an angle in degrees", ge=-180.0, le=180.0)]] = field(
+        default_factory=dict
+    )
+
+    def table(self) -> tuple[Any, ...]:
+        """This convention as the body model's MVN → q table (`daq.body.mvn.mvn_table`)."""
+        from daq.body import JOINT_NAMES
+        from daq.body.mvn import mvn_table
+
+        return mvn_table(
+            {JOINT_NAMES.index(k): float(v) for k, v in self.signs.items()},
+            {JOINT_NAMES.index(k): float(np.radians(v)) for k, v in self.offsets_deg.items()},
+        )
+
+
 @dataclass(frozen=True)
 class Calibration:
     """The whole calibration file. `Calibration()` is "no calibration": zero mass, zero bias.
 
     cuffs: {sensor name: CuffCalibration}. variations: {variation: {sensor name: SensorBias}}.
+    mvn: MVN's joint-angle convention, when measured (`[mvn]`, written only then).
     """
 
     cuffs: Mapping[SensorName, CuffCalibration] = field(default_factory=dict)
     variations: Mapping[str, Mapping[SensorName, SensorBias]] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
+    mvn: MvnConvention | None = None
 
     def __post_init__(self) -> None:
         # Read-only views, so a loaded calibration cannot be changed behind the file's back.
@@ -254,6 +281,34 @@ class Calibration:
             **_measurement(when, method, residual, condition_number),
         )
         return self._with_cuff(sensor, gravity=gravity)
+
+    def with_mvn(
+        self,
+        signs: Mapping[str, int],
+        offsets_deg: Mapping[str, float],
+        *,
+        when: datetime | None = None,
+        method: str = "rhhi calibrate mvn",
+        residual: float | None = None,
+    ) -> Calibration:
+        """A copy with MVN's joint-angle convention: {q joint name: ±1} and {q joint name: deg}."""
+        from daq.body import JOINT_NAMES
+
+        for name in (*signs, *offsets_deg):
+            if name not in JOINT_NAMES:
+                raise CalibrationDataError(f"mvn: expected a joint name ({', '.join(JOINT_NAMES)}), got {name!r}")
+        for name, sign in signs.items():
+            if sign not in (-1, 1):
+                raise CalibrationDataError(f"mvn.signs.{name}: expected +1 or -1, got {sign!r}")
+        for name, value in offsets_deg.items():
+            if not (np.isfinite(value) and -180.0 <= value <= 180.0):
+                raise CalibrationDataError(f"mvn.offsets_deg.{name}: expected -180 to 180 deg, got {value!r}")
+        convention = MvnConvention(
+            signs={k: int(v) for k, v in signs.items()},
+            offsets_deg={k: float(v) for k, v in offsets_deg.items()},
+            **_measurement(when, method, residual, None),
+        )
+        return replace(self, mvn=convention)
 
     def with_mount(
         self,
@@ -356,6 +411,15 @@ def _read_calibration(data: object, checker: Checker) -> Calibration:
     for variation in cal.variations:
         if not variation.strip() or not variation.isprintable():
             checker.fail(join_key("variations", variation), "a variation name of printable characters", variation)
+    if cal.mvn is not None:
+        from daq.body import JOINT_NAMES
+
+        for what in ("signs", "offsets_deg"):
+            for name, value in getattr(cal.mvn, what).items():
+                if name not in JOINT_NAMES:
+                    checker.fail(join_key(f"mvn.{what}", name), "a joint name (" + ", ".join(JOINT_NAMES) + ")", name)
+                if what == "signs" and value == 0:
+                    checker.fail(join_key("mvn.signs", name), "+1 or -1", value)
     for sensor, cuff in cal.cuffs.items():
         at = join_key("cuffs", sensor)
         if cuff.gravity is not None and float(np.linalg.norm(cuff.gravity.com_m)) > _MAX_COM_M:

@@ -20,6 +20,7 @@ speed, so an accelerated simulation tolerates the same real-time hiccups.
 
 from __future__ import annotations
 
+import functools
 import re
 import sys
 import threading
@@ -47,6 +48,7 @@ from daq.events import (
     EVENT_TRIAL_STOP,
 )
 from daq.lab_devices import LabDevices, stale_streams
+from daq.mvn_check import PoseCrossCheck
 from daq.processing import Compensation
 from daq.recording.recorder import Recorder
 from daq.rotations import quat_to_matrix
@@ -132,6 +134,7 @@ class Daemon:
         self._thread: threading.Thread | None = None
         self._mvn_joints_seen = False
         self._pose_joiner = MvnSampleJoiner()
+        self.mvn_check: PoseCrossCheck | None = None  # set by start()
         self._last_push_ns: dict[str, int] = {}
         self.session_path: Path | None = None
         self.last_session: dict[str, Any] | None = None
@@ -171,6 +174,9 @@ class Daemon:
         from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
 
         self._q_from_joints, self._q_from_segments = q_from_mvn_joint_angles, q_from_mvn_segments
+        if self.calibration.mvn is not None:  # the lab's measured MVN convention (rhhi calibrate mvn)
+            self._q_from_joints = functools.partial(q_from_mvn_joint_angles, table=self.calibration.mvn.table())
+        self.mvn_check = PoseCrossCheck(self._q_from_joints, self._warn)
         self.speed = max(1.0, clock.speed())
         cfg = self.config
         self._build_processing(cfg.subject.height_m, cfg.subject.mass_kg)
@@ -255,6 +261,8 @@ class Daemon:
     def _on_pose(self, sample: PoseSample) -> None:
         for whole in self._pose_joiner.join(sample):
             self.consumers.raw(whole)
+            if self.mvn_check is not None:
+                self.mvn_check.add(whole)
         try:
             if sample.joints:
                 q = self._q_from_joints(sample.joints)
@@ -373,6 +381,7 @@ class Daemon:
             "pose_errors": self.pose_errors,
             "tick_errors": self.tick_errors,
             "missing_at_start": list(self.missing),
+            "mvn_check": None if self.mvn_check is None else self.mvn_check.report(),
         }
         return self.diagnostics.record(clock.monotonic_ns(), self.device_counters(), extra)
 
@@ -590,6 +599,7 @@ class Daemon:
             "stale": stale_streams(self.device_counters()),
             "missing_at_start": list(self.missing),
             "prediction": None if self.predictor is None else self.predictor.status(),
+            "mvn_check": None if self.mvn_check is None else self.mvn_check.report(),
         }
 
     # ------------------------------------------------------------------------------------ lifecycle

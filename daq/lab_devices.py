@@ -13,9 +13,9 @@ import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
+from daq.can_bus import describe_bus, open_lab_bus
 from daq.config import LabConfig, TrackerConfig
 from daq.devices.mvn import MvnReceiver
-from daq.can_bus import describe_bus, open_lab_bus
 from daq.devices.rft80 import Rft80Bus, Rft80Sensor
 from daq.devices.xbus import XbusTrackerDriver
 from daq.errors import DaqError, DeviceError

@@ -160,7 +160,11 @@ class MvnStreamer(GuardedThreadMixin):
         faults: MvnFaults | None = None,
         character_id: int = 0,
         message_types: Sequence[str] = ("02", "20"),
+        joint_angle_errors: Mapping[tuple[int, int], tuple[Sequence[float], Sequence[float]]] | None = None,
     ) -> None:
+        """joint_angle_errors: {(parent, child): (signs (3,), offsets (3,) deg)} applied to that joint's
+        type-20 angles (x, y, z) only, as an MVN export of another sign convention or zero would: the
+        segment poses stay right, so a daemon's cross-check (daq.mvn_check) must find the difference."""
         if rate_hz not in MVN_RATES_HZ:
             raise SimError(f"MvnStreamer: rate_hz: expected one of {MVN_RATES_HZ}, got {rate_hz!r}")
         for mt in message_types:
@@ -173,6 +177,10 @@ class MvnStreamer(GuardedThreadMixin):
         self.faults = faults if faults is not None else MvnFaults()
         self.character_id = int(character_id)
         self.message_types = tuple(message_types)
+        self.joint_angle_errors = {
+            tuple(pc): (np.asarray(sg, float).reshape(3), np.asarray(off, float).reshape(3))
+            for pc, (sg, off) in (joint_angle_errors or {}).items()
+        }
         self._rng = self.faults.rng()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._stop = threading.Event()
@@ -239,6 +247,9 @@ class MvnStreamer(GuardedThreadMixin):
         angles = np.zeros((len(template), 3))
         for pc, value in joints.items():
             angles[index[pc]] = value
+        for pc, (signs, offsets) in self.joint_angle_errors.items():
+            if pc in index:
+                angles[index[pc]] = angles[index[pc]] * signs + offsets
         identity = (1.0, 0.0, 0.0, 0.0)
         first = len(template) - len(MVN_ERGONOMIC_JOINTS)
         for k, (_name, parent, child) in enumerate(MVN_ERGONOMIC_JOINTS):

@@ -1,8 +1,8 @@
 """The wiring of rooms that must not know each other: on-line prediction into `rhhi daq run`.
 
 daq's daemon knows consumers, not learners (DESIGN.md). This module is where the console script plugs
-learners.online's Predictor (and its LSL outlets, `--lsl`) into the daemon: every `rhhi daq run` has one, idle (τ̂ = 0 flagged
-``no_model``, the robot controller still gets its heartbeat) until ``--model`` or ``model.load`` gives
+learners.online's Predictor (and its LSL outlets, `--lsl`) into the daemon: every `rhhi daq run` has one,
+idle (τ̂ = 0 flagged ``no_model``, the robot controller still gets its heartbeat) until ``--model`` or ``model.load`` gives
 it a model, so the control socket can load, unload and re-enable a model at any time.
 """
 

@@ -104,15 +104,37 @@ MVN_TO_Q: tuple[MvnAngleMap, ...] = (
 _COMPONENT_INDEX = {"x": 0, "y": 1, "z": 2}
 
 
-def _table_signs() -> dict[str, np.ndarray]:
+def _table_signs(table: tuple[MvnAngleMap, ...] = MVN_TO_Q) -> dict[str, np.ndarray]:
     signs = {group: np.ones(3) for group in JOINT_GROUPS}
-    for row in MVN_TO_Q:
+    for row in table:
         signs[row.group][_COMPONENT_INDEX[row.component]] = row.sign
     return signs
 
 
+def _table_offsets(table: tuple[MvnAngleMap, ...] = MVN_TO_Q) -> np.ndarray:
+    return np.array([row.offset_rad for row in sorted(table, key=lambda r: r.q_index)])
+
+
 _MVN_SIGNS = _table_signs()
-_Q_OFFSETS = np.array([row.offset_rad for row in sorted(MVN_TO_Q, key=lambda r: r.q_index)])
+_Q_OFFSETS = _table_offsets()
+
+
+def mvn_table(signs: Mapping[int, float], offsets_rad: Mapping[int, float]) -> tuple[MvnAngleMap, ...]:
+    """MVN_TO_Q with the sign and offset of some q joints replaced (a lab's measured convention).
+
+    signs: {q index: ±1}, offsets_rad: {q index: rad}; joints not named keep MVN_TO_Q's values. What
+    `rhhi calibrate mvn` estimates and the calibration file's [mvn] table holds.
+    """
+    rows = []
+    for row in MVN_TO_Q:
+        sign = float(signs.get(row.q_index, row.sign))
+        if sign not in (-1.0, 1.0):
+            raise BodyModelError(f"MVN sign of q[{row.q_index}]: expected +1 or -1, got {sign}")
+        offset = float(offsets_rad.get(row.q_index, row.offset_rad))
+        if not np.isfinite(offset):
+            raise BodyModelError(f"MVN offset of q[{row.q_index}]: expected a finite angle, got {offset}")
+        rows.append(MvnAngleMap(row.q_index, row.group, row.component, sign, offset))
+    return tuple(rows)
 
 
 # MVN segment axes (X forward, Y left, Z up in the N-pose) vs the model's ISB segment axes:
@@ -135,13 +157,17 @@ def _decompose(R: np.ndarray, sequence: str) -> np.ndarray:
     raise BodyModelError(f"axis sequence: expected ZXY, ZY or YX, got {sequence!r}")
 
 
-def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray:
+def q_from_mvn_joint_angles(
+    joints: Mapping[tuple[int, int], Any], table: tuple[MvnAngleMap, ...] = MVN_TO_Q
+) -> np.ndarray:
     """q from MVN joint angles.
 
     joints: {(parent point ID, child point ID): (3,) or (N, 3) MVN angles (x, y, z) in degrees};
     needs jL5S1, jL4L3, jL1T12, jT9T8, jRightT4Shoulder, jRightShoulder, jRightElbow (others,
-    e.g. ergonomic joints, are ignored). Returns q (10,) or (N, 10) radians.
+    e.g. ergonomic joints, are ignored). table: the signs and offsets (default MVN_TO_Q; a lab's
+    measured one from `mvn_table`). Returns q (10,) or (N, 10) radians.
     """
+    mvn_signs, offsets = (_MVN_SIGNS, _Q_OFFSETS) if table is MVN_TO_Q else (_table_signs(table), _table_offsets(table))
     signed: list[np.ndarray] = []
     lead: tuple[int, ...] | None = None
     for group, names in MVN_GROUP_JOINTS.items():
@@ -155,7 +181,7 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
             if a.ndim not in (1, 2) or a.shape[-1] != 3:
                 raise BodyModelError(f"MVN joint {joint}: expected (3,) or (N, 3) degrees, got shape {a.shape}")
             lead = _same_samples(lead, a.shape[:-1], f"MVN joint {joint}")
-            signed.append(np.radians(a) * _MVN_SIGNS[group])
+            signed.append(np.radians(a) * mvn_signs[group])
     # every joint in one call (Rz(z)·Rx(x)·Ry(y) of the MVN triple (x, y, z)): one MVN sample per tick
     R_joint = iter(euler_to_matrix(np.stack(signed)[..., [2, 0, 1]], "ZXY"))  # (joints, ..., 3, 3)
     groups: dict[str, np.ndarray] = {}
@@ -164,7 +190,7 @@ def q_from_mvn_joint_angles(joints: Mapping[tuple[int, int], Any]) -> np.ndarray
         for _ in names[1:]:
             R = R @ next(R_joint)
         groups[group] = R
-    return _q_from_group_rotations(groups)
+    return _q_from_group_rotations(groups, offsets)
 
 
 def _same_samples(lead: tuple[int, ...] | None, shape: tuple[int, ...], name: str) -> tuple[int, ...]:
@@ -175,12 +201,12 @@ def _same_samples(lead: tuple[int, ...] | None, shape: tuple[int, ...], name: st
     return shape
 
 
-def _q_from_group_rotations(groups: dict[str, np.ndarray]) -> np.ndarray:
+def _q_from_group_rotations(groups: dict[str, np.ndarray], offsets: np.ndarray = _Q_OFFSETS) -> np.ndarray:
     (lead,) = {R.shape[:-2] for R in groups.values()}  # the callers checked that they agree
     q = np.empty(lead + (N_JOINTS,))
     for group, idx in JOINT_GROUPS.items():
         q[..., list(idx)] = _decompose(groups[group], group_sequence(group))
-    return q + _Q_OFFSETS
+    return q + offsets
 
 
 def _group_rotations_from_q(q: np.ndarray) -> dict[str, np.ndarray]:

@@ -92,7 +92,9 @@ def _init(args: argparse.Namespace) -> int:
         return 0
     out = Path(args.out)
     if out.exists() and not args.force:
-        raise ConfigError(str(out), "<file>", "a file that does not exist yet (--force overwrites it)", "an existing file")
+        raise ConfigError(
+            str(out), "<file>", "a file that does not exist yet (--force overwrites it)", "an existing file"
+        )
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:

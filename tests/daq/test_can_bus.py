@@ -76,7 +76,12 @@ def test_a_lab_file_without_its_devices_is_refused_naming_the_table(tmp_path, ke
 
 
 def test_the_embedded_simulated_lab_only_with_simulate(tmp_path):
-    for argv in (["daq", "run"], ["calibrate", "sensors"], ["calibrate", "gravity"], ["calibrate", "bias", "--variation", "V1"]):
+    for argv in (
+        ["daq", "run"],
+        ["calibrate", "sensors"],
+        ["calibrate", "gravity"],
+        ["calibrate", "bias", "--variation", "V1"],
+    ):
         proc = subprocess.run([*RHHI, *argv], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=ENV)
         assert proc.returncode == 2, (argv, proc.stderr)
         line = proc.stderr.strip()
@@ -255,7 +260,9 @@ def test_no_can_table_is_python_cans_own_configuration(tmp_path, no_python_can_c
     assert rhhi_main(["config", "show", str(path)]) == 0
     assert "names no interface" in capsys.readouterr().out
     # ~/.canrc, as python-can reads it: every key of it, the interface included
-    (no_python_can_config / ".canrc").write_text("[default]\ninterface = virtual\nchannel = from-canrc\nbitrate = 250000\n")
+    (no_python_can_config / ".canrc").write_text(
+        "[default]\ninterface = virtual\nchannel = from-canrc\nbitrate = 250000\n"
+    )
     assert resolved_bus(cfg) == {"interface": "virtual", "channel": "from-canrc", "bitrate": 250000}
     bus = open_lab_bus(cfg)
     try:

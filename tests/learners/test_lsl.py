@@ -24,7 +24,7 @@ import pytest
 from learners.online.output import lsl_available
 
 REPO = Path(__file__).resolve().parents[2]
-NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
+NETNS_SETUP = 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
 
 
 def _netns_available() -> bool:
@@ -50,7 +50,9 @@ def run_in_netns(script: str, *args: str, timeout_s: float = 180.0) -> subproces
         timeout=timeout_s,
         env=env,
     )
-    assert proc.returncode == 0, f"exit {proc.returncode}\n--- stdout\n{proc.stdout[-4000:]}\n--- stderr\n{proc.stderr[-4000:]}"
+    assert proc.returncode == 0, (
+        f"exit {proc.returncode}\n--- stdout\n{proc.stdout[-4000:]}\n--- stderr\n{proc.stderr[-4000:]}"
+    )
     return proc
 
 
@@ -228,8 +230,26 @@ def test_daq_run_lsl_without_pylsl_says_which_extra(tmp_path):
     (hide / "pylsl.py").write_text("raise ImportError('pylsl hidden for this test')\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(hide), str(REPO), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run(
-        [sys.executable, "-m", "rhhi", "daq", "run", "--simulate", "--lsl", "--duration", "1", "--no-progress",
-         "--socket", str(tmp_path / "s.sock"), "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "rhhi",
+            "daq",
+            "run",
+            "--simulate",
+            "--lsl",
+            "--duration",
+            "1",
+            "--no-progress",
+            "--socket",
+            str(tmp_path / "s.sock"),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=tmp_path,
     )
     assert proc.returncode == 2 and "pip install 'rhhi[lsl]'" in proc.stderr and "Traceback" not in proc.stderr

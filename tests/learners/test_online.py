@@ -505,7 +505,9 @@ def test_rate_limit_is_on_by_default_and_configurable():
     assert load_config().prediction.rate_limit_nm_per_s == DEFAULT_RATE_LIMIT_NM_PER_S
     data = {"can": {"interface": "virtual"}, "prediction": {"rate_limit_nm_per_s": "off"}}
     assert LabConfig.from_mapping(data, "x.toml", lab=False).prediction.rate_limit_nm_per_s is None
-    with pytest.raises(DaqError, match=r"prediction\.rate_limit_nm_per_s: expected \"off\" or a torque rate in N·m/s > 0"):
+    with pytest.raises(
+        DaqError, match=r"prediction\.rate_limit_nm_per_s: expected \"off\" or a torque rate in N·m/s > 0"
+    ):
         LabConfig.from_mapping({**data, "prediction": {"rate_limit_nm_per_s": -1.0}}, "x.toml", lab=False)
 
 
@@ -540,7 +542,9 @@ def test_rate_limit_ramps_the_output_and_flags_the_ticks_it_acted_on(model_files
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
-        flags = [json.loads(m.data)["flags"] for _, _, m in make_reader(f).iter_messages(topics=[f"/prediction/{learner}"])]
+        flags = [
+            json.loads(m.data)["flags"] for _, _, m in make_reader(f).iter_messages(topics=[f"/prediction/{learner}"])
+        ]
     assert ["rate_limited" in f for f in flags] == limited.tolist()
 
 
