@@ -2,8 +2,8 @@
 
 daq's daemon knows consumers, not learners (DESIGN.md). This module is where the console script plugs
 learners.online's Predictor (and its LSL outlets, `--lsl`) into the daemon: every `rhhi daq run` has one,
-idle (τ̂ = 0 flagged ``no_model``, the robot controller still gets its heartbeat) until ``--model`` or ``model.load`` gives
-it a model, so the control socket can load, unload and re-enable a model at any time.
+idle (τ̂ = 0 flagged ``no_model``, the robot controller still gets its heartbeat) until ``--model`` or
+``model.load`` gives it a model, so the control socket can load, unload and re-enable a model at any time.
 """
 
 from __future__ import annotations
