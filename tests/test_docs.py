@@ -60,9 +60,10 @@ DAQ_STATUS = "rhhi daq ctl status"
 # as documented; only the changes below are made.
 EXECUTED: dict[str, Run] = {
     "rhhi config show": Run("rhhi config show"),
-    "rhhi config show lab.toml": Run("rhhi config show lab.toml"),  # lab.toml: the one the next line writes
-    "rhhi config show --commented > lab.toml": Run("rhhi config show --commented > lab.toml"),
-    "rhhi config check lab.toml": Run("rhhi config check lab.toml"),
+    "rhhi config show --commented": Run("rhhi config show --commented"),
+    "rhhi config init --out lab.toml": Run("rhhi config init --out lab.toml"),
+    "rhhi config check --config lab.toml": Run("rhhi config check --config lab.toml"),  # the file init wrote
+    "rhhi config show --config lab.toml": Run("rhhi config show --config lab.toml"),
     "rhhi calibrate sensors --simulate": Run("rhhi calibrate sensors --simulate"),
     "rhhi calibrate bias --simulate --variation V1 --out /tmp/calibration.toml": Run(
         "rhhi calibrate bias --simulate --variation V1 --out {tmp}/calibration.toml",
@@ -93,13 +94,14 @@ EXECUTED: dict[str, Run] = {
 }
 # Run first (once), because the command reads what they write.
 PREREQUISITES: dict[str, tuple[str, ...]] = {
-    "rhhi config show lab.toml": ("rhhi config show --commented > lab.toml",),
-    "rhhi config check lab.toml": ("rhhi config show --commented > lab.toml",),
+    "rhhi config show --config lab.toml": ("rhhi config init --out lab.toml",),
+    "rhhi config check --config lab.toml": ("rhhi config init --out lab.toml",),
     "rhhi recover killed.mcap fixed.mcap": (DAQ_RUN,),
 }
 # What the output must be besides exit status 0 (re.search on stdout).
 EXPECT_STDOUT: dict[str, str] = {
-    "rhhi config check lab.toml": r"\Aok\n\Z",  # the documented "ok" (exit 0)
+    "rhhi config check --config lab.toml": r"\Aok\n\Z",  # the documented "ok" (exit 0)
+    "rhhi calibrate mvn recordings/SESSION.mcap --config lab.toml": r"(?m)^wrote MVN signs and offsets",
     DAQ_RUN: r"(?m)^session recorded: \S+\.mcap$",
 }
 # The operator's examples (`rhhi daq ctl CMD ...` without --config or --socket, other than status: a block of them
@@ -141,23 +143,8 @@ PARSE_ONLY: dict[str, tuple[str, str]] = {
         "the whole job (2-3 min, and a first-time set-up); tests/test_demo.py runs its `rhhi demo --quick`",
     ),
     "README.md:42": ("./run test", "the test suite itself"),
-    "README.md:80": ("rhhi calibrate sensors --config lab.toml --readdress 0x64 0xF0 0xF1 0xF2", READDRESS),
-    "README.md:84": ("rhhi calibrate sensors --config lab.toml", LAB),
-    "README.md:88": ("rhhi calibrate gravity --config lab.toml", POSES),
-    "README.md:91": ("rhhi daq run --config lab.toml", LAB),
-    "README.md:92": ("rhhi daq ctl --config lab.toml session.start pair=3 persona=P1 task=reach_cup", LAB_DAEMON),
-    "README.md:95": ("rhhi calibrate bias --config lab.toml --via-daemon --variation V1", LAB_DAEMON),
-    "README.md:96": ("rhhi daq ctl --config lab.toml trial.start variation=V1 repetition=1", LAB_DAEMON),
-    "docs/calibration.md:19": ("rhhi calibrate sensors --config lab.toml --readdress 0x64 0xF0 0xF1 0xF2", READDRESS),
-    "docs/calibration.md:23": ("rhhi calibrate sensors --config lab.toml", LAB),
-    "docs/calibration.md:27": ("rhhi calibrate gravity --config lab.toml", POSES),
-    "docs/calibration.md:30": ("rhhi daq run --config lab.toml", LAB),
-    "docs/calibration.md:31": (
-        "rhhi daq ctl --config lab.toml session.start pair=3 persona=P1 task=reach_cup",
-        LAB_DAEMON,
-    ),
-    "docs/calibration.md:34": ("rhhi calibrate bias --config lab.toml --via-daemon --variation V1", LAB_DAEMON),
-    "docs/calibration.md:35": ("rhhi daq ctl --config lab.toml trial.start variation=V1 repetition=1", LAB_DAEMON),
+    "README.md:88": ("rhhi calibrate sensors --config lab.toml --readdress 0x64 0xF0 0xF1 0xF2", READDRESS),
+    "README.md:96": ("rhhi calibrate gravity --config lab.toml", POSES),
     "docs/daemon.md:44": ("rhhi daq run --config lab.toml --calibration calibration.toml --out /data/sessions", LAB),
     "docs/evaluation.md:4": (
         "rhhi evaluate SESSIONS_DIR --out REPORT_DIR [--learners tpgmm,lut] [--workers N] [--dask ADDRESS] "
@@ -275,6 +262,18 @@ def _is_operator_step(cmd: DocCommand) -> bool:
         and argv[2] != "status"
         and not ({"--config", "--socket"} & {a.split("=", 1)[0] for a in argv})
     )
+
+
+# The README's "Before each session" (the block that starts from `rhhi config init`) is walked as one sequence,
+# every line in its own process, in a private network namespace with the simulated lab as the devices:
+# tests/lab_walk.py says how and what it substitutes. Its lines that need a person or a lone new sensor are in
+# PARSE_ONLY.
+LAB_WALK_START = "rhhi config init --out lab.toml"
+
+
+def _in_lab_walk(cmd: DocCommand) -> bool:
+    first = next((c for c in COMMANDS if c.file == cmd.file and c.block == cmd.block), None)
+    return cmd.file == "README.md" and first is not None and first.key == LAB_WALK_START and _parse_only(cmd) is None
 
 
 def _operator_name(cmd: DocCommand) -> str:
@@ -427,6 +426,7 @@ class Workspace:
         self.results: dict[str, subprocess.CompletedProcess[str]] = {}  # by key (by id for operator steps)
         self.daemons: list[subprocess.Popen[str]] = []
         self.logs: dict[str, Path] = {}
+        self.walk: dict[str, dict] = {}
 
     def argv(self, text: str) -> list[str]:
         return shlex.split(text.replace("{tmp}", shlex.quote(str(self.root))))
@@ -492,6 +492,22 @@ class Workspace:
         assert sessions, f"no recorded session to cut: {self.results[DAQ_RUN].stdout[-2000:]}"
         data = sessions[0].read_bytes()
         (self.root / "killed.mcap").write_bytes(data[: len(data) * 2 // 3])
+
+    def lab_walk_step(self, cmd: DocCommand) -> subprocess.CompletedProcess[str]:
+        from tests import lab_walk
+
+        if "lab-walk" not in self.logs:
+            if not lab_walk.netns_available():
+                pytest.skip("the README's lab walk needs `unshare -n` and msgpack (udp_multicast CAN across processes)")
+            where = self.root / "lab-walk"
+            where.mkdir(exist_ok=True)
+            self.logs["lab-walk"] = where / "daemon.log"
+            steps = [(c.id, c.key) for c in COMMANDS if _in_lab_walk(c) and c.block == cmd.block]
+            self.walk = lab_walk.walk(where, RHHI, steps, ENV)
+        if cmd.id not in self.walk:
+            pytest.fail(f"{cmd.id}: the walk stopped before it (see its first failure)")
+        r = self.walk[cmd.id]
+        return subprocess.CompletedProcess(r["args"], r["returncode"], r["stdout"], r["stderr"])
 
     def operator_step(self, cmd: DocCommand) -> subprocess.CompletedProcess[str]:
         if _operator_name(cmd) not in self.logs:  # its block has not run yet
@@ -582,7 +598,9 @@ def _run_params() -> list:
 @pytest.mark.parametrize("cmd", _run_params())
 def test_runs(cmd: DocCommand, workspace: Workspace) -> None:
     logs = ""
-    if cmd.key in EXECUTED:
+    if _in_lab_walk(cmd):
+        result = workspace.lab_walk_step(cmd)
+    elif cmd.key in EXECUTED:
         result = workspace.execute(cmd.key)
     elif _is_operator_step(cmd):
         result = workspace.operator_step(cmd)

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from daq.config import LabConfig
     from daq.daemon import Daemon
 
-TASKS = ("cup", "spoon", "jug")
+TASKS = ("reach_cup", "spoon_transport", "jug_pour")  # the task names sessions record (session.start task=)
 
 
 class DaemonExtension(Protocol):
@@ -114,7 +114,9 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     )
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
     sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
-    sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
+    sim.add_argument(
+        "--task", choices=TASKS, default="reach_cup", help="the pair's task, as sessions name it (default reach_cup)"
+    )
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
 
