@@ -265,7 +265,7 @@ def _mvn(args: argparse.Namespace) -> int:
     from daq.calibration_file import load_calibration, save_calibration
     from daq.config import load_config
 
-    config = load_config(args.config)
+    config = load_config(args.config)  # only its [calibration] file
     path = Path(args.out) if args.out else config.calibration.file
     cal = load_calibration(path, missing_ok=True)
     estimate = estimate_mvn_convention(args.session, None if cal.mvn is None else cal.mvn.table())
@@ -290,7 +290,7 @@ def _bias_via_daemon(args: argparse.Namespace) -> int:
     from daq.config import load_config
     from daq.control import ControlClient
 
-    config = load_config(args.config)
+    config = load_config(args.config)  # only its control socket
     params: dict[str, Any] = {"seconds": args.seconds}
     if args.variation:
         params["variation"] = args.variation

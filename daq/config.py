@@ -371,11 +371,13 @@ DEVICE_TABLES: dict[str, str] = {
 CONFIG_INIT_HINT = "`rhhi config init --out lab.toml` writes a commented one to start from"
 
 
-def load_config(path: str | Path | None = None) -> LabConfig:
+def load_config(path: str | Path | None = None, require_devices: bool = False) -> LabConfig:
     """Read a lab configuration file; None reads the embedded default (the simulated lab).
 
-    A file must name its devices (`DEVICE_TABLES`); its [can] table may be left out, and then the
-    bus is python-can's own configuration.
+    require_devices: the file must name its devices (`DEVICE_TABLES`), as every command that opens
+    them asks (`load_lab_config`, `rhhi config check`); a command that only reads the control
+    socket's path, or a simulator that replaces the devices, need not. A file's [can] table may be
+    left out, and then the bus is python-can's own configuration.
     """
     if path is None:
         raw = resources.files("daq").joinpath(DEFAULT_CONFIG_NAME).read_bytes()
@@ -383,7 +385,7 @@ def load_config(path: str | Path | None = None) -> LabConfig:
         data = parse_toml(raw, checker)
         return _read_lab(data, checker, lab=False)
     data, checker = read_toml(path, ConfigError)
-    return _read_lab(data, checker, lab=True)
+    return _read_lab(data, checker, lab=require_devices)
 
 
 def _read_lab(data: object, checker: Checker, lab: bool) -> LabConfig:
@@ -546,4 +548,4 @@ def load_lab_config(path: str | Path | None, simulate: bool, command: str) -> La
             f"a lab configuration FILE naming the lab's devices ({CONFIG_INIT_HINT}), "
             "or --simulate for the embedded simulated lab",
         )
-    return load_config(path)
+    return load_config(path, require_devices=not simulate)

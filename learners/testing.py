@@ -253,7 +253,8 @@ def check_sklearn_params(factory: Factory, demos: Sequence[Demonstration] | None
         f"{label}: set_params(**get_params()) changed the parameters"
     )
     _expect_error(ValueError, "set_params(no_such_parameter=1)", lambda: learner.set_params(no_such_parameter=1))
-    fitted = _fitted(factory, _split(demos)[0])
+    fitted = _new(factory)
+    fitted.fit(_split(demos)[0])  # not `_fitted`: whether fit returns self is check_fit_returns_self's to say
     twin = fitted.__sklearn_clone__()
     assert type(twin) is type(fitted) and twin is not fitted, f"{label}: the clone is not a new {type(fitted).__name__}"
     assert not twin.is_fitted, f"{label}: a clone must be unfitted"

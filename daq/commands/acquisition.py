@@ -203,13 +203,13 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     from daq.calibration_file import load_calibration
     from daq.config import load_lab_config
 
-    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
-    if args.socket:
-        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if not args.simulate:
         for flag in ("duration", "sensor_rate"):
             if getattr(args, flag) is not None:
                 raise DaqError(f"--{flag.replace('_', '-')}: only with --simulate")
+    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
+    if args.socket:
+        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if args.sensor_rate is not None:
         from daq.devices.rft80_codec import OUTPUT_RATES_HZ
 

@@ -114,7 +114,7 @@ def _show(args: argparse.Namespace) -> int:
             raise ConfigError(path, "--commented", "no FILE (it prints the embedded default)")
         print(default_config_text(), end="")
         return 0
-    config = load_config(path)
+    config = load_config(path, require_devices=path is not None)
     print(config_to_toml(config), end="")
     if config.can.from_python_can:
         try:
@@ -130,6 +130,6 @@ def _show(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from daq.config import load_config
 
-    load_config(_file(args))
+    load_config(_file(args), require_devices=True)
     print("ok")
     return 0

@@ -22,6 +22,7 @@ from daq.config import (
     config_to_toml,
     lab_template_text,
     load_config,
+    load_lab_config,
 )
 from daq.errors import ConfigError, DeviceError
 from rhhi.cli import main as rhhi_main
@@ -69,9 +70,13 @@ def test_a_lab_file_without_its_devices_is_refused_naming_the_table(tmp_path, ke
     del table[last]
     path = _write(tmp_path, doc)
     with pytest.raises(ConfigError) as info:
-        load_config(path)
+        load_lab_config(path, simulate=False, command="rhhi daq run")
     message = str(info.value)
     assert message.startswith(f"{path}: {key}: expected ") and "rhhi config init" in message
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_config(path, require_devices=True)  # as `rhhi config check` reads it
+    assert rhhi_main(["config", "check", "--config", str(path)]) == 2
+    load_config(path)  # a command that needs only the control socket, or a simulator, reads it
     assert "\n" not in message
 
 
