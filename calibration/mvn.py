@@ -49,7 +49,7 @@ def estimate_mvn_convention(session_path: str | Path, current: Any = None) -> Mv
         q_from_mvn_joint_angles,
         q_from_mvn_segments,
     )
-    from daq.mvn_check import estimate_convention
+    from daq.mvn_check import MIN_SAMPLES, estimate_convention
     from daq.recording import read_session
 
     table = current or MVN_TO_Q
@@ -81,7 +81,7 @@ def estimate_mvn_convention(session_path: str | Path, current: Any = None) -> Mv
     q_seg = q_from_mvn_segments({s: q[rows] for s, q in quats.items()})
     signs, offsets, comparisons = estimate_convention(q_ja, q_seg, table)
     if not signs:
-        raise CalibrationError(f"{where}: {n} samples with both; at least {300} are needed (3 s at 100 Hz)")
+        raise CalibrationError(f"{where}: {n} samples with both; at least {MIN_SAMPLES} are needed")
     return MvnEstimate(
         n,
         {JOINT_NAMES[j]: int(s) for j, s in signs.items()},

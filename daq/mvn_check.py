@@ -24,7 +24,8 @@ CHECKED_JOINTS: tuple[int, ...] = (5, 6, 7, 8, 9)  # shoulder flexion, abduction
 OFFSET_WARN_DEG = 5.0  # "offset by more than a few degrees"
 FLIP_CORRELATION = -0.5  # a correlation below this, over enough motion, is a flipped sign
 MIN_MOTION_DEG = 3.0  # the SD of the joint's motion below which correlation says nothing
-MIN_SAMPLES = 300  # 3 s at 100 Hz before a verdict
+MIN_SAMPLES = 100  # compared samples before a verdict: 10 s of the daemon's 10 Hz comparison
+DAEMON_STRIDE = 10  # the daemon compares every 10th MVN sample: two q conversions cost ~0.1-2 ms each
 
 
 @dataclass(frozen=True)
@@ -163,10 +164,11 @@ class PoseCrossCheck:
     """The daemon's side: each whole MVN sample with both segment poses and joint angles goes into the check.
 
     q_from_joints: the daemon's joint-angle mapping (the calibration file's table, if it has one).
-    warn: called once per new finding (the daemon's stderr warning).
+    warn: called once per new finding (the daemon's stderr warning). stride: compare every
+    stride-th sample (the statistics need no more, and the conversions are not free).
     """
 
-    def __init__(self, q_from_joints: Any, warn: Any) -> None:
+    def __init__(self, q_from_joints: Any, warn: Any, stride: int = DAEMON_STRIDE) -> None:
         from daq.body import q_from_mvn_segments
 
         self._q_from_joints = q_from_joints
@@ -174,11 +176,16 @@ class PoseCrossCheck:
         self._warn = warn
         self.check = ConventionCheck()
         self.errors = 0
+        self.stride = max(1, int(stride))
+        self._seen = 0
         self._since_news = 0
 
     def add(self, sample: Any) -> None:
         """A whole PoseSample (daq.samples); one without both parts is not compared."""
         if not (sample.segments and sample.joints):
+            return
+        self._seen += 1
+        if self._seen % self.stride:
             return
         try:
             self.check.add(self._q_from_joints(sample.joints), self._q_from_segments(sample.segments))
@@ -186,7 +193,7 @@ class PoseCrossCheck:
             self.errors += 1
             return
         self._since_news += 1
-        if self._since_news >= 100:  # verdicts once a second at 100 Hz, not per sample
+        if self._since_news >= 10:  # verdicts every 10 comparisons, not per sample
             self._since_news = 0
             for text in self.check.news():
                 self._warn(text)

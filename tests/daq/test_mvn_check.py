@@ -101,7 +101,7 @@ def test_simulated_streams_over_udp_reach_the_verdicts():
         return {s: v[i] for s, v in segments.items()}, {}, {pc: v[i] for pc, v in joints.items()}
 
     warnings: list[str] = []
-    cross = PoseCrossCheck(q_from_mvn_joint_angles, warnings.append)
+    cross = PoseCrossCheck(q_from_mvn_joint_angles, warnings.append, stride=1)
     joiner = MvnSampleJoiner()
     lock = threading.Lock()
 
