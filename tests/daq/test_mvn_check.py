@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daq import clock
 from daq.body import JOINT_NAMES, mvn_joint_angles_from_q, mvn_segments_from_q, q_from_mvn_joint_angles
@@ -205,3 +207,34 @@ def test_calibrate_mvn_refuses_a_session_without_both_streams(tmp_path, capsys):
     assert "no MVN samples" in err and "\n" not in err.strip()
     assert not (tmp_path / "c.toml").exists()
     assert main(["calibrate", "mvn", str(tmp_path / "missing.mcap")]) == 2
+
+
+_values = st.one_of(st.integers(-3, 3), st.floats(allow_nan=True), st.text(max_size=5), st.booleans(), st.none())
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    signs=st.dictionaries(st.sampled_from([*JOINT_NAMES, "elbow", ""]), _values, max_size=3),
+    offsets=st.dictionaries(st.sampled_from([*JOINT_NAMES, "x"]), _values, max_size=3),
+)
+def test_any_mvn_table_in_a_calibration_file_is_read_or_one_line_error(signs, offsets):
+    from daq.calibration_file import Calibration
+    from daq.errors import CalibrationFileError
+
+    doc = {
+        "schema_version": 1,
+        "mvn": {
+            "measured_at": "2026-12-17T09:00:00Z",
+            "method": "rhhi calibrate mvn",
+            "signs": {k: v for k, v in signs.items() if v is not None},
+            "offsets_deg": {k: v for k, v in offsets.items() if v is not None},
+        },
+    }
+    try:
+        cal = Calibration.from_mapping(doc, "cal.toml")
+    except CalibrationFileError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("cal.toml: mvn")
+        return
+    assert cal.mvn is not None
+    assert set(cal.mvn.signs.values()) <= {-1, 1}
+    cal.mvn.table()  # a table the body model takes
