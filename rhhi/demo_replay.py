@@ -30,7 +30,7 @@ def stage_replay(
 
     from daq.control import ControlClient
     from learners.online import install_predictor
-    from learners.online.output import INVALID_FLAGS
+    from learners.online.output import FLAG_RATE_LIMITED, INVALID_FLAGS
     from learners.registry import load_model
 
     model_path = result.models["tpgmm"]
@@ -110,6 +110,7 @@ def stage_replay(
         q = np.array([capture.q[d.t_ns] for d in valid])
         qdot = np.array([capture.qdot[d.t_ns] for d in valid])
         online = np.array([d.tau_hat for d in valid])
+        ramped = np.array([bool(d.flags & FLAG_RATE_LIMITED) for d in valid])
         learner = load_model(model_path)
         batch = learner.reproduce(frames).predict(q, qdot)
         truth = np.array([truth_at(d.t_ns) for d in valid])
@@ -117,7 +118,9 @@ def stage_replay(
         replay.update(
             {
                 "ticks_predicted": len(valid),
-                "max_abs_online_minus_batch_nm": float(np.abs(online - batch).max()),
+                # where the rate limit held the output to a ramp, the robot got less than the learner said
+                "max_abs_online_minus_batch_nm": float(np.abs(online - batch)[~ramped].max(initial=0.0)),
+                "rate_limited_ticks": int(ramped.sum()),
                 "rmse_vs_truth_nm": float(np.sqrt(np.mean((online - truth) ** 2))),
                 "rms_truth_nm": rms_truth,
                 "clamped_ticks": int(sum(1 for d in valid if d.flags & 1)),
@@ -137,7 +140,8 @@ def stage_replay(
     if "rmse_vs_truth_nm" in replay:
         say(
             f"      on-line vs batch predict on the same ticks: max |Δτ̂| = "
-            f"{replay['max_abs_online_minus_batch_nm']:.2e} N·m"
+            f"{replay['max_abs_online_minus_batch_nm']:.2e} N·m (the {replay['rate_limited_ticks']} ticks the "
+            "rate limit ramped left out)"
         )
         say(
             f"      on-line vs ground truth: RMSE {replay['rmse_vs_truth_nm']:.3f} N·m "
