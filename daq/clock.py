@@ -40,6 +40,11 @@ def use_clock(now_ns: Callable[[], int], sleep_s: Callable[[float], None], speed
     _now, _sleep, _speed = now_ns, sleep_s, float(speed_factor)
 
 
+def is_host_clock() -> bool:
+    """True when the clock is the host's own monotonic clock (no simulated clock installed)."""
+    return _now is time.monotonic_ns
+
+
 def use_real_clock() -> None:
     use_clock(time.monotonic_ns, time.sleep, 1.0)
 

@@ -220,9 +220,16 @@ class LslOutlets:
         self.pushed = 0
 
     def lsl_time(self, t_ns: int) -> float:
-        """A daq clock time (ns) on LSL's clock: its age now, subtracted from `pylsl.local_clock()`."""
+        """A daq clock time (ns) on LSL's clock.
+
+        On the host's clock it is the same time: liblsl's `local_clock` is the monotonic clock
+        (std::chrono::steady_clock) that daq stamps with. Under a simulated clock, its age now is
+        subtracted from `pylsl.local_clock()`.
+        """
         from daq import clock
 
+        if clock.is_host_clock():
+            return t_ns * 1e-9
         return float(self._pylsl.local_clock() - (clock.monotonic_ns() - t_ns) * 1e-9)
 
     def _prediction_outlet(self, learner: str) -> Any:

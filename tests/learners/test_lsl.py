@@ -88,9 +88,14 @@ while time.monotonic() < deadline:
                                                       for m in got["rhhi.events"]):
         break
     time.sleep(0.02)
-for name, inlet in inlets.items():  # what is still queued
-    samples, stamps = inlet.pull_chunk(timeout=0.5)
-    got[name].extend(zip(stamps, samples))
+quiet_since = time.monotonic()
+while time.monotonic() - quiet_since < 1.5:  # what is still on its way: until 1.5 s bring nothing more
+    for name, inlet in inlets.items():
+        samples, stamps = inlet.pull_chunk(timeout=0.0)
+        if samples:
+            quiet_since = time.monotonic()
+        got[name].extend(zip(stamps, samples))
+    time.sleep(0.05)
 json.dump({"samples": got, "desc": desc}, open(out_path, "w"))
 """
 
