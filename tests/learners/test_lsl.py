@@ -258,3 +258,26 @@ def test_daq_run_lsl_without_pylsl_says_which_extra(tmp_path):
         cwd=tmp_path,
     )
     assert proc.returncode == 2 and "pip install 'rhhi[lsl]'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+CONFIG_TABLE = """
+import dataclasses
+from daq.config import LabConfig, load_config
+from daq.daemon import Daemon
+from learners.online import install_predictor
+
+data = {"can": {"interface": "virtual", "channel": "x"}, "outputs": {"lsl": {"enabled": True, "source_id": "room2"}}}
+config = LabConfig.from_mapping(data, "lab.toml", lab=False)
+assert config.outputs.lsl.enabled and config.outputs.lsl.source_id == "room2"
+predictor = install_predictor(Daemon(config, None, "."), udp=False)
+assert predictor.lsl is not None, "[outputs.lsl] enabled = true gave no outlets"
+assert predictor.lsl.interaction.get_info().source_id() == "room2.interaction"
+assert predictor.lsl.events.get_info().source_id() == "room2.events"
+off = install_predictor(Daemon(load_config(), None, "."), udp=False)
+assert off.lsl is None  # off by default
+print("ok")
+"""
+
+
+def test_the_outputs_lsl_table_turns_the_outlets_on():
+    assert run_in_netns(CONFIG_TABLE).stdout.strip().endswith("ok")
