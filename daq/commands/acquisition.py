@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from daq.config import LabConfig
     from daq.daemon import Daemon
 
-TASKS = ("cup", "spoon", "jug")
+TASKS = ("reach_cup", "spoon_transport", "jug_pour")  # the task names sessions record (session.start task=)
 
 
 class DaemonExtension(Protocol):
@@ -128,7 +128,9 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         metavar="N",
         help="therapist-patient pair, 1-based (default 1)",
     )
-    sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
+    sim.add_argument(
+        "--task", choices=TASKS, default="reach_cup", help="the pair's task, as sessions name it (default reach_cup)"
+    )
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
 
@@ -252,13 +254,13 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     from daq.calibration_file import load_calibration
     from daq.config import load_lab_config
 
-    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
-    if args.socket:
-        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if not args.simulate:
         for flag in ("duration", "sensor_rate"):
             if getattr(args, flag) is not None:
                 raise DaqError(f"--{flag.replace('_', '-')}: only with --simulate")
+    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
+    if args.socket:
+        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if args.sensor_rate is not None:
         from daq.devices.rft80_codec import OUTPUT_RATES_HZ
 

@@ -92,7 +92,9 @@ def _init(args: argparse.Namespace) -> int:
         return 0
     out = Path(args.out)
     if out.exists() and not args.force:
-        raise ConfigError(str(out), "<file>", "a file that does not exist yet (--force overwrites it)", "an existing file")
+        raise ConfigError(
+            str(out), "<file>", "a file that does not exist yet (--force overwrites it)", "an existing file"
+        )
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
@@ -112,7 +114,7 @@ def _show(args: argparse.Namespace) -> int:
             raise ConfigError(path, "--commented", "no FILE (it prints the embedded default)")
         print(default_config_text(), end="")
         return 0
-    config = load_config(path)
+    config = load_config(path, require_devices=path is not None)
     print(config_to_toml(config), end="")
     if config.can.from_python_can:
         try:
@@ -128,6 +130,6 @@ def _show(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from daq.config import load_config
 
-    load_config(_file(args))
+    load_config(_file(args), require_devices=True)
     print("ok")
     return 0

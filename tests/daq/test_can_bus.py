@@ -22,6 +22,7 @@ from daq.config import (
     config_to_toml,
     lab_template_text,
     load_config,
+    load_lab_config,
 )
 from daq.errors import ConfigError, DeviceError
 from rhhi.cli import main as rhhi_main
@@ -69,14 +70,23 @@ def test_a_lab_file_without_its_devices_is_refused_naming_the_table(tmp_path, ke
     del table[last]
     path = _write(tmp_path, doc)
     with pytest.raises(ConfigError) as info:
-        load_config(path)
+        load_lab_config(path, simulate=False, command="rhhi daq run")
     message = str(info.value)
     assert message.startswith(f"{path}: {key}: expected ") and "rhhi config init" in message
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_config(path, require_devices=True)  # as `rhhi config check` reads it
+    assert rhhi_main(["config", "check", "--config", str(path)]) == 2
+    load_config(path)  # a command that needs only the control socket, or a simulator, reads it
     assert "\n" not in message
 
 
 def test_the_embedded_simulated_lab_only_with_simulate(tmp_path):
-    for argv in (["daq", "run"], ["calibrate", "sensors"], ["calibrate", "gravity"], ["calibrate", "bias", "--variation", "V1"]):
+    for argv in (
+        ["daq", "run"],
+        ["calibrate", "sensors"],
+        ["calibrate", "gravity"],
+        ["calibrate", "bias", "--variation", "V1"],
+    ):
         proc = subprocess.run([*RHHI, *argv], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=ENV)
         assert proc.returncode == 2, (argv, proc.stderr)
         line = proc.stderr.strip()
@@ -255,7 +265,9 @@ def test_no_can_table_is_python_cans_own_configuration(tmp_path, no_python_can_c
     assert rhhi_main(["config", "show", str(path)]) == 0
     assert "names no interface" in capsys.readouterr().out
     # ~/.canrc, as python-can reads it: every key of it, the interface included
-    (no_python_can_config / ".canrc").write_text("[default]\ninterface = virtual\nchannel = from-canrc\nbitrate = 250000\n")
+    (no_python_can_config / ".canrc").write_text(
+        "[default]\ninterface = virtual\nchannel = from-canrc\nbitrate = 250000\n"
+    )
     assert resolved_bus(cfg) == {"interface": "virtual", "channel": "from-canrc", "bitrate": 250000}
     bus = open_lab_bus(cfg)
     try:

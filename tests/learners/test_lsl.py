@@ -24,7 +24,7 @@ import pytest
 from learners.online.output import lsl_available
 
 REPO = Path(__file__).resolve().parents[2]
-NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
+NETNS_SETUP = 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
 
 
 def _netns_available() -> bool:
@@ -50,7 +50,9 @@ def run_in_netns(script: str, *args: str, timeout_s: float = 180.0) -> subproces
         timeout=timeout_s,
         env=env,
     )
-    assert proc.returncode == 0, f"exit {proc.returncode}\n--- stdout\n{proc.stdout[-4000:]}\n--- stderr\n{proc.stderr[-4000:]}"
+    assert proc.returncode == 0, (
+        f"exit {proc.returncode}\n--- stdout\n{proc.stdout[-4000:]}\n--- stderr\n{proc.stderr[-4000:]}"
+    )
     return proc
 
 
@@ -86,9 +88,14 @@ while time.monotonic() < deadline:
                                                       for m in got["rhhi.events"]):
         break
     time.sleep(0.02)
-for name, inlet in inlets.items():  # what is still queued
-    samples, stamps = inlet.pull_chunk(timeout=0.5)
-    got[name].extend(zip(stamps, samples))
+quiet_since = time.monotonic()
+while time.monotonic() - quiet_since < 1.5:  # what is still on its way: until 1.5 s bring nothing more
+    for name, inlet in inlets.items():
+        samples, stamps = inlet.pull_chunk(timeout=0.0)
+        if samples:
+            quiet_since = time.monotonic()
+        got[name].extend(zip(stamps, samples))
+    time.sleep(0.05)
 json.dump({"samples": got, "desc": desc}, open(out_path, "w"))
 """
 
@@ -228,8 +235,49 @@ def test_daq_run_lsl_without_pylsl_says_which_extra(tmp_path):
     (hide / "pylsl.py").write_text("raise ImportError('pylsl hidden for this test')\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(hide), str(REPO), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run(
-        [sys.executable, "-m", "rhhi", "daq", "run", "--simulate", "--lsl", "--duration", "1", "--no-progress",
-         "--socket", str(tmp_path / "s.sock"), "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "rhhi",
+            "daq",
+            "run",
+            "--simulate",
+            "--lsl",
+            "--duration",
+            "1",
+            "--no-progress",
+            "--socket",
+            str(tmp_path / "s.sock"),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=tmp_path,
     )
     assert proc.returncode == 2 and "pip install 'rhhi[lsl]'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+CONFIG_TABLE = """
+import dataclasses
+from daq.config import LabConfig, load_config
+from daq.daemon import Daemon
+from learners.online import install_predictor
+
+data = {"can": {"interface": "virtual", "channel": "x"}, "outputs": {"lsl": {"enabled": True, "source_id": "room2"}}}
+config = LabConfig.from_mapping(data, "lab.toml", lab=False)
+assert config.outputs.lsl.enabled and config.outputs.lsl.source_id == "room2"
+predictor = install_predictor(Daemon(config, None, "."), udp=False)
+assert predictor.lsl is not None, "[outputs.lsl] enabled = true gave no outlets"
+assert predictor.lsl.interaction.get_info().source_id() == "room2.interaction"
+assert predictor.lsl.events.get_info().source_id() == "room2.events"
+off = install_predictor(Daemon(load_config(), None, "."), udp=False)
+assert off.lsl is None  # off by default
+print("ok")
+"""
+
+
+def test_the_outputs_lsl_table_turns_the_outlets_on():
+    assert run_in_netns(CONFIG_TABLE).stdout.strip().endswith("ok")
