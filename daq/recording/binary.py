@@ -141,10 +141,10 @@ def quantize(values: Any, decimals: int) -> list[int]:
             n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
     ok = np.isfinite(n) & (np.abs(n) < 4.6e18)  # 2^62: deltas of two stay inside int64
     if ok.all():
-        return n.astype(np.int64).tolist()  # type: ignore[no-any-return]
+        return n.astype(np.int64).tolist()
     out = np.full(x.shape, MISSING, dtype=np.int64)
     out[ok] = n[ok].astype(np.int64)
-    return out.tolist()  # type: ignore[no-any-return]
+    return out.tolist()
 
 
 def dequantize(values: Any, decimals: int) -> np.ndarray:
@@ -217,7 +217,7 @@ def encode_wrench_arrays(
         if len(missing) < n:
             m.bus_time_us.extend(deltas)
         m.bus_time_missing.extend(missing)
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_wrench_samples(samples: Sequence[WrenchSample], decoded: bool) -> bytes:
@@ -256,7 +256,7 @@ def encode_imu_arrays(
     m.quaternion_missing.extend(missing)
     m.packet_counter.extend(_none_as(packet_counter, n))
     m.sample_time_fine.extend(_none_as(sample_time_fine, n))
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_imu_samples(samples: Sequence[ImuSample]) -> bytes:
@@ -302,7 +302,7 @@ def encode_pose_arrays(
             deltas, missing = _deltas(values, n, decimals)
             getattr(m, f"{field}_e{decimals}").extend(deltas)
             getattr(m, f"{field}_missing").extend(missing)
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
@@ -422,7 +422,7 @@ def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
         quaternions[rows, cols] = quat
         angles[rows, [joint_index[j] for j in block_joints]] = ang
         row += times.size
-    out = _by_time(
+    out: dict[str, Any] = _by_time(
         [b[0] for b in blocks],
         sample_counter=[_ints([])] + [b[1] for b in blocks],
         time_code_ms=[_ints([])] + [b[2] for b in blocks],

@@ -132,14 +132,14 @@ class BulkWrites:
             self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
         if self.encoding == "protobuf":
             counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
-            values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
+            wrench_values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
             bits = np.asarray(ovl, dtype=np.int64)
             for lo in range(0, n, self._wrench_block):
                 hi = min(n, lo + self._wrench_block)
                 payload = binary.encode_wrench_arrays(
                     t[lo:hi],
                     None if counts is None else counts[lo:hi],
-                    values[lo:hi] if decoded else None,
+                    wrench_values[lo:hi] if decoded else None,
                     bits[lo:hi],
                     None,
                 )

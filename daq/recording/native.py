@@ -59,7 +59,7 @@ def descriptor_set(cls: Any) -> bytes:
         files.append(proto)
 
     add(cls.DESCRIPTOR.file)
-    return descriptor_pb2.FileDescriptorSet(file=files).SerializeToString()  # type: ignore[no-any-return]
+    return descriptor_pb2.FileDescriptorSet(file=files).SerializeToString()
 
 
 NATIVE_SCHEMA_DATA = {name: descriptor_set(cls) for name, cls in NATIVE_CLASSES.items()}
@@ -82,14 +82,14 @@ def encode_frame_transforms(wall_ns: int, transforms: Iterable[Transform | tuple
         item.translation.x, item.translation.y, item.translation.z = x, y, z
         w, qx, qy, qz = np.asarray(tf.rotation, dtype=float).reshape(4).tolist()
         item.rotation.x, item.rotation.y, item.rotation.z, item.rotation.w = qx, qy, qz, w
-    return out.SerializeToString()  # type: ignore[no-any-return]
+    return out.SerializeToString()
 
 
 def encode_log(wall_ns: int, message: str, name: str = "rhhi", level: int = LOG_INFO) -> bytes:
     """foxglove.Log: one line for the Log panel."""
-    out = Log(level=level, message=message, name=name)
+    out = Log(level=Log.Level.ValueType(level), message=message, name=name)
     _stamp(out.timestamp, wall_ns)
-    return out.SerializeToString()  # type: ignore[no-any-return]
+    return out.SerializeToString()
 
 
 def event_text(kind: str, fields: Mapping[str, Any]) -> str:
@@ -137,7 +137,7 @@ def encode_cuff_arrows(wall_ns: int, wrenches: np.ndarray, frames: Iterable[str]
         arrow.pose.orientation.z, arrow.pose.orientation.w = qz, qw
         r, g, b = ARROW_COLOURS.get(name, (0.8, 0.8, 0.8))
         arrow.color.r, arrow.color.g, arrow.color.b, arrow.color.a = r, g, b, 1.0
-    return out.SerializeToString()  # type: ignore[no-any-return]
+    return out.SerializeToString()
 
 
 def _relative(parent: tuple[np.ndarray, np.ndarray], child: tuple[np.ndarray, np.ndarray]) -> tuple[Any, Any]:

@@ -104,14 +104,14 @@ class _LevelledZstd:
         compressor = compressors.get(chosen)
         if compressor is None:
             compressor = compressors[chosen] = zstandard.ZstdCompressor(level=chosen)
-        return compressor.compress(data)  # type: ignore[no-any-return]
+        return compressor.compress(data)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(zstandard, name)
 
 
 _ZSTD = _LevelledZstd()
-mcap.writer.zstandard = _ZSTD  # type: ignore[attr-defined]
+mcap.writer.zstandard = _ZSTD  # type: ignore[assignment]
 
 
 class SessionWriter(BulkWrites):
