@@ -20,7 +20,7 @@ JSON, where Foxglove's plots and any JSON tool read them as they are.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -322,63 +322,147 @@ def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
 
 
 # --------------------------------------------------------------------------- decoders (all blocks of one topic)
+# One protobuf parse per block, the repeated fields gathered into flat lists, then one numpy pass per
+# field over every block of the topic (a cumulative sum restarted at each block's first sample).
 
 
-def _ints(values: Any) -> np.ndarray:
-    return np.array(values, dtype=np.int64)
+class _Blocks:
+    """The fields of every block of one topic, gathered: per-block sample counts, flat values, missing indices."""
+
+    def __init__(self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int], per_block: Sequence[str] = ()):
+        self.n: list[int] = []
+        self.mono: list[int] = []
+        self.values: dict[str, list[int]] = {f: [] for f in fields}
+        self.missing: dict[str, list[int]] = {f: [] for f in fields}
+        self.present: dict[str, list[bool]] = {f: [] for f in fields}
+        self.per_block: dict[str, list[Any]] = {f: [] for f in per_block}
+        base = {f: 0 for f in fields}
+        has_missing = {
+            f: "bus_time_missing" if f == "bus_time_us" else f"{f.rsplit('_e', 1)[0]}_missing" for f in fields
+        }
+        for payload in payloads:
+            m = cls.FromString(payload)
+            dt = m.dt_ns
+            n = len(dt)
+            self.n.append(n)
+            self.mono.append(m.mono_ns)
+            self.values.setdefault("dt_ns", []).extend(dt)
+            for f in fields:
+                v = getattr(m, f)
+                self.present[f].append(len(v) > 0)
+                self.values[f].extend(v)
+                name = has_missing[f]
+                if len(v) and name in m.DESCRIPTOR.fields_by_name:  # (a field left out is all missing)
+                    gone = getattr(m, name)
+                    if len(gone):
+                        self.missing[f].extend(i + base[f] for i in gone)
+                base[f] += len(v)
+            for f in per_block:
+                self.per_block[f].append(getattr(m, f))
+        self.widths = dict(fields)
+
+    def times(self) -> np.ndarray:
+        dt = np.array(self.values.get("dt_ns", []), dtype=np.int64)
+        return _segmented_cumsum(dt.reshape(-1, 1), self.n).reshape(-1) + np.repeat(
+            np.array(self.mono, dtype=np.int64), self.n
+        )
+
+    def column(self, field: str, decimals: int | None, delta: bool = True) -> np.ndarray:
+        """(N, width) of one field over every block (every block must carry it)."""
+        width = self.widths[field]
+        q = np.array(self.values[field], dtype=np.int64)
+        total = sum(self.n)
+        if q.size != total * width:
+            raise ValueError(f"{field}: {q.size} values for {total} samples of {width}")
+        q = q.reshape(total, width)
+        if delta:
+            q = _segmented_cumsum(q, self.n)
+        if decimals is None:
+            return q
+        out = q / 10.0**decimals
+        if self.missing[field]:
+            out.reshape(-1)[np.array(self.missing[field], dtype=np.int64)] = np.nan
+        return out
 
 
-def _times(m: Any) -> np.ndarray:
-    return m.mono_ns + np.cumsum(_ints(m.dt_ns))
+def _segmented_cumsum(x: np.ndarray, lengths: Sequence[int]) -> np.ndarray:
+    """Cumulative sums along axis 0 restarting at each segment of `lengths` rows."""
+    if x.shape[0] == 0:
+        return x
+    c = np.cumsum(x, axis=0)
+    ends = np.cumsum(lengths, dtype=np.int64)
+    before = np.zeros((len(lengths), x.shape[1]), dtype=x.dtype)
+    before[1:] = c[ends[:-1] - 1]
+    return c - np.repeat(before, lengths, axis=0)
 
 
-def _by_time(times: list[np.ndarray], **columns: list[np.ndarray]) -> dict[str, np.ndarray]:
-    t = np.concatenate(times) if times else _ints([])
+def _by_time(t: np.ndarray, **columns: np.ndarray) -> dict[str, np.ndarray]:
     order = np.argsort(t, kind="stable")
-    return {"t_ns": t[order], **{k: np.concatenate(v)[order] for k, v in columns.items()}}
+    return {"t_ns": t[order], **{k: v[order] for k, v in columns.items()}}
 
 
 def decode_wrench_blocks(cls: Any, payloads: Sequence[bytes], scale: np.ndarray | None, topic: str) -> dict[str, Any]:
     """The /rft blocks of one sensor -> the arrays of `daq.recording.decode.decode_wrench_blocks`, by time."""
     from daq.errors import RecordingError
 
-    t, raw, wrench, overload, bus = [], [np.zeros((0, 6))], [np.zeros((0, 6))], [_ints([])], [np.zeros(0)]
-    for payload in payloads:
-        m = cls.FromString(payload)
-        times = _times(m)
-        n = times.size
-        counts = _undelta(m.raw, n, None).astype(np.float64) if len(m.raw) else np.full((n, 6), np.nan)
-        if len(m.wrench_e4):
-            values = _undelta(m.wrench_e4, n, DECIMALS_WRENCH, m.wrench_missing)
-        elif scale is not None and len(m.raw):
-            values = counts / scale
-        else:
+    b = _Blocks(cls, payloads, {"raw": 6, "wrench_e4": 6, "overload": 1, "bus_time_us": 1})
+    n = np.array(b.n, dtype=np.int64)
+    total = int(n.sum())
+    rows = np.repeat(np.arange(len(b.n)), n)
+    has_raw = np.array(b.present["raw"], dtype=bool)
+    has_wrench = np.array(b.present["wrench_e4"], dtype=bool)
+    has_bus = np.array(b.present["bus_time_us"], dtype=bool)
+    raw = np.full((total, 6), np.nan)
+    wrench = np.full((total, 6), np.nan)
+    bus = np.full(total, np.nan)
+    if has_raw.any():
+        raw[has_raw[rows]] = _subset(b, "raw", has_raw).astype(np.float64)
+    if has_wrench.any():
+        wrench[has_wrench[rows]] = _subset(b, "wrench_e4", has_wrench, DECIMALS_WRENCH)
+    need = ~has_wrench
+    if need.any():
+        if scale is None or not has_raw[need].all():
             raise RecordingError(f"{topic}: a block has neither wrench values nor counts with dividers")
-        b = _undelta(m.bus_time_us, n, 6, m.bus_time_missing).reshape(n) if len(m.bus_time_us) else np.full(n, np.nan)
-        t.append(times)
-        raw.append(counts)
-        wrench.append(values)
-        overload.append(_ints(m.overload).reshape(n))
-        bus.append(b)
-    return _by_time(t, wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
+        sel = need[rows]
+        wrench[sel] = raw[sel] / scale
+    if has_bus.any():
+        bus[has_bus[rows]] = _subset(b, "bus_time_us", has_bus, 6).reshape(-1)
+    overload = np.array(b.values["overload"], dtype=np.int64)
+    if overload.size != total:
+        raise ValueError(f"overload: {overload.size} values for {total} samples")
+    return _by_time(b.times(), wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
+
+
+def _subset(b: _Blocks, field: str, blocks: np.ndarray, decimals: int | None = None) -> np.ndarray:
+    """`column` over the blocks that carry `field` (the others have none of it)."""
+    n = [k for k, keep in zip(b.n, blocks.tolist(), strict=True) if keep]
+    width = b.widths[field]
+    q = np.array(b.values[field], dtype=np.int64)
+    if q.size != sum(n) * width:
+        raise ValueError(f"{field}: {q.size} values for {sum(n)} samples of {width}")
+    q = _segmented_cumsum(q.reshape(-1, width), n)
+    if decimals is None:
+        return q
+    out = q / 10.0**decimals
+    if b.missing[field]:
+        out.reshape(-1)[np.array(b.missing[field], dtype=np.int64)] = np.nan
+    return out
 
 
 def decode_imu_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, np.ndarray]:
     """The /xsens/imu blocks of one tracker -> {"t_ns", "quaternion" (M, 4), counters (M,) (nan: none)}, by time."""
-    t, quat, pc, stf = [], [np.zeros((0, 4))], [_ints([])], [_ints([])]
-    for payload in payloads:
-        m = cls.FromString(payload)
-        times = _times(m)
-        t.append(times)
-        quat.append(_undelta(m.quaternion_e7, times.size, DECIMALS_QUAT, m.quaternion_missing))
-        pc.append(_ints(m.packet_counter))
-        stf.append(_ints(m.sample_time_fine))
-    out = _by_time(t, quaternion=quat, packet_counter=pc, sample_time_fine=stf)
+    b = _Blocks(cls, payloads, {"quaternion_e7": 4, "packet_counter": 1, "sample_time_fine": 1})
+    counters = []
     for key in ("packet_counter", "sample_time_fine"):
-        counter = out[key].astype(np.float64)
-        counter[counter < 0] = np.nan
-        out[key] = counter
-    return out
+        c = b.column(key, None, delta=False).reshape(-1).astype(np.float64)
+        c[c < 0] = np.nan
+        counters.append(c)
+    return _by_time(
+        b.times(),
+        quaternion=b.column("quaternion_e7", DECIMALS_QUAT),
+        packet_counter=counters[0],
+        sample_time_fine=counters[1],
+    )
 
 
 def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
@@ -386,19 +470,19 @@ def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
     blocks = []
     for payload in payloads:
         m = cls.FromString(payload)
-        times = _times(m)
-        n = times.size
+        n = len(m.dt_ns)
         ids = [int(i) for i in m.segment_ids]
         joints = list(zip((int(a) for a in m.joint_parent), (int(b) for b in m.joint_child), strict=True))
         empty = np.zeros((n, 0))
         pos = _undelta(m.position_e3, n, DECIMALS_POSITION, m.position_missing) if ids else empty
         quat = _undelta(m.quaternion_e5, n, DECIMALS_MVN_QUAT, m.quaternion_missing) if ids else empty
         ang = _undelta(m.angles_e3, n, DECIMALS_DEG, m.angles_missing) if joints else empty
+        times = m.mono_ns + np.cumsum(np.array(m.dt_ns, dtype=np.int64))
         blocks.append(
             (
                 times,
-                _ints(m.sample_counter),
-                _ints(m.time_code_ms),
+                np.array(m.sample_counter, dtype=np.int64),
+                np.array(m.time_code_ms, dtype=np.int64),
                 ids,
                 joints,
                 pos.reshape(n, len(ids), 3),
@@ -422,17 +506,14 @@ def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
         quaternions[rows, cols] = quat
         angles[rows, [joint_index[j] for j in block_joints]] = ang
         row += times.size
+    empty_i = np.zeros(0, dtype=np.int64)
     out: dict[str, Any] = _by_time(
-        [b[0] for b in blocks],
-        sample_counter=[_ints([])] + [b[1] for b in blocks],
-        time_code_ms=[_ints([])] + [b[2] for b in blocks],
+        np.concatenate([empty_i] + [b[0] for b in blocks]),
+        sample_counter=np.concatenate([empty_i] + [b[1] for b in blocks]),
+        time_code_ms=np.concatenate([empty_i] + [b[2] for b in blocks]),
+        positions=positions,
+        quaternions=quaternions,
+        joint_angles_deg=angles,
     )
-    order = np.argsort(np.concatenate([b[0] for b in blocks]) if blocks else _ints([]), kind="stable")
-    out.update(
-        segment_ids=np.array(segment_ids, dtype=np.int64),
-        positions=positions[order],
-        quaternions=quaternions[order],
-        joints=joints,
-        joint_angles_deg=angles[order],
-    )
+    out.update(segment_ids=np.array(segment_ids, dtype=np.int64), joints=joints)
     return out

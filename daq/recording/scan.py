@@ -92,15 +92,50 @@ def _chunk_records(chunk: Chunk) -> list:
         raise McapError(f"chunk holds {len(data)} bytes, its header says {chunk.uncompressed_size}")
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise McapError("chunk CRC mismatch")
-    plain = Chunk(
-        compression="",
-        data=data,
-        message_start_time=chunk.message_start_time,
-        message_end_time=chunk.message_end_time,
-        uncompressed_crc=0,
-        uncompressed_size=len(data),
-    )
-    return breakup_chunk(plain)
+    return _split_records(data)
+
+
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size  # channel id, sequence, log time, publish time: 22 bytes
+
+
+def _split_records(data: bytes) -> list:
+    """The records of a chunk's plain bytes: Message records parsed here (one struct call each, the bulk of a
+    file), Schema and Channel records by mcap's own reader; unknown opcodes skipped, as mcap does."""
+    records: list = []
+    view = memoryview(data)
+    end = len(data)
+    pos = 0
+    head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    append = records.append
+    while pos < end:
+        opcode, length = head(data, pos)
+        start = pos + 9
+        pos = start + length
+        if pos > end:
+            raise McapError(f"a chunk record of {length} bytes runs past the chunk's end")
+        if opcode == 0x05:  # Message
+            if length < _MESSAGE_HEAD_SIZE:
+                raise McapError(f"a message record of {length} bytes")
+            channel_id, sequence, log_time, publish_time = message_head(data, start)
+            payload = bytes(view[start + _MESSAGE_HEAD_SIZE : pos])
+            append(
+                Message(
+                    channel_id=channel_id, log_time=log_time, data=payload, publish_time=publish_time, sequence=sequence
+                )
+            )
+        elif opcode in (0x03, 0x04):  # Schema, Channel
+            plain = Chunk(
+                compression="",
+                data=data[start - 9 : pos],
+                message_start_time=0,
+                message_end_time=0,
+                uncompressed_crc=0,
+                uncompressed_size=pos - start + 9,
+            )
+            records.extend(breakup_chunk(plain))
+    return records
 
 
 @dataclass
