@@ -326,62 +326,132 @@ def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
 # field over every block of the topic (a cumulative sum restarted at each block's first sample).
 
 
-class _Blocks:
-    """The fields of every block of one topic, gathered: per-block sample counts, flat values, missing indices."""
+def _varint(buf: bytes, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = buf[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        if byte < 0x80:
+            return value, pos
+        shift += 7
+        if shift > 63:
+            raise ValueError("a varint longer than 10 bytes")
 
-    def __init__(self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int], per_block: Sequence[str] = ()):
-        self.n: list[int] = []
-        self.mono: list[int] = []
-        self.values: dict[str, list[int]] = {f: [] for f in fields}
-        self.missing: dict[str, list[int]] = {f: [] for f in fields}
-        self.present: dict[str, list[bool]] = {f: [] for f in fields}
-        self.per_block: dict[str, list[Any]] = {f: [] for f in per_block}
-        base = {f: 0 for f in fields}
-        has_missing = {
+
+def _walk(buf: bytes) -> dict[int, Any]:
+    """The top-level fields of one protobuf message: number -> [bytes] (length-delimited) or int (varint)."""
+    out: dict[int, Any] = {}
+    pos, end = 0, len(buf)
+    while pos < end:
+        tag, pos = _varint(buf, pos)
+        kind = tag & 7
+        if kind == 2:
+            length, pos = _varint(buf, pos)
+            if pos + length > end:
+                raise ValueError("a field runs past the end of its message")
+            out.setdefault(tag >> 3, []).append(buf[pos : pos + length])
+            pos += length
+        elif kind == 0:
+            out[tag >> 3], pos = _varint(buf, pos)
+        else:
+            raise ValueError(f"unexpected protobuf wire type {kind}")
+    return out
+
+
+def decode_varints(data: bytes, signed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Every varint of concatenated packed fields at once: (values int64, the end flag of each byte)."""
+    b = np.frombuffer(data, dtype=np.uint8)
+    if b.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+    ends = b < 0x80
+    if not ends[-1]:
+        raise ValueError("a packed field ends inside a varint")
+    starts = np.flatnonzero(np.concatenate(([True], ends[:-1])))
+    group = np.cumsum(np.concatenate(([0], ends[:-1].astype(np.int64))))
+    position = np.arange(b.size) - starts[group]
+    if position.max(initial=0) > 9:
+        raise ValueError("a varint longer than 10 bytes")
+    parts = (b & 0x7F).astype(np.uint64) << (7 * position).astype(np.uint64)
+    values = np.add.reduceat(parts, starts)
+    if signed:  # zigzag
+        return ((values >> np.uint64(1)) ^ (np.uint64(0) - (values & np.uint64(1)))).view(np.int64), ends
+    return values.view(np.int64), ends
+
+
+class _Blocks:
+    """The packed fields of every block of one topic, gathered and decoded in one numpy pass each.
+
+    fields: {name: width} (values per sample); the schema says each field's number and signedness."""
+
+    def __init__(self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int]) -> None:
+        by_name = cls.DESCRIPTOR.fields_by_name
+        self.widths = dict(fields)
+        wanted = {"dt_ns": 1, **fields}
+        numbers = {f: by_name[f].number for f in wanted}
+        missing_of = {
             f: "bus_time_missing" if f == "bus_time_us" else f"{f.rsplit('_e', 1)[0]}_missing" for f in fields
         }
-        for payload in payloads:
-            m = cls.FromString(payload)
-            dt = m.dt_ns
-            n = len(dt)
-            self.n.append(n)
-            self.mono.append(m.mono_ns)
-            self.values.setdefault("dt_ns", []).extend(dt)
-            for f in fields:
-                v = getattr(m, f)
-                self.present[f].append(len(v) > 0)
-                self.values[f].extend(v)
-                name = has_missing[f]
-                if len(v) and name in m.DESCRIPTOR.fields_by_name:  # (a field left out is all missing)
-                    gone = getattr(m, name)
-                    if len(gone):
-                        self.missing[f].extend(i + base[f] for i in gone)
-                base[f] += len(v)
-            for f in per_block:
-                self.per_block[f].append(getattr(m, f))
-        self.widths = dict(fields)
+        missing_numbers = {f: by_name[m].number for f, m in missing_of.items() if m in by_name}
+        self.signed = {f: by_name[f].type in (_F.TYPE_SINT32, _F.TYPE_SINT64) for f in wanted}
+        self.mono: list[int] = []
+        chunks: dict[str, list[bytes]] = {f: [] for f in wanted}
+        sizes: dict[str, list[int]] = {f: [] for f in wanted}
+        gone: dict[str, list[tuple[int, bytes]]] = {f: [] for f in missing_numbers}
+        mono_number = by_name["mono_ns"].number
+        for k, payload in enumerate(payloads):
+            message = _walk(payload)
+            self.mono.append(message.get(mono_number, 0))
+            for f, number in numbers.items():
+                parts = message.get(number, ())
+                data = parts[0] if len(parts) == 1 else b"".join(parts)
+                chunks[f].append(data)
+                sizes[f].append(len(data))
+            for f, number in missing_numbers.items():
+                if number in message:
+                    gone[f].append((k, b"".join(message[number])))
+        self.values: dict[str, np.ndarray] = {}
+        self.counts: dict[str, np.ndarray] = {}
+        for f in wanted:
+            values, ends = decode_varints(b"".join(chunks[f]), self.signed[f])
+            byte_ends = np.cumsum(sizes[f], dtype=np.int64)
+            done = np.concatenate(([0], np.cumsum(ends, dtype=np.int64)))
+            self.counts[f] = done[byte_ends] - done[np.concatenate(([0], byte_ends[:-1]))]
+            self.values[f] = values
+        self.n = self.counts["dt_ns"]
+        self.missing: dict[str, np.ndarray] = {}
+        for f, items in gone.items():
+            first = np.concatenate(([0], np.cumsum(self.counts[f])))  # flat index of each block's first value
+            flat = [decode_varints(data, False)[0] + first[k] for k, data in items if self.counts[f][k]]
+            self.missing[f] = np.concatenate(flat) if flat else np.zeros(0, dtype=np.int64)
 
     def times(self) -> np.ndarray:
-        dt = np.array(self.values.get("dt_ns", []), dtype=np.int64)
+        dt = self.values["dt_ns"]
         return _segmented_cumsum(dt.reshape(-1, 1), self.n).reshape(-1) + np.repeat(
             np.array(self.mono, dtype=np.int64), self.n
         )
 
+    def present(self, field: str) -> np.ndarray:
+        """Which blocks carry `field` (a field left out of a block is none or all missing)."""
+        return self.counts[field] > 0
+
     def column(self, field: str, decimals: int | None, delta: bool = True) -> np.ndarray:
-        """(N, width) of one field over every block (every block must carry it)."""
+        """(M, width) of one field over the blocks that carry it, delta-decoded and scaled (NaN where missing)."""
         width = self.widths[field]
-        q = np.array(self.values[field], dtype=np.int64)
-        total = sum(self.n)
-        if q.size != total * width:
-            raise ValueError(f"{field}: {q.size} values for {total} samples of {width}")
-        q = q.reshape(total, width)
+        keep = self.present(field)
+        n = self.n[keep]
+        q = self.values[field]
+        if q.size != int(n.sum()) * width or not np.array_equal(self.counts[field][keep], n * width):
+            raise ValueError(f"{field}: {q.size} values for {int(n.sum())} samples of {width}")
+        q = q.reshape(-1, width)
         if delta:
-            q = _segmented_cumsum(q, self.n)
+            q = _segmented_cumsum(q, n)
         if decimals is None:
             return q
         out = q / 10.0**decimals
-        if self.missing[field]:
-            out.reshape(-1)[np.array(self.missing[field], dtype=np.int64)] = np.nan
+        missing = self.missing.get(field)
+        if missing is not None and missing.size:
+            out.reshape(-1)[missing] = np.nan
         return out
 
 
@@ -406,47 +476,28 @@ def decode_wrench_blocks(cls: Any, payloads: Sequence[bytes], scale: np.ndarray 
     from daq.errors import RecordingError
 
     b = _Blocks(cls, payloads, {"raw": 6, "wrench_e4": 6, "overload": 1, "bus_time_us": 1})
-    n = np.array(b.n, dtype=np.int64)
-    total = int(n.sum())
-    rows = np.repeat(np.arange(len(b.n)), n)
-    has_raw = np.array(b.present["raw"], dtype=bool)
-    has_wrench = np.array(b.present["wrench_e4"], dtype=bool)
-    has_bus = np.array(b.present["bus_time_us"], dtype=bool)
+    total = int(b.n.sum())
+    rows = np.repeat(np.arange(b.n.size), b.n)
     raw = np.full((total, 6), np.nan)
     wrench = np.full((total, 6), np.nan)
     bus = np.full(total, np.nan)
+    has_raw, has_wrench, has_bus = b.present("raw"), b.present("wrench_e4"), b.present("bus_time_us")
     if has_raw.any():
-        raw[has_raw[rows]] = _subset(b, "raw", has_raw).astype(np.float64)
+        raw[has_raw[rows]] = b.column("raw", None)
     if has_wrench.any():
-        wrench[has_wrench[rows]] = _subset(b, "wrench_e4", has_wrench, DECIMALS_WRENCH)
-    need = ~has_wrench
+        wrench[has_wrench[rows]] = b.column("wrench_e4", DECIMALS_WRENCH)
+    need = ~has_wrench & (b.n > 0)
     if need.any():
         if scale is None or not has_raw[need].all():
             raise RecordingError(f"{topic}: a block has neither wrench values nor counts with dividers")
         sel = need[rows]
         wrench[sel] = raw[sel] / scale
     if has_bus.any():
-        bus[has_bus[rows]] = _subset(b, "bus_time_us", has_bus, 6).reshape(-1)
-    overload = np.array(b.values["overload"], dtype=np.int64)
+        bus[has_bus[rows]] = b.column("bus_time_us", 6).reshape(-1)
+    overload = b.column("overload", None, delta=False).reshape(-1)
     if overload.size != total:
         raise ValueError(f"overload: {overload.size} values for {total} samples")
     return _by_time(b.times(), wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
-
-
-def _subset(b: _Blocks, field: str, blocks: np.ndarray, decimals: int | None = None) -> np.ndarray:
-    """`column` over the blocks that carry `field` (the others have none of it)."""
-    n = [k for k, keep in zip(b.n, blocks.tolist(), strict=True) if keep]
-    width = b.widths[field]
-    q = np.array(b.values[field], dtype=np.int64)
-    if q.size != sum(n) * width:
-        raise ValueError(f"{field}: {q.size} values for {sum(n)} samples of {width}")
-    q = _segmented_cumsum(q.reshape(-1, width), n)
-    if decimals is None:
-        return q
-    out = q / 10.0**decimals
-    if b.missing[field]:
-        out.reshape(-1)[np.array(b.missing[field], dtype=np.int64)] = np.nan
-    return out
 
 
 def decode_imu_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, np.ndarray]:
