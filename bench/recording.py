@@ -1,20 +1,21 @@
 """Benchmark daq.recording: CPU per second of a full-rate session, MCAP bytes per hour, read-back speed.
 
 Full rate = three RFT80 at 1000 Hz, three Xsens trackers at 100 Hz, MVN at
-100 Hz (23 segments, 22 joints), /interaction, one /prediction and /tf
-(12 frames) at 100 Hz, /diagnostics at 1 Hz. Values are realistic (smooth
-motion plus sensor noise at the RFT80's resolution, int16 counts), so compression is not flattered.
+100 Hz (23 segments, 22 joints), /interaction and one /prediction at 100 Hz,
+/tf (the body chain and cuff frames: 9) and /scene/cuffs at 10 Hz as the daemon
+writes them, /diagnostics at 1 Hz. Values are realistic (smooth motion plus
+sensor noise at the RFT80's resolution, int16 counts), so compression is not flattered.
 
-Baseline (in process): the same messages encoded with plain
-`json.dumps(dict_of_lists)`, the obvious way, against the writer's codecs.
+Baseline (in process): the same session written in format 1 (JSON throughout,
+zstd level 3: the encoding before format 2), against format 2 (protobuf device
+blocks) at each zstd level asked for; then read_session of both.
 
-    .venv/bin/python bench/recording.py [--seconds 60] [--repeats 3]
+    .venv/bin/python bench/recording.py [--seconds 60] [--repeats 3] [--levels 3,9,19]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -29,17 +30,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from daq.recording import (  # noqa: E402
     SessionWriter,
     Transform,
-    encode_interaction,
-    encode_pose,
-    encode_wrench,
-    encode_wrench_block,
     read_session,
 )
 from daq.samples import SENSOR_NAMES, ImuSample, InteractionSample, PoseSample, WrenchSample  # noqa: E402
 
 MVN_SEGMENTS = 23
 MVN_JOINTS = 22
-TF_FRAMES = 12
+TF_FRAMES = 9
 BUS_EPOCH_S = 1.765e9  # python-can interfaces stamp frames in seconds since the epoch
 WRENCH_AMPLITUDE = np.array([1.0, 1, 1, 0.1, 0.1, 0.1])  # 10 N, 1 N·m
 WRENCH_NOISE = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])
@@ -87,10 +84,12 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
             wr = 10 * np.sin(s + phase[20:38]).reshape(3, 6)
             yield "interaction", InteractionSample(t - 20_000_000, q, qdot, tau, wr)
             yield "prediction", (t - 20_000_000, tau + 0.1)
-            yield (
-                "tf",
-                (t, [Transform("world", f"seg{j}", q[:3] + j, np.array([1.0, 0, 0, 0])) for j in range(TF_FRAMES)]),
-            )
+            if i % 10 == 0:  # the daemon's /tf and cuff arrows: every 10th tick
+                yield (
+                    "tf",
+                    (t, [Transform("world", f"seg{j}", q[:3] + j, np.array([1.0, 0, 0, 0])) for j in range(TF_FRAMES)]),
+                )
+                yield "scene", (t, wr)
         if ms % 1000 == 0:
             yield "diagnostics", (t, {"rates_hz": {s: 1000.0 for s in SENSOR_NAMES}, "drops": {}, "latency_ms": 1.2})
 
@@ -100,9 +99,7 @@ def _write(
 ) -> tuple[float, int]:
     dividers = {name: (50.0, 1000.0) for name in SENSOR_NAMES} if counts_only else None
     start = time.process_time()
-    with SessionWriter(
-        path, {"pair": "bench"}, wrench_dividers=dividers, encoding=encoding, zstd_level=level
-    ) as w:
+    with SessionWriter(path, {"pair": "bench"}, wrench_dividers=dividers, encoding=encoding, zstd_level=level) as w:
         for kind, sample in items:
             if only is not None and kind != only:
                 continue
@@ -118,134 +115,86 @@ def _write(
                 w.write_prediction("tpgmm", sample[0], sample[1])
             elif kind == "tf":
                 w.write_tf(*sample)
+            elif kind == "scene":
+                if encoding == "protobuf":
+                    w.write_scene(*sample)
             else:
                 w.write_diagnostics(*sample)
         count = sum(w.message_counts.values())
     return time.process_time() - start, count
 
 
-def _baseline_dumps(kind: str, sample) -> bytes:
-    if kind == "wrench":
-        return json.dumps(
-            {
-                "mono_ns": sample.host_ns,
-                "bus_time_s": sample.bus_time_s,
-                "raw": sample.raw.tolist(),
-                "wrench": sample.wrench.tolist(),
-                "overload": sample.overload,
-            }
-        ).encode()
-    if kind == "interaction":
-        return json.dumps(
-            {
-                "mono_ns": sample.t_ns,
-                "q": sample.q.tolist(),
-                "qdot": sample.qdot.tolist(),
-                "tau": sample.tau.tolist(),
-                "wrenches": {n: sample.wrenches[i].tolist() for i, n in enumerate(SENSOR_NAMES)},
-                "missing": list(sample.missing),
-            }
-        ).encode()
-    return json.dumps(
-        {
-            "mono_ns": sample.host_ns,
-            "segments": [
-                {"id": k, "position": p.tolist(), "quaternion": q.tolist()} for k, (p, q) in sample.segments.items()
-            ],
-            "joints": [{"parent": a, "child": b, "angles_deg": v.tolist()} for (a, b), v in sample.joints.items()],
-        }
-    ).encode()
+def _median_read(path: str, repeats: int, raw: bool = True) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        read_session(path, raw=raw)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated session length per repeat")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--levels", default="3,9,19", help="zstd levels of format 2 to measure (first: the default)")
     parser.add_argument(
         "--decoded-wrench",
         action="store_true",
         help="write RFT80 samples as counts and N/N·m (default: counts + dividers, as the daemon does)",
     )
     args = parser.parse_args()
+    levels = [int(v) for v in args.levels.split(",")]
     rng = np.random.default_rng(0)
     items = list(_samples(args.seconds, 10_000_000_000, rng))
+    per_hour = 3600 / args.seconds
+    counts_only = not args.decoded_wrench
 
-    cpu, sizes = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "bench.mcap")
+    def measure(path: str, encoding: str, level: int) -> tuple[float, int, int]:
+        cpu, sizes = [], []
         for _ in range(args.repeats):
-            seconds_cpu, count = _write(path, items, counts_only=not args.decoded_wrench)
+            seconds_cpu, count = _write(path, items, counts_only, encoding=encoding, level=level)
             cpu.append(seconds_cpu)
             sizes.append(os.path.getsize(path))
-        breakdown = {}
-        for kind in sorted({k for k, _ in items}):
-            part = os.path.join(tmp, f"{kind}.mcap")
-            _write(part, items, counts_only=not args.decoded_wrench, only=kind)
-            breakdown[kind] = os.path.getsize(part) / args.seconds * 3600 / 1e6
-        start = time.perf_counter()
-        session = read_session(path)
-        read_s = time.perf_counter() - start
-        start = time.perf_counter()
-        read_session(path, raw=False)
-        read_lean_s = time.perf_counter() - start
+        return statistics.median(cpu), statistics.median(sizes), count
 
-    per_kind: dict[str, list] = {}
-    for kind, sample in items:
-        if kind in ("wrench", "interaction", "pose") and len(per_kind.setdefault(kind, [])) < 2000:
-            per_kind[kind].append(sample)
-    ours = {"wrench": encode_wrench, "interaction": encode_interaction, "pose": encode_pose}
-    wrench_10 = [s for s in per_kind.get("wrench", []) if s.sensor == "forearm"][:1000]
     mode = "counts and N/N·m" if args.decoded_wrench else "counts only (dividers in channel metadata)"
-    print(
-        f"session: {args.seconds:.0f} s at full rate, {count} messages ({count / args.seconds:.0f}/s), RFT80 as {mode}"
-    )
-    med_cpu = statistics.median(cpu)
-    print(
-        f"write CPU: median {med_cpu / args.seconds * 100:.1f} % of one core "
-        f"({med_cpu / count * 1e6:.1f} us/message; repeats {[round(c, 2) for c in cpu]})"
-    )
-    bytes_per_hour = statistics.median(sizes) / args.seconds * 3600
-    print(f"file size: {statistics.median(sizes) / 1e6:.1f} MB -> {bytes_per_hour / 1e6:.0f} MB/hour")
-    print(
-        "MB/hour by topic kind (each written alone): "
-        + ", ".join(f"{k} {v:.0f}" for k, v in sorted(breakdown.items(), key=lambda kv: -kv[1]))
-    )
-    print(
-        f"read_session: {read_s:.2f} s ({count / read_s:.0f} messages/s); raw=False: {read_lean_s:.2f} s; "
-        f"interaction ticks {session.interaction['t_ns'].size}"
-    )
-    for kind, samples in per_kind.items():
-
-        def run(fn, samples=samples, kind=kind):
-            t0 = time.perf_counter()
-            for s in samples:
-                fn(kind, s)
-            return (time.perf_counter() - t0) / len(samples)
-
-        enc = ours[kind]
-        ours_t = statistics.median(run(lambda k, s, enc=enc: enc(s)) for _ in range(5))
-        base_t = statistics.median(run(_baseline_dumps) for _ in range(5))
-        size_ours = statistics.mean(len(ours[kind](s)) for s in samples)
-        size_base = statistics.mean(len(_baseline_dumps(kind, s)) for s in samples)
+    with tempfile.TemporaryDirectory() as tmp:
+        old = os.path.join(tmp, "format1.mcap")
+        cpu_old, size_old, count_old = measure(old, "json", 3)
+        read_old = _median_read(old, args.repeats)
+        lean_old = _median_read(old, args.repeats, raw=False)
+        print(f"session: {args.seconds:.0f} s at full rate, RFT80 as {mode}; medians of {args.repeats}")
         print(
-            f"encode {kind:<11}: {ours_t * 1e6:6.1f} us vs json.dumps {base_t * 1e6:6.1f} us "
-            f"(json.dumps / ours = {base_t / ours_t:.2f}), {size_ours:.0f} vs {size_base:.0f} bytes"
+            f"format 1 (JSON, zstd 3), the baseline: {size_old * per_hour / 1e6:.0f} MB/hour, write CPU "
+            f"{cpu_old / args.seconds * 100:.1f} % of one core ({count_old} messages), read_session "
+            f"{read_old * per_hour:.0f} s per hour of session (raw=False {lean_old * per_hour:.0f} s)"
         )
-    blocks = [wrench_10[i : i + 10] for i in range(0, len(wrench_10), 10)]
-    t0 = time.perf_counter()
-    for _ in range(5):
-        for block in blocks:
-            encode_wrench_block(block, decoded=False)
-    per_sample = (time.perf_counter() - t0) / (5 * len(wrench_10))
-    t0 = time.perf_counter()
-    for _ in range(5):
-        for sample in wrench_10:
-            _baseline_dumps("wrench", sample)
-    base = (time.perf_counter() - t0) / (5 * len(wrench_10))
-    print(
-        f"encode wrench in blocks of 10 (counts only, as written): {per_sample * 1e6:.1f} us per sample "
-        f"vs json.dumps per sample {base * 1e6:.1f} us (json.dumps / ours = {base / per_sample:.2f})"
-    )
+        for k, level in enumerate(levels):
+            new = os.path.join(tmp, f"format2_{level}.mcap")
+            cpu_new, size_new, count_new = measure(new, "protobuf", level)
+            line = (
+                f"format 2, zstd {level:>2}: {size_new * per_hour / 1e6:.0f} MB/hour ({size_new / size_old:.2f}x), "
+                f"write CPU {cpu_new / args.seconds * 100:.1f} % of one core ({cpu_new / cpu_old:.2f}x, "
+                f"{count_new} messages)"
+            )
+            if k == 0:
+                read_new = _median_read(new, args.repeats)
+                lean_new = _median_read(new, args.repeats, raw=False)
+                line += (
+                    f", read_session {read_new * per_hour:.0f} s per hour ({read_new / read_old:.2f}x; "
+                    f"raw=False {lean_new * per_hour:.0f} s, {lean_new / lean_old:.2f}x)"
+                )
+                breakdown = {}
+                for kind in sorted({kind for kind, _ in items}):
+                    part = os.path.join(tmp, f"{kind}.mcap")
+                    _write(part, items, counts_only, only=kind, encoding="protobuf", level=level)
+                    breakdown[kind] = os.path.getsize(part) * per_hour / 1e6
+            print(line, flush=True)
+        print(
+            f"format 2, zstd {levels[0]}, MB/hour by topic kind (each written alone): "
+            + ", ".join(f"{k} {v:.0f}" for k, v in sorted(breakdown.items(), key=lambda kv: -kv[1]))
+        )
 
 
 if __name__ == "__main__":

@@ -344,14 +344,25 @@ def _walk(buf: bytes) -> dict[int, Any]:
     out: dict[int, Any] = {}
     pos, end = 0, len(buf)
     while pos < end:
-        tag, pos = _varint(buf, pos)
+        tag = buf[pos]
+        pos += 1
+        if tag >= 0x80:  # field numbers from 16 on (none in these schemas, but valid protobuf)
+            tag, pos = _varint(buf, pos - 1)
         kind = tag & 7
         if kind == 2:
-            length, pos = _varint(buf, pos)
-            if pos + length > end:
+            length = buf[pos]
+            pos += 1
+            if length >= 0x80:
+                length, pos = _varint(buf, pos - 1)
+            stop = pos + length
+            if stop > end:
                 raise ValueError("a field runs past the end of its message")
-            out.setdefault(tag >> 3, []).append(buf[pos : pos + length])
-            pos += length
+            parts = out.get(tag >> 3)
+            if parts is None:
+                out[tag >> 3] = [buf[pos:stop]]
+            else:
+                parts.append(buf[pos:stop])
+            pos = stop
         elif kind == 0:
             out[tag >> 3], pos = _varint(buf, pos)
         else:
@@ -384,8 +395,12 @@ class _Blocks:
 
     fields: {name: width} (values per sample); the schema says each field's number and signedness."""
 
-    def __init__(self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int]) -> None:
+    def __init__(
+        self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int], layout: Sequence[str] = ()
+    ) -> None:
         by_name = cls.DESCRIPTOR.fields_by_name
+        layout_numbers = [by_name[f].number for f in layout]
+        self.layouts: list[tuple[bytes, ...]] = []  # per block: the raw bytes of the `layout` fields
         self.widths = dict(fields)
         wanted = {"dt_ns": 1, **fields}
         numbers = {f: by_name[f].number for f in wanted}
@@ -402,6 +417,8 @@ class _Blocks:
         for k, payload in enumerate(payloads):
             message = _walk(payload)
             self.mono.append(message.get(mono_number, 0))
+            if layout_numbers:
+                self.layouts.append(tuple(b"".join(message.get(number, ())) for number in layout_numbers))
             for f, number in numbers.items():
                 parts = message.get(number, ())
                 data = parts[0] if len(parts) == 1 else b"".join(parts)
@@ -518,6 +535,40 @@ def decode_imu_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, np.ndarr
 
 def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
     """The /xsens/mvn/pose blocks -> the arrays of `daq.recording.decode.decode_pose`, by time."""
+    values = {"sample_counter": 1, "time_code_ms": 1, "position_e3": 0, "quaternion_e5": 0, "angles_e3": 0}
+    b = _Blocks(cls, payloads, values, layout=("segment_ids", "joint_parent", "joint_child"))
+    if len(set(b.layouts)) <= 1:  # every block with the same segments and joints: one pass per field
+        ids_bytes, parent_bytes, child_bytes = b.layouts[0] if b.layouts else (b"", b"", b"")
+        ids = decode_varints(ids_bytes, False)[0].tolist()
+        joints = list(
+            zip(
+                decode_varints(parent_bytes, False)[0].tolist(),
+                decode_varints(child_bytes, False)[0].tolist(),
+                strict=True,
+            )
+        )
+        b.widths.update(position_e3=3 * len(ids), quaternion_e5=4 * len(ids), angles_e3=3 * len(joints))
+        m_total = int(b.n.sum())
+        empty = np.zeros((m_total, 0))
+        out: dict[str, Any] = _by_time(
+            b.times(),
+            sample_counter=b.column("sample_counter", None, delta=False).reshape(-1),
+            time_code_ms=b.column("time_code_ms", None, delta=False).reshape(-1),
+            positions=(b.column("position_e3", DECIMALS_POSITION) if ids else empty).reshape(m_total, len(ids), 3),
+            quaternions=(b.column("quaternion_e5", DECIMALS_MVN_QUAT) if ids else empty).reshape(m_total, len(ids), 4),
+            joint_angles_deg=(b.column("angles_e3", DECIMALS_DEG) if joints else empty).reshape(
+                m_total, len(joints), 3
+            ),
+        )
+        out.update(segment_ids=np.array(ids, dtype=np.int64), joints=sorted(joints))
+        if joints != sorted(joints) or ids != sorted(ids):  # the writer sorts them; another writer may not
+            return _decode_pose_blocks_one_by_one(cls, payloads)
+        return out
+    return _decode_pose_blocks_one_by_one(cls, payloads)
+
+
+def _decode_pose_blocks_one_by_one(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
+    """decode_pose_blocks for blocks whose segments or joints differ (MVN's configuration changed)."""
     blocks = []
     for payload in payloads:
         m = cls.FromString(payload)

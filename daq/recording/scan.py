@@ -17,6 +17,7 @@ from typing import Any
 
 import zstandard
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     Channel,
@@ -138,6 +139,29 @@ def _split_records(data: bytes) -> list:
     return records
 
 
+_INDEXES = (Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX)
+
+
+class _StreamReader(StreamReader):
+    """mcap's StreamReader that steps over index records instead of parsing them entry by entry.
+
+    A scan reads every chunk in order and never uses the indexes (a message index is 16 bytes per
+    message: parsing them was a fifth of reading a file); `recover` writes new ones."""
+
+    def _read_record(self, opcode: int, length: int) -> Any:
+        if opcode in _INDEXES or opcode == Opcode.SUMMARY_OFFSET:
+            self._stream.read(length)
+            return _SKIPPED  # yielded (truthy), so the scan knows the file is good up to here
+        return super()._read_record(opcode, length)
+
+
+class _Skipped:
+    """An index record stepped over."""
+
+
+_SKIPPED = _Skipped()
+
+
 @dataclass
 class FileScan:
     """What one pass of the stream reader over a file found."""
@@ -172,7 +196,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
         size = os.fstat(f.fileno()).st_size
         bounded = _BoundedFile(f, size)
         # mcap calls only read(n) on its input, but declares a whole IO[bytes] (or a RawIOBase, which it buffers)
-        reader = StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
+        reader = _StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
         records = reader.records
         in_summary = False
         while True:
