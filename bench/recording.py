@@ -2,7 +2,7 @@
 
 Full rate = three RFT80 at 1000 Hz, three Xsens trackers at 100 Hz, MVN at
 100 Hz (23 segments, 22 joints), /interaction and one /prediction at 100 Hz,
-/tf (the body chain and cuff frames: 9) and /scene/cuffs at 10 Hz as the daemon
+/tf (the body chain and cuff frames: 9) at 10 Hz and /scene/cuffs at 5 Hz as the daemon
 writes them, /diagnostics at 1 Hz. Values are realistic (smooth motion plus
 sensor noise at the RFT80's resolution, int16 counts), so compression is not flattered.
 
@@ -89,7 +89,8 @@ def _samples(seconds: float, t0_ns: int, rng: np.random.Generator):
                     "tf",
                     (t, [Transform("world", f"seg{j}", q[:3] + j, np.array([1.0, 0, 0, 0])) for j in range(TF_FRAMES)]),
                 )
-                yield "scene", (t, wr)
+                if i % 20 == 0:
+                    yield "scene", (t, wr)
         if ms % 1000 == 0:
             yield "diagnostics", (t, {"rates_hz": {s: 1000.0 for s in SENSOR_NAMES}, "drops": {}, "latency_ms": 1.2})
 

@@ -61,6 +61,7 @@ if TYPE_CHECKING:
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT_BIAS_SECONDS = 5.0
 TF_EVERY_TICKS = 10  # /tf at 10 Hz: it only drives Foxglove's 3D panel
+SCENE_EVERY_TICKS = 20  # the cuff force arrows (/scene/cuffs) at 5 Hz
 CATCH_UP_TIMEOUT_S = 10.0  # how long a closing session waits for the processing to catch up (real seconds)
 GAP_WARNING_TICKS = 25  # gaps of at least this many ticks are also reported on stderr
 
@@ -351,7 +352,8 @@ class Daemon:
                 from daq.recording.native import body_transforms
 
                 self.recorder.write_tf(tick.t_ns, body_transforms(self.body, sample.q))
-                self.recorder.write_scene(tick.t_ns, sample.wrenches)
+                if self._tick_index % SCENE_EVERY_TICKS == 0:
+                    self.recorder.write_scene(tick.t_ns, sample.wrenches)
         self._tick_index += 1
         if self._next_diag_ns is None:
             self._next_diag_ns = tick.t_ns + 1_000_000_000

@@ -217,7 +217,6 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     recorder sees it: each MCAP chunk holds one second of all topics.
     """
     from daq.recording import SessionWriter, tf_from_poses
-    from daq.samples import PoseSample
 
     path = Path(path)
     t_ns = session.t_ns
@@ -229,7 +228,7 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     seg_q, seg_p, joints = mvn_pose_arrays(body, session.q)
     ids = sorted(seg_q)
     joint_keys = sorted(joints)
-    time_code_ms = np.rint(session.t_s * 1000).astype(np.int64).tolist()
+    time_code_ms = np.rint(session.t_s * 1000).astype(np.int64)
     tf_poses = body.segment_poses(session.q[::TF_EVERY])
     events = sorted(session.events, key=lambda e: e[0])
     next_event = 0
@@ -250,11 +249,13 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
             for s, name in enumerate(wr.SENSOR_NAMES):
                 writer.write_wrench_batch(name, t_ns[a:b], r.wrench[a:b, s], r.raw[a:b, s], r.overload[a:b, s])
                 writer.write_imu_batch(name, t_ns[a:b], quats[a:b, s], counter[a:b], fine[a:b])
-            for i in range(a, b):
-                segments = {sid: (seg_p[sid][i], seg_q[sid][i]) for sid in ids}
-                writer.write_pose(
-                    PoseSample(int(t_ns[i]), i, time_code_ms[i], segments, {k: joints[k][i] for k in joint_keys})
-                )
+            writer.write_pose_batch(
+                t_ns[a:b],
+                np.arange(a, b),
+                time_code_ms[a:b],
+                {sid: (seg_p[sid][a:b], seg_q[sid][a:b]) for sid in ids},
+                {k: joints[k][a:b] for k in joint_keys},
+            )
             writer.write_interaction_batch(
                 t_ns[a:b], session.q[a:b], session.qdot[a:b], session.tau[a:b], session.wrenches[a:b]
             )

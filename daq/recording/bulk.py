@@ -44,6 +44,7 @@ class BulkWrites:
     _dividers: dict[str, tuple[float, float]]
     _wrench_block: int
     _imu_block: int
+    _pose_block: int
 
     def _add(
         self, topic: str, schema_name: str, mono_ns: int, payload: bytes, channel_meta: Mapping[str, str] | None = None
@@ -54,6 +55,9 @@ class BulkWrites:
         raise NotImplementedError
 
     def _emit_imu_block(self, tracker: str) -> None:
+        raise NotImplementedError
+
+    def _emit_pose_block(self) -> None:
         raise NotImplementedError
 
     def write_pose(self, sample: PoseSample) -> None:
@@ -215,6 +219,40 @@ class BulkWrites:
         n = t.shape[0]
         counters = np.asarray(sample_counter, dtype=np.int64).reshape(n).tolist()
         codes = np.asarray(time_code_ms, dtype=np.int64).reshape(n).tolist()
+        ids = sorted(int(k) for k in segments)
+        joint_keys = sorted((int(a), int(b)) for a, b in (joints or {}))
+        if self.encoding == "protobuf":
+            by_id = {int(k): v for k, v in segments.items()}
+            by_joint = {(int(a), int(b)): v for (a, b), v in (joints or {}).items()}
+            try:
+                positions = np.zeros((n, len(ids), 3))
+                quaternions = np.zeros((n, len(ids), 4))
+                angles = np.zeros((n, len(joint_keys), 3))
+                for k, i in enumerate(ids):
+                    positions[:, k] = np.asarray(by_id[i][0], dtype=float).reshape(n, 3)
+                    quaternions[:, k] = np.asarray(by_id[i][1], dtype=float).reshape(n, 4)
+                for k, j in enumerate(joint_keys):
+                    angles[:, k] = np.asarray(by_joint[j], dtype=float).reshape(n, 3)
+            except ValueError as exc:
+                raise RecordingError(
+                    f"{self.path}: {TOPIC_POSE} batch: expected N={n} rows per segment: {exc}"
+                ) from exc
+            with self._lock:
+                self._emit_pose_block()  # samples given one by one before this batch go first
+            for lo in range(0, n, self._pose_block):
+                hi = min(n, lo + self._pose_block)
+                payload = binary.encode_pose_arrays(
+                    t[lo:hi],
+                    counters[lo:hi],
+                    codes[lo:hi],
+                    ids,
+                    positions[lo:hi],
+                    quaternions[lo:hi],
+                    joint_keys,
+                    angles[lo:hi],
+                )
+                self._add(TOPIC_POSE, binary.SCHEMA_POSE, int(t[lo]), payload)
+            return
         seg = {
             int(k): (_rows(self.path, TOPIC_POSE, p, n, 3), _rows(self.path, TOPIC_POSE, q, n, 4))
             for k, (p, q) in segments.items()

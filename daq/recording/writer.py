@@ -133,10 +133,11 @@ class SessionWriter(BulkWrites):
     samples with raw counts are written as counts only, the dividers go in the
     channel metadata and the reader divides. Saves ~180 MB/hour at full rate;
     without it both counts and N/N·m are written.
-    wrench_block: RFT80 samples per /rft message (10 at 1000 Hz: one message
-    per 10 ms). Per-message overhead (record header, message index) dominated
-    the file at one message per sample; 1 gives one sample per message.
-    Buffered samples are written on flush/close, so a kill loses ≤ 10 ms more.
+    wrench_block: RFT80 samples per /rft message (default 50 in format 2, 10 in
+    format 1: one message per 50 or 10 ms at 1000 Hz). Per-message overhead
+    (record header, message index) dominated the file at one message per
+    sample; 1 gives one sample per message. Buffered samples are written on
+    flush/close, so a kill loses ≤ 50 ms more.
     encoding: "protobuf" (format 2: the device topics /rft, /xsens/imu and
     /xsens/mvn/pose as protobuf blocks, `daq.recording.binary`; the rest JSON) or
     "json" (format 1, JSON throughout, as files before format 2). imu_block,
@@ -154,7 +155,7 @@ class SessionWriter(BulkWrites):
         chunk_size_bytes: int = 8 << 20,
         tf_max_rate_hz: float | None = 30.0,
         wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
-        wrench_block: int = 10,
+        wrench_block: int | None = None,
         encoding: str = "protobuf",
         zstd_level: int = 3,
         imu_block: int = 10,
@@ -184,6 +185,8 @@ class SessionWriter(BulkWrites):
         self._tf_min_step_ns = 0 if not tf_max_rate_hz else int(1e9 / tf_max_rate_hz)
         self._tf_due_ns: int | None = None
         self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
+        if wrench_block is None:
+            wrench_block = 50 if encoding == "protobuf" else 10
         if int(wrench_block) < 1:
             raise RecordingError(f"{self.path}: wrench_block: expected ≥ 1 samples, got {wrench_block!r}")
         self._wrench_block = int(wrench_block)

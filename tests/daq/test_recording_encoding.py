@@ -99,3 +99,46 @@ def test_old_file_copy_still_recovers(tmp_path):
     copy = tmp_path / "old.mcap"
     shutil.copy(DATA / "old_encoding.mcap", copy)
     assert recover(copy, tmp_path / "fixed.mcap")["messages"] > 0
+
+
+def test_bulk_writes_give_the_arrays_per_sample_writes_give(tmp_path):
+    from daq.samples import ImuSample, PoseSample, WrenchSample
+
+    rng = np.random.default_rng(3)
+    n = 123  # not a multiple of any block size
+    t = 5_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000 + rng.integers(0, 1000, n)
+    raw = rng.integers(-3000, 3000, (n, 6))
+    wrench = raw / np.array([50, 50, 50, 1000, 1000, 1000.0])
+    quat = rng.normal(0, 1, (n, 4))
+    pos = {1: rng.normal(0, 1, (n, 3)), 7: rng.normal(0, 1, (n, 3))}
+    seg_q = {1: rng.normal(0, 1, (n, 4)), 7: rng.normal(0, 1, (n, 4))}
+    angles = {(1, 2): rng.normal(0, 30, (n, 3))}
+    dividers = {"forearm": (50.0, 1000.0)}
+    one, bulk = tmp_path / "one.mcap", tmp_path / "bulk.mcap"
+    with SessionWriter(one, wrench_dividers=dividers) as w:
+        for i in range(n):
+            w.write_wrench(WrenchSample("forearm", int(t[i]), wrench[i], i % 3, raw[i], None))
+            w.write_imu(ImuSample("forearm", int(t[i]), quat[i], i, i * 100))
+            segments = {k: (pos[k][i], seg_q[k][i]) for k in pos}
+            w.write_pose(PoseSample(int(t[i]), i, 10 * i, segments, {k: v[i] for k, v in angles.items()}))
+    with SessionWriter(bulk, wrench_dividers=dividers) as w:
+        w.write_wrench_batch("forearm", t, wrench, raw, np.arange(n) % 3)
+        w.write_imu_batch("forearm", t, quat, np.arange(n), np.arange(n) * 100)
+        w.write_pose_batch(t, np.arange(n), 10 * np.arange(n), {k: (pos[k], seg_q[k]) for k in pos}, angles)
+    a, b = read_session(one), read_session(bulk)
+    for key in ("t_ns", "wrench", "raw", "overload", "bus_time_s"):
+        np.testing.assert_array_equal(a.wrench["forearm"][key], b.wrench["forearm"][key], err_msg=key)
+    for key in a.imu["forearm"]:
+        np.testing.assert_array_equal(a.imu["forearm"][key], b.imu["forearm"][key], err_msg=key)
+    assert a.pose is not None and b.pose is not None
+    for key in (
+        "t_ns",
+        "sample_counter",
+        "time_code_ms",
+        "segment_ids",
+        "positions",
+        "quaternions",
+        "joint_angles_deg",
+    ):
+        np.testing.assert_array_equal(a.pose[key], b.pose[key], err_msg=key)
+    np.testing.assert_allclose(a.pose["positions"], np.stack([pos[1], pos[7]], axis=1), atol=5e-4)

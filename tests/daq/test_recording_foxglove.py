@@ -163,7 +163,7 @@ def test_events_are_in_the_log_panel_and_the_cuff_forces_are_arrows(run):
     assert any(line.startswith("trial.start variation=") for line in logs)
     with open(run["path"], "rb") as f:
         scenes = [SceneUpdate.FromString(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/scene/cuffs"])]
-    assert 10 <= len(scenes) <= s.interaction["t_ns"].size  # a low rate: 10 Hz
+    assert 5 <= len(scenes) <= s.interaction["t_ns"].size // 20 + 1  # a low rate: 5 Hz
     frames = {e.frame_id for e in scenes[-1].entities}
     assert frames == {"clavicle", "upper_arm", "forearm"} and all(len(e.arrows) == 1 for e in scenes[-1].entities)
 
