@@ -69,7 +69,7 @@ def test_session_has_the_recorded_topics_and_metadata(session, pair):
     assert expected <= topics
     n = session.interaction["t_ns"].shape[0]
     for s in wr.SENSOR_NAMES:
-        assert session.wrench[s]["t_ns"].shape[0] == n == session.message_counts[f"/xsens/imu/{s}"]
+        assert session.wrench[s]["t_ns"].shape[0] == n == session.imu[s]["t_ns"].shape[0]  # (blocks of samples)
     assert session.metadata["persona"] == "P1" and session.metadata["task"] == "reach_cup"
     assert session.metadata["subject"]["height_m"] == pytest.approx(pair.height_m)
     assert session.metadata["simulated"] is True
