@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
 import numpy as np
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema, Statistics
 
@@ -37,6 +38,10 @@ from daq.recording.schema import (
     TOPIC_TF,
 )
 from daq.recording.trials import Event, Trial, split_trials
+
+# msgspec's JSON decoder (already the configuration's): ~3x json.loads on these bodies; its DecodeError is a
+# ValueError, so damage is reported as before
+_decode_json = msgspec.json.decode
 
 _Bodies = dict[str, list[dict[str, Any]]]  # topic -> the JSON bodies of its messages
 _Streams = dict[str, dict[str, np.ndarray]]  # sensor, tracker or learner -> its arrays
@@ -157,7 +162,7 @@ class _Collected:
             return
         if channel.message_encoding != "json":
             return
-        body = json.loads(record.data)
+        body = _decode_json(record.data)
         if not isinstance(body, dict):
             raise RecordingError(damage_message(self.path, f"{topic}: a message is not a JSON object"))
         self.per_topic.setdefault(topic, []).append(body)
