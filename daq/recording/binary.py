@@ -472,7 +472,7 @@ class _Blocks:
         return out
 
 
-def _segmented_cumsum(x: np.ndarray, lengths: Sequence[int]) -> np.ndarray:
+def _segmented_cumsum(x: np.ndarray, lengths: Sequence[int] | np.ndarray) -> np.ndarray:
     """Cumulative sums along axis 0 restarting at each segment of `lengths` rows."""
     if x.shape[0] == 0:
         return x
