@@ -28,7 +28,7 @@ from daq.recording.decode import (
     decode_prediction,
     decode_wrench_blocks,
 )
-from daq.recording.scan import PARSE_ERRORS, FileScan, damage_message, describe_error, scan_file
+from daq.recording.scan import PARSE_ERRORS, ChannelSkip, FileScan, damage_message, describe_error, scan_file
 from daq.recording.schema import (
     TOPIC_DIAGNOSTICS,
     TOPIC_EVENTS,
@@ -94,7 +94,7 @@ def read_session(path: str | os.PathLike, raw: bool = True) -> Session:
     path = os.fspath(path)
     collected = _Collected(path, raw)
     try:
-        scan = scan_file(path, tolerate_damage=False, sink=collected.take)
+        scan = scan_file(path, tolerate_damage=False, sink=collected.take, skip=collected.skip)
     except PARSE_ERRORS as exc:
         raise RecordingError(damage_message(path, f"unexpected content ({describe_error(exc)})")) from exc
     _check_closed(path, scan)
@@ -121,6 +121,7 @@ class _Collected:
     binary_topics: dict[str, list[bytes]] = field(default_factory=dict)  # protobuf payloads, in file order
     counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages read
     tf_count: int = 0
+    skip: ChannelSkip = field(default_factory=ChannelSkip)  # channels only counted: unwanted topics
 
     def take(self, item: Any) -> None:
         """The scan's sink: keep one Header, Metadata, Attachment or ("chunk", records) item."""
@@ -140,8 +141,20 @@ class _Collected:
                 if record.schema_id != 0 and record.schema_id not in self.schemas:
                     raise RecordingError(damage_message(self.path, f"channel {record.topic!r} has no schema record"))
                 self.channels[record.id] = record
+                self.skip.leave[record.id] = not self._wanted(record)
             elif isinstance(record, Message):
                 self._take_message(record)
+
+    def _wanted(self, channel: Channel) -> bool:
+        """Whether the Session needs this channel's messages (else the scan only counts them)."""
+        topic = channel.topic
+        if channel.message_encoding == "protobuf":
+            return self.raw and topic.startswith(("/rft/", "/xsens/"))
+        if topic == TOPIC_TF:
+            return False  # counted only (tf_count)
+        if not self.raw and (topic.startswith(("/rft/", "/xsens/")) or topic == TOPIC_DIAGNOSTICS):
+            return False
+        return channel.message_encoding == "json"
 
     def _take_message(self, record: Message) -> None:
         """Count one message and keep its JSON body, unless raw=False leaves its topic out."""
@@ -181,6 +194,10 @@ def _check_closed(path: str, scan: FileScan) -> None:
 
 def _build_session(path: str, scan: FileScan, collected: _Collected) -> Session:
     """Turn the decoded bodies of one pass into a Session."""
+    for channel_id, n in collected.skip.skipped.items():  # messages of channels only counted
+        collected.counts[channel_id] = collected.counts.get(channel_id, 0) + n
+        if collected.channels[channel_id].topic == TOPIC_TF:
+            collected.tf_count += n
     _check_message_count(path, scan.statistics, collected.counts)
     offset = _wall_minus_monotonic_ns(path, collected.metadata_records)
     metadata = _session_metadata(path, collected.metadata_records)

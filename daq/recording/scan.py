@@ -76,7 +76,7 @@ PARSE_ERRORS = (
 )
 
 
-def _chunk_records(chunk: Chunk) -> list:
+def _chunk_records(chunk: Chunk, skip: ChannelSkip | None = None) -> list:
     """The schema/channel/message records of a chunk, checked (sizes, CRC) before trusting them."""
     if chunk.compression not in ("", "zstd"):
         raise McapError(f"unsupported chunk compression {chunk.compression!r}")
@@ -93,7 +93,15 @@ def _chunk_records(chunk: Chunk) -> list:
         raise McapError(f"chunk holds {len(data)} bytes, its header says {chunk.uncompressed_size}")
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise McapError("chunk CRC mismatch")
-    return _split_records(data)
+    return _split_records(data, skip)
+
+
+class ChannelSkip:
+    """Channels whose messages a scan only counts: `leave[channel id]` True -> counted in `skipped`, not parsed."""
+
+    def __init__(self) -> None:
+        self.leave: dict[int, bool] = {}
+        self.skipped: dict[int, int] = {}
 
 
 _RECORD_HEAD = struct.Struct("<BQ")
@@ -101,7 +109,7 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size  # channel id, sequence, log time, publish time: 22 bytes
 
 
-def _split_records(data: bytes) -> list:
+def _split_records(data: bytes, skip: ChannelSkip | None = None) -> list:
     """The records of a chunk's plain bytes: Message records parsed here (one struct call each, the bulk of a
     file), Schema and Channel records by mcap's own reader; unknown opcodes skipped, as mcap does."""
     records: list = []
@@ -110,6 +118,8 @@ def _split_records(data: bytes) -> list:
     pos = 0
     head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     append = records.append
+    leave = skip.leave if skip is not None else {}
+    skipped = skip.skipped if skip is not None else {}
     while pos < end:
         opcode, length = head(data, pos)
         start = pos + 9
@@ -120,6 +130,9 @@ def _split_records(data: bytes) -> list:
             if length < _MESSAGE_HEAD_SIZE:
                 raise McapError(f"a message record of {length} bytes")
             channel_id, sequence, log_time, publish_time = message_head(data, start)
+            if leave.get(channel_id):
+                skipped[channel_id] = skipped.get(channel_id, 0) + 1
+                continue
             payload = bytes(view[start + _MESSAGE_HEAD_SIZE : pos])
             append(
                 Message(
@@ -176,7 +189,9 @@ class FileScan:
     error: str | None = None
 
 
-def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | None = None) -> FileScan:
+def scan_file(
+    path: str, tolerate_damage: bool, sink: Callable[[Any], None] | None = None, skip: ChannelSkip | None = None
+) -> FileScan:
     """Read the file record by record with mcap's StreamReader, handing each item to `sink` as it comes.
 
     Items, in file order: the Header, Metadata and Attachment records, and
@@ -184,6 +199,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
     file is never held in memory (default sink: collect into scan.records).
     tolerate_damage=False: the first problem raises RecordingError. True: a
     chunk that fails its checks is skipped and a torn tail ends the scan.
+    skip: channels whose messages are only counted (the reader's topics not asked for).
     """
     scan = FileScan()
     if sink is None:
@@ -222,7 +238,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
             elif isinstance(record, Chunk):
                 scan.chunks += 1
                 try:
-                    contents = _chunk_records(record)
+                    contents = _chunk_records(record, skip)
                 except PARSE_ERRORS as exc:
                     scan.bad_chunks += 1
                     if not tolerate_damage:
