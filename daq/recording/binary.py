@@ -20,7 +20,7 @@ JSON, where Foxglove's plots and any JSON tool read them as they are.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -141,10 +141,10 @@ def quantize(values: Any, decimals: int) -> list[int]:
             n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
     ok = np.isfinite(n) & (np.abs(n) < 4.6e18)  # 2^62: deltas of two stay inside int64
     if ok.all():
-        return n.astype(np.int64).tolist()  # type: ignore[no-any-return]
+        return n.astype(np.int64).tolist()
     out = np.full(x.shape, MISSING, dtype=np.int64)
     out[ok] = n[ok].astype(np.int64)
-    return out.tolist()  # type: ignore[no-any-return]
+    return out.tolist()
 
 
 def dequantize(values: Any, decimals: int) -> np.ndarray:
@@ -217,7 +217,7 @@ def encode_wrench_arrays(
         if len(missing) < n:
             m.bus_time_us.extend(deltas)
         m.bus_time_missing.extend(missing)
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_wrench_samples(samples: Sequence[WrenchSample], decoded: bool) -> bytes:
@@ -256,7 +256,7 @@ def encode_imu_arrays(
     m.quaternion_missing.extend(missing)
     m.packet_counter.extend(_none_as(packet_counter, n))
     m.sample_time_fine.extend(_none_as(sample_time_fine, n))
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_imu_samples(samples: Sequence[ImuSample]) -> bytes:
@@ -302,7 +302,7 @@ def encode_pose_arrays(
             deltas, missing = _deltas(values, n, decimals)
             getattr(m, f"{field}_e{decimals}").extend(deltas)
             getattr(m, f"{field}_missing").extend(missing)
-    return m.SerializeToString()  # type: ignore[no-any-return]
+    return m.SerializeToString()
 
 
 def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
@@ -322,83 +322,269 @@ def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
 
 
 # --------------------------------------------------------------------------- decoders (all blocks of one topic)
+# One protobuf parse per block, the repeated fields gathered into flat lists, then one numpy pass per
+# field over every block of the topic (a cumulative sum restarted at each block's first sample).
 
 
-def _ints(values: Any) -> np.ndarray:
-    return np.array(values, dtype=np.int64)
+def _varint(buf: bytes, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = buf[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        if byte < 0x80:
+            return value, pos
+        shift += 7
+        if shift > 63:
+            raise ValueError("a varint longer than 10 bytes")
 
 
-def _times(m: Any) -> np.ndarray:
-    return m.mono_ns + np.cumsum(_ints(m.dt_ns))
+def _walk(buf: bytes) -> dict[int, Any]:
+    """The top-level fields of one protobuf message: number -> [bytes] (length-delimited) or int (varint)."""
+    out: dict[int, Any] = {}
+    pos, end = 0, len(buf)
+    while pos < end:
+        tag = buf[pos]
+        pos += 1
+        if tag >= 0x80:  # field numbers from 16 on (none in these schemas, but valid protobuf)
+            tag, pos = _varint(buf, pos - 1)
+        kind = tag & 7
+        if kind == 2:
+            length = buf[pos]
+            pos += 1
+            if length >= 0x80:
+                length, pos = _varint(buf, pos - 1)
+            stop = pos + length
+            if stop > end:
+                raise ValueError("a field runs past the end of its message")
+            parts = out.get(tag >> 3)
+            if parts is None:
+                out[tag >> 3] = [buf[pos:stop]]
+            else:
+                parts.append(buf[pos:stop])
+            pos = stop
+        elif kind == 0:
+            out[tag >> 3], pos = _varint(buf, pos)
+        else:
+            raise ValueError(f"unexpected protobuf wire type {kind}")
+    return out
 
 
-def _by_time(times: list[np.ndarray], **columns: list[np.ndarray]) -> dict[str, np.ndarray]:
-    t = np.concatenate(times) if times else _ints([])
+def decode_varints(data: bytes, signed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Every varint of concatenated packed fields at once: (values int64, the end flag of each byte)."""
+    b = np.frombuffer(data, dtype=np.uint8)
+    if b.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+    ends = b < 0x80
+    if not ends[-1]:
+        raise ValueError("a packed field ends inside a varint")
+    starts = np.flatnonzero(np.concatenate(([True], ends[:-1])))
+    group = np.cumsum(np.concatenate(([0], ends[:-1].astype(np.int64))))
+    position = np.arange(b.size) - starts[group]
+    if position.max(initial=0) > 9:
+        raise ValueError("a varint longer than 10 bytes")
+    parts = (b & 0x7F).astype(np.uint64) << (7 * position).astype(np.uint64)
+    values = np.add.reduceat(parts, starts)
+    if signed:  # zigzag
+        return ((values >> np.uint64(1)) ^ (np.uint64(0) - (values & np.uint64(1)))).view(np.int64), ends
+    return values.view(np.int64), ends
+
+
+class _Blocks:
+    """The packed fields of every block of one topic, gathered and decoded in one numpy pass each.
+
+    fields: {name: width} (values per sample); the schema says each field's number and signedness."""
+
+    def __init__(
+        self, cls: Any, payloads: Sequence[bytes], fields: Mapping[str, int], layout: Sequence[str] = ()
+    ) -> None:
+        by_name = cls.DESCRIPTOR.fields_by_name
+        layout_numbers = [by_name[f].number for f in layout]
+        self.layouts: list[tuple[bytes, ...]] = []  # per block: the raw bytes of the `layout` fields
+        self.widths = dict(fields)
+        wanted = {"dt_ns": 1, **fields}
+        numbers = {f: by_name[f].number for f in wanted}
+        missing_of = {
+            f: "bus_time_missing" if f == "bus_time_us" else f"{f.rsplit('_e', 1)[0]}_missing" for f in fields
+        }
+        missing_numbers = {f: by_name[m].number for f, m in missing_of.items() if m in by_name}
+        self.signed = {f: by_name[f].type in (_F.TYPE_SINT32, _F.TYPE_SINT64) for f in wanted}
+        self.mono: list[int] = []
+        chunks: dict[str, list[bytes]] = {f: [] for f in wanted}
+        sizes: dict[str, list[int]] = {f: [] for f in wanted}
+        gone: dict[str, list[tuple[int, bytes]]] = {f: [] for f in missing_numbers}
+        mono_number = by_name["mono_ns"].number
+        for k, payload in enumerate(payloads):
+            message = _walk(payload)
+            self.mono.append(message.get(mono_number, 0))
+            if layout_numbers:
+                self.layouts.append(tuple(b"".join(message.get(number, ())) for number in layout_numbers))
+            for f, number in numbers.items():
+                parts = message.get(number, ())
+                data = parts[0] if len(parts) == 1 else b"".join(parts)
+                chunks[f].append(data)
+                sizes[f].append(len(data))
+            for f, number in missing_numbers.items():
+                if number in message:
+                    gone[f].append((k, b"".join(message[number])))
+        self.values: dict[str, np.ndarray] = {}
+        self.counts: dict[str, np.ndarray] = {}
+        for f in wanted:
+            values, ends = decode_varints(b"".join(chunks[f]), self.signed[f])
+            byte_ends = np.cumsum(sizes[f], dtype=np.int64)
+            done = np.concatenate(([0], np.cumsum(ends, dtype=np.int64)))
+            self.counts[f] = done[byte_ends] - done[np.concatenate(([0], byte_ends[:-1]))]
+            self.values[f] = values
+        self.n = self.counts["dt_ns"]
+        self.missing: dict[str, np.ndarray] = {}
+        for f, items in gone.items():
+            first = np.concatenate(([0], np.cumsum(self.counts[f])))  # flat index of each block's first value
+            flat = [decode_varints(data, False)[0] + first[k] for k, data in items if self.counts[f][k]]
+            self.missing[f] = np.concatenate(flat) if flat else np.zeros(0, dtype=np.int64)
+
+    def times(self) -> np.ndarray:
+        dt = self.values["dt_ns"]
+        return _segmented_cumsum(dt.reshape(-1, 1), self.n).reshape(-1) + np.repeat(
+            np.array(self.mono, dtype=np.int64), self.n
+        )
+
+    def present(self, field: str) -> np.ndarray:
+        """Which blocks carry `field` (a field left out of a block is none or all missing)."""
+        return self.counts[field] > 0
+
+    def column(self, field: str, decimals: int | None, delta: bool = True) -> np.ndarray:
+        """(M, width) of one field over the blocks that carry it, delta-decoded and scaled (NaN where missing)."""
+        width = self.widths[field]
+        keep = self.present(field)
+        n = self.n[keep]
+        q = self.values[field]
+        if q.size != int(n.sum()) * width or not np.array_equal(self.counts[field][keep], n * width):
+            raise ValueError(f"{field}: {q.size} values for {int(n.sum())} samples of {width}")
+        q = q.reshape(-1, width)
+        if delta:
+            q = _segmented_cumsum(q, n)
+        if decimals is None:
+            return q
+        out = q / 10.0**decimals
+        missing = self.missing.get(field)
+        if missing is not None and missing.size:
+            out.reshape(-1)[missing] = np.nan
+        return out
+
+
+def _segmented_cumsum(x: np.ndarray, lengths: Sequence[int] | np.ndarray) -> np.ndarray:
+    """Cumulative sums along axis 0 restarting at each segment of `lengths` rows."""
+    if x.shape[0] == 0:
+        return x
+    c = np.cumsum(x, axis=0)
+    ends = np.cumsum(lengths, dtype=np.int64)
+    before = np.zeros((len(lengths), x.shape[1]), dtype=x.dtype)
+    before[1:] = c[ends[:-1] - 1]
+    return c - np.repeat(before, lengths, axis=0)
+
+
+def _by_time(t: np.ndarray, **columns: np.ndarray) -> dict[str, np.ndarray]:
     order = np.argsort(t, kind="stable")
-    return {"t_ns": t[order], **{k: np.concatenate(v)[order] for k, v in columns.items()}}
+    return {"t_ns": t[order], **{k: v[order] for k, v in columns.items()}}
 
 
 def decode_wrench_blocks(cls: Any, payloads: Sequence[bytes], scale: np.ndarray | None, topic: str) -> dict[str, Any]:
     """The /rft blocks of one sensor -> the arrays of `daq.recording.decode.decode_wrench_blocks`, by time."""
     from daq.errors import RecordingError
 
-    t, raw, wrench, overload, bus = [], [np.zeros((0, 6))], [np.zeros((0, 6))], [_ints([])], [np.zeros(0)]
-    for payload in payloads:
-        m = cls.FromString(payload)
-        times = _times(m)
-        n = times.size
-        counts = _undelta(m.raw, n, None).astype(np.float64) if len(m.raw) else np.full((n, 6), np.nan)
-        if len(m.wrench_e4):
-            values = _undelta(m.wrench_e4, n, DECIMALS_WRENCH, m.wrench_missing)
-        elif scale is not None and len(m.raw):
-            values = counts / scale
-        else:
+    b = _Blocks(cls, payloads, {"raw": 6, "wrench_e4": 6, "overload": 1, "bus_time_us": 1})
+    total = int(b.n.sum())
+    rows = np.repeat(np.arange(b.n.size), b.n)
+    raw = np.full((total, 6), np.nan)
+    wrench = np.full((total, 6), np.nan)
+    bus = np.full(total, np.nan)
+    has_raw, has_wrench, has_bus = b.present("raw"), b.present("wrench_e4"), b.present("bus_time_us")
+    if has_raw.any():
+        raw[has_raw[rows]] = b.column("raw", None)
+    if has_wrench.any():
+        wrench[has_wrench[rows]] = b.column("wrench_e4", DECIMALS_WRENCH)
+    need = ~has_wrench & (b.n > 0)
+    if need.any():
+        if scale is None or not has_raw[need].all():
             raise RecordingError(f"{topic}: a block has neither wrench values nor counts with dividers")
-        b = _undelta(m.bus_time_us, n, 6, m.bus_time_missing).reshape(n) if len(m.bus_time_us) else np.full(n, np.nan)
-        t.append(times)
-        raw.append(counts)
-        wrench.append(values)
-        overload.append(_ints(m.overload).reshape(n))
-        bus.append(b)
-    return _by_time(t, wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
+        sel = need[rows]
+        wrench[sel] = raw[sel] / scale
+    if has_bus.any():
+        bus[has_bus[rows]] = b.column("bus_time_us", 6).reshape(-1)
+    overload = b.column("overload", None, delta=False).reshape(-1)
+    if overload.size != total:
+        raise ValueError(f"overload: {overload.size} values for {total} samples")
+    return _by_time(b.times(), wrench=wrench, raw=raw, overload=overload, bus_time_s=bus)
 
 
 def decode_imu_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, np.ndarray]:
     """The /xsens/imu blocks of one tracker -> {"t_ns", "quaternion" (M, 4), counters (M,) (nan: none)}, by time."""
-    t, quat, pc, stf = [], [np.zeros((0, 4))], [_ints([])], [_ints([])]
-    for payload in payloads:
-        m = cls.FromString(payload)
-        times = _times(m)
-        t.append(times)
-        quat.append(_undelta(m.quaternion_e7, times.size, DECIMALS_QUAT, m.quaternion_missing))
-        pc.append(_ints(m.packet_counter))
-        stf.append(_ints(m.sample_time_fine))
-    out = _by_time(t, quaternion=quat, packet_counter=pc, sample_time_fine=stf)
+    b = _Blocks(cls, payloads, {"quaternion_e7": 4, "packet_counter": 1, "sample_time_fine": 1})
+    counters = []
     for key in ("packet_counter", "sample_time_fine"):
-        counter = out[key].astype(np.float64)
-        counter[counter < 0] = np.nan
-        out[key] = counter
-    return out
+        c = b.column(key, None, delta=False).reshape(-1).astype(np.float64)
+        c[c < 0] = np.nan
+        counters.append(c)
+    return _by_time(
+        b.times(),
+        quaternion=b.column("quaternion_e7", DECIMALS_QUAT),
+        packet_counter=counters[0],
+        sample_time_fine=counters[1],
+    )
 
 
 def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
     """The /xsens/mvn/pose blocks -> the arrays of `daq.recording.decode.decode_pose`, by time."""
+    values = {"sample_counter": 1, "time_code_ms": 1, "position_e3": 0, "quaternion_e5": 0, "angles_e3": 0}
+    b = _Blocks(cls, payloads, values, layout=("segment_ids", "joint_parent", "joint_child"))
+    if len(set(b.layouts)) <= 1:  # every block with the same segments and joints: one pass per field
+        ids_bytes, parent_bytes, child_bytes = b.layouts[0] if b.layouts else (b"", b"", b"")
+        ids = decode_varints(ids_bytes, False)[0].tolist()
+        joints = list(
+            zip(
+                decode_varints(parent_bytes, False)[0].tolist(),
+                decode_varints(child_bytes, False)[0].tolist(),
+                strict=True,
+            )
+        )
+        b.widths.update(position_e3=3 * len(ids), quaternion_e5=4 * len(ids), angles_e3=3 * len(joints))
+        m_total = int(b.n.sum())
+        empty = np.zeros((m_total, 0))
+        out: dict[str, Any] = _by_time(
+            b.times(),
+            sample_counter=b.column("sample_counter", None, delta=False).reshape(-1),
+            time_code_ms=b.column("time_code_ms", None, delta=False).reshape(-1),
+            positions=(b.column("position_e3", DECIMALS_POSITION) if ids else empty).reshape(m_total, len(ids), 3),
+            quaternions=(b.column("quaternion_e5", DECIMALS_MVN_QUAT) if ids else empty).reshape(m_total, len(ids), 4),
+            joint_angles_deg=(b.column("angles_e3", DECIMALS_DEG) if joints else empty).reshape(
+                m_total, len(joints), 3
+            ),
+        )
+        out.update(segment_ids=np.array(ids, dtype=np.int64), joints=sorted(joints))
+        if joints != sorted(joints) or ids != sorted(ids):  # the writer sorts them; another writer may not
+            return _decode_pose_blocks_one_by_one(cls, payloads)
+        return out
+    return _decode_pose_blocks_one_by_one(cls, payloads)
+
+
+def _decode_pose_blocks_one_by_one(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
+    """decode_pose_blocks for blocks whose segments or joints differ (MVN's configuration changed)."""
     blocks = []
     for payload in payloads:
         m = cls.FromString(payload)
-        times = _times(m)
-        n = times.size
+        n = len(m.dt_ns)
         ids = [int(i) for i in m.segment_ids]
         joints = list(zip((int(a) for a in m.joint_parent), (int(b) for b in m.joint_child), strict=True))
         empty = np.zeros((n, 0))
         pos = _undelta(m.position_e3, n, DECIMALS_POSITION, m.position_missing) if ids else empty
         quat = _undelta(m.quaternion_e5, n, DECIMALS_MVN_QUAT, m.quaternion_missing) if ids else empty
         ang = _undelta(m.angles_e3, n, DECIMALS_DEG, m.angles_missing) if joints else empty
+        times = m.mono_ns + np.cumsum(np.array(m.dt_ns, dtype=np.int64))
         blocks.append(
             (
                 times,
-                _ints(m.sample_counter),
-                _ints(m.time_code_ms),
+                np.array(m.sample_counter, dtype=np.int64),
+                np.array(m.time_code_ms, dtype=np.int64),
                 ids,
                 joints,
                 pos.reshape(n, len(ids), 3),
@@ -422,17 +608,14 @@ def decode_pose_blocks(cls: Any, payloads: Sequence[bytes]) -> dict[str, Any]:
         quaternions[rows, cols] = quat
         angles[rows, [joint_index[j] for j in block_joints]] = ang
         row += times.size
-    out = _by_time(
-        [b[0] for b in blocks],
-        sample_counter=[_ints([])] + [b[1] for b in blocks],
-        time_code_ms=[_ints([])] + [b[2] for b in blocks],
+    empty_i = np.zeros(0, dtype=np.int64)
+    out: dict[str, Any] = _by_time(
+        np.concatenate([empty_i] + [b[0] for b in blocks]),
+        sample_counter=np.concatenate([empty_i] + [b[1] for b in blocks]),
+        time_code_ms=np.concatenate([empty_i] + [b[2] for b in blocks]),
+        positions=positions,
+        quaternions=quaternions,
+        joint_angles_deg=angles,
     )
-    order = np.argsort(np.concatenate([b[0] for b in blocks]) if blocks else _ints([]), kind="stable")
-    out.update(
-        segment_ids=np.array(segment_ids, dtype=np.int64),
-        positions=positions[order],
-        quaternions=quaternions[order],
-        joints=joints,
-        joint_angles_deg=angles[order],
-    )
+    out.update(segment_ids=np.array(segment_ids, dtype=np.int64), joints=joints)
     return out

@@ -17,6 +17,7 @@ from typing import Any
 
 import zstandard
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     Channel,
@@ -75,7 +76,7 @@ PARSE_ERRORS = (
 )
 
 
-def _chunk_records(chunk: Chunk) -> list:
+def _chunk_records(chunk: Chunk, skip: ChannelSkip | None = None) -> list:
     """The schema/channel/message records of a chunk, checked (sizes, CRC) before trusting them."""
     if chunk.compression not in ("", "zstd"):
         raise McapError(f"unsupported chunk compression {chunk.compression!r}")
@@ -92,15 +93,86 @@ def _chunk_records(chunk: Chunk) -> list:
         raise McapError(f"chunk holds {len(data)} bytes, its header says {chunk.uncompressed_size}")
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise McapError("chunk CRC mismatch")
-    plain = Chunk(
-        compression="",
-        data=data,
-        message_start_time=chunk.message_start_time,
-        message_end_time=chunk.message_end_time,
-        uncompressed_crc=0,
-        uncompressed_size=len(data),
-    )
-    return breakup_chunk(plain)
+    return _split_records(data, skip)
+
+
+class ChannelSkip:
+    """Channels whose messages a scan only counts: `leave[channel id]` True -> counted in `skipped`, not parsed."""
+
+    def __init__(self) -> None:
+        self.leave: dict[int, bool] = {}
+        self.skipped: dict[int, int] = {}
+
+
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size  # channel id, sequence, log time, publish time: 22 bytes
+
+
+def _split_records(data: bytes, skip: ChannelSkip | None = None) -> list:
+    """The records of a chunk's plain bytes: Message records parsed here (one struct call each, the bulk of a
+    file), Schema and Channel records by mcap's own reader; unknown opcodes skipped, as mcap does."""
+    records: list = []
+    view = memoryview(data)
+    end = len(data)
+    pos = 0
+    head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    append = records.append
+    leave = skip.leave if skip is not None else {}
+    skipped = skip.skipped if skip is not None else {}
+    while pos < end:
+        opcode, length = head(data, pos)
+        start = pos + 9
+        pos = start + length
+        if pos > end:
+            raise McapError(f"a chunk record of {length} bytes runs past the chunk's end")
+        if opcode == 0x05:  # Message
+            if length < _MESSAGE_HEAD_SIZE:
+                raise McapError(f"a message record of {length} bytes")
+            channel_id, sequence, log_time, publish_time = message_head(data, start)
+            if leave.get(channel_id):
+                skipped[channel_id] = skipped.get(channel_id, 0) + 1
+                continue
+            payload = bytes(view[start + _MESSAGE_HEAD_SIZE : pos])
+            append(
+                Message(
+                    channel_id=channel_id, log_time=log_time, data=payload, publish_time=publish_time, sequence=sequence
+                )
+            )
+        elif opcode in (0x03, 0x04):  # Schema, Channel
+            plain = Chunk(
+                compression="",
+                data=data[start - 9 : pos],
+                message_start_time=0,
+                message_end_time=0,
+                uncompressed_crc=0,
+                uncompressed_size=pos - start + 9,
+            )
+            records.extend(breakup_chunk(plain))
+    return records
+
+
+_INDEXES = (Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX)
+
+
+class _StreamReader(StreamReader):
+    """mcap's StreamReader that steps over index records instead of parsing them entry by entry.
+
+    A scan reads every chunk in order and never uses the indexes (a message index is 16 bytes per
+    message: parsing them was a fifth of reading a file); `recover` writes new ones."""
+
+    def _read_record(self, opcode: int, length: int) -> Any:
+        if opcode in _INDEXES or opcode == Opcode.SUMMARY_OFFSET:
+            self._stream.read(length)
+            return _SKIPPED  # yielded (truthy), so the scan knows the file is good up to here
+        return super()._read_record(opcode, length)
+
+
+class _Skipped:
+    """An index record stepped over."""
+
+
+_SKIPPED = _Skipped()
 
 
 @dataclass
@@ -117,7 +189,9 @@ class FileScan:
     error: str | None = None
 
 
-def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | None = None) -> FileScan:
+def scan_file(
+    path: str, tolerate_damage: bool, sink: Callable[[Any], None] | None = None, skip: ChannelSkip | None = None
+) -> FileScan:
     """Read the file record by record with mcap's StreamReader, handing each item to `sink` as it comes.
 
     Items, in file order: the Header, Metadata and Attachment records, and
@@ -125,6 +199,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
     file is never held in memory (default sink: collect into scan.records).
     tolerate_damage=False: the first problem raises RecordingError. True: a
     chunk that fails its checks is skipped and a torn tail ends the scan.
+    skip: channels whose messages are only counted (the reader's topics not asked for).
     """
     scan = FileScan()
     if sink is None:
@@ -137,7 +212,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
         size = os.fstat(f.fileno()).st_size
         bounded = _BoundedFile(f, size)
         # mcap calls only read(n) on its input, but declares a whole IO[bytes] (or a RawIOBase, which it buffers)
-        reader = StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
+        reader = _StreamReader(bounded, emit_chunks=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
         records = reader.records
         in_summary = False
         while True:
@@ -163,7 +238,7 @@ def scan_file(path: str, tolerate_damage: bool, sink: Callable[[Any], None] | No
             elif isinstance(record, Chunk):
                 scan.chunks += 1
                 try:
-                    contents = _chunk_records(record)
+                    contents = _chunk_records(record, skip)
                 except PARSE_ERRORS as exc:
                     scan.bad_chunks += 1
                     if not tolerate_damage:
