@@ -17,15 +17,17 @@ class SimClock:
     every method is safe to call from any thread.
 
     speed: simulated seconds per real second (> 0). start: simulated time at construction (s).
+    real0_ns: the host's time.monotonic_ns() that reads `start` (default: now). CLOCK_MONOTONIC is one
+    clock for the whole host, so two processes given the same speed, start and real0_ns share one clock.
     """
 
-    def __init__(self, speed: float = 1.0, start: float = 0.0) -> None:
+    def __init__(self, speed: float = 1.0, start: float = 0.0, real0_ns: int | None = None) -> None:
         speed = float(speed)
         if not (speed > 0.0 and speed < float("inf")):
             raise SimError(f"SimClock: speed: expected a finite number > 0, got {speed!r}")
         self._speed = speed
         self._start = float(start)
-        self._real0_ns = time.monotonic_ns()
+        self._real0_ns = time.monotonic_ns() if real0_ns is None else int(real0_ns)
 
     @property
     def speed(self) -> float:
@@ -39,6 +41,11 @@ class SimClock:
     def monotonic_ns(self) -> int:
         """Current simulated time as monotonic nanoseconds (the sim's `time.monotonic_ns`)."""
         return int(round(self.now() * 1e9))
+
+    @property
+    def real0_ns(self) -> int:
+        """The host's monotonic nanoseconds at which this clock read its start time."""
+        return self._real0_ns
 
     def real_seconds(self, dt_sim: float) -> float:
         """How many real seconds `dt_sim` simulated seconds take (never negative)."""

@@ -137,7 +137,27 @@ class SimulatedLab:
         mvn_rate_hz: int = 100,
         subject: tuple[float, float] | None = None,
         repeat: bool = False,
+        own_process: bool = False,
+        real0_ns: int | None = None,
     ) -> None:
+        if own_process:
+            if faults is not None:
+                raise SimError("SimulatedLab: own_process: faults are played in this process only")
+            can_interface = "udp_multicast"
+        self.own_process = bool(own_process)
+        self.enter_netns = False  # hw_sim.lab_process sets it: CAN in a new private network namespace
+        self.can_group: str | None = None  # udp_multicast group (default hw_sim.rft80.UDP_MULTICAST_CHANNEL)
+        self._child: Any = None
+        self._spec = {
+            "speed": speed,
+            "seed": seed,
+            "pair": pair,
+            "task": task,
+            "duration_s": duration_s,
+            "mvn_rate_hz": mvn_rate_hz,
+            "subject": None if subject is None else [float(v) for v in subject],
+            "repeat": repeat,
+        }
         if can_interface not in ("virtual", "udp_multicast", "config"):
             raise SimError(
                 f"SimulatedLab: can_interface: expected 'virtual', 'udp_multicast' or 'config', got {can_interface!r}"
@@ -189,8 +209,9 @@ class SimulatedLab:
         # Static-pose mode (hold_pose): per frame the held load (6,) and quaternion (4,), None = the scenario.
         # Swapped as one tuple, so a reader thread never sees a load and an orientation of different poses.
         self._held: tuple[np.ndarray, np.ndarray] | None = None
+        self._final_counts: dict[str, int] = {}
         # Made last, so the clock reads ~0 once the lab exists (fault intervals are in clock time).
-        self.clock = SimClock(speed=self.speed)
+        self.clock = SimClock(speed=self.speed, real0_ns=real0_ns)
 
     # -- timeline ---------------------------------------------------------------------------------
     @property
@@ -259,23 +280,65 @@ class SimulatedLab:
     # -- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> Any:
         """Start every simulator; returns the lab configuration rewritten to reach them."""
-        import can
-
         from hw_sim.mvn_streamer import MvnStreamer
-        from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus
         from hw_sim.xbus_tracker import SimulatedXbusTracker
 
         with self._lock:
             if self._started:
                 raise SimError("SimulatedLab: already started")
             self._started = True
+        if self.own_process:
+            return self._start_child()
+        cfg = self.config
+        trackers = []
+        for k, t in enumerate(cfg.xsens.trackers):
+            frame = self._frame_index[cfg.sensor(t.sensor).frame]
+            sim = SimulatedXbusTracker(
+                self._orientation_source(frame),
+                clock=self.clock,
+                faults=self.faults.xbus.get(t.name),
+                device_id=0x0380_1230 + k,
+                rate_hz=t.rate_hz,
+            )
+            sim.start()
+            self.trackers[t.name] = sim
+            trackers.append(dataclasses.replace(t, port=sim.port))
+        host, port = self.mvn_address or ("127.0.0.1", free_udp_port())
+        self.mvn = MvnStreamer(
+            self._pose_source,
+            host=host,
+            port=int(port),
+            rate_hz=self.mvn_rate_hz,
+            clock=self.clock,
+            faults=self.faults.mvn,
+            character_id=cfg.xsens.mvn.character_id,
+        )
+        self.mvn.start()
+        # CAN last: in a child process (hw_sim.lab_process) its bus goes to a private network namespace,
+        # which this thread enters only now, so the MVN socket and the trackers stay on the host's
+        interface, channel = self._start_can()
+        return self._reaching(interface, channel, {t.name: t.port for t in trackers}, (host, int(port)))
+
+    def _start_can(self) -> tuple[str, str]:
+        """Open the CAN bus and start the simulated RFT80s on it; (interface, channel) for the daemon."""
+        import can
+
+        from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus
+
         cfg = self.config
         interface = self.can_interface
         if interface == "udp_multicast":
             from hw_sim.rft80 import UDP_MULTICAST_CHANNEL, open_udp_multicast_bus
 
-            channel = UDP_MULTICAST_CHANNEL
-            self._bus = open_udp_multicast_bus()
+            channel = self.can_group or UDP_MULTICAST_CHANNEL
+            if self.enter_netns:
+                from daq import netns
+
+                try:
+                    netns.enter_new()
+                except OSError as exc:
+                    raise SimError(f"SimulatedLab: no private network namespace for CAN: {exc}") from exc
+            self._bus = open_udp_multicast_bus(channel)
         elif interface == "config":
             interface, channel = cfg.can.interface, cfg.can.channel
             self._bus = _open_configured_bus(cfg)
@@ -306,44 +369,109 @@ class SimulatedLab:
             )
         self.rft80_bus = SimulatedRft80Bus(self._bus, sensors, self.clock)
         self.rft80_bus.start()
-        trackers = []
-        for k, t in enumerate(cfg.xsens.trackers):
-            frame = self._frame_index[cfg.sensor(t.sensor).frame]
-            sim = SimulatedXbusTracker(
-                self._orientation_source(frame),
-                clock=self.clock,
-                faults=self.faults.xbus.get(t.name),
-                device_id=0x0380_1230 + k,
-                rate_hz=t.rate_hz,
-            )
-            sim.start()
-            self.trackers[t.name] = sim
-            trackers.append(dataclasses.replace(t, port=sim.port))
-        host, port = self.mvn_address or ("127.0.0.1", free_udp_port())
-        self.mvn = MvnStreamer(
-            self._pose_source,
-            host=host,
-            port=int(port),
-            rate_hz=self.mvn_rate_hz,
-            clock=self.clock,
-            faults=self.faults.mvn,
-            character_id=cfg.xsens.mvn.character_id,
-        )
-        self.mvn.start()
+        return interface, channel
+
+    def _reaching(self, interface: str, channel: str, ports: Mapping[str, str], mvn: tuple[str, int]) -> Any:
+        """The configuration rewritten to reach the simulators: CAN channel, tracker ports, MVN address."""
+        cfg = self.config
+        trackers = tuple(dataclasses.replace(t, port=ports[t.name]) for t in cfg.xsens.trackers)
         return dataclasses.replace(
             cfg,
             name=f"{cfg.name} (simulated: pair {self.pair_index}, {self.spec.name})",
             can=dataclasses.replace(cfg.can, interface=interface, channel=channel),
             xsens=dataclasses.replace(
-                cfg.xsens, trackers=tuple(trackers), mvn=dataclasses.replace(cfg.xsens.mvn, host=host, port=int(port))
+                cfg.xsens, trackers=trackers, mvn=dataclasses.replace(cfg.xsens.mvn, host=mvn[0], port=int(mvn[1]))
             ),
             subject=dataclasses.replace(
                 cfg.subject, height_m=float(self.pair.height_m), mass_kg=float(self.pair.mass_kg)
             ),
         )
 
+    # -- the simulators in a child process (own_process) --------------------------------------------
+    def _start_child(self) -> Any:
+        import json
+        import subprocess
+        import sys
+
+        from daq import netns
+        from daq.config import config_to_toml
+
+        # a group of its own: two labs of one host never hear each other, even in one namespace
+        group = f"239.74.{int.from_bytes(os.urandom(1), 'big')}.{1 + int.from_bytes(os.urandom(1), 'big') % 254}"
+        spec = {
+            **self._spec,
+            "config": config_to_toml(self.config),
+            "real0_ns": self.clock.real0_ns,
+            "can_group": group,
+        }
+        if self.mvn_address is not None:
+            spec["mvn_address"] = list(self.mvn_address)
+        self._child = subprocess.Popen(
+            [sys.executable, "-m", "hw_sim.lab_process"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            reply = self._ask(json.dumps(spec))
+        except SimError:
+            self._stop_child()
+            raise
+        self.can_group = reply["channel"]
+        netns.register(reply["channel"], reply["netns"])  # where the daemon's bus must open (daq.devices.rft80)
+        return self._reaching("udp_multicast", reply["channel"], reply["ports"], (reply["mvn_host"], reply["mvn_port"]))
+
+    def _ask(self, line: str) -> Any:
+        """One request line to the child, its one-line JSON reply (SimError if the child is gone)."""
+        import json
+
+        child = self._child
+        try:
+            assert child.stdin is not None and child.stdout is not None
+            child.stdin.write(line + "\n")
+            child.stdin.flush()
+            reply = child.stdout.readline()
+        except (OSError, ValueError) as exc:
+            reply = ""
+            error = str(exc)
+        else:
+            error = "it exited"
+        if not reply:
+            raise SimError(f"SimulatedLab: the simulators' process (python -m hw_sim.lab_process) stopped: {error}")
+        out = json.loads(reply)
+        if isinstance(out, dict) and "error" in out:
+            raise SimError(f"SimulatedLab: the simulators' process: {out['error']}")
+        return out
+
+    def _stop_child(self) -> None:
+        """Stop the child's simulators; keep its final counts; never leave the process behind."""
+        import subprocess
+
+        from daq import netns
+
+        child = self._child
+        if self.can_group is not None:
+            netns.unregister(self.can_group)
+        try:
+            self._final_counts = dict(self._ask("stop"))
+        except SimError:
+            pass  # it is gone already: its counts are lost, nothing else is
+        finally:
+            self._child = None
+            try:
+                child.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+            for pipe in (child.stdin, child.stdout):
+                if pipe is not None:
+                    pipe.close()
+
     def stop(self) -> None:
         """Stop every simulator and release the bus, ptys and socket (idempotent)."""
+        if self._child is not None:
+            self._stop_child()
+            return
         if self.mvn is not None:
             self.mvn.close()
         for sim in self.trackers.values():
@@ -364,6 +492,8 @@ class SimulatedLab:
     def start_timeline(self, t0: float | None = None) -> float:
         """Fix the clock time (s) of the timeline's first sample (default: LEAD_S from now); returns it."""
         self._t0 = self.clock.now() + LEAD_S if t0 is None else float(t0)
+        if self._child is not None:
+            self._ask(f"timeline {self._t0!r}")
         return self._t0
 
     def script(self, t0: float | None = None) -> list[ScriptStep]:
@@ -440,6 +570,8 @@ class SimulatedLab:
         in that orientation (cuff_gravity()) plus its constant zero offset (the first variation's
         bias offset, without drift) plus the usual white noise. Every configured sensor must be given.
         """
+        if self.own_process:
+            raise SimError("SimulatedLab.hold_pose: static poses are played in this process only (own_process=False)")
         if rotations is None:
             self._held = None
             return
@@ -496,6 +628,8 @@ class SimulatedLab:
 
     def sent_counts(self) -> dict[str, int]:
         """Samples each simulator has sent: rft/<sensor>, imu/<tracker>, mvn."""
+        if self.own_process:
+            return dict(self._ask("counts")) if self._child is not None else dict(self._final_counts)
         out: dict[str, int] = {}
         if self.rft80_bus is not None:
             for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):

@@ -53,8 +53,10 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
             "session.start and session.stop) to one MCAP file. It is driven through its control socket\n"
             "(`rhhi daq ctl ...`; protocol in docs/daemon.md) and stops on SIGINT/SIGTERM or `shutdown`,\n"
             "closing an open session file cleanly.\n\n"
-            "With --simulate, the hw_sim devices play one pair's scripted session in this process\n"
-            "through the real transports (virtual CAN bus, pseudo-terminals, loopback UDP), the script\n"
+            "With --simulate, the hw_sim devices play one pair's scripted session in their own process\n"
+            "(CAN over python-can's udp_multicast in a private network namespace; where none can be made,\n"
+            "or with --in-process, in this process on a virtual CAN bus) through the real transports\n"
+            "(pseudo-terminals, loopback UDP), the script\n"
             "drives the daemon through its control socket (bias captures, trials, task-point marks),\n"
             "and the run ends with a recorded session you can open in Foxglove or read_session()."
         ),
@@ -111,6 +113,12 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
     sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the simulators in this process (one GIL with the daemon, on a python-can virtual bus, "
+        "on this host's network) instead of their own process in a private network namespace",
+    )
     run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
 
     ctl = actions.add_parser(
@@ -265,8 +273,18 @@ def _run_simulated(
     from daq.hardware import load_provider
 
     lab_class = load_provider("lab")
-    lab = lab_class(config, speed=args.speed, seed=args.seed, pair=args.pair, task=args.task, duration_s=args.duration)
+    own = {"own_process": True} if own_process(args, lab_class) else {}
+    lab = lab_class(
+        config, speed=args.speed, seed=args.seed, pair=args.pair, task=args.task, duration_s=args.duration, **own
+    )
     sim_config = lab.start()
+    if own:
+        print(
+            f"rhhi daq: the simulated lab runs in its own process (CAN: {sim_config.can.interface} "
+            f"{sim_config.can.channel} in a private network namespace); the daemon alone in this one",
+            file=sys.stderr,
+            flush=True,
+        )
     result = None
     try:
         for sensor, (mass, com) in lab.cuff_gravity().items():
@@ -297,6 +315,33 @@ def _run_simulated(
     if stop_reason:
         return 130 if stop_reason[0] == "SIGINT" else 143
     return 0
+
+
+def own_process(args: argparse.Namespace, provider: Any) -> bool:
+    """Whether the simulators go to their own process: the default where the provider can and a private network
+    namespace can be made for their CAN bus (daq.netns); otherwise says why and returns False (this process)."""
+    import inspect
+
+    from daq import netns
+
+    if getattr(args, "in_process", False):
+        return False
+    try:
+        supported = "own_process" in inspect.signature(provider).parameters
+    except (TypeError, ValueError):
+        supported = False
+    if not supported:
+        return False
+    why = netns.unavailable_reason()
+    if why is None:
+        return True
+    print(
+        f"rhhi: warning: the simulated lab runs in this process on a virtual CAN bus ({why}); "
+        "its threads share the daemon's GIL and CPU figures",
+        file=sys.stderr,
+        flush=True,
+    )
+    return False
 
 
 def _prepare(daemon: Daemon, args: argparse.Namespace, extensions: Sequence[DaemonExtension]) -> None:

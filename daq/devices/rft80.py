@@ -481,7 +481,38 @@ def open_bus(**config: Any) -> can.BusABC:
     """A python-can bus from keyword config (interface, channel, bitrate...) or python-can's own config."""
     import can
 
+    from daq import netns
+
+    # a udp_multicast bus served by a process in a private network namespace (daq.netns) opens inside it
+    where = netns.lookup(str(config.get("channel"))) if config.get("interface") == "udp_multicast" else None
     try:
-        return can.Bus(**config)
+        bus = can.Bus(**config) if where is None else netns.open_in(where, lambda: can.Bus(**config))
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise DeviceError(f"CAN bus {config or '(python-can configuration)'}: cannot open: {exc}") from exc
+    _enlarge_receive_buffer(bus)
+    return bus
+
+
+UDP_RECEIVE_BUFFER_BYTES = 8 << 20  # ~1 s of 3 × 1000 Hz RFT80 frames as datagrams (~1.2 kB each in the kernel)
+
+
+def _enlarge_receive_buffer(bus: Any) -> None:
+    """Give a udp_multicast bus's socket room for ~1 s of frames (the kernel default holds ~40 ms).
+
+    CAN over UDP drops datagrams, not frames in a controller's FIFO, when the reader is late: the daemon
+    starting its other devices or a loaded host kept it off the CPU long enough to lose ~570 samples per
+    sensor at the start of bench/daemon.py --split runs. Capped by net.core.rmem_max; root may exceed it.
+    """
+    import socket
+
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)  # python-can's udp_multicast internals
+    if not isinstance(sock, socket.socket):
+        return
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, UDP_RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:  # SO_RCVBUFFORCE needs CAP_NET_ADMIN; SO_RCVBUF is capped, never refused
+            continue
