@@ -41,6 +41,16 @@ def thread_cpu_s() -> dict[int, float]:
     return out
 
 
+def udp_receive_buffer_errors() -> int | None:
+    """UDP datagrams this network namespace dropped for a full receive buffer (/proc/net/snmp), None if unreadable."""
+    try:
+        with open("/proc/net/snmp") as f:
+            rows = [line.split() for line in f if line.startswith("Udp:")]
+        return int(rows[1][rows[0].index("RcvbufErrors")])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def baseline_latency_us(n: int = 2000) -> float:
     """Median µs of one tick of the same chain with no threads or transports: processor.step + quaternion maps."""
     from daq.body import UpperBodyModel
@@ -120,6 +130,7 @@ def main() -> int:
     for sensor, (mass, com) in lab.cuff_gravity().items():
         cal = cal.with_gravity(sensor, mass, com, [0.0] * 6)
 
+    rcvbuf0 = udp_receive_buffer_errors()
     with context:
         daemon = Daemon(sim_cfg, cal, tmp / "sessions", ground_truth=ground_truth, simulated=True)
         daemon.start()
@@ -152,6 +163,8 @@ def main() -> int:
             lab.stop()
             time.sleep(0.5)
             sent1, received1 = lab.sent_counts(), _received(daemon)
+            rft_counters = daemon.device_counters()["rft80"]
+            rcvbuf1 = udp_receive_buffer_errors()
             reply = client.request("session.stop")
         daemon.stop()
     sim_cpu = daemon_cpu = 0.0
@@ -185,7 +198,11 @@ def main() -> int:
         else:
             s, r = sent1[key] - sent0.get(key, 0), received1.get(key, 0) - received0.get(key, 0)
         print(f"  {key:16s} sent {s:8d}  received {r:8d}  lost {s - r:6d}")
-    print(f"CPU, daemon threads: {100 * daemon_cpu / wall:.1f} % of one core  (target < 35 %)")
+    drops = {name: c["dropped"] for name, c in rft_counters["sensors"].items()}
+    print(f"  RFT80 frames dropped: bus {rft_counters['dropped']}, by sensor {drops}")
+    if args.split and rcvbuf0 is not None and rcvbuf1 is not None:
+        print(f"  UDP datagrams dropped for a full receive buffer (this namespace): {rcvbuf1 - rcvbuf0}")
+    print(f"CPU, daemon threads: {100 * daemon_cpu / wall:.1f} % of one core  (target < 25 %)")
     print(f"CPU, simulators' threads: {100 * sim_cpu / wall:.1f} %;  whole process: {100 * process_cpu / wall:.1f} %")
     print(
         "  by thread: "
@@ -197,7 +214,7 @@ def main() -> int:
     )
     print(
         f"tick latency (ms, real): p50 {np.percentile(lat, 50):.3f}  p99 {np.percentile(lat, 99):.3f}  "
-        f"max {lat.max():.3f}  (target p99 <= 2 ms; n = {lat.size})"
+        f"max {lat.max():.3f}  (target p99 <= 1.5 ms quiet, <= 5 ms loaded; n = {lat.size})"
     )
     print(f"baseline: the same chain called directly, median {baseline_latency_us():.0f} µs per tick")
     print(f"MCAP: {size / 1e6:.1f} MB for {wall:.0f} s = {size / wall * 3600 / 1e6:.0f} MB/hour  (target <= 500)")
