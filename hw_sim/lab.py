@@ -35,6 +35,7 @@ import itertools
 import os
 import socket
 import threading
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -181,6 +182,9 @@ class SimulatedLab:
             faults = LabFaults(**dict(faults))
         self.faults = faults
         self.duration_s = duration_s
+        if own_process:  # the clock first (faults, timed on it, stay in process), then the child: in parallel
+            real0_ns = time.monotonic_ns() if real0_ns is None else real0_ns
+            self._spawn_child(real0_ns)
         self.pair = sc.make_pair(self.seed, self.pair_index)
         if subject is not None:
             height_m, mass_kg = (float(v) for v in subject)
@@ -388,32 +392,32 @@ class SimulatedLab:
         )
 
     # -- the simulators in a child process (own_process) --------------------------------------------
-    def _start_child(self) -> Any:
+    def _spawn_child(self, real0_ns: int) -> None:
+        """Start the simulators' process now: it builds its session while this one builds its own."""
         import json
         import subprocess
         import sys
 
-        from daq import netns
         from daq.config import config_to_toml
 
         # a group of its own: two labs of one host never hear each other, even in one namespace
         group = f"239.74.{int.from_bytes(os.urandom(1), 'big')}.{1 + int.from_bytes(os.urandom(1), 'big') % 254}"
-        spec = {
-            **self._spec,
-            "config": config_to_toml(self.config),
-            "real0_ns": self.clock.real0_ns,
-            "can_group": group,
-        }
+        spec = {**self._spec, "config": config_to_toml(self.config), "real0_ns": real0_ns, "can_group": group}
         if self.mvn_address is not None:
             spec["mvn_address"] = list(self.mvn_address)
         self._child = subprocess.Popen(
-            [sys.executable, "-m", "hw_sim.lab_process"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
+            [sys.executable, "-m", "hw_sim.lab_process"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
+        assert self._child.stdin is not None
+        self._child.stdin.write(json.dumps(spec) + "\n")
+        self._child.stdin.flush()
+
+    def _start_child(self) -> Any:
+        """The child's answer once its simulators run: the configuration that reaches them."""
+        from daq import netns
+
         try:
-            reply = self._ask(json.dumps(spec))
+            reply = self._ask(None)
         except SimError:
             self._stop_child()
             raise
@@ -421,15 +425,16 @@ class SimulatedLab:
         netns.register(reply["channel"], reply["netns"])  # where the daemon's bus must open (daq.devices.rft80)
         return self._reaching("udp_multicast", reply["channel"], reply["ports"], (reply["mvn_host"], reply["mvn_port"]))
 
-    def _ask(self, line: str) -> Any:
-        """One request line to the child, its one-line JSON reply (SimError if the child is gone)."""
+    def _ask(self, line: str | None) -> Any:
+        """One request line to the child (None: none, only read), its one-line JSON reply (SimError if it is gone)."""
         import json
 
         child = self._child
         try:
             assert child.stdin is not None and child.stdout is not None
-            child.stdin.write(line + "\n")
-            child.stdin.flush()
+            if line is not None:
+                child.stdin.write(line + "\n")
+                child.stdin.flush()
             reply = child.stdout.readline()
         except (OSError, ValueError) as exc:
             reply = ""
@@ -453,19 +458,21 @@ class SimulatedLab:
         if self.can_group is not None:
             netns.unregister(self.can_group)
         try:
-            self._final_counts = dict(self._ask("stop"))
+            if self.can_group is not None:  # it answered start(): its simulators run
+                self._final_counts = dict(self._ask("stop"))
         except SimError:
             pass  # it is gone already: its counts are lost, nothing else is
         finally:
             self._child = None
+            if child.stdin is not None:
+                child.stdin.close()  # end of input: a child not started yet stops too
             try:
                 child.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait()
-            for pipe in (child.stdin, child.stdout):
-                if pipe is not None:
-                    pipe.close()
+            if child.stdout is not None:
+                child.stdout.close()
 
     def stop(self) -> None:
         """Stop every simulator and release the bus, ptys and socket (idempotent)."""

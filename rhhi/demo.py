@@ -42,6 +42,7 @@ from rhhi.simulated_daemon import (
     SEED,
     SIM_SENSOR_RATE_HZ,
     SIM_SPEED,
+    SIM_SPEED_OWN_PROCESS,
     TASK,
     first_variation_end_s,
     run_simulated_daemon,
@@ -84,7 +85,9 @@ def stage_record(result: DemoResult, settings: DemoSettings, progress: bool) -> 
     reason = None
     duration = first_variation_end_s() if settings.quick else None
     try:
-        reply, _, _ = run_simulated_daemon(out, settings.speed, duration, progress=progress)
+        reply, _, _ = run_simulated_daemon(
+            out, settings.speed, duration, progress=progress, own_process=settings.own_process
+        )
         path = Path(reply["path"]) if reply and reply.get("path") else None
         needed = 4 if settings.quick else 24
         reason = "the daemon returned no session file" if path is None else usable_session(path, needed)
@@ -393,12 +396,28 @@ def stage_figures(result: DemoResult, evaluation: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- the command
 
 
-def run_demo(out: str | Path, quick: bool = False, speed: float | None = None, progress: bool = True) -> DemoResult:
-    """Run every stage; returns where the outputs are. Raises DaqError / LearnerError on failures."""
+def run_demo(
+    out: str | Path,
+    quick: bool = False,
+    speed: float | None = None,
+    progress: bool = True,
+    own_process: bool | None = None,
+) -> DemoResult:
+    """Run every stage; returns where the outputs are. Raises DaqError / LearnerError on failures.
+
+    own_process: the simulated lab in its own process (default: where a private network namespace can be
+    made for its CAN bus, daq.netns), else in this one."""
     import os
 
+    from daq import netns
+
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # the daemon's threads need the other core
-    settings = DemoSettings.make(quick, speed)
+    if own_process is None:
+        why = netns.unavailable_reason()
+        own_process = why is None
+        if why is not None:
+            say(f"note: the simulated lab runs in this process ({why})")
+    settings = DemoSettings.make(quick, speed, own_process)
     result = DemoResult(out=Path(out))
     result.out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -464,7 +483,13 @@ def print_outputs(result: DemoResult) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    run_demo(args.out, quick=args.quick, speed=args.speed, progress=not args.no_progress)
+    run_demo(
+        args.out,
+        quick=args.quick,
+        speed=args.speed,
+        progress=not args.no_progress,
+        own_process=False if args.in_process else None,
+    )
     return 0
 
 
@@ -473,8 +498,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo",
         help="the whole study in one command on simulated hardware (record, learn, evaluate, predict)",
         description=(
-            "On the simulated lab, in this process: record one pair's session of one task (6 variations x 4 "
-            "repetitions) with the daemon, build the aligned dataset, train TP-GMM and LUT on four variations, "
+            "On the simulated lab (its own process; --in-process for this one): record one pair's session "
+            "of one task (6 variations x 4 repetitions) with the daemon, build the aligned dataset, "
+            "train TP-GMM and LUT on four variations, "
             "evaluate them on the two unseen variations and on held-out trials (epsilon, delta tau_peak, "
             "coverage), write the table and figures, then replay an unseen-variation trial through the daemon "
             "with the TP-GMM loaded and report the on-line prediction error and latency. A few minutes; "
@@ -497,6 +523,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "cannot keep up, and the demo falls back to the cohort writer)",
     )
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    demo.add_argument(
+        "--in-process",
+        action="store_true",
+        help="the simulated lab in this process (default: its own process, CAN in a private network "
+        f"namespace, at speed x{SIM_SPEED_OWN_PROCESS:g} instead of x{SIM_SPEED:g})",
+    )
     demo.set_defaults(func=_cmd_demo)
 
 

@@ -70,6 +70,7 @@ def stage_replay(
             before_script=load,
             consumers=(capture,),
             prediction_port=receiver.port,
+            own_process=settings.own_process,
         )
         truth_at = lab.ground_truth_tau
         failure = ""

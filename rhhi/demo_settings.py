@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rhhi.simulated_daemon import SIM_SPEED
+from rhhi.simulated_daemon import SIM_SPEED, SIM_SPEED_OWN_PROCESS
 
 PLOT_DOFS = (5, 6, 8)  # shoulder flexion, shoulder abduction, elbow flexion
 OVERRUN_TOLERANCE = 3
@@ -22,15 +22,29 @@ class DemoSettings:
     k_range: tuple[int, int]
     n_samplings: int
     replay_speed: float
+    own_process: bool = False  # the simulated lab in its own process (rhhi.simulated_daemon)
 
     @classmethod
-    def make(cls, quick: bool, speed: float | None = None) -> DemoSettings:
+    def make(cls, quick: bool, speed: float | None = None, own_process: bool = False) -> DemoSettings:
+        default = SIM_SPEED_OWN_PROCESS if own_process else SIM_SPEED
         if quick:
             return cls(
-                quick=True, speed=speed or SIM_SPEED, subsample=8, k_range=(3, 3), n_samplings=2, replay_speed=SIM_SPEED
+                quick=True,
+                speed=speed or default,
+                subsample=8,
+                k_range=(3, 3),
+                n_samplings=2,
+                replay_speed=default,
+                own_process=own_process,
             )
         return cls(
-            quick=False, speed=speed or SIM_SPEED, subsample=4, k_range=(2, 8), n_samplings=4, replay_speed=SIM_SPEED
+            quick=False,
+            speed=speed or default,
+            subsample=4,
+            k_range=(2, 8),
+            n_samplings=4,
+            replay_speed=default,
+            own_process=own_process,
         )
 
 

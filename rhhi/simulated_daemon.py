@@ -4,6 +4,7 @@
 daq.daemon.Daemon on hw_sim's SimulatedLab under the lab's clock; `TickCapture` (a daemon consumer)
 and `PredictionReceiver` (the robot controller's UDP side) observe it; `first_variation_end_s` and
 `replay_duration_s` give how long to run for part of the session. `rhhi demo` and bench/ use it.
+`own_process=True` runs the simulators in a child process instead (hw_sim.lab_process).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ SEED = 0
 # needs no more than 100 Hz wrenches, and at 100 Hz the pair needs ~35 % of a core per × of speed.
 SIM_SENSOR_RATE_HZ = 100
 SIM_SPEED = 2.0
+# With the simulators in their own process (own_process) the daemon has its GIL and a core to itself.
+SIM_SPEED_OWN_PROCESS = 4.0
 
 
 class TickCapture:
@@ -97,10 +100,13 @@ def run_simulated_daemon(
     before_script: Any = None,
     consumers: tuple = (),
     prediction_port: int | None = None,
+    own_process: bool = False,
 ) -> tuple[dict[str, Any] | None, Any, Any]:
     """Play the simulated lab's scripted session through a daemon; returns (session.stop reply, daemon, lab).
 
-    before_script(daemon, socket_path) runs once the daemon is up (e.g. to load a model).
+    before_script(daemon, socket_path) runs once the daemon is up (e.g. to load a model). own_process: the
+    simulators in their own process (CAN in a private network namespace, see daq.netns; check
+    `daq.netns.unavailable_reason()` first), else in this one on a virtual bus.
     """
     import dataclasses
 
@@ -121,7 +127,8 @@ def run_simulated_daemon(
         config = dataclasses.replace(
             config, prediction=dataclasses.replace(config.prediction, host="127.0.0.1", port=prediction_port)
         )
-    lab = load_provider("lab")(config, speed=speed, seed=SEED, pair=PAIR, task=TASK, duration_s=duration_s)
+    own = {"own_process": True} if own_process else {}
+    lab = load_provider("lab")(config, speed=speed, seed=SEED, pair=PAIR, task=TASK, duration_s=duration_s, **own)
     sim_config = lab.start()
     calibration = NO_CALIBRATION
     for sensor, (mass, com) in lab.cuff_gravity().items():
