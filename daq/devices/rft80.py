@@ -55,6 +55,8 @@ from daq.samples import WrenchSample
 if TYPE_CHECKING:
     import can  # imported where it is used, so that the codecs work without python-can
 
+BATCH_FRAMES = 256  # frames the reader takes from the bus per wake-up at most (~40 ms of the lab's 6000/s)
+
 
 @dataclass(frozen=True)
 class Rft80Sensor:
@@ -112,6 +114,7 @@ class Rft80Driver(Device):
         self._reply: Rft80Response | tuple[np.ndarray, int] | None = None
         self._reply_event = threading.Event()
         self._request_lock = threading.Lock()
+        self._dividers = np.array([sensor.force_divider] * 3 + [sensor.torque_divider] * 3, dtype=np.float64)
 
     # -- frames in (called from the bus reader thread) ------------------------------------------
     def on_tx1(self, data: bytes, stamp_s: float) -> None:
@@ -123,32 +126,33 @@ class Rft80Driver(Device):
         self._pending = (data, stamp_s)
 
     def on_tx2(self, data: bytes, stamp_s: float, host_ns: int, bus_time_s: float | None) -> None:
+        pair = self.pair_tx2(data, stamp_s, bus_time_s)
+        if pair is not None:
+            self.emit_block([pair], host_ns)
+
+    def pair_tx2(self, data: bytes, stamp_s: float, bus_time_s: float | None) -> tuple[bytes, bytes, Any] | None:
+        """Reassemble a TX2 with its pending TX1: (TX1, TX2, bus time) of a streamed F/T sample for
+        `emit_block`, None for a dropped frame or a command response (handed to its request here)."""
         pending, self._pending = self._pending, None
         if len(data) != 8:
             self.drop("wrong_dlc")  # its TX1 (if any) goes with it: one fault, one count
-            return
+            return None
         if pending is None:
             self.drop("tx2_without_tx1")
-            return
+            return None
         tx1, t1 = pending
         if self.max_pair_gap_s is not None and stamp_s - t1 > self.max_pair_gap_s:
             self.drop("pair_gap")
-            return
+            return None
         cmd = tx1[0]
         if cmd == CMD_START_FT:
-            raw, ovl = decode_ft_raw(tx1, data)
-            s = self.sensor
-            wrench = raw.astype(np.float64)
-            wrench[:3] /= s.force_divider
-            wrench[3:] /= s.torque_divider
-            self._emit(WrenchSample(self.name, host_ns, wrench, ovl, raw, bus_time_s), host_ns)
-            return
+            return tx1, data, bus_time_s
         if cmd not in COMMANDS:
             self.drop("bad_command")
-            return
+            return None
         if cmd != self._waiting_cmd:
             self.drop("unsolicited_response")
-            return
+            return None
         if cmd == CMD_READ_FT:
             raw, ovl = decode_ft_raw(tx1, data)
             self._reply = (raw, ovl)
@@ -156,6 +160,11 @@ class Rft80Driver(Device):
             self._reply = Rft80Response(cmd, bytes(tx1[1:]) + bytes(data))
         self._waiting_cmd = None
         self._reply_event.set()
+        return None
+
+    def emit_block(self, pairs: Sequence[tuple[bytes, bytes, Any]], host_ns: int) -> None:
+        """Decode reassembled F/T pairs as one block (one numpy pass) and hand each sample to the sink."""
+        _emit_pairs([(self, *p) for p in pairs], host_ns)
 
     # -- requests ------------------------------------------------------------------------------
     def _send(self, cmd: int, *params: int) -> None:
@@ -305,6 +314,20 @@ class Rft80Driver(Device):
         return out
 
 
+def _emit_pairs(pairs: Sequence[tuple[Rft80Driver, bytes, bytes, Any]], host_ns: int) -> None:
+    """Decode (driver, TX1, TX2, bus time) F/T pairs in one numpy pass; emit them in order, each by its driver."""
+    n = len(pairs)
+    # R1..R12: TX1 bytes 1-7 and TX2 bytes 0-4, big-endian int16 Fx, Fy, Fz, Tx, Ty, Tz
+    raw = np.frombuffer(b"".join([p[1][1:] + p[2][:5] for p in pairs]), dtype=">i2").reshape(n, 6).astype(np.int64)
+    first = pairs[0][0]
+    if all(p[0] is first for p in pairs):
+        wrench = raw / first._dividers  # each count divided as decode_ft does
+    else:
+        wrench = raw / np.stack([p[0]._dividers for p in pairs])
+    for i, (d, _, tx2, bus_time_s) in enumerate(pairs):
+        d._emit(WrenchSample(d.name, host_ns, wrench[i], tx2[5], raw[i], bus_time_s), host_ns)
+
+
 class Rft80Bus(Device):
     """Several RFT80 sensors on one python-can bus: one reader thread routes frames by ID.
 
@@ -365,24 +388,35 @@ class Rft80Bus(Device):
 
     def on_message(self, msg: can.Message, host_ns: int) -> None:
         """Route one received frame (also usable as a python-can Notifier listener body)."""
-        self.frames += 1
-        if msg.is_error_frame or msg.is_remote_frame:
-            self.dropped["error_frame" if msg.is_error_frame else "remote_frame"] += 1
-            return
-        arb = msg.arbitration_id
-        if msg.is_extended_id:
-            self.dropped["unknown_id"] += 1
-            return
-        d = self._tx1.get(arb)
-        stamp = msg.timestamp or host_ns / 1e9
-        if d is not None:
-            d.on_tx1(bytes(msg.data[: msg.dlc]), stamp)
-            return
-        d = self._tx2.get(arb)
-        if d is not None:
-            d.on_tx2(bytes(msg.data[: msg.dlc]), stamp, host_ns, msg.timestamp or None)
-            return
-        self.dropped["unknown_id"] += 1
+        self.on_messages((msg,), host_ns)
+
+    def on_messages(self, msgs: Sequence[can.Message], host_ns: int) -> None:
+        """Route a batch of received frames in order; their F/T samples are then decoded as one block."""
+        pairs: list[tuple[Rft80Driver, bytes, bytes, Any]] = []
+        tx1, tx2, dropped = self._tx1, self._tx2, self.dropped
+        for msg in msgs:
+            self.frames += 1
+            if msg.is_error_frame or msg.is_remote_frame:
+                dropped["error_frame" if msg.is_error_frame else "remote_frame"] += 1
+                continue
+            arb = msg.arbitration_id
+            if msg.is_extended_id:
+                dropped["unknown_id"] += 1
+                continue
+            d = tx1.get(arb)
+            stamp = msg.timestamp or host_ns / 1e9
+            if d is not None:
+                d.on_tx1(bytes(msg.data[: msg.dlc]), stamp)
+                continue
+            d = tx2.get(arb)
+            if d is not None:
+                pair = d.pair_tx2(bytes(msg.data[: msg.dlc]), stamp, msg.timestamp or None)
+                if pair is not None:
+                    pairs.append((d, *pair))
+                continue
+            dropped["unknown_id"] += 1
+        if pairs:
+            _emit_pairs(pairs, host_ns)
 
     def listener(self) -> can.Listener:
         """A python-can Listener that routes frames here, for a `can.Notifier` the caller owns.
@@ -427,10 +461,22 @@ class Rft80Bus(Device):
                 self.dropped["receive_error"] += 1
                 self._stop_event.wait(0.05)
                 continue
-            now = clock.monotonic_ns()
+            if msg is not None:
+                # what else is queued already, handled as one batch (one decode per sensor)
+                batch = [msg]
+                try:
+                    while len(batch) < BATCH_FRAMES:
+                        more = recv(0.0)
+                        if more is None:
+                            break
+                        batch.append(more)
+                except (can.CanError, OSError, ValueError) as exc:
+                    self.note_error(f"RFT80 bus receive: {exc}")
+                    self.dropped["receive_error"] += 1
+            now = clock.monotonic_ns()  # after the batch: never before any of its frames arrived
             if msg is not None:
                 try:
-                    self.on_message(msg, now)
+                    self.on_messages(batch, now)
                 except Exception as exc:  # noqa: BLE001 - a sink error must not stop acquisition
                     self.dropped["handler_error"] += 1
                     self.note_error(f"RFT80 frame handling: {type(exc).__name__}: {exc}")
