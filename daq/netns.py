@@ -103,9 +103,14 @@ def unavailable_reason() -> str | None:
         return "python-can's udp_multicast needs msgpack (pip install msgpack)"
     if shutil.which("ip") is None:
         return "`ip` (iproute2) is not installed"
-    probe = "import daq.netns as n; n.enter_new()"
+    # what enter_new and open_in need (CAP_SYS_ADMIN), tried in a throwaway process: unshare(1) is the
+    # cheapest one where installed
+    if shutil.which("unshare") is not None:
+        command = ["unshare", "-n", "ip", "link", "set", "lo", "up"]
+    else:
+        command = [sys.executable, "-c", "import daq.netns as n; n.enter_new()"]
     try:
-        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=30)
+        done = subprocess.run(command, capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.SubprocessError) as exc:
         return f"cannot probe: {exc}"
     if done.returncode != 0:
