@@ -167,13 +167,17 @@ def bench_step(learner: TpGmm, train: list[Demonstration], held: list[Demonstrat
         return out
 
     tp = learner.reproduce(frames)
-    lut = Lut().fit(train).reproduce(frames)
+    lut_model = Lut().fit(train)
+    lut = lut_model.reproduce(frames)
+    lut_numpy = lut_model.reproduce(frames)  # the same search without the compiled kernel (plugins.lut_kernels)
+    lut_numpy._index._kernel = None
     X = np.concatenate([np.hstack([d.q, d.qdot]) for d in train])
     nn = NearestNeighbors(n_neighbors=1).fit(X)
     tree = cKDTree(X)
     results = {
         "tpgmm step": lat(tp.step),
         "lut step": lat(lut.step),
+        "lut step, numpy search": lat(lut_numpy.step),
         "cKDTree.query alone": lat(lambda q, qd: tree.query(np.concatenate([q, qd]), k=1)),
         "sklearn 1-NN (baseline)": lat(lambda q, qd: nn.kneighbors(np.concatenate([q, qd])[None])),
     }
@@ -181,7 +185,10 @@ def bench_step(learner: TpGmm, train: list[Demonstration], held: list[Demonstrat
     for name, xs in results.items():
         p50, p99 = percentile_us(xs, 50), percentile_us(xs, 99)
         print(f"  {name:26s} median {p50:8.1f} us  p99 {p99:8.1f} us  (baseline p99 / p99 = {base / p99:.0f}x)")
-    print(f"  (K = {learner.model.n_components} for the TP-GMM)")
+    print(
+        f"  (K = {learner.model.n_components} for the TP-GMM; LUT compiled search: "
+        f"{'numba' if lut._index._kernel is not None else 'not available (numba missing)'})"
+    )
 
 
 def bench_batch(learner: TpGmm, train: list[Demonstration], held: list[Demonstration], repeats: int) -> None:
