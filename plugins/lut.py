@@ -198,7 +198,8 @@ class NearestSample:
         """The search for the query already centred in self._x; −1 when it is not finite."""
         xc = self._x
         if self._kernel is not None:
-            i = int(lut_kernels.nearest_kernel(xc, hint, _SLACK, _FAR, *self._kernel, self._d))
+            kernel = lut_kernels.nearest_kernel or lut_kernels.load()
+            i = int(kernel(xc, hint, _SLACK, _FAR, *self._kernel, self._d))
             if i >= 0:
                 return i
             # too large for squared distances, or not finite: the numpy path's own handling below

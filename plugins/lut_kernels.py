@@ -1,6 +1,6 @@
 """Compiled kernels of the LUT's on-line search (numba, optional): one call per step instead of ~15 numpy calls.
 
-`AVAILABLE` says whether numba imported; without it plugins.lut keeps its numpy path, which gives the same
+`AVAILABLE` says whether numba is installed; without it plugins.lut keeps its numpy path, which gives the same
 index (the kernels compute the same squared distances, summed in the same order as `sqdist` here, which the
 batch search then also uses). Compiled on first use and cached on disk next to this file (numba's cache);
 `warm_up()` triggers that compilation so a model load, not the first 100 Hz tick, pays for it.
@@ -8,18 +8,28 @@ batch search then also uses). Compiled on first use and cached on disk next to t
 
 from __future__ import annotations
 
+import importlib.util
 import os
+from typing import Any
 
 import numpy as np
 
-try:  # numba is an optional extra ("fast"); RHHI_NO_NUMBA=1 forces the numpy path (tests compare both)
-    if os.environ.get("RHHI_NO_NUMBA") == "1":
-        raise ImportError("RHHI_NO_NUMBA=1")
-    import numba
-except ImportError:  # pragma: no cover - depends on the install
-    numba = None
+# numba is an optional extra ("fast"), imported on first use (it costs ~0.5 s); RHHI_NO_NUMBA=1 forces the
+# numpy path (tests compare both)
+AVAILABLE = os.environ.get("RHHI_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+nearest_kernel: Any = None  # the compiled _nearest_kernel once load() ran
+_sqdist_compiled: Any = None
 
-AVAILABLE = numba is not None
+
+def load() -> Any:
+    """Compile (or load from numba's on-disk cache) both kernels; the nearest-sample kernel (None without numba)."""
+    global nearest_kernel, _sqdist_compiled
+    if nearest_kernel is None and AVAILABLE:
+        import numba
+
+        _sqdist_compiled = numba.njit(cache=True, nogil=True)(_sqdist_kernel)
+        nearest_kernel = numba.njit(cache=True, nogil=True)(_nearest_kernel)
+    return nearest_kernel
 
 
 def _nearest_kernel(
@@ -125,24 +135,18 @@ def _sqdist_kernel(diff: np.ndarray) -> np.ndarray:
     return out
 
 
-if numba is not None:
-    nearest_kernel = numba.njit(cache=True, nogil=True)(_nearest_kernel)
-    _sqdist_compiled = numba.njit(cache=True, nogil=True)(_sqdist_kernel)
-else:  # pragma: no cover - depends on the install
-    nearest_kernel = None
-    _sqdist_compiled = None
-
-
 def sqdist(diff: np.ndarray) -> np.ndarray:
     """Squared norms (n, B) of differences (n, B, F), summed over F in order (the kernels' formula)."""
-    if _sqdist_compiled is not None:
+    if AVAILABLE:
+        if _sqdist_compiled is None:
+            load()
         return _sqdist_compiled(np.ascontiguousarray(diff))
     return np.einsum("ijk,ijk->ij", diff, diff)
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) both kernels now."""
-    if nearest_kernel is None:
+    """Compile (or load from numba's cache) both kernels now and run them once."""
+    if load() is None:
         return
     blocks = np.zeros((1, 3, 2))
     one, row = np.ones(1), np.zeros((1, 3))
