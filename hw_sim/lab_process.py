@@ -87,4 +87,8 @@ def serve(stdin: TextIO, stdout: TextIO) -> int:
 
 
 if __name__ == "__main__":
+    import signal
+
+    # Ctrl-C reaches the whole process group: the parent stops this process (or its end of input does)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise SystemExit(serve(sys.stdin, sys.stdout))
