@@ -41,10 +41,10 @@ def thread_cpu_s() -> dict[int, float]:
     return out
 
 
-def udp_receive_buffer_errors() -> int | None:
-    """UDP datagrams this network namespace dropped for a full receive buffer (/proc/net/snmp), None if unreadable."""
+def udp_receive_buffer_errors(path: str) -> int | None:
+    """UDP datagrams a network namespace dropped for a full receive buffer (its net/snmp), None if unreadable."""
     try:
-        with open("/proc/net/snmp") as f:
+        with open(path) as f:
             rows = [line.split() for line in f if line.startswith("Udp:")]
         return int(rows[1][rows[0].index("RcvbufErrors")])
     except (OSError, ValueError, IndexError):
@@ -81,22 +81,13 @@ def main() -> int:
     parser.add_argument(
         "--split",
         action="store_true",
-        help="run the simulators in another process (CAN over python-can udp_multicast inside a "
-        "private network namespace made with `unshare -n`: needs root or user namespaces), "
-        "so the figures are the daemon's alone",
+        help="run the simulators in their own process, as `rhhi daq run --simulate` does (CAN over "
+        "python-can udp_multicast in a private network namespace, daq.netns: needs root), so the "
+        "figures are the daemon's alone",
     )
-    parser.add_argument("--sim-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.switch_interval_ms is not None:
         sys.setswitchinterval(args.switch_interval_ms / 1000)
-    if args.sim_child:
-        return sim_child(args)
-    if args.split and os.environ.get("RHHI_BENCH_NETNS") != "1":
-        import subprocess
-
-        setup = 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
-        env = {**os.environ, "RHHI_BENCH_NETNS": "1"}
-        return subprocess.call(["unshare", "-n", "sh", "-c", setup, sys.executable, __file__, *sys.argv[1:]], env=env)
 
     from daq.calibration_file import NO_CALIBRATION
     from daq.config import load_config
@@ -112,31 +103,26 @@ def main() -> int:
         control=dataclasses.replace(cfg.control, socket_path=tmp / "ctl.sock"),
     )
     # The whole session has ~4 min of timeline; past its end the simulators hold the last posture and load.
-    import contextlib
 
     from daq import clock
 
-    if args.split:
-        lab = ChildLab(args.sensor_rate)
-        sim_cfg = lab.configure(cfg)
-        context = contextlib.nullcontext()
-        ground_truth = None
-    else:
-        lab = SimulatedLab(cfg, speed=1.0, pair=1, task="cup", duration_s=None)
-        sim_cfg = lab.start()
-        context = clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed)
-        ground_truth = lab.ground_truth_tau
+    # --split: the simulators in their own process, as `rhhi daq run --simulate` runs them (hw_sim.lab_process)
+    lab = SimulatedLab(cfg, speed=1.0, pair=1, task="cup", duration_s=None, own_process=args.split)
+    sim_cfg = lab.start()
+    context = clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed)
+    ground_truth = lab.ground_truth_tau
+    snmp = f"/proc/{lab._child.pid}/net/snmp" if args.split else "/proc/self/net/snmp"  # the CAN namespace's
     cal = NO_CALIBRATION
     for sensor, (mass, com) in lab.cuff_gravity().items():
         cal = cal.with_gravity(sensor, mass, com, [0.0] * 6)
 
-    rcvbuf0 = udp_receive_buffer_errors()
+    rcvbuf0 = udp_receive_buffer_errors(snmp)
     with context:
         daemon = Daemon(sim_cfg, cal, tmp / "sessions", ground_truth=ground_truth, simulated=True)
         daemon.start()
         from daq.control import ControlClient
 
-        with ControlClient(sim_cfg.control.socket_path) as client:
+        with ControlClient(sim_cfg.control.socket_path, timeout_s=120.0) as client:  # a loaded host is slow
             lab.script()
             reply = client.request("session.start", pair="1", persona="P1", task="reach_cup")
             assert reply["ok"], reply
@@ -164,7 +150,7 @@ def main() -> int:
             time.sleep(0.5)
             sent1, received1 = lab.sent_counts(), _received(daemon)
             rft_counters = daemon.device_counters()["rft80"]
-            rcvbuf1 = udp_receive_buffer_errors()
+            rcvbuf1 = udp_receive_buffer_errors(snmp)
             reply = client.request("session.stop")
         daemon.stop()
     sim_cpu = daemon_cpu = 0.0
@@ -222,92 +208,6 @@ def main() -> int:
 
 
 _thread_names: dict[int, str] = {}
-
-
-def _sim_config(sensor_rate: int):
-    from daq.config import load_config
-
-    cfg = load_config()
-    return dataclasses.replace(
-        cfg, sensors=tuple(dataclasses.replace(s, output_rate_hz=sensor_rate, filter_hz=None) for s in cfg.sensors)
-    )
-
-
-def sim_child(args) -> int:
-    """--split's other process: the simulators on udp_multicast, ptys and UDP; answers report/stop on stdin."""
-    import json
-
-    from hw_sim.lab import SimulatedLab
-
-    lab = SimulatedLab(_sim_config(args.sensor_rate), speed=1.0, pair=1, task="cup", can_interface="udp_multicast")
-    cfg = lab.start()
-    lab.script()
-    info = {
-        "can_channel": cfg.can.channel,
-        "ports": {t.name: t.port for t in cfg.xsens.trackers},
-        "mvn_port": cfg.xsens.mvn.port,
-        "subject": [cfg.subject.height_m, cfg.subject.mass_kg],
-        "cuffs": {k: [m, c.tolist()] for k, (m, c) in lab.cuff_gravity().items()},
-    }
-    print(json.dumps(info), flush=True)
-    for line in sys.stdin:
-        if line.strip() == "stop":
-            lab.stop()
-            print(json.dumps(lab.sent_counts()), flush=True)
-            return 0
-        print(json.dumps(lab.sent_counts()), flush=True)
-    lab.stop()
-    return 0
-
-
-class ChildLab:
-    """The simulated lab in a child process (what `--split` runs), with SimulatedLab's calls the bench uses."""
-
-    def __init__(self, sensor_rate: int) -> None:
-        import json
-        import subprocess
-
-        self._json = json
-        self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--sim-child", "--sensor-rate", str(sensor_rate)],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        self.info = json.loads(self.proc.stdout.readline())
-        self._final: dict[str, int] | None = None
-
-    def configure(self, cfg):
-        i = self.info
-        return dataclasses.replace(
-            cfg,
-            can=dataclasses.replace(cfg.can, interface="udp_multicast", channel=i["can_channel"]),
-            xsens=dataclasses.replace(
-                cfg.xsens,
-                trackers=tuple(dataclasses.replace(t, port=i["ports"][t.name]) for t in cfg.xsens.trackers),
-                mvn=dataclasses.replace(cfg.xsens.mvn, port=i["mvn_port"]),
-            ),
-            subject=dataclasses.replace(cfg.subject, height_m=i["subject"][0], mass_kg=i["subject"][1]),
-        )
-
-    def cuff_gravity(self):
-        return {k: (m, np.array(c)) for k, (m, c) in self.info["cuffs"].items()}
-
-    def script(self):
-        return []  # the child fixed its own timeline
-
-    def _ask(self, line: str) -> dict[str, int]:
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        return self._json.loads(self.proc.stdout.readline())
-
-    def sent_counts(self) -> dict[str, int]:
-        return self._final if self._final is not None else self._ask("report")
-
-    def stop(self) -> None:
-        if self._final is None:
-            self._final = self._ask("stop")
-            self.proc.wait(timeout=30)
 
 
 def _received(daemon) -> dict[str, int]:
