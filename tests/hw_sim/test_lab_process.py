@@ -70,5 +70,9 @@ def test_faults_and_static_poses_stay_in_process() -> None:
     with pytest.raises(SimError, match="own_process"):
         SimulatedLab(load_config(), own_process=True, faults={"mvn": None})
     lab = SimulatedLab(load_config(), duration_s=5.0, own_process=True)
-    with pytest.raises(SimError, match="in this process only"):
-        lab.hold_pose(None)
+    try:
+        with pytest.raises(SimError, match="in this process only"):
+            lab.hold_pose(None)
+    finally:
+        lab.stop()  # never started: its end of input stops the child
+    assert lab._child is None
