@@ -273,9 +273,31 @@ def cmd_train(args: argparse.Namespace) -> int:
     from learners.task_frames import store_task_frames
 
     store_task_frames(learner, demos)
+    selection = describe_selection(learner)
+    if selection:
+        learner.provenance["model_selection"] = dict(getattr(learner, "search_info", {}))
     out = learner.save(args.out)
     print(f"wrote {out} ({learner.name}, {len(demos)} demonstrations)")
+    if selection:
+        print(selection)
     return 0
+
+
+def describe_selection(learner: Any) -> str:
+    """One line on a learner's model selection (K by BIC), with a warning when K is at the cap; '' if none."""
+    info = getattr(learner, "search_info", None)
+    if not isinstance(info, dict) or "k" not in info:
+        return ""
+    curve = info.get("bic_curve") or {}
+    if not curve:
+        return f"K = {info['k']} (fixed)"
+    ks = sorted(int(k) for k in curve)
+    line = f"K = {info['k']} chosen by BIC over K = {ks[0]}..{ks[-1]}"
+    if info.get("k_at_cap"):
+        line += f" — WARNING: K is at the search's cap ({info.get('k_cap')}); the BIC minimum was not found"
+    elif not info.get("bracketed", True):
+        line += " — WARNING: the BIC minimum is not bracketed (it may lie beyond the last K tried)"
+    return line
 
 
 # --------------------------------------------------------------------------- rhhi evaluate
@@ -283,6 +305,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from learners.evaluation import run_evaluate
+    from learners.sensitivity import parse_k_choices
 
     _quiet_registry()
     learners = parse_learner_names(args.learners)
@@ -300,13 +323,42 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         dask_address=args.dask,
         pairs=pairs,
         progress=not args.no_progress,
+        protocol={"conditioning": args.conditioning},
+        sensitivity=args.sensitivity,
+        sensitivity_k=parse_k_choices(args.sensitivity_k),
     )
+    print_evaluation_summary(out)
+    return 0
+
+
+def print_evaluation_summary(out: dict[str, Any], stream: Any = None) -> None:
+    """The end of `rhhi evaluate`: the summary table (participant means), model selection, sensitivity, timing."""
+    from learners.fitlog import selection_summary
+    from learners.report import markdown_table
+
+    stream = stream or sys.stdout
+    summary = out["summary"]
+    cols = [c for c in summary.columns if not c.endswith(" median")]
+    print("Summary (mean and SD over participants of the participant means):", file=stream)
+    print(markdown_table(summary[cols]), file=stream)
+    sel = selection_summary(out.get("fits") or {})
+    if len(sel):
+        print("\nTP-GMM K per persona:", file=stream)
+        print(markdown_table(sel, 2), file=stream)
+        flagged = int(sel["at cap"].sum())
+        if flagged:
+            print(f"WARNING: {flagged} fit(s) chose K at the search's cap (fits.csv, k_at_cap)", file=stream)
+    sens = out.get("sensitivity")
+    if sens is not None and len(sens["table"]):
+        show = sens["table"][["variant", "case", "measure", "diff", "ci_lo", "ci_hi", "verdict"]]
+        print("\nSensitivity, TP-GMM − LUT [95 % CI over participants]:", file=stream)
+        print(markdown_table(show), file=stream)
     t = out["timings"]
     print(
-        f"{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
-        f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}"
+        f"\n{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
+        f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}",
+        file=stream,
     )
-    return 0
 
 
 # --------------------------------------------------------------------------- registration
@@ -407,6 +459,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     ev.add_argument("--seed", type=int, default=0, help="seed of the DTW references and samplings (default 0)")
     ev.add_argument("--pairs", default=None, metavar="P,P", help="only these pairs (as in the session metadata)")
+    ev.add_argument(
+        "--conditioning",
+        choices=("trial", "mean"),
+        default="trial",
+        help="task frames a trial's reconstruction is conditioned on: the trial's own kinematics at its task "
+        "points (default, the paper's b_new) or the mean over the variation's repetitions",
+    )
+    ev.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also rerun the TP-GMM vs LUT comparison with K fixed at 3 and 6 (or by BIC), the other LUT "
+        "filter (causal / zero-phase) and the other conditioning; report.md gets the differences with "
+        "95%% CIs (sensitivity.csv)",
+    )
+    ev.add_argument(
+        "--sensitivity-k",
+        default="bic,3,6",
+        metavar="CHOICES",
+        help="the K choices of --sensitivity: 'bic' and fixed K, comma-separated (default bic,3,6); "
+        "the main run's own choice is not repeated",
+    )
     ev.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     ev.set_defaults(func=cmd_evaluate)
 
@@ -415,6 +488,7 @@ __all__ = [
     "USER_ERRORS",
     "cmd_evaluate",
     "demonstrations_from_sessions",
+    "describe_selection",
     "fit_with_progress",
     "register",
 ]

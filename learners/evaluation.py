@@ -11,11 +11,11 @@ Per pair-task dataset (``learners.dataset``) and learner (paper, section 3;
   variations less the held-out ones (4 × 3 = 12 with 4 repetitions), then
   reconstructs τ̂ from the aligned (q, q̇) of each of the 4 held-out trials
   (case ``validation``) and of each of the 8 trials of the 2 unseen
-  variations (case ``generalisation``), conditioned on that variation's task
-  frames: ``TaskFrames.mean_of`` all its repetitions (the frames describe the
-  variation — where the cup is — not one attempt at it, so the held-out
-  trial's own kinematics do not leak into its conditioning; see
-  docs/evaluation.md);
+  variations (case ``generalisation``), conditioned on task frames chosen
+  by the protocol option ``conditioning``: ``"trial"`` (default, the
+  paper's b_new: the trial's own kinematics at its task points) or
+  ``"mean"`` (the mean over all the variation's repetitions,
+  ``TaskFrames.mean_of``); see docs/evaluation.md;
 * each τ̂ is scored (``learners.metrics.outcome_measures``) against the band of
   all that variation's aligned repetitions: ε, Δτ_peak, C, DOF-averaged and
   per DOF.
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from learners.base import N_DOF, Learner
+from learners.base import N_DOF, Learner, TaskFrames
 from learners.dataset import PairTaskDataset
 from learners.errors import DatasetError, LearnerError, PluginError
 from learners.metrics import outcome_measures
@@ -53,6 +53,15 @@ from learners.splits import Combination, Sampling, generalisation_combinations, 
 DEFAULT_LEARNERS = ("tpgmm", "lut")
 N_SAMPLINGS = 4
 MEASURES = ("epsilon", "delta_peak", "coverage")
+CONDITIONINGS = ("trial", "mean")
+# the protocol's open choices, each named and recorded (report.md, fits.csv, partial.meta.json)
+PROTOCOL_DEFAULTS: dict[str, Any] = {
+    "conditioning": "trial",  # b_new: the trial's own task-point kinematics (paper), or "mean" of the variation
+    "band_rel_floor": 1e-3,  # band half-width floor, relative to the DOF's largest |τ| (learners.metrics)
+    "band_abs_floor": 1e-6,  # ... and at least this many N·m
+    "peak": "signed value of the largest-|τ| sample per DOF",  # learners.metrics.signed_peak (fixed)
+    "dtw_reference": "one repetition per variation drawn at random under --seed",  # learners.dataset (fixed)
+}
 KEY_COLUMNS = ["pair", "persona", "task", "method", "case", "combination", "sampling", "variation", "repetition"]
 DOF_COLUMNS = [f"{m}_{d}" for m in MEASURES for d in range(N_DOF)]
 COLUMNS = [*KEY_COLUMNS, *MEASURES, "unseen", *DOF_COLUMNS]
@@ -72,6 +81,22 @@ class FitTask:
     params: Mapping[str, Any]
     combination: Combination
     sampling: Sampling
+    protocol: Mapping[str, Any] | None = None
+
+
+def check_protocol(protocol: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The protocol options with their defaults filled in; LearnerError for an unknown key or value."""
+    out = dict(PROTOCOL_DEFAULTS)
+    for key, value in (protocol or {}).items():
+        if key not in out:
+            raise LearnerError(f"protocol option {key!r}: unknown (known: {', '.join(PROTOCOL_DEFAULTS)})")
+        out[key] = value
+    if out["conditioning"] not in CONDITIONINGS:
+        raise LearnerError(f"--conditioning {out['conditioning']!r}: expected one of {', '.join(CONDITIONINGS)}")
+    for key in ("band_rel_floor", "band_abs_floor"):
+        if not isinstance(out[key], int | float) or not out[key] >= 0:
+            raise LearnerError(f"protocol option {key}: expected a non-negative number, got {out[key]!r}")
+    return out
 
 
 def plan_fits(
@@ -80,9 +105,11 @@ def plan_fits(
     params: Mapping[str, Mapping[str, Any]] | None = None,
     seed: int = 0,
     n_samplings: int = N_SAMPLINGS,
+    protocol: Mapping[str, Any] | None = None,
 ) -> list[FitTask]:
     """Every fit of the protocol, in a fixed order. datasets: (cache path or "", dataset)."""
     params = params or {}
+    proto = check_protocol(protocol)
     tasks: list[FitTask] = []
     for path, ds in datasets:
         combos = generalisation_combinations(ds.levels())
@@ -91,7 +118,7 @@ def plan_fits(
             for method in learners:
                 for s in samplings:
                     key = f"{ds.key}/{method}/c{combo.index}/s{s.index}"
-                    tasks.append(FitTask(key, ds.key, path, method, dict(params.get(method, {})), combo, s))
+                    tasks.append(FitTask(key, ds.key, path, method, dict(params.get(method, {})), combo, s, proto))
     return tasks
 
 
@@ -100,11 +127,19 @@ def _load_dataset(path: str) -> PairTaskDataset:
     return PairTaskDataset.load(path)
 
 
+def variation_band(ds: PairTaskDataset, label: str, protocol: Mapping[str, Any] | None = None) -> Any:
+    """The therapist's band of one variation with the protocol's floor (learners.metrics.therapist_band)."""
+    from learners.metrics import therapist_band
+
+    proto = check_protocol(protocol)
+    reps = np.stack([d.tau for d in ds.variations[label].demos])
+    return therapist_band(reps, rel_floor=float(proto["band_rel_floor"]), abs_floor=float(proto["band_abs_floor"]))
+
+
 def _score_row(
     ds: PairTaskDataset, task: FitTask, case: str, label: str, repetition: int, tau_hat: np.ndarray
 ) -> dict[str, Any]:
-    var = ds.variations[label]
-    m = outcome_measures(tau_hat, var.band())
+    m = outcome_measures(tau_hat, variation_band(ds, label, task.protocol))
     row: dict[str, Any] = {
         "pair": ds.pair,
         "persona": ds.persona,
@@ -136,18 +171,41 @@ def fit_learner(
     return create_learner(method, **params).fit(demos)
 
 
-def reconstruct(learner: Learner, ds: PairTaskDataset, label: str, repetition: int) -> np.ndarray:
-    """τ̂ (J, 10) of one aligned trial, from its (q, q̇), conditioned on its variation's task frames."""
+def conditioning_frames(ds: PairTaskDataset, label: str, repetition: int, conditioning: str = "trial") -> TaskFrames:
+    """The task frames a trial's reconstruction is conditioned on.
+
+    "trial": the trial's own aligned kinematics at its task points (the paper's b_new, "the required
+    joint kinematics at the new task points"); "mean": the mean over all the variation's repetitions."""
     var = ds.variations[label]
-    demo = var.demo(repetition)
-    return learner.reproduce(var.frames()).predict(demo.q, demo.qdot)
+    if conditioning == "trial":
+        return TaskFrames.from_demonstration(var.demo(repetition))
+    if conditioning == "mean":
+        return var.frames()
+    raise LearnerError(f"conditioning {conditioning!r}: expected one of {', '.join(CONDITIONINGS)}")
 
 
-def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str, list[dict[str, Any]]]:
-    """Fit one model and score its held-out and unseen trials: (task key, result rows)."""
+def reconstruct(
+    learner: Learner, ds: PairTaskDataset, label: str, repetition: int, conditioning: str = "trial"
+) -> np.ndarray:
+    """τ̂ (J, 10) of one aligned trial, from its (q, q̇), conditioned as `conditioning` says.
+
+    Uses the reproducer's ``predict_offline`` where it has one (the LUT's zero-phase filter), else
+    ``predict``."""
+    demo = ds.variations[label].demo(repetition)
+    reproducer = learner.reproduce(conditioning_frames(ds, label, repetition, conditioning))
+    predict = getattr(reproducer, "predict_offline", reproducer.predict)
+    return np.asarray(predict(demo.q, demo.qdot))
+
+
+def run_fit(task: FitTask, dataset: PairTaskDataset | None = None) -> tuple[str, list[dict[str, Any]], dict[str, Any]]:
+    """Fit one model and score its held-out and unseen trials: (task key, result rows, fit record).
+
+    The fit record (a row of fits.csv, learners.fitlog): the learner's parameters, the chosen K, the
+    BIC curve, whether K is at the search's cap, the fit's seconds."""
     ds = dataset if dataset is not None else _load_dataset(task.dataset_path)
     with _one_blas_thread():
-        return task.key, _fit_and_score(ds, task)
+        rows, record = _fit_and_score(ds, task)
+    return task.key, rows, record
 
 
 def _one_blas_thread() -> Any:
@@ -158,16 +216,22 @@ def _one_blas_thread() -> Any:
     return threadpool_limits(limits=1)
 
 
-def _fit_and_score(ds: PairTaskDataset, task: FitTask) -> list[dict[str, Any]]:
+def _fit_and_score(ds: PairTaskDataset, task: FitTask) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    from learners.fitlog import fit_record
+
+    t0 = time.perf_counter()
     learner = fit_learner(ds, task.method, task.params, task.combination, task.sampling)
+    fit_s = time.perf_counter() - t0
+    cond = check_protocol(task.protocol)["conditioning"]
     rows = []
     for label in task.combination.train:
         rep = task.sampling.held_out[label]
-        rows.append(_score_row(ds, task, "validation", label, rep, reconstruct(learner, ds, label, rep)))
+        rows.append(_score_row(ds, task, "validation", label, rep, reconstruct(learner, ds, label, rep, cond)))
     for label in task.combination.unseen:
         for rep in ds.variations[label].repetitions:
-            rows.append(_score_row(ds, task, "generalisation", label, rep, reconstruct(learner, ds, label, rep)))
-    return rows
+            tau_hat = reconstruct(learner, ds, label, rep, cond)
+            rows.append(_score_row(ds, task, "generalisation", label, rep, tau_hat))
+    return rows, fit_record(ds, task, learner, fit_s)
 
 
 def therapist_reference(datasets: Iterable[PairTaskDataset]) -> list[dict[str, Any]]:
@@ -199,6 +263,7 @@ def _settings(tasks: Sequence[FitTask], learners: Sequence[str], params: Mapping
     return {
         "learners": list(learners),
         "params": {k: dict(v) for k, v in sorted(params.items())},
+        "protocol": dict(tasks[0].protocol or {}) if tasks else {},
         "seed": seed,
         "datasets": sorted({t.dataset_key for t in tasks}, key=natural_key),
     }
@@ -206,8 +271,13 @@ def _settings(tasks: Sequence[FitTask], learners: Sequence[str], params: Mapping
 
 def read_partial(out_dir: str | Path) -> dict[str, list[dict[str, Any]]]:
     """The fits recorded in out_dir/partial.jsonl: {fit key: rows}. A torn last line is ignored."""
+    return {key: rows for key, (rows, _) in _read_partial_records(out_dir).items()}
+
+
+def _read_partial_records(out_dir: str | Path) -> dict[str, tuple[list[dict[str, Any]], dict[str, Any]]]:
+    """{fit key: (rows, fit record)} from out_dir/partial.jsonl (the record {} for older files)."""
     path = Path(out_dir) / PARTIAL
-    done: dict[str, list[dict[str, Any]]] = {}
+    done: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
     if not path.exists():
         return done
     with open(path, encoding="utf-8") as fh:
@@ -217,11 +287,12 @@ def read_partial(out_dir: str | Path) -> dict[str, list[dict[str, Any]]]:
             except json.JSONDecodeError:
                 continue  # an interrupted write
             if isinstance(record, dict) and isinstance(record.get("fit"), str) and isinstance(record.get("rows"), list):
-                done[record["fit"]] = record["rows"]
+                info = record.get("info")
+                done[record["fit"]] = (record["rows"], info if isinstance(info, dict) else {})
     return done
 
 
-def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[str, Any]]], Any]:
+def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, tuple[list[dict[str, Any]], dict[str, Any]]], Any]:
     """Check the settings of an earlier run, keep its complete records, open the file for appending."""
     meta_path = out_dir / PARTIAL_META
     partial = out_dir / PARTIAL
@@ -235,7 +306,7 @@ def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[st
                 f"{partial}: partial results of a run with other settings ({json.dumps(earlier)}); "
                 f"use another --out or delete {partial.name} and {meta_path.name} to start again"
             )
-        done = read_partial(out_dir)
+        done = _read_partial_records(out_dir)
     else:
         done = {}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -243,14 +314,18 @@ def _open_partial(out_dir: Path, settings: dict) -> tuple[dict[str, list[dict[st
     # rewrite only the complete records, so an append never lands on a torn line
     tmp = partial.with_name(partial.name + ".tmp")
     with open(tmp, "w", encoding="utf-8") as fh:
-        for key, rows in done.items():
-            fh.write(json.dumps({"fit": key, "rows": rows}) + "\n")
+        for key, (rows, info) in done.items():
+            fh.write(json.dumps({"fit": key, "rows": rows, "info": info}) + "\n")
     tmp.replace(partial)
     return done, open(partial, "a", encoding="utf-8")
 
 
 def reconstruction_example(
-    datasets: Sequence[PairTaskDataset], learners: Sequence[str], params: Mapping[str, Mapping[str, Any]], seed: int
+    datasets: Sequence[PairTaskDataset],
+    learners: Sequence[str],
+    params: Mapping[str, Mapping[str, Any]],
+    seed: int,
+    protocol: Mapping[str, Any] | None = None,
 ) -> dict[str, Any] | None:
     """One unseen trial: the first dataset's combination 0, sampling 0, first unseen variation, first repetition.
 
@@ -270,12 +345,12 @@ def reconstruction_example(
         tau_hat = {}
         for name in learners:
             learner = fit_learner(ds, name, params.get(name, {}), combo, sampling)
-            tau_hat[name] = reconstruct(learner, ds, label, rep)
+            tau_hat[name] = reconstruct(learner, ds, label, rep, check_protocol(protocol)["conditioning"])
         return {
             "dataset": ds,
             "variation": label,
             "repetition": rep,
-            "band": var.band(),
+            "band": variation_band(ds, label, protocol),
             "tau_true": var.demo(rep).tau,
             "tau_hat": tau_hat,
         }
@@ -344,11 +419,16 @@ def evaluate(
     dask_address: str | None = None,
     progress: bool = False,
     on_fit: Callable[[str], None] | None = None,
+    protocol: Mapping[str, Any] | None = None,
+    fit_records: dict[str, dict[str, Any]] | None = None,
+    desc: str = "fits",
 ) -> list[dict[str, Any]]:
     """Run (or resume) the whole protocol; returns every result row, sorted. See the module docstring.
 
     datasets: (cache path, dataset) — with a cache path the workers load the dataset from it,
     else it is sent with each fit. on_fit(key) is called after each fit is recorded.
+    protocol: the protocol options (PROTOCOL_DEFAULTS). fit_records: filled with {fit key: record}
+    (the rows of fits.csv).
     """
     learners = list(learners)
     if workers < 1:
@@ -364,7 +444,7 @@ def evaluate(
                 f"one session file per pair and task"
             )
         sources[ds.key] = ds.source
-    tasks = plan_fits(datasets, learners, params, seed)
+    tasks = plan_fits(datasets, learners, params, seed, protocol=protocol)
     if not tasks:
         raise DatasetError(
             "evaluate: no fits to run (every pair-task has fewer than two usable variations differing in both factors)"
@@ -373,31 +453,26 @@ def evaluate(
     done, fh = _open_partial(out_dir, _settings(tasks, learners, params, seed))
     todo = [t for t in tasks if t.key not in done]
     by_key = {ds.key: ds for _, ds in datasets}
-    from tqdm import tqdm
+    from learners.fitlog import FitProgress
 
     try:
-        with tqdm(
-            total=len(tasks),
-            initial=len(tasks) - len(todo),
-            desc="fits",
-            unit="fit",
-            disable=not progress,
-            dynamic_ncols=True,
-        ) as bar:
+        with FitProgress(len(tasks), len(tasks) - len(todo), desc=desc, enabled=progress) as bar:
             if todo:
                 stream = _iter_dask(todo, by_key, dask_address) if dask_address else _iter_local(todo, by_key, workers)
-                for key, rows in stream:
-                    fh.write(json.dumps({"fit": key, "rows": rows}) + "\n")
+                for key, rows, record in stream:
+                    fh.write(json.dumps({"fit": key, "rows": rows, "info": record}) + "\n")
                     fh.flush()
                     os.fsync(fh.fileno())
-                    done[key] = rows
+                    done[key] = (rows, record)
                     bar.update(1)
                     if on_fit is not None:
                         on_fit(key)
     finally:
         fh.close()
     wanted = {t.key for t in tasks}
-    rows = [row for key, fit_rows in done.items() if key in wanted for row in fit_rows]
+    if fit_records is not None:
+        fit_records.update({key: info for key, (_, info) in done.items() if key in wanted})
+    rows = [row for key, (fit_rows, _) in done.items() if key in wanted for row in fit_rows]
     return sort_rows(rows)
 
 
@@ -429,10 +504,16 @@ def run_evaluate(
     pairs: Sequence[str] | None = None,
     progress: bool = True,
     datasets: Sequence[tuple[str, PairTaskDataset]] | None = None,
+    protocol: Mapping[str, Any] | None = None,
+    sensitivity: bool = False,
+    sensitivity_k: Sequence[int | None] | None = None,
 ) -> dict[str, Any]:
     """Datasets (cached in out/datasets), the protocol (resumable), statistics, tables, figures, report.md.
 
     datasets: already built (cache path, dataset) pairs instead of reading `sessions`.
+    protocol: the protocol options (PROTOCOL_DEFAULTS); sensitivity: also rerun the method
+    comparison over the choices that matter (learners.sensitivity) into out/sensitivity/, with K
+    among `sensitivity_k` (None = by BIC; default BIC, 3, 6).
     Returns {"results": DataFrame, "analysis": learners.stats.Analysis, "paths": {name: Path}, ...}.
     """
     import pandas as pd
@@ -455,6 +536,7 @@ def run_evaluate(
 
         raise LearnerError(f"--workers {workers}: expected a positive number of workers")
     params = check_learners(learners, params)
+    protocol = check_protocol(protocol)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if datasets is None:
@@ -471,10 +553,16 @@ def run_evaluate(
             raise DatasetError(f"--pairs {','.join(pairs)}: no session of these pairs in {sessions}")
     timings["datasets_s"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    rows = evaluate(built, out, learners, params, seed, workers, dask_address, progress)
+    records: dict[str, dict[str, Any]] = {}
+    rows = evaluate(
+        built, out, learners, params, seed, workers, dask_address, progress, protocol=protocol, fit_records=records
+    )
     timings["fits_s"] = time.perf_counter() - t1
     n_fits = len({(r["pair"], r["task"], r["method"], r["combination"], r["sampling"]) for r in rows})
+    from learners.fitlog import write_fits
+
     paths: dict[str, Path] = {"results": write_results(rows, out / "results.csv")}
+    paths["fits"] = write_fits(records, out / "fits.csv")
     results = pd.read_csv(paths["results"])
     results["pair"] = results["pair"].astype(str)
     ds_list = [ds for _, ds in built]
@@ -495,10 +583,21 @@ def run_evaluate(
     ):
         frame.to_csv(out / f"{name}.csv", index=False, float_format="%.10g")
         paths[name] = out / f"{name}.csv"
-    example = reconstruction_example(ds_list, learners, params, seed)
+    example = reconstruction_example(ds_list, learners, params, seed, protocol)
     if example is not None:
         paths["reconstruction"] = plot_reconstruction(example, out / "reconstruction.png")
     paths["outcomes"] = plot_outcomes(results, therapist, out / "outcomes.png")
+    sens = None
+    if sensitivity:
+        from learners.sensitivity import DEFAULT_K_CHOICES, run_sensitivity
+
+        t2 = time.perf_counter()
+        ks = DEFAULT_K_CHOICES if sensitivity_k is None else tuple(sensitivity_k)
+        sens = run_sensitivity(
+            built, out, learners, params, seed, workers, dask_address, progress, protocol, results, ks
+        )
+        paths["sensitivity"] = sens["path"]
+        timings["sensitivity_s"] = time.perf_counter() - t2
     timings["total_s"] = time.perf_counter() - t0
     info = {
         "learners": list(learners),
@@ -508,10 +607,14 @@ def run_evaluate(
         "dask": dask_address,
         "n_fits": n_fits,
         "timings": timings,
+        "protocol": protocol,
     }
     paths["report"] = write_markdown(
         out / "report.md", ds_list, results, analysis, anova, posthoc, summary, example, info
     )
+    from learners.fitlog import append_report_sections
+
+    append_report_sections(paths["report"], records, info, sens)
     return {
         "results": results,
         "analysis": analysis,
@@ -522,6 +625,8 @@ def run_evaluate(
         "n_fits": n_fits,
         "timings": timings,
         "datasets": ds_list,
+        "fits": records,
+        "sensitivity": sens,
     }
 
 

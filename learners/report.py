@@ -8,8 +8,11 @@ Writes into REPORT_DIR (see docs/evaluation.md for every column):
 * ``anova.csv`` / ``posthoc.csv`` — the study's table layout: one row per measure and case, the
   RM-ANOVA's SS, df1, df2, MS, F, p per source; the Holm-corrected post-hoc T, df, p per contrast;
   ``anova_long.csv``, ``posthoc_long.csv``, ``normality.csv``, ``excluded.csv`` — the same in full;
-* ``reconstruction.png`` — the therapist's band and each learner's τ̂ for one unseen trial;
-* ``outcomes.png`` — the outcome measures per persona, method and case, the therapist's own as reference;
+* ``reconstruction.png`` — the therapist's band and each learner's τ̂ for one unseen trial, all ten joints;
+* ``outcomes.png`` — the participant means per persona, method and case as points with mean ± 95 % CI,
+  the therapist's own as reference;
+* ``fits.csv`` (learners.fitlog) — one row per fit: parameters, chosen K, BIC curve, at the cap, seconds;
+* ``sensitivity.csv`` (learners.sensitivity, with --sensitivity) — TP-GMM − LUT per variant with 95 % CIs;
 * ``report.md`` — everything together; ``datasets/`` — the cached aligned datasets;
   ``partial.jsonl`` — the fits done so far (a rerun resumes from it).
 """
@@ -166,47 +169,79 @@ def summary_table(results: Any, therapist: Any) -> Any:
 # ---------------------------------------------------------------------- figures
 
 
+AXIS_LABELS = {
+    "epsilon": r"$\varepsilon$ (dimensionless)",
+    "delta_peak": r"$\Delta\tau_{\mathrm{peak}}$ (dimensionless)",
+    "coverage": r"$C$ (%)",
+}
+MATH_TITLES = {
+    "epsilon": r"normalised error $\varepsilon$",
+    "delta_peak": r"normalised peak difference $\Delta\tau_{\mathrm{peak}}$",
+    "coverage": r"coverage $C$",
+}
+
+
 def plot_reconstruction(example: Mapping[str, Any], path: str | Path) -> Path:
+    """All ten joints of one unseen trial: the therapist's band and mid-range, the trial's τ, each learner's τ̂."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     band = example["band"]
-    spread = (band.hi - band.lo).max(axis=0) + np.abs(band.mid).max(axis=0)
-    dofs = sorted(np.argsort(spread)[-4:].tolist())
     t = np.linspace(0.0, 1.0, band.n_samples)
-    fig, axes = plt.subplots(2, len(dofs), figsize=(3.6 * len(dofs), 6), sharex=True, squeeze=False)
+    n_dof = band.mid.shape[1]
+    n_cols = 5
+    n_rows = int(math.ceil(n_dof / n_cols))
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(3.3 * n_cols, 2.9 * n_rows), squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for col, d in enumerate(dofs):
-        for row in range(2):
-            ax = axes[row][col]
-            ax.fill_between(t, band.lo[:, d], band.hi[:, d], color="0.8", label="therapist band")
-            ax.plot(t, band.mid[:, d], "k:", lw=1.2, label="mid-range")
-            if row == 1:
-                for k, (name, tau_hat) in enumerate(example["tau_hat"].items()):
-                    ax.plot(t, tau_hat[:, d], color=colours[k % len(colours)], lw=1.4, label=name)
-            ax.set_title(JOINT_LABELS[d] if row == 0 else f"{JOINT_LABELS[d]}: reconstructions", fontsize=9)
-            if col == 0:
-                ax.set_ylabel("τ (N·m)")
-            if row == 1:
-                ax.set_xlabel("normalised time")
-    axes[1][0].legend(fontsize=8, loc="best")
+    for d in range(n_rows * n_cols):
+        ax = axes[d // n_cols][d % n_cols]
+        if d >= n_dof:
+            ax.set_visible(False)
+            continue
+        ax.fill_between(t, band.lo[:, d], band.hi[:, d], color="0.85", label="therapist band (min–max of repetitions)")
+        ax.plot(t, band.mid[:, d], "k:", lw=1.2, label=r"mid-range $m_\zeta$")
+        if example.get("tau_true") is not None:
+            ax.plot(t, example["tau_true"][:, d], color="0.4", lw=0.9, label=r"this trial's $\tau$")
+        for k, (name, tau_hat) in enumerate(example["tau_hat"].items()):
+            ax.plot(t, tau_hat[:, d], color=colours[k % len(colours)], lw=1.4, label=rf"{name} $\hat{{\tau}}$")
+        ax.set_title(JOINT_LABELS[d] if d < len(JOINT_LABELS) else f"joint {d}", fontsize=9)
+        ax.set_xlabel("normalised time (–)", fontsize=8)
+        ax.set_ylabel(r"$\tau$ (N·m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     ds = example["dataset"]
     fig.suptitle(
-        f"pair {ds.pair}, {ds.persona} {ds.task}, unseen variation {example['variation']}, "
+        f"pair {ds.pair}, {ds.persona} {ds.task.replace('_', ' ')}, unseen variation {example['variation']}, "
         f"repetition {example['repetition']}",
         fontsize=10,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
+def _mean_ci95(values: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t confidence interval (nan for n < 2)."""
+    from scipy import stats as st
+
+    n = values.size
+    if n == 0:
+        return math.nan, math.nan
+    if n < 2:
+        return float(values.mean()), math.nan
+    return float(values.mean()), float(st.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
+
+
 def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
-    """Box plots of the participant means per persona: per method, validation and generalisation; therapist."""
+    """Participant means per persona as points, with mean ± 95 % CI over participants; therapist in grey.
+
+    Points rather than box plots: the study has 14 participants, a test cohort two; a box of two
+    points says nothing a pair of points does not."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -220,59 +255,71 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
     methods = sorted(means["method"].unique())
     cases = ("validation", "generalisation")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, axes = plt.subplots(1, len(MEASURES), figsize=(5 * len(MEASURES), 4.2), squeeze=False)
-    width = 0.8 / (len(methods) * 2 + 1)
+    fig, axes = plt.subplots(1, len(MEASURES), figsize=(5.2 * len(MEASURES), 4.4), squeeze=False)
+    groups: list[tuple[str, str | None, Any, str]] = []  # (label, case, colour, marker)
+    if ref is not None:
+        groups.append(("therapist (own variability)", None, "0.55", "s"))
+    for k, method in enumerate(methods):
+        for case in cases:
+            groups.append((f"{method} {case}", case, colours[k % len(colours)], "o" if case == "validation" else "^"))
+    width = 0.8 / max(len(groups), 1)
+    rng = np.random.default_rng(0)
     for ax, measure in zip(axes[0], MEASURES, strict=True):
         for i, persona in enumerate(personas):
-            slot = 0
-            if ref is not None:
-                vals = ref.loc[ref["persona"] == persona, measure].to_numpy()
-                if vals.size:
-                    ax.boxplot(
-                        [vals],
-                        positions=[i - 0.4 + width / 2],
-                        widths=width * 0.9,
-                        patch_artist=True,
-                        boxprops={"facecolor": "0.85"},
-                        medianprops={"color": "k"},
-                        showfliers=True,
-                    )
-            for case in cases:
-                for k, method in enumerate(methods):
-                    slot += 1
-                    vals = means.loc[
-                        (means["persona"] == persona) & (means["method"] == method) & (means["case"] == case), measure
-                    ].to_numpy()
-                    if not vals.size:
-                        continue
-                    pos = i - 0.4 + width / 2 + slot * width
-                    ax.boxplot(
-                        [vals],
-                        positions=[pos],
-                        widths=width * 0.9,
-                        patch_artist=True,
-                        boxprops={
-                            "facecolor": colours[k % len(colours)],
-                            "alpha": 1.0 if case == "validation" else 0.5,
-                            "hatch": "" if case == "validation" else "//",
-                        },
-                        medianprops={"color": "k"},
-                    )
+            for g, (label, case, colour, marker) in enumerate(groups):
+                if case is None:
+                    assert ref is not None
+                    vals = ref.loc[ref["persona"] == persona, measure].to_numpy()
+                else:
+                    method = label[: -len(case) - 1]
+                    sel = (means["persona"] == persona) & (means["method"] == method) & (means["case"] == case)
+                    vals = means.loc[sel, measure].to_numpy()
+                if not vals.size:
+                    continue
+                pos = i - 0.4 + width * (g + 0.5)
+                jitter = rng.uniform(-0.15, 0.15, vals.size) * width
+                filled = case != "generalisation"
+                ax.scatter(
+                    pos + jitter,
+                    vals,
+                    s=14,
+                    marker=marker,
+                    facecolors=colour if filled else "none",
+                    edgecolors=colour,
+                    alpha=0.7,
+                    lw=0.8,
+                    zorder=2,
+                )
+                mean, half = _mean_ci95(vals)
+                ax.errorbar(
+                    [pos],
+                    [mean],
+                    yerr=None if math.isnan(half) else [[half], [half]],
+                    fmt="_",
+                    color="k",
+                    ms=12,
+                    capsize=3,
+                    lw=1.2,
+                    zorder=3,
+                )
         ax.set_xticks(range(len(personas)))
         ax.set_xticklabels(personas)
-        ax.set_title(MEASURE_LABELS[measure])
+        ax.set_xlabel("patient persona")
+        ax.set_ylabel(AXIS_LABELS[measure])
+        ax.set_title(MATH_TITLES[measure], fontsize=10)
         if measure != "coverage":
             ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
-    handles = [plt.Rectangle((0, 0), 1, 1, color="0.85", label="therapist (own variability)")]
-    for k, method in enumerate(methods):
-        handles.append(plt.Rectangle((0, 0), 1, 1, color=colours[k % len(colours)], label=f"{method} validation"))
-        handles.append(
-            plt.Rectangle(
-                (0, 0), 1, 1, color=colours[k % len(colours)], alpha=0.5, hatch="//", label=f"{method} generalisation"
-            )
-        )
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], ls="", marker=m, color=c, markerfacecolor=c if case != "generalisation" else "none", label=lab)
+        for lab, case, c, m in groups
+    ]
+    handles.append(Line2D([], [], ls="", marker="_", color="k", ms=12, label="mean ± 95 % CI over participants"))
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
+    n = means["pair"].nunique()
+    fig.suptitle(f"participant means (one point per participant, n = {n}); dashed: the band's bound", fontsize=10)
+    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -347,14 +394,15 @@ def write_markdown(
             "",
             f"The therapist's band (grey) and mid-range (dotted) for pair {ds.pair}, {ds.task}, unseen "
             f"variation {example['variation']}, repetition {example['repetition']}, with each learner's "
-            f"reconstruction (combination 0, sampling 0).",
+            f"reconstruction (combination 0, sampling 0), all ten joints.",
             "",
         ]
     lines += [
         "![outcomes](outcomes.png)",
         "",
-        "Participant means per persona: each method in validation (solid) and generalisation (hatched); "
-        "grey: the therapist's own repetitions scored against their band.",
+        "Participant means per persona (one point per participant): each method in validation (filled) and "
+        "generalisation (open); grey squares: the therapist's own repetitions scored against their band; "
+        "black bars: mean ± 95 % CI over participants (t interval).",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")

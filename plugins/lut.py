@@ -4,15 +4,23 @@ Parameters: cutoff_hz (default 3.0), filter_order (Butterworth order, default 4,
 as the project's other low-pass filters), sample_rate_hz (None: from the
 demonstrations' t — the median sample period — unless every demonstration's t
 lies within [0, 1], the paper's normalised time, in which case 100 Hz, the
-acquisition grid).
+acquisition grid), filter ("zero_phase", default, or "causal": how the
+off-line reconstruction `predict_offline` filters), scaling ("none", default:
+the paper's Euclidean distance on raw (q, q̇) in rad and rad/s, or "standard":
+each feature divided by its standard deviation over the training samples).
 
-The filter is causal: `step` runs it one sample at a time, and `predict` runs
-the same second-order sections over the trial (scipy.signal.sosfilt); both
-start in the filter's steady state for the first looked-up torque, so a step
-after reset through a trial equals predict over it.
+The filter: `step` (on-line, in the daemon) is necessarily causal and runs it
+one sample at a time; `predict` runs the same second-order sections over the
+trial (scipy.signal.sosfilt), so a step after reset through a trial equals
+predict over it. `predict_offline` is what an off-line evaluation uses: with
+filter = "zero_phase" the same sections forward and backward
+(scipy.signal.sosfiltfilt: no lag, the squared magnitude response, as the
+rest of the off-line chain), with "causal" it is `predict`. The paper does
+not say which; its evaluation is off-line.
 
-State (model file arrays): samples (M, 20) [q, q̇], torques (M, 10),
-sample_rate_hz (1,). The search structures are rebuilt on load.
+State (model file arrays): samples (M, 20) [q, q̇] (unscaled), torques (M, 10),
+sample_rate_hz (1,), feature_scale (20,) (ones for scaling "none"; optional on load).
+The search structures are rebuilt on load.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.signal import butter, sosfilt, sosfilt_zi
+from scipy.signal import butter, sosfilt, sosfilt_zi, sosfiltfilt
 
 from learners.base import (
     N_DOF,
@@ -39,6 +47,8 @@ from learners.errors import DemonstrationError, ModelFileError
 from learners.hookspecs import hookimpl
 
 DEFAULT_SAMPLE_RATE_HZ = 100.0
+FILTERS = ("zero_phase", "causal")
+SCALINGS = ("none", "standard")
 
 
 def estimate_sample_rate(demos: Sequence[Demonstration]) -> float:
@@ -257,8 +267,17 @@ def _sqdist(diff: np.ndarray) -> np.ndarray:
 class LutReproducer(Reproducer):
     """Nearest-neighbour torque through a causal Butterworth low-pass."""
 
-    def __init__(self, index: NearestSample, torques: np.ndarray, sos: np.ndarray) -> None:
+    def __init__(
+        self,
+        index: NearestSample,
+        torques: np.ndarray,
+        sos: np.ndarray,
+        zero_phase: bool = False,
+        inv_scale: np.ndarray | None = None,
+    ) -> None:
         self._index = index
+        self._zero_phase = bool(zero_phase)
+        self._inv = inv_scale  # None: features unscaled (the step's fast path)
         self._torques = torques
         self._sos = sos
         self._zi = sosfilt_zi(sos)  # (n_sections, 2), unit-step steady state
@@ -271,11 +290,28 @@ class LutReproducer(Reproducer):
         self._x = np.empty(2 * N_DOF)
 
     def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-        q, qdot = check_kinematics(q, qdot)
-        raw = self._torques[self._index.nearest(np.hstack([q, qdot]))]
+        raw = self._lookup(q, qdot)
         zi = self._zi[:, :, None] * raw[0][None, None, :]
         out, _ = sosfilt(self._sos, raw, axis=0, zi=zi)
         return out
+
+    def _lookup(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        q, qdot = check_kinematics(q, qdot)
+        x = np.hstack([q, qdot])
+        if self._inv is not None:
+            x = x * self._inv
+        return self._torques[self._index.nearest(x)]
+
+    def predict_offline(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """τ̂ of a whole recorded trial as an off-line evaluation filters it (see the module docstring)."""
+        if not self._zero_phase:
+            return self.predict(q, qdot)
+        raw = self._lookup(q, qdot)
+        if raw.shape[0] < 2:
+            return raw.copy()
+        # sosfiltfilt pads by reflection; a trial shorter than the pad takes the longest pad it allows
+        pad = min(3 * (2 * self._sos.shape[0] + 1), raw.shape[0] - 1)
+        return sosfiltfilt(self._sos, raw, axis=0, padlen=pad)
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         index = self._index
@@ -288,6 +324,9 @@ class LutReproducer(Reproducer):
             q, qdot = check_sample(q, qdot)
             np.subtract(q, index.center[:N_DOF], out=xc[:N_DOF])
             np.subtract(qdot, index.center[N_DOF:], out=xc[N_DOF:])
+        if self._inv is not None:  # scaled features: x·s⁻¹ − c, from (x − c·s)·s⁻¹
+            xc[:N_DOF] = (q * self._inv[:N_DOF]) - index.center[:N_DOF]
+            xc[N_DOF:] = (qdot * self._inv[N_DOF:]) - index.center[N_DOF:]
         i = index._nearest_centred(self._hint)
         if i < 0:
             check_sample(q, qdot)  # NaN or inf: raises the contract's one-line error
@@ -311,13 +350,30 @@ class LutReproducer(Reproducer):
 
 
 class Lut(Learner):
-    """Look-up table over (q, q̇) with a causal low-pass on the looked-up τ; ignores task frames."""
+    """Look-up table over (q, q̇), its τ through a 3 Hz low-pass (causal on-line; zero-phase off-line by default)."""
 
     name = "lut"
     version = "1"
 
-    def __init__(self, cutoff_hz: float = 3.0, filter_order: int = 4, sample_rate_hz: float | None = None) -> None:
-        super().__init__(cutoff_hz=cutoff_hz, filter_order=filter_order, sample_rate_hz=sample_rate_hz)
+    def __init__(
+        self,
+        cutoff_hz: float = 3.0,
+        filter_order: int = 4,
+        sample_rate_hz: float | None = None,
+        filter: str = "zero_phase",
+        scaling: str = "none",
+    ) -> None:
+        super().__init__(
+            cutoff_hz=cutoff_hz,
+            filter_order=filter_order,
+            sample_rate_hz=sample_rate_hz,
+            filter=filter,
+            scaling=scaling,
+        )
+        for key, allowed in (("filter", FILTERS), ("scaling", SCALINGS)):
+            if self.params[key] not in allowed:
+                raise DemonstrationError(f"lut: {key}: expected one of {', '.join(allowed)}, got {self.params[key]!r}")
+        self._scale: np.ndarray = np.ones(2 * N_DOF)
         self._samples: np.ndarray | None = None
         self._torques: np.ndarray | None = None
         self._rate_hz: float | None = None
@@ -342,11 +398,17 @@ class Lut(Learner):
             raise DemonstrationError(f"lut: cutoff_hz: expected 0 < cutoff < {rate / 2:g} (Nyquist), got {cutoff!r}")
         return butter(order, cutoff, btype="low", fs=rate, output="sos")
 
-    def _set(self, samples: np.ndarray, torques: np.ndarray, rate_hz: float) -> None:
+    def _set(self, samples: np.ndarray, torques: np.ndarray, rate_hz: float, scale: np.ndarray | None = None) -> None:
         self._samples = np.ascontiguousarray(samples, dtype=np.float64)
         self._torques = np.ascontiguousarray(torques, dtype=np.float64)
         self._rate_hz = float(rate_hz)
-        self._index = NearestSample(self._samples)
+        if scale is None:
+            scale = np.ones(2 * N_DOF)
+            if self.params.get("scaling", "none") == "standard":
+                sd = self._samples.std(axis=0)
+                scale = np.where(sd > 1e-12, sd, 1.0)
+        self._scale = np.asarray(scale, dtype=np.float64)
+        self._index = NearestSample(self._samples / self._scale)
         self._sos()  # validate the filter parameters against the rate now
 
     def fit(self, demos: Sequence[Demonstration]) -> Lut:
@@ -365,7 +427,14 @@ class Lut(Learner):
         del frames  # the LUT does not use task frames
         self._require_fitted()
         assert self._index is not None and self._torques is not None
-        return LutReproducer(self._index.searcher(), self._torques, self._sos())
+        scaled = bool(np.any(self._scale != 1.0))
+        return LutReproducer(
+            self._index.searcher(),
+            self._torques,
+            self._sos(),
+            zero_phase=self.params.get("filter", "zero_phase") == "zero_phase",
+            inv_scale=1.0 / self._scale if scaled else None,
+        )
 
     def get_state(self) -> dict[str, np.ndarray]:
         self._require_fitted()
@@ -374,6 +443,7 @@ class Lut(Learner):
             "samples": self._samples,
             "torques": self._torques,
             "sample_rate_hz": np.array([self.sample_rate_hz]),
+            "feature_scale": self._scale,
         }
 
     def set_state(self, arrays: Mapping[str, np.ndarray]) -> None:
@@ -384,8 +454,13 @@ class Lut(Learner):
             raise ModelFileError(f"{self.name}: samples: expected at least one stored sample")
         if not rate[0] > 0:
             raise ModelFileError(f"{self.name}: sample_rate_hz: expected a positive rate, got {rate[0]}")
+        scale = None
+        if "feature_scale" in arrays:
+            scale = expect_shape(self.name, "feature_scale", arrays, (2 * N_DOF,))
+            if not np.all(np.isfinite(scale) & (scale > 0)):
+                raise ModelFileError(f"{self.name}: feature_scale: expected positive finite scales")
         try:
-            self._set(samples, torques, float(rate[0]))
+            self._set(samples, torques, float(rate[0]), scale if scale is not None else np.ones(2 * N_DOF))
         except DemonstrationError as exc:
             raise ModelFileError(f"{self.name}: {exc}") from exc
 

@@ -1,20 +1,32 @@
 """The built-in TP-GMM learner: frames at the task points, one joint EM, BIC over K, GMR to τ.
 
 Parameters (constructor keywords, all JSON values):
-    n_components: int or None — None chooses K by BIC over `k_range`;
-    k_range: [k_min, k_max] inclusive (default [1, 12]);
+    n_components: int or None — None chooses K by BIC (default);
+    k_range: [k_min, k_max] inclusive, the start range of the BIC search (default [1, 12]);
+    k_patience: the search continues past k_max until the BIC has not improved on
+        its minimum for this many consecutive K (default 3; null: the start range only);
+    k_cap: the largest K the search may reach (default 30); a model whose K is the
+        cap (``k_at_cap``) or whose minimum was not bracketed is flagged in
+        ``search_info``, in `rhhi train`'s output and in the evaluation's fits.csv;
+    warm_start: start each K from the K−1 fit with its widest component split
+        in two (default true: about 2.7× fewer EM iterations on the cohort's data);
     reg_covar: added to every covariance diagonal (default 1e-6);
     tol: EM convergence on the mean log-likelihood per sample (default 1e-4);
     max_iter: EM iterations per K (default 300);
     init: "time" (default: K equal phase bins of each demonstration, as Calinon's
         reference implementation) or "kmeans++";
     search_step: the BIC search runs on every `search_step`-th sample of each
-        demonstration (default 8; 1 = all samples), then the chosen K is refit
-        on all samples from the search's solution (bench/learners.py shows the
-        held-out error against the all-samples search);
-    refit_max_iter: EM iterations of that refit at most (default 10: it starts
-        from the search's solution, so a few iterations settle it);
+        demonstration (default 1: all samples, the paper's BIC), then the chosen
+        K is refit on all samples from the search's solution. A step > 1 is a
+        different criterion, not only a faster one: the likelihood shrinks by the
+        step, the penalty by log(step), so it selects a smaller K (on the cohort,
+        K = 10 with step 8 where all samples give K ≥ 15; bench/learners.py);
+    refit_max_iter: EM iterations of that refit at most (default 10);
     random_state: int seed (default 0, so fits are reproducible).
+
+The BIC is −2 log L + n_free · log N with N the number of samples and
+n_free = (K−1) + K·P·(F + F(F+1)/2), F = 30, P task frames
+(learners.gmm.tpgmm_free_parameters).
 
 Progress: set the attribute ``progress`` (not a parameter) to a callable
 ``progress(k, bic)``; `fit` calls it after each K of the BIC search (the CLI's
@@ -107,17 +119,23 @@ class TpGmm(Learner):
         self,
         n_components: int | None = None,
         k_range: Sequence[int] = (1, 12),
+        k_patience: int | None = 3,
+        k_cap: int = 30,
+        warm_start: bool = True,
         reg_covar: float = 1e-6,
         tol: float = 1e-4,
         max_iter: int = 300,
         init: str = "time",
-        search_step: int = 8,
+        search_step: int = 1,
         refit_max_iter: int = 10,
         random_state: int = 0,
     ) -> None:
         super().__init__(
             n_components=n_components,
             k_range=list(k_range),
+            k_patience=k_patience,
+            k_cap=k_cap,
+            warm_start=warm_start,
             reg_covar=reg_covar,
             tol=tol,
             max_iter=max_iter,
@@ -128,6 +146,7 @@ class TpGmm(Learner):
         )
         self._model: TPGMM | None = None
         self._bics: dict[int, float] | None = None
+        self._search: dict[str, object] = {}
 
     progress: Callable[[int, float], None] | None = None
 
@@ -146,6 +165,22 @@ class TpGmm(Learner):
     def bic_scores(self) -> dict[int, float]:
         """BIC per K of the last fit's search (empty when n_components was given)."""
         return dict(self._bics or {})
+
+    @property
+    def search_info(self) -> dict[str, object]:
+        """The last fit's model selection: k, bic_curve, bracketed, k_at_cap, k_cap, k_patience, search_step.
+
+        Empty for a model loaded from a file or fitted with a fixed n_components (then k only)."""
+        return dict(self._search)
+
+    def _search_limits(self) -> tuple[int | None, int]:
+        p = self.params
+        pat, cap = p.get("k_patience", 3), p.get("k_cap", 30)
+        if pat is not None and (not isinstance(pat, int) or isinstance(pat, bool) or pat < 1):
+            raise DemonstrationError(f"tpgmm: k_patience: expected a positive int or null, got {pat!r}")
+        if not isinstance(cap, int) or isinstance(cap, bool) or cap < max(self.params["k_range"][-1:] or [1]):
+            raise DemonstrationError(f"tpgmm: k_cap: expected an int >= k_range's k_max, got {cap!r}")
+        return pat, cap
 
     def _k_values(self) -> list[int]:
         n = self.params["n_components"]
@@ -177,10 +212,12 @@ class TpGmm(Learner):
         demos = check_demonstrations(demos)
         data = demonstrations_as_frames(demos)
         p = self.params
+        k_values = self._k_values()
+        patience, cap = self._search_limits() if p["n_components"] is None else (None, k_values[-1])
         try:
             model, bics = select_tpgmm(
                 data,
-                self._k_values(),
+                k_values,
                 tol=p["tol"],
                 max_iter=p["max_iter"],
                 reg_covar=p["reg_covar"],
@@ -189,11 +226,19 @@ class TpGmm(Learner):
                 progress=self.progress,
                 search_step=self._search_step(),
                 refit_max_iter=self._refit_max_iter(),
+                warm_start=bool(p.get("warm_start", True)),
+                patience=patience,
+                k_cap=cap,
             )
         except GMMError as exc:
             raise DemonstrationError(f"tpgmm: fit: {exc}") from exc
         self._model = model
         self._bics = bics if p["n_components"] is None else {}
+        info = model.fit_info
+        self._search = {"k": model.n_components}
+        if p["n_components"] is None:
+            keys = ("bic_curve", "bracketed", "k_at_cap", "k_cap", "k_patience", "search_step")
+            self._search.update({key: info[key] for key in keys if key in info})
         return self
 
     def reproduce(self, frames: TaskFrames) -> TpGmmReproducer:
@@ -227,6 +272,7 @@ class TpGmm(Learner):
             raise ModelFileError(f"{self.name}: covariances: expected positive definite matrices") from exc
         self._model = TPGMM(priors.astype(np.float64), means.astype(np.float64), covs.astype(np.float64))
         self._bics = {}
+        self._search = {}
 
 
 @hookimpl

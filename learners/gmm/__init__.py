@@ -25,7 +25,7 @@ from learners.gmm.data import ShiftedData
 from learners.gmm.gaussians import GMMError, gaussian_log_pdf, product_of_gaussians
 from learners.gmm.gmr import GMR
 from learners.gmm.models import GMM, TPGMM
-from learners.gmm.selection import fit_tpgmm, select_tpgmm, subsample
+from learners.gmm.selection import fit_tpgmm, select_tpgmm, subsample, tpgmm_bic, tpgmm_free_parameters
 
 __all__ = [
     "GMM",
@@ -38,4 +38,6 @@ __all__ = [
     "product_of_gaussians",
     "select_tpgmm",
     "subsample",
+    "tpgmm_bic",
+    "tpgmm_free_parameters",
 ]

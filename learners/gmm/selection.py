@@ -58,6 +58,24 @@ def subsample(data: ShiftedData, step: int) -> ShiftedData:
     return ShiftedData(data.data[keep], data.offsets, lengths, time=np.asarray(data.time)[keep])
 
 
+def tpgmm_free_parameters(n_components: int, n_frames: int, n_features: int) -> int:
+    """Free parameters of the joint TP-GMM, as its BIC counts them.
+
+    The joint model is a mixture over the stacked frame vector [x^(1); …; x^(P)] (P·F) whose
+    components have block-diagonal covariances: K−1 mixing weights, and per component and frame
+    F means and F(F+1)/2 covariance entries, i.e. (K−1) + K·P·(F + F(F+1)/2). One demonstration
+    sample is one observation (N = samples, not N·P).
+    """
+    k, p, f = int(n_components), int(n_frames), int(n_features)
+    return (k - 1) + k * p * (f + f * (f + 1) // 2)
+
+
+def tpgmm_bic(log_likelihood_per_sample: float, n_samples: int, n_parameters: int) -> float:
+    """BIC = −2 log L + n_parameters · log N, with log L = N · (mean log-likelihood per sample)."""
+    n = int(n_samples)
+    return -2.0 * float(log_likelihood_per_sample) * n + int(n_parameters) * float(np.log(n))
+
+
 def select_tpgmm(
     data: ShiftedData,
     k_range: Iterable[int] = range(1, 13),
@@ -70,19 +88,42 @@ def select_tpgmm(
     search_step: int = 1,
     progress: Callable[[int, float], None] | None = None,
     refit_max_iter: int | None = None,
+    patience: int | None = None,
+    k_cap: int | None = None,
 ) -> tuple[TPGMM, dict[int, float]]:
-    """Fit one TP-GMM per K in `k_range` and keep the lowest BIC; returns (model, {K: BIC}).
+    """Fit one TP-GMM per K and keep the lowest BIC; returns (model, {K: BIC}).
+
+    The search covers every K of `k_range` (the start range). With `patience`
+    set it then continues past the range, K = max+1, max+2, …, until the BIC
+    has not improved on its minimum for `patience` consecutive K (the minimum
+    is bracketed) or K reaches `k_cap` (default 2·max(k_range) + patience).
+    The model's ``fit_info`` records ``bic_curve``, ``bracketed`` (the
+    minimum has `patience` higher K after it, or patience is None and the
+    minimum is inside the range), ``k_at_cap`` (the chosen K is the largest
+    K the search was allowed) and ``k_cap``.
 
     `warm_start`: start K from the K−1 fit with its widest component split in two
     (fewer EM iterations; a different local optimum than an independent fit).
     `search_step`: run the search on every `search_step`-th sample of each
     demonstration (BIC on that subset), then refit the chosen K on all samples
     starting from the subset's solution, for at most `refit_max_iter` EM
-    iterations (default `max_iter`). `progress(K, bic)` is called after each K.
+    iterations (default `max_iter`). Note that the subset's BIC is not the
+    full data's: the likelihood term shrinks by the step, the penalty only
+    by log(step), so a coarser step selects a smaller K. `progress(K, bic)` is
+    called after each K.
     """
     ks = sorted({int(k) for k in k_range})
     if not ks or ks[0] < 1:
         raise GMMError(f"k_range: expected positive component counts, got {ks}")
+    if patience is not None and int(patience) < 1:
+        raise GMMError(f"patience: expected a positive number of K, got {patience}")
+    if patience is not None:
+        cap = int(k_cap) if k_cap is not None else 2 * ks[-1] + int(patience)
+        if cap < ks[-1]:
+            raise GMMError(f"k_cap: expected at least the range's largest K {ks[-1]}, got {cap}")
+    else:
+        cap = ks[-1] if k_cap is None else min(int(k_cap), ks[-1])
+        ks = [k for k in ks if k <= cap]
     search = subsample(data, int(search_step))
     st = SecondMoments(search)
     rng = np.random.default_rng(random_state)
@@ -90,9 +131,18 @@ def select_tpgmm(
     bics: dict[int, float] = {}
     prev: TPGMM | None = None
     n = search.data.shape[0]
-    for k in ks:
-        if k > n:
-            break
+    cap = min(cap, n)
+
+    def candidates() -> Iterable[int]:
+        yield from (k for k in ks if k <= cap)
+        if patience is None:
+            return
+        k = ks[-1] + 1
+        while k <= cap and best is not None and k - 1 - best.n_components < int(patience):
+            yield k
+            k += 1
+
+    for k in candidates():
         if warm_start and prev is not None and prev.n_components == k - 1:
             init_k: Any = _split_component(prev)
         else:
@@ -100,7 +150,7 @@ def select_tpgmm(
         res = run_em(search, k, tol, max_iter, reg_covar, init_k, rng, stats=st)
         model = TPGMM(res.priors, res.means, res.covariances)
         model.fit_info = res.info
-        bic = -2.0 * res.info["log_likelihood"] * n + model.n_parameters * np.log(n)
+        bic = tpgmm_bic(res.info["log_likelihood"], n, model.n_parameters)
         model.fit_info["bic"] = bic
         bics[k] = bic
         if best is None or bic < bics[best.n_components]:
@@ -110,11 +160,27 @@ def select_tpgmm(
             progress(k, bic)
     if best is None:
         raise GMMError(f"k_range: no K in {ks} fits {n} samples")
+    chosen = best.n_components
+    tried = max(bics)
+    if patience is None:
+        bracketed = chosen < tried or len(bics) == 1
+    else:
+        bracketed = tried - chosen >= int(patience)
+    search_info = {
+        "bic_curve": {int(k): float(v) for k, v in sorted(bics.items())},
+        "bracketed": bool(bracketed),
+        "k_at_cap": bool(chosen >= cap and len(bics) > 1),
+        "k_cap": int(cap),
+        "k_patience": None if patience is None else int(patience),
+        "search_step": int(search_step),
+        "search_samples": int(n),
+    }
     if search is not data:
         start = (best.priors, best.means, best.covariances)
         refit_iter = max_iter if refit_max_iter is None else int(refit_max_iter)
         res = run_em(data, best.n_components, tol, refit_iter, reg_covar, start, rng)
         refit = TPGMM(res.priors, res.means, res.covariances)
-        refit.fit_info = dict(res.info, bic_search=best.fit_info["bic"], search_step=int(search_step))
+        refit.fit_info = dict(res.info, bic_search=best.fit_info["bic"])
         best = refit
+    best.fit_info.update(search_info)
     return best, bics

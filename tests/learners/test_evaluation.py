@@ -154,10 +154,11 @@ class Oracle(Learner):
 
     def reproduce(self, frames):
         for var in self._ds.variations.values():
-            f = var.frames()
-            if np.array_equal(f.q, frames.q) and np.array_equal(f.qdot, frames.qdot):
-                band = var.band()
-                return _Fixed(band.mid + self.params["where"] * (band.hi - band.mid))
+            # conditioned on a trial's own frames (the default) or on the variation's mean
+            for f in [var.frames()] + [TaskFrames.from_demonstration(d) for d in var.demos]:
+                if np.array_equal(f.q, frames.q) and np.array_equal(f.qdot, frames.qdot):
+                    band = var.band()
+                    return _Fixed(band.mid + self.params["where"] * (band.hi - band.mid))
         raise AssertionError("frames of no variation")
 
     def get_state(self):

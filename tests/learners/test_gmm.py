@@ -304,3 +304,54 @@ def test_arbitrary_frame_data_gives_shifted_data_or_gmmerror(data, lengths):
     except GMMError:
         return
     assert d.data.shape[0] == sum(lengths)
+
+
+def _blobs(n_clusters: int, n: int = 300, f: int = 3, seed: int = 11) -> ShiftedData:
+    """Well-separated Gaussian blobs as one-frame TP-GMM data (offsets zero): BIC's minimum is n_clusters."""
+    rng = np.random.default_rng(seed)
+    centres = 12.0 * rng.normal(size=(n_clusters, f))
+    X = np.concatenate([c + rng.normal(size=(n, f)) for c in centres])
+    return ShiftedData(X, np.zeros((1, 1, f)), np.array([X.shape[0]]))
+
+
+def test_bic_search_continues_past_its_range_until_the_minimum_is_bracketed():
+    d = _blobs(2)
+    model, bics = selection.select_tpgmm(d, range(1, 3), init="kmeans++", random_state=0, patience=3)
+    # the start range 1..2 ends at the minimum: the search goes on to 5 (3 K without improvement)
+    assert sorted(bics) == [1, 2, 3, 4, 5]
+    assert model.n_components == 2 == min(bics, key=bics.get)
+    info = model.fit_info
+    assert info["bracketed"] is True and info["k_at_cap"] is False and info["k_patience"] == 3
+    assert info["bic_curve"] == {k: pytest.approx(v) for k, v in bics.items()}
+    # patience 1: one K past the minimum is enough
+    _, bics1 = selection.select_tpgmm(d, range(1, 3), init="kmeans++", random_state=0, patience=1)
+    assert sorted(bics1) == [1, 2, 3]
+
+
+def test_bic_search_flags_a_k_at_its_cap():
+    d = _blobs(5)
+    model, bics = selection.select_tpgmm(d, range(1, 3), init="kmeans++", random_state=0, patience=3, k_cap=3)
+    assert sorted(bics) == [1, 2, 3]
+    assert model.n_components == 3
+    assert model.fit_info["k_at_cap"] is True and model.fit_info["bracketed"] is False
+    # without patience the range is the whole search; a minimum at its top is not bracketed
+    model, _ = selection.select_tpgmm(d, range(1, 4), init="kmeans++", random_state=0)
+    assert model.n_components == 3 and model.fit_info["bracketed"] is False and model.fit_info["k_at_cap"] is True
+    with pytest.raises(GMMError, match="patience"):
+        selection.select_tpgmm(d, range(1, 3), patience=0)
+    with pytest.raises(GMMError, match="k_cap"):
+        selection.select_tpgmm(d, range(1, 5), patience=2, k_cap=3)
+
+
+def test_free_parameters_of_the_joint_tpgmm():
+    # K−1 weights; per component and frame F means and F(F+1)/2 covariance entries
+    assert selection.tpgmm_free_parameters(1, 1, 1) == 0 + 1 * 1 * (1 + 1)
+    assert selection.tpgmm_free_parameters(3, 2, 30) == 2 + 3 * 2 * (30 + 465)
+    rng = np.random.default_rng(3)
+    d = _frame_data(rng)
+    m = fit_tpgmm(d, 2, random_state=0)
+    assert m.n_parameters == selection.tpgmm_free_parameters(2, d.n_frames, d.data.shape[1])
+    n = d.data.shape[0]
+    want = -2.0 * m.score(d) * n + m.n_parameters * np.log(n)
+    assert m.bic(d) == pytest.approx(want)
+    assert selection.tpgmm_bic(m.score(d), n, m.n_parameters) == pytest.approx(want)

@@ -118,3 +118,55 @@ def test_step_and_predict_pick_the_same_sample_among_duplicates(demos):
     online = np.stack([rep.step(a, b) for a, b in zip(d.q, d.qdot, strict=True)])
     assert np.allclose(batch, online, rtol=0, atol=1e-12)
     assert np.allclose(rep.predict(d.q[:1].repeat(80, axis=0), d.qdot[:1].repeat(80, axis=0)), d.tau[0], atol=1e-9)
+
+
+def test_offline_filter_is_zero_phase_by_default_and_causal_on_request(demos):
+    from scipy.signal import sosfiltfilt
+
+    stored = np.concatenate([np.hstack([d.q, d.qdot]) for d in demos])
+    torques = np.concatenate([d.tau for d in demos])
+    d = demos[2]
+    rng = np.random.default_rng(1)
+    q = d.q + rng.normal(0, 0.05, size=d.q.shape)
+    query = np.hstack([q, d.qdot])
+    raw = torques[np.argmin(((query[:, None, :] - stored[None]) ** 2).sum(axis=2), axis=1)]
+    lut = Lut().fit(demos)
+    assert lut.get_params()["filter"] == "zero_phase"
+    rep = lut.reproduce(TaskFrames.from_demonstration(d))
+    sos = butter(4, 3.0, fs=lut.sample_rate_hz, output="sos")
+    assert np.allclose(rep.predict_offline(q, d.qdot), sosfiltfilt(sos, raw, axis=0), atol=1e-12)
+    # the on-line path stays causal whatever the off-line choice: predict equals step (the contract)
+    zi = sosfilt_zi(sos)[:, :, None] * raw[0][None, None, :]
+    assert np.allclose(rep.predict(q, d.qdot), sosfilt(sos, raw, axis=0, zi=zi)[0], atol=1e-12)
+    causal = Lut(filter="causal").fit(demos).reproduce(TaskFrames.from_demonstration(d))
+    assert np.array_equal(causal.predict_offline(q, d.qdot), causal.predict(q, d.qdot))
+    with pytest.raises(DemonstrationError, match="filter"):
+        Lut(filter="acausal")
+
+
+def test_standard_scaling_searches_in_standardised_features(demos):
+    stored = np.concatenate([np.hstack([d.q, d.qdot]) for d in demos])
+    torques = np.concatenate([d.tau for d in demos])
+    sd = stored.std(axis=0)
+    d = demos[3]
+    rng = np.random.default_rng(2)
+    q = d.q + rng.normal(0, 0.05, size=d.q.shape)
+    query = np.hstack([q, d.qdot])
+    nearest = np.argmin((((query[:, None, :] - stored[None]) / sd) ** 2).sum(axis=2), axis=1)
+    lut = Lut(scaling="standard", filter="causal").fit(demos)
+    rep = lut.reproduce(TaskFrames.from_demonstration(d))
+    sos = butter(4, 3.0, fs=lut.sample_rate_hz, output="sos")
+    raw = torques[nearest]
+    zi = sosfilt_zi(sos)[:, :, None] * raw[0][None, None, :]
+    want = sosfilt(sos, raw, axis=0, zi=zi)[0]
+    assert np.allclose(rep.predict(q, d.qdot), want, atol=1e-12)
+    online = np.stack([rep.step(a, b) for a, b in zip(q, d.qdot, strict=True)])
+    assert np.allclose(online, want, atol=1e-9)
+    # the scale travels with the model file
+    state = lut.get_state()
+    assert np.allclose(state["feature_scale"], sd)
+    loaded = Lut(scaling="standard", filter="causal")
+    loaded.set_state(state)
+    assert np.allclose(loaded.reproduce(TaskFrames.from_demonstration(d)).predict(q, d.qdot), want, atol=1e-12)
+    with pytest.raises(DemonstrationError, match="scaling"):
+        Lut(scaling="minmax")
