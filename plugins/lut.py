@@ -373,7 +373,7 @@ class Lut(Learner):
         for key, allowed in (("filter", FILTERS), ("scaling", SCALINGS)):
             if self.params[key] not in allowed:
                 raise DemonstrationError(f"lut: {key}: expected one of {', '.join(allowed)}, got {self.params[key]!r}")
-        self._scale: np.ndarray = np.ones(2 * N_DOF)
+        self._scale: np.ndarray | None = None
         self._samples: np.ndarray | None = None
         self._torques: np.ndarray | None = None
         self._rate_hz: float | None = None
@@ -427,6 +427,7 @@ class Lut(Learner):
         del frames  # the LUT does not use task frames
         self._require_fitted()
         assert self._index is not None and self._torques is not None
+        assert self._scale is not None
         scaled = bool(np.any(self._scale != 1.0))
         return LutReproducer(
             self._index.searcher(),
@@ -438,7 +439,7 @@ class Lut(Learner):
 
     def get_state(self) -> dict[str, np.ndarray]:
         self._require_fitted()
-        assert self._samples is not None and self._torques is not None
+        assert self._samples is not None and self._torques is not None and self._scale is not None
         return {
             "samples": self._samples,
             "torques": self._torques,

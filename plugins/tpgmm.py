@@ -146,7 +146,7 @@ class TpGmm(Learner):
         )
         self._model: TPGMM | None = None
         self._bics: dict[int, float] | None = None
-        self._search: dict[str, object] = {}
+        self._search: dict[str, object] | None = None
 
     progress: Callable[[int, float], None] | None = None
 
@@ -171,7 +171,7 @@ class TpGmm(Learner):
         """The last fit's model selection: k, bic_curve, bracketed, k_at_cap, k_cap, k_patience, search_step.
 
         Empty for a model loaded from a file or fitted with a fixed n_components (then k only)."""
-        return dict(self._search)
+        return dict(self._search or {})
 
     def _search_limits(self) -> tuple[int | None, int]:
         p = self.params

@@ -161,10 +161,11 @@ PARSE_ONLY: dict[str, tuple[str, str]] = {
     "docs/daemon.md:44": ("rhhi daq run --config lab.toml --calibration calibration.toml --out /data/sessions", LAB),
     "docs/evaluation.md:4": (
         "rhhi evaluate SESSIONS_DIR --out REPORT_DIR [--learners tpgmm,lut] [--workers N] [--dask ADDRESS] "
-        "[--seed S] [--pairs 1,2,...] [--param LEARNER.KEY=VALUE ...] [--no-progress]",
+        "[--seed S] [--pairs 1,2,...] [--param LEARNER.KEY=VALUE ...] [--conditioning trial] [--sensitivity] "
+        "[--sensitivity-k bic,3,6] [--no-progress]",
         "a usage synopsis: its subcommand and every flag it names are checked",
     ),
-    "docs/evaluation.md:14": (
+    "docs/evaluation.md:15": (
         "rhhi evaluate cohort/ --out report/ --workers 2 --param tpgmm.n_components=3",
         "125 s measured on the 1-pair cohort (144 fits; 55 s even with one task), over this file's budget; its "
         "learners and --param are built here, and tests/learners/test_report.py runs `rhhi evaluate` end to end",

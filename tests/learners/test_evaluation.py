@@ -314,3 +314,77 @@ def test_learner_params_parse_and_errors() -> None:
     for bad in (["n_components=3"], ["ridge.alpha=1"], ["tpgmm.k=1", "tpgmm.k=2"]):
         with pytest.raises(PluginError):
             parse_learner_params(bad, ["tpgmm", "lut"])
+
+
+def test_conditioning_on_the_trial_own_task_points_is_the_default(tmp_path: Path) -> None:
+    """τ̂ of an unseen trial = GMR of the TP-GMM conditioned by hand on that trial's aligned task-point kinematics."""
+    from learners.base import TaskFrames
+    from learners.evaluation import PROTOCOL_DEFAULTS, conditioning_frames, fit_learner, reconstruct
+    from learners.gmm.gaussians import product_of_gaussians
+    from learners.splits import generalisation_combinations, monte_carlo_samplings
+
+    assert PROTOCOL_DEFAULTS["conditioning"] == "trial"
+    ds = cohort_dataset(1)
+    combo = generalisation_combinations(ds.levels())[0]
+    sampling = monte_carlo_samplings(combo, ds.repetitions(), 4, 0)[0]
+    learner = fit_learner(ds, "tpgmm", {"n_components": 2, "max_iter": 20}, combo, sampling)
+    label = combo.unseen[0]
+    demo = ds.variations[label].demos[1]
+    tp = demo.task_points
+    # b_new^(p) = [q_tp, q̇_tp, 0]; μ̂_k^(p) = μ_k^(p) + b^(p), Σ̂ = Σ; product over p; GMR q, q̇ -> τ
+    b = np.concatenate([demo.q[tp], demo.qdot[tp], np.zeros_like(demo.q[tp])], axis=1)
+    model = learner.model
+    mu, cov = product_of_gaussians(model.means + b[None], model.covariances)
+    x = np.hstack([demo.q, demo.qdot])
+    i, o = slice(0, 20), slice(20, 30)
+    logw = np.stack(
+        [
+            np.log(model.priors[k])
+            - 0.5 * np.linalg.slogdet(cov[k][i, i])[1]
+            - 0.5 * np.einsum("nf,fg,ng->n", x - mu[k][i], np.linalg.inv(cov[k][i, i]), x - mu[k][i])
+            for k in range(model.n_components)
+        ],
+        axis=1,
+    )
+    w = np.exp(logw - logw.max(axis=1, keepdims=True))
+    w /= w.sum(axis=1, keepdims=True)
+    cond = [mu[k][o] + (x - mu[k][i]) @ np.linalg.solve(cov[k][i, i], cov[k][i, o]) for k in range(model.n_components)]
+    want = sum(w[:, k : k + 1] * cond[k] for k in range(model.n_components))
+    got = reconstruct(learner, ds, label, demo.repetition)
+    assert np.allclose(got, want, rtol=1e-7, atol=1e-9)
+    # the variation's mean frames are the option, and differ
+    mean = conditioning_frames(ds, label, demo.repetition, "mean")
+    own = conditioning_frames(ds, label, demo.repetition)
+    assert isinstance(own, TaskFrames) and np.array_equal(own.q, demo.q[tp])
+    assert not np.allclose(mean.q, own.q)
+    assert not np.allclose(reconstruct(learner, ds, label, demo.repetition, "mean"), got)
+    with pytest.raises(LearnerError, match="conditioning"):
+        plan_fits([("", ds)], ["lut"], protocol={"conditioning": "median"})
+
+
+def test_fit_records_and_progress_line(tmp_path: Path) -> None:
+    import io
+
+    from learners.fitlog import FitProgress, write_fits
+
+    records: dict = {}
+    evaluate(cohort_datasets(1), tmp_path, ["tpgmm"], {"tpgmm": {"k_range": [1, 2], "k_cap": 3, "max_iter": 5}},
+             fit_records=records)  # fmt: skip
+    assert len(records) == 24
+    fits = pd.read_csv(write_fits(records, tmp_path / "fits.csv"))
+    assert len(fits) == 24
+    for _, r in fits.iterrows():
+        bic = {int(k): v for k, v in json.loads(r["bic"]).items()}
+        assert r["k"] == min(bic, key=bic.get) and max(bic) <= 3
+        assert bool(r["k_at_cap"]) == (r["k"] == 3)
+    # a resumed run keeps the records
+    again: dict = {}
+    evaluate(cohort_datasets(1), tmp_path, ["tpgmm"], {"tpgmm": {"k_range": [1, 2], "k_cap": 3, "max_iter": 5}},
+             fit_records=again)  # fmt: skip
+    assert again == records
+    stream = io.StringIO()
+    with FitProgress(10, 0, desc="fits", stream=stream) as bar:
+        bar.update(5)
+        bar.update(5)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("fits: 0/10") and "ETA" in lines[1] and lines[-1].startswith("fits: 10/10 (100 %)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -124,10 +125,30 @@ def test_rhhi_evaluate_end_to_end(tmp_path: Path, capsys) -> None:
             "--param",
             "tpgmm.max_iter=5",
             "--no-progress",
+            "--sensitivity",
+            "--sensitivity-k",
+            "2",
         ]
     )
     assert status == 0
-    assert "48 fits, 576 trial evaluations" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "48 fits, 576 trial evaluations" in printed
+    assert "Summary" in printed and "| persona | method | case |" in printed  # the table, not only a line
+    assert "Sensitivity, TP-GMM − LUT" in printed
+    fits = pd.read_csv(out / "fits.csv")
+    assert list(fits.columns)[:13] == [
+        "pair", "task", "persona", "method", "combination", "sampling", "params", "protocol",
+        "k", "k_at_cap", "bracketed", "bic", "fit_seconds",
+    ]  # fmt: skip
+    assert len(fits) == 48 and set(fits["method"]) == {"lut", "tpgmm"}
+    tp = fits[fits["method"] == "tpgmm"]
+    assert set(tp["k"]) == {1} and not tp["k_at_cap"].any()
+    assert all(json.loads(p)["n_components"] == 1 for p in tp["params"])
+    assert fits[fits["method"] == "lut"]["k"].isna().all()
+    assert json.loads(fits["protocol"].iloc[0])["conditioning"] == "trial"
+    sens = pd.read_csv(out / "sensitivity.csv")
+    assert set(sens["variant"]) >= {"K = 2 (fixed)", "LUT filter causal", "conditioning mean"}
+    assert set(sens["measure"]) == {"epsilon", "delta_peak", "coverage"}
     results = pd.read_csv(out / "results.csv")
     assert list(results.columns) == COLUMNS and len(results) == 2 * 288
     for name in (
@@ -143,6 +164,8 @@ def test_rhhi_evaluate_end_to_end(tmp_path: Path, capsys) -> None:
     report = (out / "report.md").read_text()
     assert "No ANOVA could be run" in report  # one participant: reported, not a crash
     assert "no raw device topics" in report
+    assert "## Sensitivity of the verdict (TP-GMM − LUT)" in report and "## Parameters of every fit" in report
+    assert "## Model selection (TP-GMM K)" in report
     # a second run resumes: nothing to fit, same results
     before = (out / "results.csv").read_bytes()
     assert (
@@ -173,6 +196,7 @@ def test_rhhi_evaluate_end_to_end(tmp_path: Path, capsys) -> None:
         (["--param", "lut.bogus=1"], "bogus"),
         (["--param", "tpgmm.n_components=2", "--learners", "lut"], "not evaluated"),
         (["--workers", "0"], "--workers"),
+        (["--sensitivity-k", "bic,zero"], "--sensitivity-k"),
     ],
 )
 def test_rhhi_evaluate_bad_input_is_one_line_and_status_2(tmp_path: Path, capsys, args, says) -> None:
