@@ -204,7 +204,8 @@ def plot_reconstruction(example: Mapping[str, Any], path: str | Path) -> Path:
         ax.plot(t, band.mid[:, d], "k:", lw=1.2, label=r"mid-range $m_\zeta$")
         if example.get("tau_true") is not None:
             ax.plot(t, example["tau_true"][:, d], color="0.4", lw=0.9, label=r"this trial's $\tau$")
-        for k, (name, tau_hat) in enumerate(example["tau_hat"].items()):
+        for k, name in enumerate(sorted(example["tau_hat"])):  # the colours of plot_outcomes (sorted methods)
+            tau_hat = example["tau_hat"][name]
             ax.plot(t, tau_hat[:, d], color=colours[k % len(colours)], lw=1.4, label=rf"{name} $\hat{{\tau}}$")
         ax.set_title(JOINT_LABELS[d] if d < len(JOINT_LABELS) else f"joint {d}", fontsize=9)
         ax.set_xlabel("normalised time (–)", fontsize=8)

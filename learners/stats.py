@@ -94,6 +94,10 @@ def rm_anova(means: pd.DataFrame, measure: str) -> pd.DataFrame:
     if means[SUBJECT].nunique() < 3:
         n = means[SUBJECT].nunique()
         raise LearnerError(f"rm-anova of {measure}: needs at least 3 complete participants, got {n}")
+    for factor in FACTORS:
+        levels = sorted(map(str, means[factor].unique()))
+        if len(levels) < 2:
+            raise LearnerError(f"rm-anova of {measure}: {factor} has one level ({', '.join(levels)}); needs two")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = pg.rm_anova(

@@ -19,7 +19,7 @@ rest of the off-line chain), with "causal" it is `predict`. The paper does
 not say which; its evaluation is off-line.
 
 State (model file arrays): samples (M, 20) [q, q̇] (unscaled), torques (M, 10),
-sample_rate_hz (1,), feature_scale (20,) (ones for scaling "none"; optional on load).
+sample_rate_hz (1,), and with scaling "standard" feature_scale (20,).
 The search structures are rebuilt on load.
 """
 
@@ -440,12 +440,14 @@ class Lut(Learner):
     def get_state(self) -> dict[str, np.ndarray]:
         self._require_fitted()
         assert self._samples is not None and self._torques is not None and self._scale is not None
-        return {
+        state = {
             "samples": self._samples,
             "torques": self._torques,
             "sample_rate_hz": np.array([self.sample_rate_hz]),
-            "feature_scale": self._scale,
         }
+        if self.params.get("scaling", "none") != "none":
+            state["feature_scale"] = self._scale
+        return state
 
     def set_state(self, arrays: Mapping[str, np.ndarray]) -> None:
         samples = expect_shape(self.name, "samples", arrays, (None, 2 * N_DOF))
@@ -456,7 +458,7 @@ class Lut(Learner):
         if not rate[0] > 0:
             raise ModelFileError(f"{self.name}: sample_rate_hz: expected a positive rate, got {rate[0]}")
         scale = None
-        if "feature_scale" in arrays:
+        if self.params.get("scaling", "none") != "none":
             scale = expect_shape(self.name, "feature_scale", arrays, (2 * N_DOF,))
             if not np.all(np.isfinite(scale) & (scale > 0)):
                 raise ModelFileError(f"{self.name}: feature_scale: expected positive finite scales")

@@ -112,7 +112,7 @@ def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys)
 
 def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_path, capsys) -> None:
     out = tmp_path / "tpgmm.npz"
-    code, _, err = run(
+    code, printed, err = run(
         [
             "train",
             "--learner",
@@ -125,12 +125,34 @@ def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_
             str(out),
             "--param",
             "k_range=[1,3]",
+            "--param",
+            "k_cap=3",
         ],
         capsys,
     )
     assert code == 0, err
     assert "fitting tpgmm" in err and "3/3" in err and "BIC" in err
-    assert registry.load_model(out).name == "tpgmm"
+    model = registry.load_model(out)
+    assert model.name == "tpgmm"
+    selection = model.provenance["model_selection"]
+    assert selection["k"] == model.model.n_components and selection["k_cap"] == 3
+    assert f"K = {selection['k']} chosen by BIC over K = 1..3" in printed
+    # the flag is in the output whenever K is at the cap
+    assert ("WARNING" in printed) == bool(selection["k_at_cap"])
+
+
+def test_describe_selection_flags_a_k_at_the_cap() -> None:
+    from learners.cli import describe_selection
+
+    class Fake:
+        search_info = {"k": 30, "bic_curve": {1: 0.0, 30: -1.0}, "k_at_cap": True, "k_cap": 30, "bracketed": False}
+
+    assert "WARNING: K is at the search's cap (30)" in describe_selection(Fake())
+    Fake.search_info = {"k": 4, "bic_curve": {1: 0.0, 4: -1.0, 7: 0.0}, "k_at_cap": False, "bracketed": True}
+    assert describe_selection(Fake()) == "K = 4 chosen by BIC over K = 1..7"
+    Fake.search_info = {"k": 3}
+    assert describe_selection(Fake()) == "K = 3 (fixed)"
+    assert describe_selection(object()) == ""
 
 
 @pytest.mark.parametrize(
