@@ -11,7 +11,9 @@ from hw_sim.errors import SimError
 USER_ERRORS: tuple[type[BaseException], ...] = (SimError,)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction, calibrator: Any = None) -> None:
+    """calibrator: the calibration procedures the cohort's sessions are calibrated with (hw_sim.measurement.
+    Calibrator; the console script wires in calibration's own, rhhi.wiring.CalibrationProcedures)."""
     parser = subparsers.add_parser(
         "sim",
         help="simulated hardware and synthetic cohort",
@@ -48,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="worker processes, one session file each at a time (default: CPU count, at most 4)",
     )
     cohort.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
-    cohort.set_defaults(func=_run_cohort)
+    cohort.set_defaults(func=_run_cohort, calibrator=calibrator)
 
     run = actions.add_parser(
         "run",
@@ -92,7 +94,15 @@ def _run_cohort(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise SimError(f"--out: {out}: expected a directory, got a file")
-    paths = write_cohort(out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress)
+    paths = write_cohort(
+        out,
+        pairs=args.pairs,
+        seed=args.seed,
+        tasks=tasks,
+        jobs=jobs,
+        progress=not args.no_progress,
+        calibrator=getattr(args, "calibrator", None),
+    )
     print(f"wrote {len(paths)} session files to {out}", file=sys.stderr)
     return 0
 

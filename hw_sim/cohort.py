@@ -29,7 +29,9 @@ from daq.events import (
     EVENT_TRIAL_START,
     EVENT_TRIAL_STOP,
 )
+from daq.processing import Compensation
 from daq.rotations import matrix_to_quat, quaternion_slerp
+from hw_sim import measurement as ms
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
 from hw_sim.errors import SimError
@@ -39,9 +41,12 @@ REST_S = 1.0
 LEAD_IN_S = 1.0
 SESSION_T0_NS = 1_000_000_000_000  # monotonic ns of a session's first sample (fixed: reproducible files)
 WALL_MINUS_MONOTONIC_NS = 1_767_225_600_000_000_000 - SESSION_T0_NS  # first sample at 2026-01-01T00:00Z
+SESSION_WALL_S = 1_767_225_600  # the calibration is dated at the session's start
 TF_EVERY = 10  # /tf at 10 Hz
 DIAGNOSTICS_EVERY = 100  # /diagnostics at 1 Hz
 _KEY_SENSORS = 2
+_KEY_MEASUREMENT = 3
+_KEY_CALIBRATION = 4
 
 
 @dataclass
@@ -69,6 +74,11 @@ class SimSession:
     biases: list[wr.VariationBias]
     model: wr.WrenchModel
     metadata: dict[str, Any] = field(default_factory=dict)
+    q_mvn: np.ndarray | None = None  # (N, 10) the joint angles MVN measured (taken at t_s)
+    tracker: np.ndarray | None = None  # (N, 3, 3, 3) the trackers' world<-sensor rotations
+    online: Any = None  # daq.processing.ProcessedTrial: /interaction as the daemon computes it
+    calibration: Any = None  # daq.calibration_file.Calibration, or None
+    measurement: ms.MeasurementModel | None = None
 
     @property
     def t_ns(self) -> np.ndarray:
@@ -85,10 +95,20 @@ def _transition(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
 
 
 def build_session(
-    pair: sc.PairSpec, task: str, body: Any | None = None, model: wr.WrenchModel | None = None
+    pair: sc.PairSpec,
+    task: str,
+    body: Any | None = None,
+    model: wr.WrenchModel | None = None,
+    calibrator: ms.Calibrator | None = None,
+    measurement: ms.MeasurementModel | None = None,
 ) -> SimSession:
-    """Simulate a pair's whole session of one task (6 variations x 4 trials)."""
+    """Simulate a pair's whole session of one task (6 variations x 4 trials).
+
+    calibrator: the calibration procedures (rhhi.wiring.CalibrationProcedures); None: no calibration
+    (the session has no calibration attached, the daemon's compensation uses the true cuff weights).
+    """
     model = wr.WrenchModel() if model is None else model
+    measurement = ms.MeasurementModel() if measurement is None else measurement
     spec = sc.task_spec(task)
     if body is None:
         body = sc.patient_body(pair)
@@ -165,19 +185,59 @@ def build_session(
     readings = wr.sensor_readings(body, q, tau_true, t_s, bias, rng, model)
     rotations = np.asarray(body.sensor_poses(q)[0]).reshape(n, wr.N_SENSORS, 3, 3)
 
-    # The daemon's compensation: decoded - cuff weight - the last captured bias.
-    compensated_gravity = readings.wrench - readings.gravity
+    # What the kinematic devices report: MVN joint angles with their errors, the cuff trackers'
+    # orientations with theirs (hw_sim.measurement).
+    rng_meas = sc.rng_for(pair.seed, _KEY_MEASUREMENT, pair.index, sc.TASK_CODES[spec.persona])
+    q_mvn = ms.mvn_joint_angles(q, rng_meas, measurement, sc.RATE_HZ)
+    tracker = ms.tracker_rotations(rotations, rng_meas, measurement, sc.RATE_HZ)
+    tracker_quats = matrix_to_quat(tracker)
+
+    # The calibration the calibration CLI would have produced: cuff weights and offsets identified
+    # from static poses, then each variation's stationary bias (with the calibrator's own code).
+    calibration = None
+    bias_values: list[np.ndarray] = []
+    sensors = tuple(wr.SENSOR_NAMES)
+    if calibrator is not None:
+        rng_cal = sc.rng_for(pair.seed, _KEY_CALIBRATION, pair.index, sc.TASK_CODES[spec.persona])
+        zero = wr.draw_bias(model, rng_cal, 0.0).offset  # the sensors' zero when the cuffs were calibrated
+        held_w, held_q = ms.calibration_readings(
+            calibrator.gravity_poses(), rng_cal, model, measurement, zero, sc.RATE_HZ
+        )
+        calibration = calibrator.identify(held_w, held_q, sensors)
+        for v_index, a, b in bias_windows:
+            label = spec.variation(v_index).label
+            calibration, value = calibrator.capture_bias(
+                calibration, label, readings.wrench[a : b + 1], tracker_quats[a : b + 1], sensors, float(sc.RATE_HZ)
+            )
+            bias_values.append(np.asarray(value, dtype=np.float64))
+        from datetime import UTC, datetime
+
+        calibration = ms.dated(calibration, datetime.fromtimestamp(SESSION_WALL_S, UTC))
+        compensation = Compensation.from_calibration(calibration, sensors, biases=False)
+    else:  # no calibration procedure: the cuffs' true weight, and biases averaged here
+        compensation = Compensation(
+            masses=np.array([c.mass_kg for c in model.cuffs]), coms=np.array([c.com_m for c in model.cuffs])
+        )
+        for _, a, b in bias_windows:
+            window = compensation.compensate(readings.wrench[a : b + 1], tracker[a : b + 1], np.zeros((3, 6)))
+            bias_values.append(window.mean(axis=0))
+
+    # The bias in force at each sample: the last one captured (the previous variation's until the next
+    # capture completes; none before the first).
     captured = np.zeros((n, wr.N_SENSORS, 6))
-    for (v_index, a, b), next_start in zip(bias_windows, [w[1] for w in bias_windows[1:]] + [n], strict=True):
-        value = compensated_gravity[a : b + 1].mean(axis=0)
-        captured[b + 1 : next_start] = value
+    ends = [w[1] for w in bias_windows[1:]] + [n]
+    for k, ((v_index, _, b), next_start) in enumerate(zip(bias_windows, ends, strict=True)):
+        captured[b + 1 : next_start] = bias_values[k]
+        if k + 1 < len(bias_windows):
+            captured[next_start : bias_windows[k + 1][2] + 1] = bias_values[k]
         label = spec.variation(v_index).label
-        events.append((b, EVENT_BIAS_CAPTURE, {"variation": label, "seconds": BIAS_CAPTURE_S, "bias": value}))
-    # Until the next capture completes, the previous bias stays subtracted.
-    for (_, a, b), prev in zip(bias_windows[1:], bias_windows[:-1], strict=True):
-        captured[a : b + 1] = compensated_gravity[prev[1] : prev[2] + 1].mean(axis=0)
-    wrenches = compensated_gravity - captured
-    tau = np.asarray(body.joint_torques(q, wrenches)).reshape(n, sc.N_JOINTS)
+        events.append((b, EVENT_BIAS_CAPTURE, {"variation": label, "seconds": BIAS_CAPTURE_S, "bias": bias_values[k]}))
+
+    # /interaction as the daemon computes it on-line (causal filters, daq.processing's compensation)
+    # from what it receives: the pose a latency late, the decoded wrenches, the trackers.
+    lag = int(round(measurement.mvn_latency_ms / 1000.0 * sc.RATE_HZ))
+    q_online = np.concatenate([np.repeat(q_mvn[:1], lag, axis=0), q_mvn[: n - lag]]) if lag else q_mvn
+    online = online_interaction(body, q_online, readings.wrench, tracker, captured, compensation)
     events.sort(key=lambda e: e[0])
 
     metadata = {
@@ -199,11 +259,58 @@ def build_session(
                 {"start_s": b.start_s, "offset": b.offset.tolist(), "drift_per_s": b.drift_per_s.tolist()}
                 for b in biases
             ],
+            "measurement": measurement.as_dict(),
+            "admittance": pair.admittances[spec.persona].as_dict() if pair.admittances else None,
         },
     }
     return SimSession(
-        pair, spec, t_s, q, qdot, tau_true, readings, wrenches, tau, rotations, events, trials, biases, model, metadata
+        pair,
+        spec,
+        t_s,
+        q,
+        qdot,
+        tau_true,
+        readings,
+        online.wrenches,
+        online.tau,
+        rotations,
+        events,
+        trials,
+        biases,
+        model,
+        metadata,
+        q_mvn=q_mvn,
+        tracker=tracker,
+        online=online,
+        calibration=calibration,
+        measurement=measurement,
     )
+
+
+def online_interaction(
+    body: Any,
+    q_raw: np.ndarray,
+    wrenches_raw: np.ndarray,
+    r_world_sensor: np.ndarray,
+    bias: np.ndarray,
+    compensation: Compensation,
+) -> Any:
+    """The daemon's on-line chain over a whole session at once (daq.processing.OnlineProcessor's steps,
+    in blocks): causal 10 Hz low-pass on q and the wrenches, compensation, backward difference then
+    1.5 Hz on q̇, τ = Σ Jᵀw. q_raw: (N, 10); wrenches_raw: (N, 3, 6); r_world_sensor: (N, 3, 3, 3);
+    bias: (N, 3, 6) the bias in force at each tick. Returns a daq.processing.ProcessedTrial."""
+    from daq.processing import ProcessedTrial, ProcessingSettings, StreamingLowpass
+
+    s = ProcessingSettings()
+    q = StreamingLowpass(s.filter_order, s.q_cutoff_hz, s.rate_hz).process(q_raw)
+    w = compensation.compensate(
+        StreamingLowpass(s.filter_order, s.wrench_cutoff_hz, s.rate_hz).process(wrenches_raw), r_world_sensor, bias
+    )
+    raw_qdot = np.zeros_like(q)
+    raw_qdot[1:] = np.diff(q, axis=0) * s.rate_hz
+    qdot = StreamingLowpass(s.filter_order, s.qdot_cutoff_hz, s.rate_hz).process(raw_qdot)
+    tau = np.asarray(body.joint_torques(q, w)).reshape(q.shape)
+    return ProcessedTrial(q=q, qdot=qdot, tau=tau, wrenches=w)
 
 
 def session_filename(pair: int, spec: sc.TaskSpec) -> str:
@@ -223,14 +330,18 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     t_ns = session.t_ns
     n = t_ns.shape[0]
     r = session.readings
-    quats = matrix_to_quat(session.rotations)  # (N, 3, 4)
+    tracker = session.rotations if session.tracker is None else session.tracker
+    quats = matrix_to_quat(tracker)  # (N, 3, 4)
     counter = np.arange(n) % 65536
     fine = (np.rint(session.t_s * 1e4).astype(np.int64) + 1) % (1 << 32)
-    seg_q, seg_p, joints = mvn_pose_arrays(body, session.q)
+    q_mvn = session.q if session.q_mvn is None else session.q_mvn
+    seg_q, seg_p, joints = mvn_pose_arrays(body, q_mvn)
+    latency_ns = 0 if session.measurement is None else int(round(session.measurement.mvn_latency_ms * 1e6))
+    pose_ns = t_ns + latency_ns  # the host receives each MVN sample a latency after it was taken
     ids = sorted(seg_q)
     joint_keys = sorted(joints)
     time_code_ms = np.rint(session.t_s * 1000).astype(np.int64).tolist()
-    tf_poses = body.segment_poses(session.q[::TF_EVERY])
+    tf_poses = body.segment_poses(q_mvn[::TF_EVERY])
     events = sorted(session.events, key=lambda e: e[0])
     next_event = 0
     block = DIAGNOSTICS_EVERY  # one second
@@ -241,6 +352,8 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     with SessionWriter(
         path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
     ) as writer:
+        if session.calibration is not None:
+            writer.attach_calibration(session.calibration.to_toml())
         for a in range(0, n, block):
             b = min(a + block, n)
             while next_event < len(events) and events[next_event][0] < b:
@@ -253,10 +366,12 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
             for i in range(a, b):
                 segments = {sid: (seg_p[sid][i], seg_q[sid][i]) for sid in ids}
                 writer.write_pose(
-                    PoseSample(int(t_ns[i]), i, time_code_ms[i], segments, {k: joints[k][i] for k in joint_keys})
+                    PoseSample(int(pose_ns[i]), i, time_code_ms[i], segments, {k: joints[k][i] for k in joint_keys})
                 )
+            q_rec = session.q if session.online is None else session.online.q
+            qdot_rec = session.qdot if session.online is None else session.online.qdot
             writer.write_interaction_batch(
-                t_ns[a:b], session.q[a:b], session.qdot[a:b], session.tau[a:b], session.wrenches[a:b]
+                t_ns[a:b], q_rec[a:b], qdot_rec[a:b], session.tau[a:b], session.wrenches[a:b]
             )
             writer.write_ground_truth_batch(t_ns[a:b], session.tau_true[a:b])
             for i in range(a, b, TF_EVERY):  # blocks start at multiples of TF_EVERY
@@ -314,11 +429,11 @@ def mvn_pose_arrays(
     return quats, positions, joints
 
 
-def _one(args: tuple[int, int, str, str]) -> str:
-    seed, index, persona, out = args
+def _one(args: tuple[int, int, str, str, ms.Calibrator | None]) -> str:
+    seed, index, persona, out, calibrator = args
     pair = sc.make_pair(seed, index)
     body = sc.patient_body(pair)
-    session = build_session(pair, persona, body)
+    session = build_session(pair, persona, body, calibrator=calibrator)
     path = Path(out) / session_filename(index, session.spec)
     write_session(session, path, body)
     return str(path)
@@ -331,8 +446,13 @@ def write_cohort(
     tasks: Sequence[str] = ("P1", "P2", "P3"),
     jobs: int = 1,
     progress: bool = True,
+    calibrator: ms.Calibrator | None = None,
 ) -> list[Path]:
-    """Write every pair's session of every task under `out`. Returns the file paths in order."""
+    """Write every pair's session of every task under `out`. Returns the file paths in order.
+
+    calibrator: the calibration procedures each session is calibrated with (`rhhi sim cohort` passes
+    rhhi.wiring.CalibrationProcedures; a picklable object when jobs > 1); None: sessions without calibration.
+    """
     from tqdm import tqdm
 
     out = Path(out)
@@ -342,7 +462,7 @@ def write_cohort(
         raise SimError(f"--out: {out}: cannot create the directory: {exc.strerror or exc}") from exc
     personas = [sc.task_spec(t).persona for t in tasks]
     sc.make_cohort(pairs, seed)  # validates pairs
-    work = [(seed, i, p, str(out)) for i in range(1, pairs + 1) for p in personas]
+    work = [(seed, i, p, str(out), calibrator) for i in range(1, pairs + 1) for p in personas]
     bar = tqdm(total=len(work), desc="sim cohort", unit="session", disable=not progress)
     paths: list[Path] = []
     try:

@@ -182,6 +182,13 @@ def nominal_task_postures(spec: TaskSpec, variation: Variation) -> np.ndarray:
     if spec.persona == "P1":
         far = la == "far"
         rotation = {"external": -0.40, "none": 0.0, "internal": 0.40}[lb]
+        # The start/return mark on the table is placed in line with the cup: further forward for
+        # the far cup, and turned with the rotation the variation asks for (TP0 and TP2 move too).
+        home = _posture(
+            shoulder_flexion=HOME_ANATOMICAL[5] + (0.12 if far else 0.0),
+            shoulder_rotation=0.5 * rotation,
+            elbow_flexion=HOME_ANATOMICAL[8] - (0.20 if far else 0.0),
+        )
         cup = _posture(
             trunk_flexion=0.15 if far else 0.04,
             clavicle_protraction=0.12 if far else 0.04,
@@ -196,12 +203,13 @@ def nominal_task_postures(spec: TaskSpec, variation: Variation) -> np.ndarray:
         grip = {"upright": 0.15, "sideways": 0.90}[la]
         reach = {"close": 0, "middle": 1, "far": 2}[lb]
         spoon = _posture(shoulder_flexion=0.38, shoulder_abduction=0.10, elbow_flexion=1.20, forearm_pronation=grip)
+        # The rice bowl sits between the spoon and the plate: it moves half as far as the plate (TP2, TP3).
         bowl = _posture(
-            trunk_flexion=0.05,
-            shoulder_flexion=0.58,
+            trunk_flexion=0.05 + 0.025 * reach,
+            shoulder_flexion=0.58 + 0.12 * reach,
             shoulder_abduction=0.08,
             shoulder_rotation=0.10,
-            elbow_flexion=1.00,
+            elbow_flexion=1.00 - 0.15 * reach,
             forearm_pronation=grip - 0.50,
         )
         plate = _posture(
@@ -217,7 +225,15 @@ def nominal_task_postures(spec: TaskSpec, variation: Variation) -> np.ndarray:
     if spec.persona == "P3":
         reach = {"close": 0, "middle": 1, "far": 2}[lb]
         tilt = {"half": 0.95, "full": 0.60}[la]  # a half-full jug is tipped further to pour
-        jug = _posture(shoulder_flexion=0.50, shoulder_abduction=0.28, elbow_flexion=1.00, forearm_pronation=0.10)
+        full = la == "full"
+        # The jug stands next to the bowl (it moves with the bowl distance), and a full jug is lifted
+        # and released closer to the body (TP1 and TP3 move with both factors, TP2 too).
+        jug = _posture(
+            shoulder_flexion=0.50 + 0.12 * reach - (0.08 if full else 0.0),
+            shoulder_abduction=0.28,
+            elbow_flexion=1.00 - 0.15 * reach + (0.15 if full else 0.0),
+            forearm_pronation=0.10,
+        )
         pour = _posture(
             trunk_flexion=0.03 + 0.05 * reach,
             clavicle_protraction=0.04 * reach,

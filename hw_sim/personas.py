@@ -10,6 +10,7 @@ import numpy as np
 
 from hw_sim.design import FOREARM_PRONATION, KEY_PAIR, N_JOINTS, TASKS, rng_for
 from hw_sim.errors import SimError
+from hw_sim.patient import ArmAdmittance, draw_admittance
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,7 @@ class PairSpec:
     mass_kg: float
     impairments: Mapping[str, Impairment]
     policies: Mapping[str, PolicyParams]
+    admittances: Mapping[str, ArmAdmittance] | None = None  # None: open loop (the intended motion as is)
 
     def metadata(self) -> dict[str, str]:
         return {
@@ -157,7 +159,8 @@ def make_pair(seed: int, index: int) -> PairSpec:
     mass = bmi * height**2
     impairments = {p: draw_impairment(p, rng) for p in TASKS}
     policies = {p: draw_policy(p, rng) for p in TASKS}
-    return PairSpec(index, int(seed), height, float(mass), impairments, policies)
+    admittances = {p: draw_admittance(p, rng, height, float(mass)) for p in TASKS}  # drawn last: the rest unchanged
+    return PairSpec(index, int(seed), height, float(mass), impairments, policies, admittances)
 
 
 def make_cohort(pairs: int = 14, seed: int = 0) -> tuple[PairSpec, ...]:

@@ -75,9 +75,9 @@ from hw_sim.design import (
 )
 from hw_sim.errors import SimError
 from hw_sim.kinematics import Kinematics, Trial, minimum_jerk, nominal_path, patient_kinematics
+from hw_sim.patient import PASSES, SLOW_STEP, ArmAdmittance, projection_matrices, simulate, upsample
 from hw_sim.personas import Impairment, PairSpec, PolicyParams, make_cohort, make_pair
 from hw_sim.therapist import BodyLike, arm_gravity_torques, policy_terms, therapist_torques
-from hw_sim.wrenches import reachable_torques
 
 
 def trial_rng(pair: PairSpec, persona: str, variation: int, repetition: int) -> np.random.Generator:
@@ -113,11 +113,10 @@ def generate_trial(
         idx = np.arange(kin.t.shape[0])
         holding = (idx >= kin.task_points[first]) & (idx <= kin.task_points[last])
     nominal = nominal_task_postures(spec, var)
-    wanted = therapist_torques(body, params, kin.q, kin.qdot, nominal_path(spec, var), nominal, mass, holding)
-    # The therapist acts only through the three cuffs: the ground truth is the part of the
-    # policy's torque that cuff wrenches of a plausible size can apply (not, e.g., trunk
-    # rotation against clavicle protraction, whose axes are 2.5 cm apart).
-    tau = reachable_torques(np.asarray(body.jacobians(kin.q)), wanted)
+    path = nominal_path(spec, var)
+    adm = pair.admittances.get(spec.persona) if impaired and pair.admittances else None
+    usual = pair.policies[spec.persona]
+    q, qdot, tau, wanted = closed_loop(body, params, usual, adm, kin, path, nominal, mass, holding)
     return Trial(
         pair=pair.index,
         persona=spec.persona,
@@ -126,16 +125,88 @@ def generate_trial(
         levels=spec.levels_dict(var),
         repetition=repetition,
         t=kin.t,
-        q=kin.q,
-        qdot=kin.qdot,
+        q=q,
+        qdot=qdot,
         tau=tau,
         task_points=kin.task_points,
-        task_postures=kin.task_postures,
+        task_postures=q[kin.task_points],
         nominal_postures=nominal,
         object_mass_kg=mass,
         policy=params,
-        extras={"tau_policy": wanted},
+        extras={"tau_policy": wanted, "q_intended": kin.q},
     )
+
+
+def applied_torques(
+    body: BodyLike,
+    params: PolicyParams,
+    q: np.ndarray,
+    qdot: np.ndarray,
+    path: np.ndarray,
+    nominal: np.ndarray,
+    mass: float,
+    holding: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """(applied τ, the policy's τ, its terms, the projections (N, 10, 10)) at the arm's state q, q̇ (N, 10).
+
+    The therapist acts only through the three cuffs: the applied torque is the part of the
+    policy's torque that cuff wrenches of a plausible size can apply (not, e.g., trunk rotation
+    against clavicle protraction, whose axes are 2.5 cm apart; hw_sim.wrenches.reachable_torques).
+    """
+    terms = policy_terms(body, params, q, qdot, path, nominal, mass, holding)
+    wanted: np.ndarray = sum(terms.values())  # type: ignore[assignment]
+    proj = projection_matrices(np.asarray(body.jacobians(q)))
+    return np.einsum("nij,nj->ni", proj, wanted), wanted, terms, proj
+
+
+def closed_loop(
+    body: BodyLike,
+    params: PolicyParams,
+    usual: PolicyParams,
+    adm: ArmAdmittance | None,
+    kin: Kinematics,
+    path: np.ndarray,
+    nominal: np.ndarray,
+    mass: float,
+    holding: np.ndarray | None,
+    passes: int = PASSES,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arm's (q, q̇) under the therapist's applied τ, and (τ, the policy's τ) there (hw_sim.patient).
+
+    params: this trial's (jittered) policy; usual: the pair's, whose support the patient expects.
+    adm None: open loop (q is the intended motion). Each pass steps the whole trial with the
+    support terms of the previous pass; τ is then evaluated at the arm's final state.
+    """
+    q, qdot = kin.q, kin.qdot
+    if adm is None:
+        tau, wanted, _, _ = applied_torques(body, params, q, qdot, path, nominal, mass, holding)
+        return q, qdot, tau, wanted
+    ratio = usual.support_fraction / params.support_fraction if params.support_fraction > 0 else 0.0
+    n = q.shape[0]
+    for _ in range(passes):
+        # the slowly varying terms on every SLOW_STEP-th sample of the current estimate, interpolated
+        qd, qdotd = q[::SLOW_STEP], qdot[::SLOW_STEP]
+        holding_d = None if holding is None else holding[::SLOW_STEP]
+        _, wanted_d, terms, proj = applied_torques(body, params, qd, qdotd, path, nominal, mass, holding_d)
+        fast = terms["guidance"] + terms["damping"] + terms["push"]
+        slow = (1.0 - ratio) * terms["support"] + terms.get("object", 0.0)
+        slow = np.einsum("nij,nj->ni", proj, slow) + np.einsum("nij,nj->ni", proj, fast) - fast
+        q = simulate(
+            adm,
+            kin.q,
+            kin.qdot,
+            upsample(slow, n, SLOW_STEP),
+            params.stiffness_nm_per_rad,
+            params.damping_nms_per_rad,
+            path,
+            nominal[1:-1],
+            params.push_gain_nm_per_rad,
+            params.push_width_rad,
+            DT_S,
+        )
+        qdot = np.gradient(q, DT_S, axis=0, edge_order=2)
+    tau, wanted, _, _ = applied_torques(body, params, q, qdot, path, nominal, mass, holding)
+    return q, qdot, tau, wanted
 
 
 def patient_body(pair: PairSpec) -> BodyLike:
@@ -181,6 +252,7 @@ __all__ = [
     "TRUNK_FLEXION",
     "TRUNK_LATERAL",
     "TRUNK_ROTATION",
+    "ArmAdmittance",
     "BodyLike",
     "Factor",
     "Impairment",
@@ -191,6 +263,8 @@ __all__ = [
     "Trial",
     "Variation",
     "anatomical",
+    "applied_torques",
+    "closed_loop",
     "arm_gravity_torques",
     "generate_task",
     "generate_trial",

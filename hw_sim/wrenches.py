@@ -69,12 +69,12 @@ class WrenchModel:
 
     cuffs: tuple[CuffParameters, ...] = DEFAULT_CUFFS
     sensor: SensorSpec = field(default_factory=SensorSpec)
-    noise_force_n: float = 0.08
-    noise_torque_nm: float = 0.003
+    noise_force_n: float = 0.1  # the RFT80-6A01's resolution (docs/protocols/rft80-can.md)
+    noise_torque_nm: float = 0.005
     bias_force_n: float = 2.0
     bias_torque_nm: float = 0.05
-    drift_force_n_per_s: float = 0.01
-    drift_torque_nm_per_s: float = 0.0003
+    drift_force_n_per_s: float = 0.004  # assumed (no data-sheet figure): 0.24 N per minute, SD per axis
+    drift_torque_nm_per_s: float = 0.0001
     torque_length_m: float = 0.05
 
     def __post_init__(self) -> None:
@@ -175,10 +175,12 @@ def reachable_torques(
     a = np.swapaxes(jac.reshape(n, N_SENSORS * 6, N_JOINTS), 1, 2) * scale  # (N, 10, 18)
     if n == 0:
         return np.zeros((0, N_JOINTS))
-    u, sv, _ = np.linalg.svd(a, full_matrices=False)  # u: (N, 10, 10)
-    keep = sv >= rcond * sv[:, :1]
-    coeff = np.einsum("nji,nj->ni", u, tau) * keep
-    return np.einsum("nji,ni->nj", u, coeff)
+    # The left singular vectors of A are the eigenvectors of A A^T (its eigenvalues the squared singular
+    # values): a batched 10 x 10 eigh is ~3x faster than the SVD of (N, 10, 18).
+    values, vectors = np.linalg.eigh(a @ np.swapaxes(a, 1, 2))  # ascending
+    keep = values >= rcond**2 * values[:, -1:]
+    coeff = np.einsum("nji,nj->ni", vectors, tau) * keep
+    return np.einsum("nji,ni->nj", vectors, coeff)
 
 
 def cuff_gravity(

@@ -69,13 +69,16 @@ class VariationData:
 
     label: the recorded variation label; levels: (level of factor 1, level of factor 2);
     reference: the repetition number every other one is aligned to;
-    demos: the aligned Demonstrations (t in [0, 1], all J_ζ samples), by repetition.
+    demos: the aligned Demonstrations (t in [0, 1], all J_ζ samples), by repetition;
+    tau_true: where the session has ground truth (simulated), the true therapist torque of each
+    demo, processed by the same filter and taken along the same warping path.
     """
 
     label: str
     levels: tuple[str, str]
     reference: int
     demos: tuple[Demonstration, ...]
+    tau_true: tuple[np.ndarray, ...] | None = None  # (J_ζ, 10) per demo: the ground truth, same filters and path
 
     @property
     def repetitions(self) -> list[int]:
@@ -118,6 +121,15 @@ class PairTaskDataset:
     def key(self) -> str:
         return f"{self.pair}/{self.task}"
 
+    @property
+    def chain(self) -> str:
+        """ "raw" (reprocessed from the device topics with the calibration) or "interaction" (the fallback)."""
+        return "interaction" if self.processing == PROCESSING_INTERACTION else "raw"
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return bool(self.variations) and all(v.tau_true is not None for v in self.variations.values())
+
     def levels(self) -> dict[str, tuple[str, str]]:
         return {label: v.levels for label, v in self.variations.items()}
 
@@ -139,6 +151,8 @@ class PairTaskDataset:
                 arrays[f"{prefix}_qdot"] = demo.qdot
                 arrays[f"{prefix}_tau"] = demo.tau
                 arrays[f"{prefix}_tp"] = demo.task_points
+                if var.tau_true is not None:
+                    arrays[f"{prefix}_tau_true"] = var.tau_true[var.demos.index(demo)]
                 reps.append({"repetition": demo.repetition, "prefix": prefix, "meta": dict(demo.meta)})
             variations.append(
                 {"label": label, "levels": list(var.levels), "reference": var.reference, "repetitions": reps}
@@ -178,6 +192,7 @@ class PairTaskDataset:
             for v in meta["variations"]:
                 n_rep = None
                 demos = []
+                truths = []
                 for r in v["repetitions"]:
                     p = r["prefix"]
                     q = members[f"{p}_q"]
@@ -194,8 +209,10 @@ class PairTaskDataset:
                             meta=r.get("meta", {}),
                         )
                     )
+                    truths.append(members.get(f"{p}_tau_true"))
+                truth = tuple(truths) if truths and all(x is not None for x in truths) else None
                 variations[v["label"]] = VariationData(
-                    v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos)
+                    v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos), truth
                 )
         except DatasetError:
             raise
@@ -237,6 +254,15 @@ class SegmentedTrial:
     tau: np.ndarray
     task_points: np.ndarray
     meta: Mapping[str, Any]
+    tau_true: np.ndarray | None = None  # (K, 10) the ground truth, filtered as tau
+
+
+def filter_true_torque(tau_true: np.ndarray, rate_hz: float = RATE_HZ) -> np.ndarray:
+    """The ground truth (N, 10) through the filter the measured τ goes through: zero-phase at the wrench cut-off."""
+    from daq.processing import ProcessingSettings, zero_phase_lowpass
+
+    s = ProcessingSettings(rate_hz=rate_hz)
+    return zero_phase_lowpass(tau_true, s.order, s.wrench_cutoff_hz, s.rate_hz)
 
 
 def filter_interaction(q: np.ndarray, tau: np.ndarray, rate_hz: float = RATE_HZ) -> tuple[np.ndarray, ...]:
@@ -361,6 +387,10 @@ def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTria
         if not (np.all(np.isfinite(q[seg])) and np.all(np.isfinite(qdot[seg])) and np.all(np.isfinite(tau[seg]))):
             out.append((trial, f"{where}: non-finite values after processing"))
             continue
+        truth = trial.tau_true
+        tau_true = None
+        if truth is not None and truth.shape == tau.shape and np.all(np.isfinite(truth)):
+            tau_true = filter_true_torque(truth)[seg]
         out.append(
             SegmentedTrial(
                 variation=str(trial.variation),
@@ -370,6 +400,7 @@ def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTria
                 tau=tau[seg],
                 task_points=(tps - first).astype(np.int64),
                 meta={"session": str(session.path), "trial": int(trial.index), "ids": ids[order].tolist()},
+                tau_true=tau_true,
             )
         )
     return out
@@ -388,7 +419,11 @@ def align_variation(
     maps = align_repetitions([tr.q for tr in trials], ref)
     n = trials[ref].q.shape[0]
     demos = []
+    with_truth = all(tr.tau_true is not None for tr in trials)
+    truths = []
     for tr, index in zip(trials, maps, strict=True):
+        if with_truth:
+            truths.append(tr.tau_true[index])  # type: ignore[index]
         demos.append(
             Demonstration(
                 t=_unit_time(n),
@@ -401,7 +436,13 @@ def align_variation(
                 meta={**tr.meta, "samples": int(tr.q.shape[0])},
             )
         )
-    return VariationData(label=label, levels=levels, reference=trials[ref].repetition, demos=tuple(demos))
+    return VariationData(
+        label=label,
+        levels=levels,
+        reference=trials[ref].repetition,
+        demos=tuple(demos),
+        tau_true=tuple(truths) if with_truth else None,
+    )
 
 
 def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[str, str]]]:
@@ -574,6 +615,7 @@ __all__ = [
     "dataset_from_file",
     "dataset_from_session",
     "filter_interaction",
+    "filter_true_torque",
     "process_session_trials",
     "session_files",
     "stable_seed",

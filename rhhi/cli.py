@@ -27,6 +27,10 @@ def _wiring(module: str) -> dict[str, object]:
         from rhhi.wiring import OnlinePrediction
 
         return {"daemon_extensions": (OnlinePrediction(),)}
+    if module == "hw_sim.cli":
+        from rhhi.wiring import CalibrationProcedures
+
+        return {"calibrator": CalibrationProcedures()}
     return {}
 
 

@@ -29,3 +29,38 @@ class OnlinePrediction:
         from learners.online import install_predictor
 
         install_predictor(daemon, getattr(args, "model", None))
+
+
+class CalibrationProcedures:
+    """hw_sim.measurement.Calibrator with the calibration package's own procedures, for `rhhi sim cohort`.
+
+    hw_sim may not import `calibration` (DESIGN.md): the simulated cohort is calibrated by the same
+    code as the lab — the gravity identification's static poses and least squares
+    (calibration.gravity) and the stationary bias capture with its stillness check (calibration.bias).
+    Stateless, so it can be handed to worker processes.
+    """
+
+    def gravity_poses(self):  # -> (K, 3, 3)
+        import numpy as np
+
+        from calibration.gravity import default_poses
+
+        return np.stack([pose.rotation() for pose in default_poses()])
+
+    def identify(self, wrenches, quats, sensors):  # -> daq.calibration_file.Calibration
+        from calibration.gravity import identify_cuffs, measure_pose
+        from daq.calibration_file import NO_CALIBRATION
+
+        measurements = [measure_pose(w, q) for w, q in zip(wrenches, quats, strict=True)]
+        calibration = NO_CALIBRATION
+        for fit in identify_cuffs(measurements, sensors).values():
+            calibration = fit.apply_to(calibration)
+        return calibration
+
+    def capture_bias(self, calibration, variation, wrenches, quats, sensors, rate_hz):
+        from calibration.bias import stationary_bias
+        from daq.processing import Compensation
+
+        compensation = Compensation.from_calibration(calibration, sensors, biases=False)
+        capture = stationary_bias(wrenches, quats, sensors, rate_hz, compensation)
+        return capture.apply_to(calibration, variation), capture.bias
