@@ -48,9 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     cohort = Path(args.cohort)
     if not list(cohort.glob("*.mcap")):
         from hw_sim.cohort import write_cohort
+        from rhhi.wiring import CalibrationProcedures
 
         t = time.perf_counter()
-        write_cohort(cohort, pairs=args.pairs, seed=0, jobs=args.workers)
+        write_cohort(cohort, pairs=args.pairs, seed=0, jobs=args.workers, calibrator=CalibrationProcedures())
         print(f"cohort: {args.pairs} pairs written in {time.perf_counter() - t:.0f} s (not counted below)")
     out = Path(args.out)
     if out.exists() and not args.resume:

@@ -29,6 +29,7 @@ RHHI = ROOT / ".venv" / "bin" / "rhhi"
 def bench_cohort(pairs: int, jobs: list[int]) -> None:
     from hw_sim import cohort as co
     from hw_sim import scenario as sc
+    from rhhi.wiring import CalibrationProcedures
 
     pair = sc.make_pair(0, 1)
     body = sc.patient_body(pair)
@@ -36,7 +37,7 @@ def bench_cohort(pairs: int, jobs: list[int]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for persona in ("P1", "P2", "P3"):
             t0 = time.perf_counter()
-            session = co.build_session(pair, persona, body)
+            session = co.build_session(pair, persona, body, calibrator=CalibrationProcedures())  # as the CLI
             t1 = time.perf_counter()
             co.write_session(session, Path(tmp) / "one.mcap", body)
             t2 = time.perf_counter()

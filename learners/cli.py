@@ -104,61 +104,51 @@ def demonstrations_from_sessions(
     variations: Sequence[str],
     pair: str | None = None,
     task: str | None = None,
+    seed: int = 0,
 ) -> tuple[list[Any], dict[str, Any]]:
     """Demonstrations (learners.base.Demonstration) of `variations` from session files, and provenance.
 
-    NOTE: this uses the recorded trials as they are (the on-line processed
-    q, q̇, τ on the 100 Hz grid, time in s from the trial's start). The paper's
-    off-line processing (zero-phase filtering, DTW alignment, [0, 1] time) is
-    learners.dataset's, which `rhhi evaluate` uses; `rhhi train` has not been
-    switched to it yet (it would need variation levels in every session, which
-    training itself does not).
-    Raises DatasetError (or daq's RecordingError for unreadable files).
+    The one road (learners.dataset.dataset_from_file, as `rhhi evaluate` builds them): raw device
+    streams + the attached calibration -> bias, cuff gravity, torque mapping, the paper's
+    zero-phase filters, DTW alignment within each variation (reference drawn under `seed`), time in
+    [0, 1]; the recorded /interaction only for sessions without raw streams or calibration (the
+    provenance's "notes" say so). Raises DatasetError (or daq's RecordingError for unreadable files).
     """
-    import numpy as np
-
-    from daq.recording import read_session
-    from learners.base import Demonstration
-    from learners.errors import DemonstrationError
+    from learners.dataset import dataset_from_file
 
     wanted = list(variations)
-    demos: list[Demonstration] = []
+    demos: list[Any] = []
     used: list[dict[str, Any]] = []
     pairs: set[str] = set()
     tasks: set[str] = set()
     seen_variations: set[str] = set()
+    notes: list[str] = []
+    processing: set[str] = set()
     for path in paths:
-        session = read_session(path, raw=False)
-        meta = session.metadata
-        s_pair, s_task = str(meta.get("pair", "")), str(meta.get("task", ""))
-        if (pair is not None and s_pair != pair) or (task is not None and s_task != task):
+        ds = dataset_from_file(path, seed)
+        if (pair is not None and ds.pair != pair) or (task is not None and task not in (ds.task, ds.persona)):
             continue
-        for trial in session.trials:
-            label = str(trial.variation)
-            seen_variations.add(label)
-            if label not in wanted:
+        seen_variations |= set(ds.variations) | set(ds.excluded)
+        notes += [f"{Path(path).name}: {n}" for n in ds.notes]
+        for label in wanted:
+            if label in ds.excluded:
+                raise DatasetError(f"{path}: variation {label!r}: excluded ({ds.excluded[label]})")
+            var = ds.variations.get(label)
+            if var is None:
                 continue
-            where = f"{path}: trial {trial.index} (variation {label!r}, repetition {trial.repetition})"
-            if trial.task_points.size == 0:
-                raise DatasetError(f"{where}: task_points: no task-point marks in this trial")
-            order = np.argsort(trial.task_point_ids, kind="stable")
-            try:
-                demo = Demonstration(
-                    t=trial.t,
-                    q=trial.q,
-                    qdot=trial.qdot,
-                    tau=trial.tau,
-                    task_points=trial.task_points[order],
-                    variation=label,
-                    repetition=int(trial.repetition) if trial.repetition is not None else 0,
-                    meta={"session": str(path), "trial": trial.index},
+            for demo in var.demos:
+                demos.append(demo)
+                used.append(
+                    {
+                        "session": str(path),
+                        "trial": demo.meta.get("trial"),
+                        "variation": label,
+                        "repetition": demo.repetition,
+                    }
                 )
-            except (DemonstrationError, TypeError, ValueError) as exc:
-                raise DatasetError(f"{where}: {exc}") from exc
-            demos.append(demo)
-            pairs.add(s_pair)
-            tasks.add(s_task)
-            used.append({"session": str(path), "trial": trial.index, "variation": label, "repetition": demo.repetition})
+            pairs.add(ds.pair)
+            tasks.add(ds.task)
+            processing.add(ds.chain)
     if not demos:
         filters = "".join(f" {k} {v!r}" for k, v in (("pair", pair), ("task", task)) if v is not None)
         present = ", ".join(sorted(seen_variations)) or "none"
@@ -181,7 +171,11 @@ def demonstrations_from_sessions(
         "task": next(iter(tasks)),
         "variations": wanted,
         "trials": used,
-        "processing": "recorded trials as read by daq.recording.read_session (no off-line filtering)",
+        "seed": seed,
+        "source": ",".join(sorted(processing)),
+        "processing": "learners.dataset.dataset_from_file (as rhhi evaluate): "
+        + ("raw device streams with the attached calibration" if processing == {"raw"} else "see notes"),
+        "notes": notes,
     }
     return demos, provenance
 
@@ -253,12 +247,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     params = parse_params(args.param)
     learner = registry.create_learner(args.learner, **params)  # fail fast on names and parameters
     variations = parse_variations(args.variations)
-    demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task)
+    demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task, args.seed)
     print(
         f"{len(demos)} demonstrations of {', '.join(variations)} from {len(args.sessions)} "
-        f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r})",
+        f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r}, "
+        f"source {provenance['source']})",
         file=sys.stderr,
     )
+    for note in provenance["notes"]:
+        print(f"note: {note}", file=sys.stderr)
     fit_with_progress(learner, demos, show=not args.no_progress)
     try:
         rhhi_version = importlib.metadata.version("rhhi")
@@ -364,12 +361,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--variations",
         required=True,
         metavar="V1,V2,...",
-        help="the variations to train on (labels as recorded in trial.start events)",
+        help="the variations to train on (labels as recorded in trial.start events, e.g. close/none); "
+        "their demonstrations are built exactly as rhhi evaluate builds them",
     )
     train.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (.npz)")
     _add_param_flag(train)
     train.add_argument("--pair", default=None, help="use only sessions of this therapist-patient pair")
-    train.add_argument("--task", default=None, help="use only sessions of this task")
+    train.add_argument("--task", default=None, help="use only sessions of this task (name or persona, e.g. P1)")
+    train.add_argument(
+        "--seed", type=int, default=0, help="seed of the DTW references, as rhhi evaluate's --seed (default 0)"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     train.set_defaults(func=cmd_train)
 

@@ -192,7 +192,7 @@ class PairTaskDataset:
             for v in meta["variations"]:
                 n_rep = None
                 demos = []
-                truths = []
+                truths: list[np.ndarray | None] = []
                 for r in v["repetitions"]:
                     p = r["prefix"]
                     q = members[f"{p}_q"]
@@ -210,7 +210,8 @@ class PairTaskDataset:
                         )
                     )
                     truths.append(members.get(f"{p}_tau_true"))
-                truth = tuple(truths) if truths and all(x is not None for x in truths) else None
+                complete = bool(truths) and all(x is not None for x in truths)
+                truth = tuple(x for x in truths if x is not None) if complete else None
                 variations[v["label"]] = VariationData(
                     v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos), truth
                 )

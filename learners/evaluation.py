@@ -46,6 +46,7 @@ import numpy as np
 from learners.base import N_DOF, Learner
 from learners.dataset import PairTaskDataset
 from learners.errors import DatasetError, LearnerError, PluginError
+from learners.ground_truth import GROUND_TRUTH_COLUMNS, ground_truth_columns, write_ground_truth
 from learners.metrics import outcome_measures
 from learners.params import natural_key
 from learners.splits import Combination, Sampling, generalisation_combinations, monte_carlo_samplings
@@ -55,7 +56,7 @@ N_SAMPLINGS = 4
 MEASURES = ("epsilon", "delta_peak", "coverage")
 KEY_COLUMNS = ["pair", "persona", "task", "method", "case", "combination", "sampling", "variation", "repetition"]
 DOF_COLUMNS = [f"{m}_{d}" for m in MEASURES for d in range(N_DOF)]
-COLUMNS = [*KEY_COLUMNS, *MEASURES, "unseen", *DOF_COLUMNS]
+COLUMNS = [*KEY_COLUMNS, *MEASURES, "unseen", *DOF_COLUMNS, *GROUND_TRUTH_COLUMNS]
 PARTIAL = "partial.jsonl"
 PARTIAL_META = "partial.meta.json"
 FLOAT_FORMAT = "%.10g"
@@ -121,6 +122,7 @@ def _score_row(
     for name, values in (("epsilon", m.epsilon), ("delta_peak", m.delta_peak), ("coverage", m.coverage)):
         for d in range(N_DOF):
             row[f"{name}_{d}"] = float(values[d])
+    row.update(ground_truth_columns(ds, label, repetition, tau_hat))
     return row
 
 
@@ -512,6 +514,11 @@ def run_evaluate(
     paths["report"] = write_markdown(
         out / "report.md", ds_list, results, analysis, anova, posthoc, summary, example, info
     )
+    section = write_ground_truth(out, ds_list, results)  # empty without ground truth
+    if section:
+        with open(paths["report"], "a", encoding="utf-8") as fh:
+            fh.write("\n" + section)
+        paths["chain_error"] = out / "chain_error.csv"
     return {
         "results": results,
         "analysis": analysis,

@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibration.cli",
     "hw_sim.cli",
     "learners.cli",
+    "learners.export",
     "rhhi.demo",
 )
 
