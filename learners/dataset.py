@@ -90,6 +90,15 @@ class VariationData:
                 return d
         raise DatasetError(f"variation {self.label!r}: no repetition {repetition} (have {self.repetitions})")
 
+    def truth(self, repetition: int) -> np.ndarray | None:
+        """The processed, aligned ground truth (J_ζ, 10) of a repetition, or None without ground truth."""
+        if self.tau_true is None:
+            return None
+        for d, truth in zip(self.demos, self.tau_true, strict=True):
+            if d.repetition == repetition:
+                return truth
+        raise DatasetError(f"variation {self.label!r}: no repetition {repetition} (have {self.repetitions})")
+
     def band(self) -> TherapistBand:
         """The therapist's variability over the aligned repetitions (learners.metrics)."""
         return therapist_band(np.stack([d.tau for d in self.demos]))
@@ -145,14 +154,14 @@ class PairTaskDataset:
         variations = []
         for v_index, (label, var) in enumerate(sorted(self.variations.items())):
             reps = []
-            for demo in var.demos:
+            for k, demo in enumerate(var.demos):
                 prefix = f"v{v_index}_r{demo.repetition}"
                 arrays[f"{prefix}_q"] = demo.q
                 arrays[f"{prefix}_qdot"] = demo.qdot
                 arrays[f"{prefix}_tau"] = demo.tau
                 arrays[f"{prefix}_tp"] = demo.task_points
                 if var.tau_true is not None:
-                    arrays[f"{prefix}_tau_true"] = var.tau_true[var.demos.index(demo)]
+                    arrays[f"{prefix}_tau_true"] = var.tau_true[k]
                 reps.append({"repetition": demo.repetition, "prefix": prefix, "meta": dict(demo.meta)})
             variations.append(
                 {"label": label, "levels": list(var.levels), "reference": var.reference, "repetitions": reps}

@@ -36,9 +36,9 @@ def ground_truth_columns(ds: PairTaskDataset, label: str, repetition: int, tau_h
     """The ground-truth columns of one scored trial (NaN when the dataset has no ground truth)."""
     var = ds.variations[label]
     demo = var.demo(repetition)
-    if var.tau_true is None:
+    truth = var.truth(repetition)
+    if truth is None:
         return {name: float("nan") for name in GROUND_TRUTH_COLUMNS}
-    truth = var.tau_true[var.demos.index(demo)]
     return {
         "rmse_true": _rms(tau_hat - truth),
         "rmse_measured": _rms(tau_hat - demo.tau),
