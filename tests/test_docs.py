@@ -164,6 +164,11 @@ PARSE_ONLY: dict[str, tuple[str, str]] = {
         "[--seed S] [--pairs 1,2,...] [--param LEARNER.KEY=VALUE ...] [--no-progress]",
         "a usage synopsis: its subcommand and every flag it names are checked",
     ),
+    "docs/simulation.md:14": (
+        "rhhi dataset cohort/pair01_P1_reach_cup.mcap --out dataset/ --csv",
+        "needs a cohort session (~1 min to write); tests/learners/test_one_road.py runs `rhhi dataset` on a "
+        "cohort written by the CLI and checks the files",
+    ),
     "docs/evaluation.md:14": (
         "rhhi evaluate cohort/ --out report/ --workers 2 --param tpgmm.n_components=3",
         "125 s measured on the 1-pair cohort (144 fits; 55 s even with one task), over this file's budget; its "
