@@ -125,7 +125,8 @@ def demonstrations_from_sessions(
     notes: list[str] = []
     processing: set[str] = set()
     for path in paths:
-        ds = dataset_from_file(path, seed)
+        # every usable trial counts for training (the protocol's 4 repetitions and factor levels are evaluate's)
+        ds = dataset_from_file(path, seed, min_repetitions=1, require_levels=False)
         if (pair is not None and ds.pair != pair) or (task is not None and task not in (ds.task, ds.persona)):
             continue
         seen_variations |= set(ds.variations) | set(ds.excluded)

@@ -455,8 +455,11 @@ def align_variation(
     )
 
 
-def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[str, str]]]:
-    """The two factor names and {label: levels}, from the metadata ("variations") or the trial.start events."""
+def _variation_levels(session: Any, require: bool = True) -> tuple[tuple[str, str], dict[str, tuple[str, str]]]:
+    """The two factor names and {label: levels}, from the metadata ("variations") or the trial.start events.
+
+    require False: a session without levels gets one factor "variation" whose level is the label (training
+    needs no levels; the evaluation's splits do)."""
     by_label: dict[str, dict[str, Any]] = {}
     for event in session.events:
         if event.kind == EVENT_TRIAL_START and isinstance(event.fields.get("levels"), Mapping):
@@ -481,6 +484,8 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
         if names != factors:
             raise DatasetError(f"{session.path}: variation {label!r}: factors {names}, others have {factors}")
         levels[label] = (str(lv[names[0]]), str(lv[names[1]]))
+    if factors is None and not require:
+        return ("variation", ""), {str(t.variation): (str(t.variation), "") for t in session.trials}
     if factors is None:
         raise DatasetError(
             f"{session.path}: no variation levels (trial.start 'levels', metadata 'variations', "
@@ -489,13 +494,19 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
     return factors, levels
 
 
-def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
-    """The aligned dataset of one session (a daq.recording.Session, or anything with its attributes)."""
+def dataset_from_session(
+    session: Any, seed: int = 0, min_repetitions: int = MIN_REPETITIONS, require_levels: bool = True
+) -> PairTaskDataset:
+    """The aligned dataset of one session (a daq.recording.Session, or anything with its attributes).
+
+    The one road from a session to demonstrations (rhhi train, rhhi evaluate, rhhi demo, rhhi dataset,
+    the benchmarks). min_repetitions: a variation with fewer usable trials is excluded (the protocol's 4;
+    training takes 1); require_levels: refuse a session without variation levels (training does not)."""
     meta = session.metadata
     pair, persona, task = str(meta.get("pair", "")), str(meta.get("persona", "")), str(meta.get("task", ""))
     if not pair or not task:
         raise DatasetError(f"{session.path}: metadata pair/task: missing (expected the session's pair and task)")
-    factors, levels = _variation_levels(session)
+    factors, levels = _variation_levels(session, require_levels)
     notes: list[str] = []
     processed = process_session_trials(session, notes)
     by_var: dict[str, list[SegmentedTrial]] = {}
@@ -528,9 +539,9 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
         if label not in levels:
             excluded[label] = "no factor levels recorded for this variation"
             continue
-        if len(trials) < MIN_REPETITIONS:
+        if len(trials) < max(1, min_repetitions):
             why = "; ".join(dropped.get(label, [])) or "not recorded"
-            excluded[label] = f"{len(trials)} usable trial(s), the protocol needs {MIN_REPETITIONS} (dropped: {why})"
+            excluded[label] = f"{len(trials)} usable trial(s), the protocol needs {min_repetitions} (dropped: {why})"
             continue
         variations[label] = align_variation(trials, label, levels[label], seed, pair, task)
     return PairTaskDataset(
@@ -548,7 +559,9 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
     )
 
 
-def dataset_from_file(path: str | Path, seed: int = 0) -> PairTaskDataset:
+def dataset_from_file(
+    path: str | Path, seed: int = 0, min_repetitions: int = MIN_REPETITIONS, require_levels: bool = True
+) -> PairTaskDataset:
     """Read a session file and build its dataset. The raw topics are read only when a calibration is attached."""
     from daq.recording import read_session
 
@@ -556,7 +569,7 @@ def dataset_from_file(path: str | Path, seed: int = 0) -> PairTaskDataset:
     raw_counted = any(topic.startswith("/rft/") for topic, n in session.message_counts.items() if n)
     if session.calibration_toml is not None and raw_counted:
         session = read_session(path, raw=True)
-    return dataset_from_session(session, seed)
+    return dataset_from_session(session, seed, min_repetitions, require_levels)
 
 
 def session_files(root: str | Path) -> list[Path]:

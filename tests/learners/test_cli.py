@@ -64,17 +64,25 @@ def test_parse_param() -> None:
 
 
 def test_demonstrations_from_sessions(sessions, demos) -> None:
+    from learners.dataset import dataset_from_file
+
     got, provenance = demonstrations_from_sessions(sessions, ["near", "mid"])
     expected = [d for d in demos if d.variation in ("near", "mid")]
     assert [(d.variation, d.repetition) for d in got] == [(d.variation, d.repetition) for d in expected]
-    for g, e in zip(got, expected, strict=True):
-        assert g.task_points.tolist() == e.task_points.tolist()
-        np.testing.assert_allclose(g.q, e.q, atol=1e-6)
-        np.testing.assert_allclose(g.tau, e.tau, atol=5.1e-5)  # recorded to 0.1 mN·m
-        np.testing.assert_allclose(g.t, e.t, atol=1e-9)
+    # the one road: exactly the demonstrations learners.dataset builds (processed, aligned, t in [0, 1])
+    built = [dataset_from_file(p, 0, min_repetitions=1, require_levels=False) for p in sessions]
+    for g in got:
+        ds = next(ds for ds in built if g.meta["session"] == ds.source)
+        want = ds.variations[g.variation].demo(g.repetition)
+        for name in ("t", "q", "qdot", "tau", "task_points"):
+            np.testing.assert_array_equal(getattr(g, name), getattr(want, name))
+        assert g.t[0] == 0.0 and g.t[-1] == 1.0
+        assert g.task_points.size == next(e for e in expected if e.repetition == g.repetition).task_points.size
     assert provenance["pair"] == "P01" and provenance["task"] == "cup"
     assert provenance["variations"] == ["near", "mid"]
     assert len(provenance["trials"]) == 4
+    # no raw streams in these files: the recorded /interaction, and the provenance says so
+    assert provenance["source"] == "interaction" and any("/interaction" in n for n in provenance["notes"])
 
 
 def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys) -> None:
