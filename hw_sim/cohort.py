@@ -353,7 +353,7 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
         path, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
     ) as writer:
         if session.calibration is not None:
-            writer.attach_calibration(session.calibration.to_toml())
+            writer.attach_calibration(session.calibration.to_toml(), wall_ns=SESSION_WALL_S * 1_000_000_000)
         for a in range(0, n, block):
             b = min(a + block, n)
             while next_event < len(events) and events[next_event][0] < b:

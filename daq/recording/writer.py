@@ -352,10 +352,15 @@ class SessionWriter:
             except OSError as exc:
                 self._fail(exc)
 
-    def attach_calibration(self, toml_text: str | bytes, name: str = "calibration.toml") -> None:
-        """Attach the calibration file (TOML text) as it was when the session ran."""
+    def attach_calibration(
+        self, toml_text: str | bytes, name: str = "calibration.toml", wall_ns: int | None = None
+    ) -> None:
+        """Attach the calibration file (TOML text) as it was when the session ran.
+
+        wall_ns: the attachment's create/log time, UTC ns (default now; offline writers pass their own
+        so that their files are reproducible)."""
         data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
-        now = time.time_ns()
+        now = time.time_ns() if wall_ns is None else int(wall_ns)
         with self._lock:
             self._check_open()
             try:

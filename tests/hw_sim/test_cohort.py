@@ -14,6 +14,7 @@ from hw_sim import cohort as co
 from hw_sim import scenario as sc
 from hw_sim import wrenches as wr
 from rhhi.cli import main
+from rhhi.wiring import CalibrationProcedures
 
 SEED = 11
 
@@ -59,7 +60,7 @@ def body(pair):
 
 @pytest.fixture(scope="module")
 def simulated(pair, body) -> co.SimSession:
-    return co.build_session(pair, "P1", body)
+    return co.build_session(pair, "P1", body, calibrator=CalibrationProcedures())  # as `rhhi sim cohort`
 
 
 def test_session_has_the_recorded_topics_and_metadata(session, pair):
@@ -100,29 +101,28 @@ def test_trials_read_back_are_the_generated_ones(session, pair, body):
         got = session.trials[k]
         want = sc.generate_trial(pair, "P1", k // 4 + 1, k % 4 + 1, body)
         assert got.q.shape == want.q.shape
-        np.testing.assert_allclose(got.q, want.q, atol=TOL_Q, rtol=0)
-        np.testing.assert_allclose(got.qdot, want.qdot, atol=TOL_QDOT, rtol=0)
+        # /interaction holds the daemon's on-line q (MVN's, causally filtered): near the truth, not it
+        rms = np.sqrt(np.mean((got.q - want.q) ** 2, axis=0))
+        assert np.all(rms < 0.05) and np.any(rms > 1e-3)
         np.testing.assert_allclose(got.tau_true, want.tau, atol=TOL_TAU, rtol=0)
         assert got.task_points.tolist() == want.task_points.tolist()
         assert got.task_point_ids.tolist() == [0, 1, 2]
 
 
 def test_recorded_torques_match_the_ground_truth_within_noise_and_bias_drift(simulated, body):
+    from daq.processing import StreamingLowpass
+
     s = simulated
     r = s.readings
-    sd = wr.torque_noise_sd(body, s.q, s.model)
-    # What the daemon subtracts differs from the true bias by the drift since the capture (and
-    # the capture's own noise): map that residual through the body model too.
-    residual = r.bias - (r.wrench - r.gravity - s.wrenches)  # true bias - the subtracted one
-    drift_tau = body.joint_torques(s.q, residual)
-    err = s.tau - s.tau_true - drift_tau
-    assert np.all(np.abs(err) <= 6.0 * sd + 1e-9)
+    np.testing.assert_allclose(r.measured, r.interaction + r.gravity + r.bias + r.noise)
+    # /interaction is the daemon's causal chain; the truth through the same causal 10 Hz filter
+    truth = StreamingLowpass(4, 10.0, 100.0).process(s.tau_true)
     in_trials = np.zeros(s.t_s.shape[0], dtype=bool)
     starts = [i for i, kind, _ in s.events if kind == "trial.start"]
     stops = [i for i, kind, _ in s.events if kind == "trial.stop"]
     for a, b in zip(starts, stops, strict=True):
         in_trials[a : b + 1] = True
-    rms = np.sqrt(np.mean((s.tau - s.tau_true)[in_trials] ** 2, axis=0))
+    rms = np.sqrt(np.mean((s.tau - truth)[in_trials] ** 2, axis=0))
     assert np.all(rms < 0.25)  # N·m per joint in the trials, all error sources together
     assert np.abs(s.tau_true).max() > 2.0  # vs peaks of several N·m
 
@@ -135,7 +135,7 @@ def test_device_topics_are_consistent(session, simulated, body):
         np.testing.assert_array_equal(w["raw"], simulated.readings.raw[:, k])
         quat = session.imu[name]["quaternion"]
         np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-6)
-    rot = matrix_to_quat(simulated.rotations[::500])
+    rot = matrix_to_quat(simulated.tracker[::500])  # what the trackers report (with their errors)
     np.testing.assert_allclose(
         session.imu["forearm"]["quaternion"][::500], rot[:, 2], atol=text_tol(recording.DECIMALS_QUAT)
     )
@@ -143,9 +143,9 @@ def test_device_topics_are_consistent(session, simulated, body):
     assert len(pose["segment_ids"]) == 9 and len(pose["joints"]) == 7
     for i in (0, 4000, 9000):
         joints = {pc: pose["joint_angles_deg"][i, j] for j, pc in enumerate(pose["joints"])}
-        np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q[i], atol=TOL_MVN_Q)
+        np.testing.assert_allclose(q_from_mvn_joint_angles(joints), simulated.q_mvn[i], atol=TOL_MVN_Q)
         segs = {int(sid): pose["quaternions"][i, j] for j, sid in enumerate(pose["segment_ids"])}
-        np.testing.assert_allclose(q_from_mvn_segments(segs), simulated.q[i], atol=TOL_MVN_Q)
+        np.testing.assert_allclose(q_from_mvn_segments(segs), simulated.q_mvn[i], atol=TOL_MVN_Q)
 
 
 def test_quaternions_from_rotations_round_trip():
@@ -166,14 +166,15 @@ def test_quaternions_from_rotations_round_trip():
 
 
 def test_same_seed_gives_the_same_cohort_bit_for_bit(session, pair, body, simulated):
-    again = co.build_session(pair, "P1", body)
-    for name in ("t_s", "q", "qdot", "tau_true", "tau", "wrenches"):
+    again = co.build_session(pair, "P1", body, calibrator=CalibrationProcedures())
+    for name in ("t_s", "q", "qdot", "tau_true", "tau", "wrenches", "q_mvn", "tracker"):
         assert np.array_equal(getattr(again, name), getattr(simulated, name)), name
     assert np.array_equal(again.readings.raw, simulated.readings.raw)
     # The file holds exactly that session (to the recording's fixed decimals): writing is a
     # pure function of it and of fixed clock offsets, so the same seed gives the same file content.
     np.testing.assert_array_equal(session.interaction["t_ns"], simulated.t_ns)
-    np.testing.assert_allclose(session.interaction["q"], simulated.q, atol=TOL_Q, rtol=0)
+    np.testing.assert_allclose(session.interaction["q"], simulated.online.q, atol=TOL_Q, rtol=0)
+    assert again.calibration.to_toml() == simulated.calibration.to_toml() == session.calibration_toml
     np.testing.assert_allclose(session.interaction["tau"], simulated.tau, atol=TOL_TAU, rtol=0)
     np.testing.assert_allclose(session.ground_truth["tau"], simulated.tau_true, atol=TOL_TAU, rtol=0)
     assert session.wall_minus_monotonic_ns == co.WALL_MINUS_MONOTONIC_NS

@@ -102,10 +102,15 @@ def test_variation_levels_move_the_task_postures():
     p3 = {v.label: sc.nominal_task_postures(sc.TASKS["P3"], v) for v in sc.TASKS["P3"].variations}
     assert p3["half/far"][2, sc.SHOULDER_FLEXION] > p3["half/close"][2, sc.SHOULDER_FLEXION]
     assert p3["half/close"][2, sc.FOREARM_PRONATION] > p3["full/close"][2, sc.FOREARM_PRONATION]
-    for posts in (post, p2, p3):
+    for posts in (p2, p3):
         for q in posts.values():
             np.testing.assert_array_equal(q[0], sc.HOME_POSTURE)
             np.testing.assert_array_equal(q[-1], sc.HOME_POSTURE)
+    # P1's start/return mark is in line with the cup: it moves with both factors (TP0 = TP2)
+    for q in post.values():
+        np.testing.assert_array_equal(q[0], q[-1])
+    assert post["far/none"][0, sc.SHOULDER_FLEXION] > post["close/none"][0, sc.SHOULDER_FLEXION]
+    assert post["close/internal"][0, sc.SHOULDER_ROTATION] > post["close/external"][0, sc.SHOULDER_ROTATION]
 
 
 def test_repetitions_vary_in_timing_and_amplitude(pair):
