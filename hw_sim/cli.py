@@ -12,7 +12,9 @@ from hw_sim.errors import SimError
 USER_ERRORS: tuple[type[BaseException], ...] = (SimError,)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction, calibrator: Any = None) -> None:
+    """calibrator: the calibration procedures the cohort's sessions are calibrated with (hw_sim.measurement.
+    Calibrator; the console script wires in calibration's own, rhhi.wiring.CalibrationProcedures)."""
     parser = subparsers.add_parser(
         "sim",
         help="simulated hardware and synthetic cohort",
@@ -55,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cohort.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     cohort.add_argument("--force", action="store_true", help="overwrite session files already in --out")
-    cohort.set_defaults(func=_run_cohort)
+    cohort.set_defaults(func=_run_cohort, calibrator=calibrator)
 
     run = actions.add_parser(
         "run",
@@ -110,7 +112,14 @@ def _run_cohort(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise SimError(f"--out: {out}: expected a directory, got a file")
     paths = write_cohort(
-        out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress, force=args.force
+        out,
+        pairs=args.pairs,
+        seed=args.seed,
+        tasks=tasks,
+        jobs=jobs,
+        progress=not args.no_progress,
+        calibrator=getattr(args, "calibrator", None),
+        force=args.force,
     )
     print(f"wrote {len(paths)} session files to {out}", file=sys.stderr)
     return 0

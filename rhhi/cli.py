@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibration.cli",
     "hw_sim.cli",
     "learners.cli",
+    "learners.export",
     "rhhi.demo",
 )
 
@@ -28,6 +29,10 @@ def _wiring(module: str) -> dict[str, object]:
         from rhhi.wiring import OnlinePrediction
 
         return {"daemon_extensions": (OnlinePrediction(),)}
+    if module == "hw_sim.cli":
+        from rhhi.wiring import CalibrationProcedures
+
+        return {"calibrator": CalibrationProcedures()}
     return {}
 
 

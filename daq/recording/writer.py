@@ -490,13 +490,18 @@ class SessionWriter(BulkWrites):
             except OSError as exc:
                 self._fail(exc)
 
-    def attach_calibration(self, toml_text: str | bytes, name: str = "calibration.toml") -> None:
-        """Attach the calibration file (TOML text) as it was when the session ran."""
-        data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
-        self._attach(name, "application/toml", data)
+    def attach_calibration(
+        self, toml_text: str | bytes, name: str = "calibration.toml", wall_ns: int | None = None
+    ) -> None:
+        """Attach the calibration file (TOML text) as it was when the session ran.
 
-    def _attach(self, name: str, media_type: str, data: bytes) -> None:
-        now = time.time_ns()
+        wall_ns: the attachment's create/log time, UTC ns (default now; offline writers pass their own
+        so that their files are reproducible)."""
+        data = toml_text.encode() if isinstance(toml_text, str) else bytes(toml_text)
+        self._attach(name, "application/toml", data, wall_ns)
+
+    def _attach(self, name: str, media_type: str, data: bytes, wall_ns: int | None = None) -> None:
+        now = time.time_ns() if wall_ns is None else int(wall_ns)
         with self._lock:
             self._check_open()
             try:
