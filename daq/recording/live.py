@@ -95,7 +95,7 @@ class LiveServer(SessionWriter):
     def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
         pass  # a live view has no metadata records; the session file keeps them
 
-    def _attach(self, name: str, media_type: str, data: bytes) -> None:
+    def _attach(self, name: str, media_type: str, data: bytes, wall_ns: int | None = None) -> None:
         pass
 
     def flush(self) -> None:
