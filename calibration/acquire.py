@@ -12,7 +12,6 @@ import numpy as np
 from calibration.errors import CalibrationError
 from calibration.stillness import Stillness, StillnessThresholds, assess_stillness
 from daq import clock
-from daq.can_bus import describe_bus
 from daq.config import LabConfig
 from daq.errors import DaqError
 from daq.samples import ImuSample, WrenchSample
@@ -157,8 +156,8 @@ class LabStreams:
                 w = self._wrenches[s.name]
                 if not w or w[-1][0] < since_ns:
                     out.append(
-                        f"sensor {s.name!r} (command ID 0x{s.command_id:02X} on {describe_bus(self.config)}) "
-                        "sends no wrenches"
+                        f"sensor {s.name!r} (command ID 0x{s.command_id:02X} on {self.config.can.describe()}, "
+                        f"{self.config.source} [can]) sends no wrenches"
                     )
                 if self.trackers:
                     q = self._quats[s.name]
