@@ -82,11 +82,12 @@ def decode_imu(bodies: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     }
 
 
-def decode_prediction(bodies: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """/prediction/<learner> -> {"t_ns" (M,), "tau_hat" (M, 10) N·m}."""
+def decode_prediction(bodies: list[dict[str, Any]]) -> dict[str, Any]:
+    """/prediction/<learner> -> {"t_ns" (M,), "tau_hat" (M, 10) N·m, "flags" [M tuples of flag names]}."""
     return {
         "t_ns": _arr([b["mono_ns"] for b in bodies], np.int64),
         "tau_hat": _arr([b["tau_hat"] for b in bodies]).reshape(-1, N_JOINTS),
+        "flags": [tuple(str(f) for f in b.get("flags", ())) for b in bodies],
     }
 
 

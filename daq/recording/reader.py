@@ -57,7 +57,7 @@ class Session:
     imu[tracker]: {"t_ns", "quaternion" (M, 4), "packet_counter", "sample_time_fine"} (nan where absent);
     pose: {"t_ns", "sample_counter", "time_code_ms", "segment_ids" (S,), "positions" (M, S, 3),
     "quaternions" (M, S, 4), "joints" [(parent, child)], "joint_angles_deg" (M, J, 3)};
-    predictions[learner]: {"t_ns", "tau_hat" (M, 10)}; ground_truth: {"t_ns", "tau"} or None.
+    predictions[learner]: {"t_ns", "tau_hat" (M, 10), "flags" [M tuples of names]}; ground_truth: {"t_ns", "tau"} or None.
     """
 
     path: str
@@ -71,7 +71,7 @@ class Session:
     wrench: dict[str, dict[str, np.ndarray]]
     imu: dict[str, dict[str, np.ndarray]]
     pose: dict[str, Any] | None
-    predictions: dict[str, dict[str, np.ndarray]]
+    predictions: dict[str, dict[str, Any]]
     ground_truth: dict[str, np.ndarray] | None
     diagnostics: list[tuple[int, dict[str, Any]]]
     tf_count: int
@@ -281,7 +281,7 @@ def _device_and_prediction_streams(
     topic_meta = {c.topic: c.metadata for c in channels.values()}
     wrench: _Streams = {}
     imu: _Streams = {}
-    predictions: _Streams = {}
+    predictions: dict[str, dict[str, Any]] = {}
     for topic in sorted(per_topic):
         if topic.startswith("/rft/") and topic.endswith("/wrench"):
             wrench[topic[len("/rft/") : -len("/wrench")]] = decode_wrench_blocks(

@@ -558,6 +558,9 @@ def test_rate_limit_ramps_the_output_and_flags_the_ticks_it_acted_on(model_files
             json.loads(m.data)["flags"] for _, _, m in make_reader(f).iter_messages(topics=[f"/prediction/{learner}"])
         ]
     assert ["rate_limited" in f for f in flags] == limited.tolist()
+    # and read_session returns them (docs/prediction.md)
+    recorded = read_session(path).predictions[learner]["flags"]
+    assert [set(f) for f in recorded] == [set(f) for f in flags]
 
 
 def test_rate_limit_does_not_hold_a_safety_stop_or_idle_output_off_zero(model_files, demos, receiver):
