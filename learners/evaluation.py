@@ -594,7 +594,18 @@ def run_evaluate(
         t2 = time.perf_counter()
         ks = DEFAULT_K_CHOICES if sensitivity_k is None else tuple(sensitivity_k)
         sens = run_sensitivity(
-            built, out, learners, params, seed, workers, dask_address, progress, protocol, results, ks
+            built,
+            out,
+            learners,
+            params,
+            seed,
+            workers,
+            dask_address,
+            progress,
+            protocol,
+            results,
+            ks,
+            evaluate=evaluate,
         )
         paths["sensitivity"] = sens["path"]
         timings["sensitivity_s"] = time.perf_counter() - t2
@@ -613,8 +624,9 @@ def run_evaluate(
         out / "report.md", ds_list, results, analysis, anova, posthoc, summary, example, info
     )
     from learners.fitlog import append_report_sections
+    from learners.sensitivity import sensitivity_markdown
 
-    append_report_sections(paths["report"], records, info, sens)
+    append_report_sections(paths["report"], records, info, sensitivity_markdown(sens) if sens is not None else None)
     return {
         "results": results,
         "analysis": analysis,

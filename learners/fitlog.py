@@ -14,7 +14,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -174,9 +174,13 @@ def selection_summary(records: Mapping[str, Mapping[str, Any]]) -> Any:
 
 
 def append_report_sections(
-    report: Path, records: Mapping[str, Mapping[str, Any]], info: Mapping[str, Any], sensitivity: Any = None
+    report: Path,
+    records: Mapping[str, Mapping[str, Any]],
+    info: Mapping[str, Any],
+    sensitivity_lines: Sequence[str] | None = None,
 ) -> None:
-    """Append to report.md: every parameter of the run, the model selection per persona, the sensitivity."""
+    """Append to report.md: every parameter of the run, the model selection per persona, and the
+    sensitivity section's lines (learners.sensitivity.sensitivity_markdown) when given."""
     from learners.report import markdown_table
 
     lines = ["", "## Parameters of every fit", ""]
@@ -195,7 +199,9 @@ def append_report_sections(
         lines += [markdown_table(sel, 2), ""]
         at_cap = int(sel["at cap"].sum())
         unbracketed = int(sel["not bracketed"].sum())
-        if at_cap or unbracketed:
+        if int(sel["K by BIC"].sum()) == 0:
+            lines += ["K was fixed (n_components) in every fit: no BIC search ran.", ""]
+        elif at_cap or unbracketed:
             lines += [
                 f"**Warning**: {at_cap} fit(s) chose K at the search's cap and {unbracketed} did not bracket "
                 "the BIC minimum (fits.csv, columns k_at_cap, bracketed): their K is set by the search's "
@@ -206,10 +212,8 @@ def append_report_sections(
             lines += ["Every BIC minimum was bracketed inside the search (none at the cap).", ""]
     else:
         lines += ["No learner chose a number of components.", ""]
-    if sensitivity is not None:
-        from learners.sensitivity import sensitivity_markdown
-
-        lines += sensitivity_markdown(sensitivity)
+    if sensitivity_lines is not None:
+        lines += list(sensitivity_lines)
     with open(report, "a", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")
 

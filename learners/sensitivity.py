@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -168,11 +168,13 @@ def run_sensitivity(
     protocol: Mapping[str, Any],
     results: Any,
     k_choices: Sequence[int | None] = DEFAULT_K_CHOICES,
+    *,
+    evaluate: Callable[..., list[dict[str, Any]]],
 ) -> dict[str, Any]:
-    """Run every variant (reusing the main run's fits of the learner a variant does not change)."""
-    import pandas as pd
+    """Run every variant (reusing the main run's fits of the learner a variant does not change).
 
-    from learners.evaluation import evaluate
+    evaluate: learners.evaluation.evaluate (passed in, so this module does not import it back)."""
+    import pandas as pd
 
     if "tpgmm" not in learners or "lut" not in learners:
         raise LearnerError("--sensitivity compares tpgmm with lut: evaluate both (--learners tpgmm,lut)")

@@ -56,7 +56,7 @@ def test_generalises_to_shifted_task_points_better_than_one_gmm(demos):
 
 
 def test_bic_search_picks_the_lowest_bic_and_reports_progress(demos):
-    learner = TpGmm(k_range=(1, 3))
+    learner = TpGmm(k_range=(1, 3), k_patience=None)  # the start range only
     seen = []
     learner.progress = lambda k, bic: seen.append((k, bic))
     learner.fit(demos[:4])
@@ -64,6 +64,14 @@ def test_bic_search_picks_the_lowest_bic_and_reports_progress(demos):
     assert [k for k, _ in seen] == [1, 2, 3] and set(scores) == {1, 2, 3}
     assert learner.model.n_components == min(scores, key=scores.get)
     assert "progress" not in learner.get_params()
+    # the default goes on past the range until 3 K in a row do not improve on the minimum (or the cap)
+    bracketing = TpGmm(k_range=(1, 3), k_cap=12, max_iter=50).fit(demos[:4])
+    info = bracketing.search_info
+    ks = sorted(info["bic_curve"])
+    best = bracketing.model.n_components
+    assert ks[:3] == [1, 2, 3] and best == min(info["bic_curve"], key=info["bic_curve"].get)
+    assert (ks[-1] - best == 3 and info["bracketed"]) or (ks[-1] == 12 and not info["bracketed"])
+    assert info["k_at_cap"] == (best == 12)
 
 
 def test_conditioning_moves_means_by_the_new_offsets(demos):
