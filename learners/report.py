@@ -267,19 +267,19 @@ def plot_outcomes(results: Any, therapist: Any, path: str | Path) -> Path:
     rng = np.random.default_rng(0)
     for ax, measure in zip(axes[0], MEASURES, strict=True):
         for i, persona in enumerate(personas):
-            for g, (label, case, colour, marker) in enumerate(groups):
-                if case is None:
+            for g, (label, gcase, colour, marker) in enumerate(groups):
+                if gcase is None:
                     assert ref is not None
                     vals = ref.loc[ref["persona"] == persona, measure].to_numpy()
                 else:
-                    method = label[: -len(case) - 1]
-                    sel = (means["persona"] == persona) & (means["method"] == method) & (means["case"] == case)
+                    method = label[: -len(gcase) - 1]
+                    sel = (means["persona"] == persona) & (means["method"] == method) & (means["case"] == gcase)
                     vals = means.loc[sel, measure].to_numpy()
                 if not vals.size:
                     continue
                 pos = i - 0.4 + width * (g + 0.5)
                 jitter = rng.uniform(-0.15, 0.15, vals.size) * width
-                filled = case != "generalisation"
+                filled = gcase != "generalisation"
                 ax.scatter(
                     pos + jitter,
                     vals,
