@@ -169,7 +169,10 @@ def _params(name: str, k: int | None, k_range: tuple[int, int]) -> dict[str, Any
     if name != "tpgmm":
         return {}
     params: dict[str, Any] = {"tol": 1e-3, "max_iter": 100}
-    params.update({"n_components": k} if k is not None else {"k_range": list(k_range)})
+    # the demo's "K by BIC over lo..hi" is that range only, on every 8th sample (the study's BIC, on all
+    # samples and bracketing its minimum, takes minutes per fit: docs/evaluation.md, "Model selection")
+    by_bic = {"k_range": list(k_range), "k_patience": None, "search_step": 8}
+    params.update({"n_components": k} if k is not None else by_bic)
     return params
 
 
