@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from calibration.errors import CalibrationError
+from daq import cli_values
 from daq.errors import DaqError
 
 if TYPE_CHECKING:
@@ -41,7 +42,11 @@ def _positive(text: str) -> float:
 
 
 def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
-    p.add_argument("--config", metavar="FILE", help="lab configuration file (default: the embedded simulated lab)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="lab configuration file (required unless --simulate; `rhhi config init` writes one)",
+    )
     if out:
         p.add_argument(
             "--out",
@@ -54,11 +59,16 @@ def _common(p: argparse.ArgumentParser, out: bool = True) -> None:
         help="run against simulated hardware in this process (the 'rhhi.simulators' provider), no lab needed",
     )
     p.add_argument("--simulator", default="lab", metavar="NAME", help="simulated-hardware provider name (default: lab)")
-    p.add_argument("--seed", type=int, default=0, help="simulator seed (with --simulate)")
+    p.add_argument("--seed", type=cli_values.seed, default=0, help="simulator seed (with --simulate)")
 
 
 def _still(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for stillness (default: 60)")
+    p.add_argument(
+        "--timeout",
+        type=cli_values.number(0.0, 3600.0, low_open=True, what="a number of seconds"),
+        default=60.0,
+        help="seconds to wait for stillness (default: 60)",
+    )
     p.add_argument(
         "--still-window",
         type=_positive,
@@ -105,7 +115,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     _common(gravity)
-    gravity.add_argument("--poses", type=int, default=None, help="number of poses, 4-14 (default: 10)")
+    gravity.add_argument(
+        "--poses",
+        type=cli_values.integer(what="a number of poses"),
+        default=None,
+        help="number of poses, 4-14 (default: 10)",
+    )
     gravity.add_argument("--seconds", type=_positive, default=2.0, help="recording per pose in seconds (default: 2)")
     gravity.add_argument(
         "--non-interactive",
@@ -138,6 +153,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sensors.set_defaults(func=_sensors)
 
+    mvn = steps.add_parser(
+        "mvn",
+        help="estimate MVN's joint-angle signs and offsets from a recorded session; write them to the calibration file",
+        description=(
+            "Read SESSION.mcap's MVN stream (segment poses and joint angles both: MVN's Network Streamer sends "
+            "'Position + Quaternion' and 'Joint Angles'), compare q from the joint angles with q from the segment "
+            "poses for the shoulder, elbow and forearm, and store the sign (+1/-1) and zero offset (deg) per joint "
+            "that make them agree in the calibration file's [mvn] table, which the daemon applies. The daemon "
+            "makes the same comparison on-line (/diagnostics, `rhhi daq ctl status`, stderr warnings)."
+        ),
+    )
+    mvn.add_argument("session", metavar="SESSION.mcap", help="a recorded session with MVN poses and joint angles")
+    mvn.add_argument("--config", metavar="FILE", help="lab configuration (for its [calibration] file)")
+    mvn.add_argument(
+        "--out", metavar="FILE", help="calibration file to update (default: the configuration's [calibration] file)"
+    )
+    mvn.add_argument("--dry-run", action="store_true", help="print the estimate, write nothing")
+    mvn.set_defaults(func=_mvn)
+
 
 # ---------------------------------------------------------------- shared plumbing
 
@@ -146,9 +180,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _hardware(args: argparse.Namespace) -> Iterator[tuple[LabConfig, Any]]:
     """(lab configuration that reaches the hardware, simulator or None) for the duration of a command."""
     from daq import clock
-    from daq.config import load_config
+    from daq.config import load_lab_config
 
-    config = load_config(args.config)
+    config = load_lab_config(args.config, args.simulate, f"rhhi calibrate {args.calibrate_command}")
     if not args.simulate:
         yield config, None
         return
@@ -181,7 +215,10 @@ def _thresholds(args: argparse.Namespace) -> StillnessThresholds:
 
 
 def _calibration_path(args: argparse.Namespace, config: LabConfig) -> Path:
-    return Path(args.out) if args.out else Path(config.calibration.file)
+    from daq.output import check_output
+
+    # the file is read, extended and written back (daq.output.atomic_output): refuse a directory now
+    return check_output(Path(args.out) if args.out else Path(config.calibration.file), force=True)
 
 
 def _open_streams(config: LabConfig) -> LabStreams:
@@ -213,6 +250,7 @@ def _bias(args: argparse.Namespace) -> int:
     with _hardware(args) as (config, _sim):
         path = _calibration_path(args, config)
         cal = load_calibration(path, missing_ok=True)
+        cal.check_sensors([s.name for s in config.sensors], str(path))
         streams = _open_streams(config)
         with streams:
             comp = Compensation.from_calibration(cal, streams.sensors, biases=False)
@@ -237,11 +275,37 @@ def _bias(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mvn(args: argparse.Namespace) -> int:
+    from calibration.mvn import estimate_mvn_convention
+    from daq.calibration_file import load_calibration, save_calibration
+    from daq.config import load_config
+
+    config = load_config(args.config)  # only its [calibration] file
+    path = Path(args.out) if args.out else config.calibration.file
+    cal = load_calibration(path, missing_ok=True)
+    estimate = estimate_mvn_convention(args.session, None if cal.mvn is None else cal.mvn.table())
+    print(f"{args.session}: {estimate.samples} MVN samples with segment poses and joint angles")
+    for line in estimate.lines():
+        print("  " + line)
+    if args.dry_run:
+        return 0
+    save_calibration(
+        cal.with_mvn(
+            {**(cal.mvn.signs if cal.mvn else {}), **estimate.signs},
+            {**(cal.mvn.offsets_deg if cal.mvn else {}), **estimate.offsets_deg},
+            method=f"rhhi calibrate mvn {Path(args.session).name}, {estimate.samples} samples",
+        ),
+        path,
+    )
+    print(f"wrote MVN signs and offsets of {', '.join(estimate.signs)} to {path}")
+    return 0
+
+
 def _bias_via_daemon(args: argparse.Namespace) -> int:
     from daq.config import load_config
     from daq.control import ControlClient
 
-    config = load_config(args.config)
+    config = load_config(args.config)  # only its control socket
     params: dict[str, Any] = {"seconds": args.seconds}
     if args.variation:
         params["variation"] = args.variation
@@ -277,6 +341,7 @@ def _gravity(args: argparse.Namespace) -> int:
 
         path = _calibration_path(args, config)
         cal = load_calibration(path, missing_ok=True)
+        cal.check_sensors([s.name for s in config.sensors], str(path))
         streams = _open_streams(config)
         with streams:
             fits = identify_gravity(
@@ -298,10 +363,10 @@ def _gravity(args: argparse.Namespace) -> int:
 
 def _sensors(args: argparse.Namespace) -> int:
     from calibration.sensors import check_sensors, readdress
-    from daq.devices.rft80 import open_bus
+    from daq.can_bus import open_lab_bus
 
     with _hardware(args) as (config, _sim):
-        bus = open_bus(interface=config.can.interface, channel=config.can.channel, bitrate=config.can.bitrate)
+        bus = open_lab_bus(config)
         try:
             if args.readdress:
                 old, *new = args.readdress

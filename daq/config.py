@@ -34,7 +34,7 @@ from daq.settings import (
     ProcessingSettings,
 )
 from daq.tomlcheck import Checker, decode, number_expected, parse_toml, read_toml
-from daq.tomlwriter import dumps
+from daq.tomlwriter import dumps, join_key
 
 DEFAULT_CONFIG_NAME = "default_lab.toml"
 EMBEDDED_SOURCE = "<embedded default_lab.toml>"
@@ -82,13 +82,55 @@ def can_interfaces() -> frozenset[str]:
     return can.interfaces.VALID_INTERFACES
 
 
+# Keys of [can] that are rhhi's own fields; every other key is a python-can Bus keyword, passed through.
+CAN_FIELDS = ("interface", "channel", "bitrate")
+# Bus() keywords that would change how python-can resolves the configuration, not the bus: refused in [can].
+CAN_RESERVED = ("bustype", "context", "config_context", "ignore_config")
+CanOption = str | int | float | bool
+
+
 @dataclass(frozen=True)
 class CanConfig:
-    """The CAN bus all three sensors share: python-can interface name, channel and bitrate (bit/s)."""
+    """The CAN bus all three sensors share, as python-can opens it.
 
-    interface: Annotated[str, text("a python-can interface name")] = "virtual"
-    channel: Annotated[str, text("a non-empty channel name")] = "rhhi"
-    bitrate: Annotated[int, Meta(ge=10_000, le=1_000_000, description="a bitrate (bit/s)")] = 1_000_000
+    A [can] table names the python-can `interface` (required in it), its `channel` and `bitrate`
+    (bit/s); every further key (``fd``, ``data_bitrate``, ``serial``, ``app_name``, ``tty_baudrate``...)
+    is passed to ``can.Bus`` as it is (`options`), and python-can's own configuration is ignored.
+    A lab file without a [can] table (interface None) leaves the bus to python-can's configuration
+    (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``~/.canrc``, ``can.ini``) exactly as
+    ``can.Bus()`` resolves it; `daq.can_bus` opens and describes both.
+    """
+
+    interface: Annotated[str, text("a python-can interface name")] | None = None
+    channel: Annotated[str, text("a non-empty channel name")] | None = None
+    bitrate: Annotated[int, Meta(ge=10_000, le=1_000_000, description="a bitrate (bit/s)")] | None = None
+    options: Annotated[tuple[tuple[str, CanOption], ...], Meta(extra={"in_file": False})] = ()
+
+    @property
+    def from_python_can(self) -> bool:
+        """True when the bus is python-can's own configuration (no [can] table)."""
+        return self.interface is None
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """The keywords for ``can.Bus`` (with ``ignore_config=True``); {} for python-can's own configuration."""
+        if self.interface is None:
+            return {}
+        out: dict[str, Any] = {"interface": self.interface}
+        if self.channel is not None:
+            out["channel"] = self.channel
+        if self.bitrate is not None:
+            out["bitrate"] = self.bitrate
+        out.update(self.options)
+        return out
+
+    def describe(self) -> str:
+        """One short text naming the bus, for messages: ``pcan PCAN_USBBUS1 at 1000000 bit/s``."""
+        if self.interface is None:
+            return "python-can's own configuration (no [can] table)"
+        words = [self.interface, self.channel or "(its default channel)"]
+        if self.bitrate is not None:
+            words.append(f"at {self.bitrate} bit/s")
+        return " ".join(words)
 
 
 @dataclass(frozen=True)
@@ -195,9 +237,12 @@ class RecordingConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """The daemon's Unix-domain control socket (at most 107 bytes: checked in `_check`)."""
+    """The daemon's Unix-domain control socket (at most 107 bytes: checked in `_check`).
 
-    socket_path: Annotated[Path, Meta(description="a Unix socket path")] = Path("/tmp/rhhi-daq.sock")
+    A leading ``$XDG_RUNTIME_DIR`` is the user's private runtime directory (daq.control.resolve_socket_path).
+    """
+
+    socket_path: Annotated[Path, Meta(description="a Unix socket path")] = Path("$XDG_RUNTIME_DIR/rhhi-daq.sock")
 
 
 @dataclass(frozen=True)
@@ -221,13 +266,20 @@ DEFAULT_TORQUE_LIMITS_NM: tuple[float, ...] = (
 )
 
 
+# 20 N·m/s: 0.2 N·m a 10 ms tick, where TP-GMM's output was seen to step by up to 0.9 N·m at a task
+# point; a therapist's torques change far slower (seconds per reach).
+DEFAULT_RATE_LIMIT_NM_PER_S = 20.0
+
+
 @dataclass(frozen=True)
 class PredictionConfig:
     """On-line prediction output: UDP destination of τ̂, per-joint |τ̂| limits (N·m), step budget.
 
     torque_limits_nm: (10,) in JOINT_NAMES order; τ̂ is clipped to ±limit before it is sent.
     In the file, a table keyed by joint name. step_budget_ms: time one learner `step` may take
-    before it is counted as late.
+    before it is counted as late. rate_limit_nm_per_s: the most any joint's sent τ̂ may change per
+    second (a learner's step at a task point must not reach the robot as a step); None ("off") sends
+    the learner's output unchanged. Ticks where it acted carry the flag ``rate_limited``.
     """
 
     host: Host = "127.0.0.1"
@@ -236,6 +288,28 @@ class PredictionConfig:
         tuple[Annotated[float, number("a torque limit in N·m", gt=0.0)], ...], Meta(extra={"keys": JOINT_NAMES})
     ] = DEFAULT_TORQUE_LIMITS_NM
     step_budget_ms: Annotated[float, number("a time in ms", gt=0.0, le=1000.0)] = 5.0
+    rate_limit_nm_per_s: Annotated[
+        Annotated[float, number("a torque rate in N·m/s", gt=0.0, le=1e6)] | None, Meta(extra={"none": "off"})
+    ] = DEFAULT_RATE_LIMIT_NM_PER_S
+
+
+@dataclass(frozen=True)
+class LslOutputConfig:
+    """Lab Streaming Layer outlets (needs the extra ``lsl``): /interaction, each predictor's τ̂, the events.
+
+    enabled: publish them (``rhhi daq run --lsl`` turns it on too). source_id: the prefix of the
+    streams' source IDs, which LabRecorder uses to find a stream again after a restart.
+    """
+
+    enabled: bool = False
+    source_id: Name = "rhhi"
+
+
+@dataclass(frozen=True)
+class OutputsConfig:
+    """Streams for the lab's other tools."""
+
+    lsl: LslOutputConfig = field(default_factory=LslOutputConfig)
 
 
 @dataclass(frozen=True)
@@ -254,6 +328,7 @@ class LabConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
     source: Annotated[str, Meta(extra={"in_file": False})] = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
@@ -279,29 +354,87 @@ class LabConfig:
         return tuple(by_frame[frame] for frame in SENSOR_NAMES)
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str) -> LabConfig:
-        """Build from parsed TOML (`tomllib` output); any wrong value raises `ConfigError`."""
-        return _read_lab(data, Checker(source, ConfigError))
+    def from_mapping(cls, data: Mapping[str, Any], source: str, lab: bool = True) -> LabConfig:
+        """Build from parsed TOML (`tomllib` output); any wrong value raises `ConfigError`.
+
+        lab: the document is a lab's (it must name its devices: `DEVICE_TABLES`); False for the
+        embedded simulated lab's.
+        """
+        return _read_lab(data, Checker(source, ConfigError), lab)
 
 
 # ---------------------------------------------------------------- reading
 
+# What a lab file must name itself: left out, a default would be the simulated lab's (a virtual bus,
+# /dev/ttyUSB0-2, MVN on 127.0.0.1), and the failure would show only later, far from its cause.
+DEVICE_TABLES: dict[str, str] = {
+    "sensors": "three [[sensors]] tables, one per RFT80 (its name, frame and CAN IDs)",
+    "xsens.trackers": "one [[xsens.trackers]] table per sensor (its serial port)",
+    "xsens.mvn": "an [xsens.mvn] table (the UDP host and port MVN streams to)",
+}
+CONFIG_INIT_HINT = "`rhhi config init --out lab.toml` writes a commented one to start from"
 
-def load_config(path: str | Path | None = None) -> LabConfig:
-    """Read a lab configuration file; None reads the embedded default (the simulated lab)."""
+
+def load_config(path: str | Path | None = None, require_devices: bool = False) -> LabConfig:
+    """Read a lab configuration file; None reads the embedded default (the simulated lab).
+
+    require_devices: the file must name its devices (`DEVICE_TABLES`), as every command that opens
+    them asks (`load_lab_config`, `rhhi config check`); a command that only reads the control
+    socket's path, or a simulator that replaces the devices, need not. A file's [can] table may be
+    left out, and then the bus is python-can's own configuration.
+    """
     if path is None:
         raw = resources.files("daq").joinpath(DEFAULT_CONFIG_NAME).read_bytes()
         checker = Checker(EMBEDDED_SOURCE, ConfigError)
         data = parse_toml(raw, checker)
-    else:
-        data, checker = read_toml(path, ConfigError)
-    return _read_lab(data, checker)
+        return _read_lab(data, checker, lab=False)
+    data, checker = read_toml(path, ConfigError)
+    return _read_lab(data, checker, lab=require_devices)
 
 
-def _read_lab(data: object, checker: Checker) -> LabConfig:
+def _read_lab(data: object, checker: Checker, lab: bool) -> LabConfig:
+    options: tuple[tuple[str, CanOption], ...] = ()
+    if isinstance(data, Mapping):
+        if lab:
+            _require_devices(data, checker)
+        if isinstance(data.get("can"), Mapping):
+            table = data["can"]
+            options = _can_options(table, checker)
+            data = {**data, "can": {k: v for k, v in table.items() if k in CAN_FIELDS}}
+            if "interface" not in table:
+                checker.fail(
+                    "can.interface",
+                    "a python-can interface name (a [can] table names its bus; leave the table out to use "
+                    "python-can's own configuration: CAN_INTERFACE, ~/.canrc, can.ini)",
+                )
     cfg = replace(decode(data, LabConfig, checker), source=checker.source)
+    if options:
+        cfg = replace(cfg, can=replace(cfg.can, options=options))
     _check(cfg, checker)
     return cfg
+
+
+def _require_devices(data: Mapping[str, Any], checker: Checker) -> None:
+    for key, what in DEVICE_TABLES.items():
+        table: Any = data
+        for part in key.split("."):
+            table = table.get(part) if isinstance(table, Mapping) else None
+        if table is None:
+            checker.fail(key, f"{what}: a lab configuration names its devices ({CONFIG_INIT_HINT})")
+
+
+def _can_options(table: Mapping[str, Any], checker: Checker) -> tuple[tuple[str, CanOption], ...]:
+    """The [can] keys that are python-can Bus keywords (everything but `CAN_FIELDS`), checked for type."""
+    out: list[tuple[str, CanOption]] = []
+    for key, value in table.items():
+        if key in CAN_FIELDS:
+            continue
+        if key in CAN_RESERVED or not key.isidentifier():
+            checker.fail(join_key("can", key), "a python-can Bus keyword (interface, channel, bitrate or its own)")
+        if not isinstance(value, str | int | float | bool):
+            checker.fail(join_key("can", key), "a string, number or boolean (passed to python-can's Bus)", value)
+        out.append((key, value))
+    return tuple(out)
 
 
 class HexShown(int):
@@ -314,7 +447,7 @@ class HexShown(int):
 def _check(cfg: LabConfig, checker: Checker) -> None:
     """The checks across fields and those msgspec cannot state, in the order of the file."""
     interfaces = can_interfaces()
-    if cfg.can.interface not in interfaces:
+    if cfg.can.interface is not None and cfg.can.interface not in interfaces:
         checker.fail("can.interface", "one of " + ", ".join(repr(n) for n in sorted(interfaces)), cfg.can.interface)
     _check_sensors(cfg.sensors, checker)
     _check_trackers(cfg.xsens.trackers or (), cfg.sensors, checker)
@@ -368,8 +501,17 @@ def _check_trackers(trackers: tuple[TrackerConfig, ...], sensors: tuple[SensorCo
 
 
 def config_to_mapping(cfg: LabConfig) -> dict[str, Any]:
-    """The TOML document of `cfg`, every key written (defaults filled in)."""
-    return to_document(cfg)
+    """The TOML document of `cfg`, every key written (defaults filled in).
+
+    The [can] table is written only when the configuration has one (python-can's own configuration
+    otherwise), its python-can keywords beside interface, channel and bitrate.
+    """
+    doc = to_document(cfg)
+    if cfg.can.from_python_can:
+        doc.pop("can", None)
+    else:
+        doc["can"] = {**doc.get("can", {}), **dict(cfg.can.options)}
+    return doc
 
 
 def config_to_toml(cfg: LabConfig) -> str:
@@ -387,3 +529,27 @@ def _one_line(text: str) -> str:
 def default_config_text() -> str:
     """The embedded default configuration file, comments included."""
     return resources.files("daq").joinpath(DEFAULT_CONFIG_NAME).read_text(encoding="utf-8")
+
+
+LAB_TEMPLATE_NAME = "lab_template.toml"
+
+
+def lab_template_text() -> str:
+    """The commented starting configuration `rhhi config init` writes (a lab's, not the simulator's)."""
+    return resources.files("daq").joinpath(LAB_TEMPLATE_NAME).read_text(encoding="utf-8")
+
+
+def load_lab_config(path: str | Path | None, simulate: bool, command: str) -> LabConfig:
+    """The configuration a command that opens devices runs with: a lab file, or the embedded lab with --simulate.
+
+    No silent fallback: without --config the embedded default is the simulated lab, and its
+    devices (a virtual bus, /dev/ttyUSB0-2, MVN on 127.0.0.1) are only the simulator's.
+    """
+    if path is None and not simulate:
+        raise ConfigError(
+            command,
+            "--config",
+            f"a lab configuration FILE naming the lab's devices ({CONFIG_INIT_HINT}), "
+            "or --simulate for the embedded simulated lab",
+        )
+    return load_config(path, require_devices=not simulate)

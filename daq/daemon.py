@@ -20,6 +20,7 @@ speed, so an accelerated simulation tolerates the same real-time hiccups.
 
 from __future__ import annotations
 
+import functools
 import re
 import sys
 import threading
@@ -44,14 +45,19 @@ from daq.events import (
     EVENT_MARK,
     EVENT_SESSION_START,
     EVENT_SESSION_STOP,
+    EVENT_STREAM_REFUSED,
+    EVENT_STREAM_RESTART,
+    EVENT_THREAD_DIED,
     EVENT_TRIAL_START,
     EVENT_TRIAL_STOP,
 )
 from daq.lab_devices import LabDevices, stale_streams
+from daq.mvn_check import PoseCrossCheck
 from daq.processing import Compensation
 from daq.recording.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
+from daq.supervision import ThreadWatch
 from daq.sync import DeviceClock, GridResampler, StreamSpec, Tick
 
 if TYPE_CHECKING:
@@ -96,6 +102,7 @@ class Daemon:
         self.config = config
         self.calibration = NO_CALIBRATION if calibration is None else calibration
         self.calibration_path = None if calibration_path is None else Path(calibration_path)
+        self.calibration.check_sensors([s.name for s in config.sensors], str(calibration_path or "calibration"))
         self.out_dir = Path(config.recording.directory if out_dir is None else out_dir)
         self.allow_missing = allow_missing
         self.startup_timeout_s = startup_timeout_s
@@ -134,11 +141,35 @@ class Daemon:
         self._thread: threading.Thread | None = None
         self._mvn_joints_seen = False
         self._pose_joiner = MvnSampleJoiner()
+        self.mvn_check: PoseCrossCheck | None = None  # set by start()
         self._last_push_ns: dict[str, int] = {}
         self.session_path: Path | None = None
         self.last_session: dict[str, Any] | None = None
         self.pose_errors = 0
         self.tick_errors = 0
+        self.thread_watch = ThreadWatch(self._thread_died)  # deaths: the command exits non-zero
+
+    @property
+    def faults(self) -> list[dict[str, str]]:
+        """The daemon's threads that died ({thread, error}); non-empty means `rhhi daq run` exits 1."""
+        return list(self.thread_watch.deaths)
+
+    def _thread_died(self, thread: str, error: str) -> None:
+        self._warn(f"thread {thread} died ({error}); the daemon goes on without it and will exit non-zero")
+        self._event(EVENT_THREAD_DIED, thread=thread, error=error)
+
+    def _device_notice(self, device: str, kind: str, fields: dict[str, Any]) -> None:
+        """A stream restarted (a gap, its clock mapping starts afresh) or all its data is being refused."""
+        if kind in ("restart", "source"):
+            self._mvn_clock = DeviceClock(int(2e9 * self.speed), 32, 1000.0)
+            self.diagnostics.clock_reset("q")
+            self._warn(f"{device}: a new stream ({kind} {fields}); the gap is recorded, samples accepted again")
+            self._event(EVENT_STREAM_RESTART, device=device, cause=kind, **fields)
+        elif kind == "rejecting":
+            self._warn(f"{device}: every datagram refused for {fields['seconds']} s ({fields['text']}): q is stale")
+            self._event(EVENT_STREAM_REFUSED, device=device, seconds=fields["seconds"], refused=fields["refused"])
+        elif kind == "accepting":
+            self._warn(f"{device}: samples accepted again after {fields['after_s']:.2f} s")
 
     # ------------------------------------------------------------------------------------ set-up
     def _warn(self, text: str) -> None:
@@ -170,9 +201,13 @@ class Daemon:
         if self._started:
             raise DaqError("daemon: already started")
         self._started = True
+        self.thread_watch.install()
         from daq.body import q_from_mvn_joint_angles, q_from_mvn_segments
 
         self._q_from_joints, self._q_from_segments = q_from_mvn_joint_angles, q_from_mvn_segments
+        if self.calibration.mvn is not None:  # the lab's measured MVN convention (rhhi calibrate mvn)
+            self._q_from_joints = functools.partial(q_from_mvn_joint_angles, table=self.calibration.mvn.table())
+        self.mvn_check = PoseCrossCheck(self._q_from_joints, self._warn)
         self.speed = max(1.0, clock.speed())
         cfg = self.config
         self._build_processing(cfg.subject.height_m, cfg.subject.mass_kg)
@@ -206,7 +241,12 @@ class Daemon:
 
     def _start_devices(self) -> None:
         self.devices = LabDevices(
-            self.config, [t for t in self.trackers if t is not None], self.speed, self.startup_timeout_s, self._warn
+            self.config,
+            [t for t in self.trackers if t is not None],
+            self.speed,
+            self.startup_timeout_s,
+            self._warn,
+            self._device_notice,
         )
         self.devices.start(self._on_wrench, self._on_imu, self._on_pose)
         self.devices_info, self.missing = self.devices.info, self.devices.missing
@@ -257,6 +297,8 @@ class Daemon:
     def _on_pose(self, sample: PoseSample) -> None:
         for whole in self._pose_joiner.join(sample):
             self.consumers.raw(whole)
+            if self.mvn_check is not None:
+                self.mvn_check.add(whole)
         try:
             if sample.joints:
                 q = self._q_from_joints(sample.joints)
@@ -279,36 +321,32 @@ class Daemon:
     def _process_loop(self) -> None:
         """Emit ticks as they become ready.
 
-        The bounded wait counts only time this thread was awake to see: when the whole process was
-        starved by the host (this loop ran again much later than its own timeout), the readers' data is
-        sitting in the OS buffers, so the stall is not held against the streams; the allowance is
-        dropped as soon as the grid has caught up, so a stream that is really late still expires
-        after the configured wait.
+        When the whole process was starved by the host (this loop ran again much later than its own
+        timeout), the readers' data is sitting in the OS buffers and they have not had their turn yet:
+        for the next max_wait no stream is given up on. After that the resampler's own rule holds (it
+        waits longer only for a stream that is still delivering), so a stall never accumulates into a
+        grid that runs seconds behind its devices.
         """
         rs = self.resampler
         max_wait_ns = rs.max_wait_ns
         speed = clock.speed()
-        period_ns = rs.period_ns
         stall_limit_ns = int(0.025e9 * speed)  # the loop's own timeout is at most 20 ms (real)
-        stalled_ns = 0
+        hold_until_ns: int | None = None
         last_ns = clock.monotonic_ns()
         while not self._stop_processing.is_set():
             self._wake.clear()
             now = clock.monotonic_ns()
             if now - last_ns > stall_limit_ns:
-                stalled_ns += now - last_ns - stall_limit_ns
+                hold_until_ns = now + max_wait_ns
                 self.diagnostics.stalls += 1
             last_ns = now
-            ticks = rs.poll(now - stalled_ns)
-            nxt = rs.next_tick_ns()
-            if stalled_ns and (nxt is None or nxt > now - period_ns):
-                stalled_ns = 0  # caught up: the allowance has served
+            ticks = rs.poll(now, hold_until_ns)
             if len(ticks) > 3:
                 self.diagnostics.tick_overruns += 1
             for tick in ticks:
                 try:
                     self._handle_tick(tick)
-                except Exception as exc:  # a bug in one tick must not stop acquisition
+                except BaseException as exc:  # a bug (or a SystemExit of plugin code) in one tick: not fatal
                     self.tick_errors += 1
                     self._warn(f"tick {tick.t_ns}: {type(exc).__name__}: {exc}")
                 with self._processed:
@@ -377,6 +415,7 @@ class Daemon:
             "pose_errors": self.pose_errors,
             "tick_errors": self.tick_errors,
             "missing_at_start": list(self.missing),
+            "mvn_check": None if self.mvn_check is None else self.mvn_check.report(),
         }
         return self.diagnostics.record(clock.monotonic_ns(), self.device_counters(), extra)
 
@@ -609,6 +648,8 @@ class Daemon:
             "stale": stale_streams(self.device_counters()),
             "missing_at_start": list(self.missing),
             "prediction": None if self.predictor is None else self.predictor.status(),
+            "faults": self.faults,
+            "mvn_check": None if self.mvn_check is None else self.mvn_check.report(),
         }
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -651,6 +692,9 @@ class Daemon:
         self._stopped = True
         if self.control is not None:
             self.control.stop()
+        if self._thread is not None and not self._thread.is_alive() and not self._stop_processing.is_set():
+            if not any(d["thread"] == self._thread.name for d in self.thread_watch.deaths):
+                self.thread_watch.died(self._thread.name, "ended without an error")
         if self.state.session is not None and self._thread is not None:
             self._catch_up(clock.monotonic_ns())  # the devices' last second is still being processed
         self._stop_devices()
@@ -664,6 +708,7 @@ class Daemon:
                 result = self._close_session(reason=reason)
                 self.state = SessionState()
         self.consumers.close()
+        self.thread_watch.uninstall()
         return result
 
     def __enter__(self) -> Daemon:

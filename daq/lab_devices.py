@@ -13,9 +13,10 @@ import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
+from daq.can_bus import describe_bus, open_lab_bus
 from daq.config import LabConfig, TrackerConfig
 from daq.devices.mvn import MvnReceiver
-from daq.devices.rft80 import Rft80Bus, Rft80Sensor, open_bus
+from daq.devices.rft80 import Rft80Bus, Rft80Sensor
 from daq.devices.xbus import XbusTrackerDriver
 from daq.errors import DaqError, DeviceError
 from daq.samples import ImuSample, PoseSample, WrenchSample
@@ -34,12 +35,14 @@ class LabDevices:
         speed: float = 1.0,
         startup_timeout_s: float = 5.0,
         warn: Callable[[str], None] = print,
+        notice: Callable[[str, str, dict[str, Any]], None] | None = None,
     ) -> None:
         self.config = config
         self.trackers = trackers
         self.speed = speed
         self.startup_timeout_s = startup_timeout_s
         self.warn = warn
+        self.notice = notice  # notice(device, kind, fields): a stream restarted, or is being refused
         self.info: dict[str, Any] = {}
         self.missing: list[str] = []
         self._bus: can.BusABC | None = None
@@ -60,10 +63,8 @@ class LabDevices:
 
     def _start_rft80(self, on_wrench: Callable[[WrenchSample], None]) -> None:
         cfg, speed = self.config, self.speed
-        kwargs: dict[str, Any] = {"interface": cfg.can.interface, "channel": cfg.can.channel}
-        if cfg.can.interface not in ("virtual",):
-            kwargs["bitrate"] = cfg.can.bitrate
-        self._bus = open_bus(**kwargs)
+        self._bus = open_lab_bus(cfg)
+        bus = describe_bus(cfg)
         self.rft80 = Rft80Bus(
             self._bus,
             [Rft80Sensor.from_config(s) for s in cfg.sensors],
@@ -72,7 +73,7 @@ class LabDevices:
             restart_interval_s=0.5 * speed,
         )
         self.rft80.start()
-        for s in cfg.sensors:
+        for i, s in enumerate(cfg.sensors):
             driver = self.rft80[s.name]
             try:
                 info: dict[str, Any] = driver.identity()
@@ -81,7 +82,7 @@ class LabDevices:
                 info.update(command_id=s.command_id, tx1_id=s.tx1_id, tx2_id=s.tx2_id, frame=s.frame)
                 self.info[f"rft80/{s.name}"] = info
             except DeviceError as exc:
-                self.missing.append(f"RFT80 {s.name}: {exc}")
+                self.missing.append(f"{exc} (on {bus}; ID set by {cfg.source} sensors[{i}].command_id)")
         for s in cfg.sensors:
             self.rft80[s.name].start_streaming()  # a sensor that did not answer starts when it comes
 
@@ -100,8 +101,15 @@ class LabDevices:
             d.start()
             self.xbus[t.name] = d
         mvn = self.config.xsens.mvn
+        notice = self.notice
         self.mvn = MvnReceiver(
-            on_pose, host=mvn.host, port=mvn.port, character_id=mvn.character_id, stale_timeout_s=0.5 * speed
+            on_pose,
+            host=mvn.host,
+            port=mvn.port,
+            character_id=mvn.character_id,
+            stale_timeout_s=0.5 * speed,
+            on_notice=None if notice is None else (lambda kind, fields: notice("mvn", kind, fields)),
+            reject_warn_s=1.0 * speed,
         )
         self.mvn.start()
 
@@ -117,18 +125,20 @@ class LabDevices:
                 elif self.xbus[name].device_id is not None and self.xbus[name].received:
                     pending.discard(name)
             time.sleep(0.02)
+        keys = {t.name: f"xsens.trackers[{i}].port" for i, t in enumerate(self.config.xsens.trackers or ())}
         for name, d in self.xbus.items():
             if name in pending:
                 self.missing.append(
-                    f"tracker {name} on {d.port}: not configured within {self.startup_timeout_s} s "
-                    f"({d.errors[-1] if d.errors else 'no answer'})"
+                    f"tracker {name} on {d.port} ({self.config.source} {keys.get(name, 'xsens.trackers')}): "
+                    f"not configured within {self.startup_timeout_s} s ({d.errors[-1] if d.errors else 'no answer'})"
                 )
             else:
                 self.info[f"xsens/{name}"] = {"device_id": f"0x{d.device_id:08X}", "port": d.port, "rate_hz": d.rate_hz}
         mvn = self.config.xsens.mvn
         if "mvn" in pending:
             self.missing.append(
-                f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} within {self.startup_timeout_s} s"
+                f"MVN stream: nothing received on UDP {mvn.host}:{mvn.port} ({self.config.source} xsens.mvn.host, "
+                f".port, .character_id {mvn.character_id}) within {self.startup_timeout_s} s"
             )
         else:
             self.info["mvn"] = {"host": mvn.host, "port": mvn.port, "character_id": mvn.character_id}

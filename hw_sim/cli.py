@@ -6,12 +6,15 @@ import argparse
 import sys
 from typing import Any
 
+from daq import cli_values
 from hw_sim.errors import SimError
 
 USER_ERRORS: tuple[type[BaseException], ...] = (SimError,)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction, calibrator: Any = None) -> None:
+    """calibrator: the calibration procedures the cohort's sessions are calibrated with (hw_sim.measurement.
+    Calibrator; the console script wires in calibration's own, rhhi.wiring.CalibrationProcedures)."""
     parser = subparsers.add_parser(
         "sim",
         help="simulated hardware and synthetic cohort",
@@ -31,8 +34,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "same --seed gives the same cohort."
         ),
     )
-    cohort.add_argument("--pairs", type=int, default=14, help="number of therapist-patient pairs (default 14)")
-    cohort.add_argument("--seed", type=int, default=0, help="cohort seed (default 0)")
+    cohort.add_argument(
+        "--pairs",
+        type=cli_values.integer(1, 10_000, "a number of pairs"),
+        default=14,
+        help="number of therapist-patient pairs (default 14)",
+    )
+    cohort.add_argument("--seed", type=cli_values.seed, default=0, help="cohort seed (default 0)")
     cohort.add_argument("--out", required=True, help="output directory (created if missing)")
     cohort.add_argument(
         "--tasks",
@@ -43,12 +51,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cohort.add_argument(
         "--jobs",
-        type=int,
+        type=cli_values.integer(1, 64, "a number of workers"),
         default=None,
         help="worker processes, one session file each at a time (default: CPU count, at most 4)",
     )
     cohort.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
-    cohort.set_defaults(func=_run_cohort)
+    cohort.add_argument("--force", action="store_true", help="overwrite session files already in --out")
+    cohort.set_defaults(func=_run_cohort, calibrator=calibrator)
 
     run = actions.add_parser(
         "run",
@@ -64,12 +73,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     run.add_argument("--config", required=True, help="lab configuration TOML file (see `rhhi config show`)")
-    run.add_argument("--pair", type=int, default=1, help="which pair of the cohort plays (default 1)")
-    run.add_argument("--seed", type=int, default=0, help="cohort seed (default 0)")
-    run.add_argument("--task", default="P1", help="P1 (reach_cup), P2 (spoon_transport) or P3 (jug_pour); default P1")
-    run.add_argument("--speed", type=float, default=1.0, help="simulated seconds per real second (default 1)")
     run.add_argument(
-        "--duration", type=float, default=None, help="stop after this many simulated seconds (default: until Ctrl-C)"
+        "--pair",
+        type=cli_values.integer(1, 10_000, "a 1-based pair number"),
+        default=1,
+        help="which pair of the cohort plays (default 1)",
+    )
+    run.add_argument("--seed", type=cli_values.seed, default=0, help="cohort seed (default 0)")
+    run.add_argument("--task", default="P1", help="P1 (reach_cup), P2 (spoon_transport) or P3 (jug_pour); default P1")
+    run.add_argument(
+        "--speed", type=cli_values.speed_factor, default=1.0, help="simulated seconds per real second (default 1)"
+    )
+    run.add_argument(
+        "--duration",
+        type=cli_values.positive_seconds,
+        default=None,
+        help="stop after this many simulated seconds (default: until Ctrl-C)",
     )
     run.add_argument("--mvn-rate", type=int, default=100, choices=(60, 100, 240), help="MVN stream rate (Hz)")
     run.add_argument("--ports-json", default=None, help="write {tracker name: pty path} to this JSON file")
@@ -92,7 +111,16 @@ def _run_cohort(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise SimError(f"--out: {out}: expected a directory, got a file")
-    paths = write_cohort(out, pairs=args.pairs, seed=args.seed, tasks=tasks, jobs=jobs, progress=not args.no_progress)
+    paths = write_cohort(
+        out,
+        pairs=args.pairs,
+        seed=args.seed,
+        tasks=tasks,
+        jobs=jobs,
+        progress=not args.no_progress,
+        calibrator=getattr(args, "calibrator", None),
+        force=args.force,
+    )
     print(f"wrote {len(paths)} session files to {out}", file=sys.stderr)
     return 0
 
@@ -109,6 +137,10 @@ def _run_lab(args: argparse.Namespace) -> int:
         raise SimError(f"--pair: expected a 1-based pair number, got {args.pair}")
     config = load_config(args.config)
     persona = sc.task_spec(args.task).persona
+    if args.ports_json:
+        from daq.output import check_output
+
+        check_output(args.ports_json, force=True)  # a directory or a missing one: now, not once running
 
     def ready(ports: dict[str, str]) -> None:
         for name, path in ports.items():
@@ -116,7 +148,9 @@ def _run_lab(args: argparse.Namespace) -> int:
         if args.ports_json:
             import json
 
-            with open(args.ports_json, "w", encoding="utf-8") as f:
+            from daq.output import atomic_output
+
+            with atomic_output(args.ports_json, force=True, text=True) as f:  # a directory: one line
                 json.dump(ports, f, indent=1)
         print(
             f"simulated lab running ({config.can.interface}:{config.can.channel}, MVN to "

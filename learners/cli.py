@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from daq import cli_values
 from learners.errors import DatasetError, LearnerError
 from learners.params import parse_learner_names, parse_learner_params, parse_params, parse_variations
 
@@ -90,6 +91,9 @@ def cmd_learners_check(args: argparse.Namespace) -> int:
         except AssertionError as exc:
             failures += 1
             print(f"FAIL {check.__name__}: {' '.join(str(exc).split())}")
+        except (Exception, SystemExit) as exc:  # the plugin broke the check itself: a failure, the run goes on
+            failures += 1
+            print(f"FAIL {check.__name__}: raised {type(exc).__name__}: {' '.join(str(exc).split())}")
         else:
             print(f"ok   {check.__name__}")
     print(f"{args.name}: {len(CHECKS) - failures}/{len(CHECKS)} conformance checks passed")
@@ -104,61 +108,52 @@ def demonstrations_from_sessions(
     variations: Sequence[str],
     pair: str | None = None,
     task: str | None = None,
+    seed: int = 0,
 ) -> tuple[list[Any], dict[str, Any]]:
     """Demonstrations (learners.base.Demonstration) of `variations` from session files, and provenance.
 
-    NOTE: this uses the recorded trials as they are (the on-line processed
-    q, q̇, τ on the 100 Hz grid, time in s from the trial's start). The paper's
-    off-line processing (zero-phase filtering, DTW alignment, [0, 1] time) is
-    learners.dataset's, which `rhhi evaluate` uses; `rhhi train` has not been
-    switched to it yet (it would need variation levels in every session, which
-    training itself does not).
-    Raises DatasetError (or daq's RecordingError for unreadable files).
+    The one road (learners.dataset.dataset_from_file, as `rhhi evaluate` builds them): raw device
+    streams + the attached calibration -> bias, cuff gravity, torque mapping, the paper's
+    zero-phase filters, DTW alignment within each variation (reference drawn under `seed`), time in
+    [0, 1]; the recorded /interaction only for sessions without raw streams or calibration (the
+    provenance's "notes" say so). Raises DatasetError (or daq's RecordingError for unreadable files).
     """
-    import numpy as np
-
-    from daq.recording import read_session
-    from learners.base import Demonstration
-    from learners.errors import DemonstrationError
+    from learners.dataset import dataset_from_file
 
     wanted = list(variations)
-    demos: list[Demonstration] = []
+    demos: list[Any] = []
     used: list[dict[str, Any]] = []
     pairs: set[str] = set()
     tasks: set[str] = set()
     seen_variations: set[str] = set()
+    notes: list[str] = []
+    processing: set[str] = set()
     for path in paths:
-        session = read_session(path, raw=False)
-        meta = session.metadata
-        s_pair, s_task = str(meta.get("pair", "")), str(meta.get("task", ""))
-        if (pair is not None and s_pair != pair) or (task is not None and s_task != task):
+        # every usable trial counts for training (the protocol's 4 repetitions and factor levels are evaluate's)
+        ds = dataset_from_file(path, seed, min_repetitions=1, require_levels=False)
+        if (pair is not None and ds.pair != pair) or (task is not None and task not in (ds.task, ds.persona)):
             continue
-        for trial in session.trials:
-            label = str(trial.variation)
-            seen_variations.add(label)
-            if label not in wanted:
+        seen_variations |= set(ds.variations) | set(ds.excluded)
+        notes += [f"{Path(path).name}: {n}" for n in ds.notes]
+        for label in wanted:
+            if label in ds.excluded:
+                raise DatasetError(f"{path}: variation {label!r}: excluded ({ds.excluded[label]})")
+            var = ds.variations.get(label)
+            if var is None:
                 continue
-            where = f"{path}: trial {trial.index} (variation {label!r}, repetition {trial.repetition})"
-            if trial.task_points.size == 0:
-                raise DatasetError(f"{where}: task_points: no task-point marks in this trial")
-            order = np.argsort(trial.task_point_ids, kind="stable")
-            try:
-                demo = Demonstration(
-                    t=trial.t,
-                    q=trial.q,
-                    qdot=trial.qdot,
-                    tau=trial.tau,
-                    task_points=trial.task_points[order],
-                    variation=label,
-                    repetition=int(trial.repetition) if trial.repetition is not None else 0,
-                    meta={"session": str(path), "trial": trial.index},
+            for demo in var.demos:
+                demos.append(demo)
+                used.append(
+                    {
+                        "session": str(path),
+                        "trial": demo.meta.get("trial"),
+                        "variation": label,
+                        "repetition": demo.repetition,
+                    }
                 )
-            except (DemonstrationError, TypeError, ValueError) as exc:
-                raise DatasetError(f"{where}: {exc}") from exc
-            demos.append(demo)
-            pairs.add(s_pair)
-            tasks.add(s_task)
-            used.append({"session": str(path), "trial": trial.index, "variation": label, "repetition": demo.repetition})
+            pairs.add(ds.pair)
+            tasks.add(ds.task)
+            processing.add(ds.chain)
     if not demos:
         filters = "".join(f" {k} {v!r}" for k, v in (("pair", pair), ("task", task)) if v is not None)
         present = ", ".join(sorted(seen_variations)) or "none"
@@ -181,7 +176,11 @@ def demonstrations_from_sessions(
         "task": next(iter(tasks)),
         "variations": wanted,
         "trials": used,
-        "processing": "recorded trials as read by daq.recording.read_session (no off-line filtering)",
+        "seed": seed,
+        "source": ",".join(sorted(processing)),
+        "processing": "learners.dataset.dataset_from_file (as rhhi evaluate): "
+        + ("raw device streams with the attached calibration" if processing == {"raw"} else "see notes"),
+        "notes": notes,
     }
     return demos, provenance
 
@@ -247,18 +246,24 @@ def cmd_train(args: argparse.Namespace) -> int:
     import datetime
     import importlib.metadata
 
+    from daq.output import check_output
     from learners import registry
+    from learners.base import model_path
 
     _quiet_registry()
+    out_path = check_output(model_path(args.out), force=args.force)  # before the fit, not after it
     params = parse_params(args.param)
     learner = registry.create_learner(args.learner, **params)  # fail fast on names and parameters
     variations = parse_variations(args.variations)
-    demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task)
+    demos, provenance = demonstrations_from_sessions(args.sessions, variations, args.pair, args.task, args.seed)
     print(
         f"{len(demos)} demonstrations of {', '.join(variations)} from {len(args.sessions)} "
-        f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r})",
+        f"session file(s) (pair {provenance['pair']!r}, task {provenance['task']!r}, "
+        f"source {provenance['source']})",
         file=sys.stderr,
     )
+    for note in provenance["notes"]:
+        print(f"note: {note}", file=sys.stderr)
     fit_with_progress(learner, demos, show=not args.no_progress)
     try:
         rhhi_version = importlib.metadata.version("rhhi")
@@ -273,9 +278,31 @@ def cmd_train(args: argparse.Namespace) -> int:
     from learners.task_frames import store_task_frames
 
     store_task_frames(learner, demos)
-    out = learner.save(args.out)
+    selection = describe_selection(learner)
+    if selection:
+        learner.provenance["model_selection"] = dict(getattr(learner, "search_info", {}))
+    out = learner.save(out_path, force=args.force)
     print(f"wrote {out} ({learner.name}, {len(demos)} demonstrations)")
+    if selection:
+        print(selection)
     return 0
+
+
+def describe_selection(learner: Any) -> str:
+    """One line on a learner's model selection (K by BIC), with a warning when K is at the cap; '' if none."""
+    info = getattr(learner, "search_info", None)
+    if not isinstance(info, dict) or "k" not in info:
+        return ""
+    curve = info.get("bic_curve") or {}
+    if not curve:
+        return f"K = {info['k']} (fixed)"
+    ks = sorted(int(k) for k in curve)
+    line = f"K = {info['k']} chosen by BIC over K = {ks[0]}..{ks[-1]}"
+    if info.get("k_at_cap"):
+        line += f" — WARNING: K is at the search's cap ({info.get('k_cap')}); the BIC minimum was not found"
+    elif not info.get("bracketed", True):
+        line += " — WARNING: the BIC minimum is not bracketed (it may lie beyond the last K tried)"
+    return line
 
 
 # --------------------------------------------------------------------------- rhhi evaluate
@@ -283,6 +310,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from learners.evaluation import run_evaluate
+    from learners.sensitivity import parse_k_choices
 
     _quiet_registry()
     learners = parse_learner_names(args.learners)
@@ -290,6 +318,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     pairs = [p.strip() for p in args.pairs.split(",") if p.strip()] if args.pairs else None
     if args.workers < 1:
         raise LearnerError(f"--workers {args.workers}: expected a positive number of workers")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise LearnerError(f"--out: {args.out}: expected a directory for the report, got a file")
+    if not Path(args.sessions).is_dir():
+        raise DatasetError(f"{args.sessions}: expected a directory of session files")
     out = run_evaluate(
         args.sessions,
         args.out,
@@ -300,13 +332,42 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         dask_address=args.dask,
         pairs=pairs,
         progress=not args.no_progress,
+        protocol={"conditioning": args.conditioning},
+        sensitivity=args.sensitivity,
+        sensitivity_k=parse_k_choices(args.sensitivity_k),
     )
+    print_evaluation_summary(out)
+    return 0
+
+
+def print_evaluation_summary(out: dict[str, Any], stream: Any = None) -> None:
+    """The end of `rhhi evaluate`: the summary table (participant means), model selection, sensitivity, timing."""
+    from learners.fitlog import selection_summary
+    from learners.report import markdown_table
+
+    stream = stream or sys.stdout
+    summary = out["summary"]
+    cols = [c for c in summary.columns if not c.endswith(" median")]
+    print("Summary (mean and SD over participants of the participant means):", file=stream)
+    print(markdown_table(summary[cols]), file=stream)
+    sel = selection_summary(out.get("fits") or {})
+    if len(sel):
+        print("\nTP-GMM K per persona:", file=stream)
+        print(markdown_table(sel, 2), file=stream)
+        flagged = int(sel["at cap"].sum())
+        if flagged:
+            print(f"WARNING: {flagged} fit(s) chose K at the search's cap (fits.csv, k_at_cap)", file=stream)
+    sens = out.get("sensitivity")
+    if sens is not None and len(sens["table"]):
+        show = sens["table"][["variant", "case", "measure", "diff", "ci_lo", "ci_hi", "verdict"]]
+        print("\nSensitivity, TP-GMM − LUT [95 % CI over participants]:", file=stream)
+        print(markdown_table(show), file=stream)
     t = out["timings"]
     print(
-        f"{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
-        f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}"
+        f"\n{out['n_fits']} fits, {len(out['results'])} trial evaluations in {t['total_s']:.1f} s "
+        f"(datasets {t['datasets_s']:.1f} s, fits {t['fits_s']:.1f} s); report: {out['paths']['report']}",
+        file=stream,
     )
-    return 0
 
 
 # --------------------------------------------------------------------------- registration
@@ -364,12 +425,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--variations",
         required=True,
         metavar="V1,V2,...",
-        help="the variations to train on (labels as recorded in trial.start events)",
+        help="the variations to train on (labels as recorded in trial.start events, e.g. close/none); "
+        "their demonstrations are built exactly as rhhi evaluate builds them",
     )
-    train.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (.npz)")
+    train.add_argument(
+        "--out",
+        required=True,
+        metavar="MODEL",
+        help="the model file to write (.npz; written whole or not at all, an existing one needs --force)",
+    )
+    train.add_argument("--force", action="store_true", help="overwrite MODEL if it exists")
     _add_param_flag(train)
     train.add_argument("--pair", default=None, help="use only sessions of this therapist-patient pair")
-    train.add_argument("--task", default=None, help="use only sessions of this task")
+    train.add_argument("--task", default=None, help="use only sessions of this task (name or persona, e.g. P1)")
+    train.add_argument(
+        "--seed", type=int, default=0, help="seed of the DTW references, as rhhi evaluate's --seed (default 0)"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     train.set_defaults(func=cmd_train)
 
@@ -398,15 +469,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="a learner constructor parameter, e.g. tpgmm.n_components=3 (VALUE as for `rhhi train`); "
         "repeat for several",
     )
-    ev.add_argument("--workers", type=int, default=1, metavar="N", help="parallel fits with joblib (default 1)")
+    ev.add_argument(
+        "--workers",
+        type=cli_values.integer(1, 1024, "a number of workers"),
+        default=1,
+        metavar="N",
+        help="parallel fits with joblib (default 1)",
+    )
     ev.add_argument(
         "--dask",
         default=None,
         metavar="ADDRESS",
         help="run the fits on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786) instead",
     )
-    ev.add_argument("--seed", type=int, default=0, help="seed of the DTW references and samplings (default 0)")
+    ev.add_argument(
+        "--seed", type=cli_values.seed, default=0, help="seed of the DTW references and samplings (default 0)"
+    )
     ev.add_argument("--pairs", default=None, metavar="P,P", help="only these pairs (as in the session metadata)")
+    ev.add_argument(
+        "--conditioning",
+        choices=("trial", "mean"),
+        default="trial",
+        help="task frames a trial's reconstruction is conditioned on: the trial's own kinematics at its task "
+        "points (default, the paper's b_new) or the mean over the variation's repetitions",
+    )
+    ev.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also rerun the TP-GMM vs LUT comparison with K fixed at 3 and 6 (or by BIC), the other LUT "
+        "filter (causal / zero-phase) and the other conditioning; report.md gets the differences with "
+        "95%% CIs (sensitivity.csv)",
+    )
+    ev.add_argument(
+        "--sensitivity-k",
+        default="bic,3,6",
+        metavar="CHOICES",
+        help="the K choices of --sensitivity: 'bic' and fixed K, comma-separated (default bic,3,6); "
+        "the main run's own choice is not repeated",
+    )
     ev.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     ev.set_defaults(func=cmd_evaluate)
 
@@ -415,6 +515,7 @@ __all__ = [
     "USER_ERRORS",
     "cmd_evaluate",
     "demonstrations_from_sessions",
+    "describe_selection",
     "fit_with_progress",
     "register",
 ]

@@ -69,13 +69,16 @@ class VariationData:
 
     label: the recorded variation label; levels: (level of factor 1, level of factor 2);
     reference: the repetition number every other one is aligned to;
-    demos: the aligned Demonstrations (t in [0, 1], all J_ζ samples), by repetition.
+    demos: the aligned Demonstrations (t in [0, 1], all J_ζ samples), by repetition;
+    tau_true: where the session has ground truth (simulated), the true therapist torque of each
+    demo, processed by the same filter and taken along the same warping path.
     """
 
     label: str
     levels: tuple[str, str]
     reference: int
     demos: tuple[Demonstration, ...]
+    tau_true: tuple[np.ndarray, ...] | None = None  # (J_ζ, 10) per demo: the ground truth, same filters and path
 
     @property
     def repetitions(self) -> list[int]:
@@ -85,6 +88,15 @@ class VariationData:
         for d in self.demos:
             if d.repetition == repetition:
                 return d
+        raise DatasetError(f"variation {self.label!r}: no repetition {repetition} (have {self.repetitions})")
+
+    def truth(self, repetition: int) -> np.ndarray | None:
+        """The processed, aligned ground truth (J_ζ, 10) of a repetition, or None without ground truth."""
+        if self.tau_true is None:
+            return None
+        for d, truth in zip(self.demos, self.tau_true, strict=True):
+            if d.repetition == repetition:
+                return truth
         raise DatasetError(f"variation {self.label!r}: no repetition {repetition} (have {self.repetitions})")
 
     def band(self) -> TherapistBand:
@@ -118,6 +130,15 @@ class PairTaskDataset:
     def key(self) -> str:
         return f"{self.pair}/{self.task}"
 
+    @property
+    def chain(self) -> str:
+        """ "raw" (reprocessed from the device topics with the calibration) or "interaction" (the fallback)."""
+        return "interaction" if self.processing == PROCESSING_INTERACTION else "raw"
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return bool(self.variations) and all(v.tau_true is not None for v in self.variations.values())
+
     def levels(self) -> dict[str, tuple[str, str]]:
         return {label: v.levels for label, v in self.variations.items()}
 
@@ -133,12 +154,14 @@ class PairTaskDataset:
         variations = []
         for v_index, (label, var) in enumerate(sorted(self.variations.items())):
             reps = []
-            for demo in var.demos:
+            for k, demo in enumerate(var.demos):
                 prefix = f"v{v_index}_r{demo.repetition}"
                 arrays[f"{prefix}_q"] = demo.q
                 arrays[f"{prefix}_qdot"] = demo.qdot
                 arrays[f"{prefix}_tau"] = demo.tau
                 arrays[f"{prefix}_tp"] = demo.task_points
+                if var.tau_true is not None:
+                    arrays[f"{prefix}_tau_true"] = var.tau_true[k]
                 reps.append({"repetition": demo.repetition, "prefix": prefix, "meta": dict(demo.meta)})
             variations.append(
                 {"label": label, "levels": list(var.levels), "reference": var.reference, "repetitions": reps}
@@ -178,6 +201,7 @@ class PairTaskDataset:
             for v in meta["variations"]:
                 n_rep = None
                 demos = []
+                truths: list[np.ndarray | None] = []
                 for r in v["repetitions"]:
                     p = r["prefix"]
                     q = members[f"{p}_q"]
@@ -194,8 +218,11 @@ class PairTaskDataset:
                             meta=r.get("meta", {}),
                         )
                     )
+                    truths.append(members.get(f"{p}_tau_true"))
+                complete = bool(truths) and all(x is not None for x in truths)
+                truth = tuple(x for x in truths if x is not None) if complete else None
                 variations[v["label"]] = VariationData(
-                    v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos)
+                    v["label"], tuple(v["levels"]), int(v["reference"]), tuple(demos), truth
                 )
         except DatasetError:
             raise
@@ -237,6 +264,15 @@ class SegmentedTrial:
     tau: np.ndarray
     task_points: np.ndarray
     meta: Mapping[str, Any]
+    tau_true: np.ndarray | None = None  # (K, 10) the ground truth, filtered as tau
+
+
+def filter_true_torque(tau_true: np.ndarray, rate_hz: float = RATE_HZ) -> np.ndarray:
+    """The ground truth (N, 10) through the filter the measured τ goes through: zero-phase at the wrench cut-off."""
+    from daq.processing import ProcessingSettings, zero_phase_lowpass
+
+    s = ProcessingSettings(rate_hz=rate_hz)
+    return zero_phase_lowpass(tau_true, s.order, s.wrench_cutoff_hz, s.rate_hz)
 
 
 def filter_interaction(q: np.ndarray, tau: np.ndarray, rate_hz: float = RATE_HZ) -> tuple[np.ndarray, ...]:
@@ -361,6 +397,10 @@ def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTria
         if not (np.all(np.isfinite(q[seg])) and np.all(np.isfinite(qdot[seg])) and np.all(np.isfinite(tau[seg]))):
             out.append((trial, f"{where}: non-finite values after processing"))
             continue
+        truth = trial.tau_true
+        tau_true = None
+        if truth is not None and truth.shape == tau.shape and np.all(np.isfinite(truth)):
+            tau_true = filter_true_torque(truth)[seg]
         out.append(
             SegmentedTrial(
                 variation=str(trial.variation),
@@ -370,6 +410,7 @@ def process_session_trials(session: Any, notes: list[str]) -> list[SegmentedTria
                 tau=tau[seg],
                 task_points=(tps - first).astype(np.int64),
                 meta={"session": str(session.path), "trial": int(trial.index), "ids": ids[order].tolist()},
+                tau_true=tau_true,
             )
         )
     return out
@@ -388,7 +429,11 @@ def align_variation(
     maps = align_repetitions([tr.q for tr in trials], ref)
     n = trials[ref].q.shape[0]
     demos = []
+    with_truth = all(tr.tau_true is not None for tr in trials)
+    truths = []
     for tr, index in zip(trials, maps, strict=True):
+        if with_truth:
+            truths.append(tr.tau_true[index])  # type: ignore[index]
         demos.append(
             Demonstration(
                 t=_unit_time(n),
@@ -401,11 +446,20 @@ def align_variation(
                 meta={**tr.meta, "samples": int(tr.q.shape[0])},
             )
         )
-    return VariationData(label=label, levels=levels, reference=trials[ref].repetition, demos=tuple(demos))
+    return VariationData(
+        label=label,
+        levels=levels,
+        reference=trials[ref].repetition,
+        demos=tuple(demos),
+        tau_true=tuple(truths) if with_truth else None,
+    )
 
 
-def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[str, str]]]:
-    """The two factor names and {label: levels}, from the metadata ("variations") or the trial.start events."""
+def _variation_levels(session: Any, require: bool = True) -> tuple[tuple[str, str], dict[str, tuple[str, str]]]:
+    """The two factor names and {label: levels}, from the metadata ("variations") or the trial.start events.
+
+    require False: a session without levels gets one factor "variation" whose level is the label (training
+    needs no levels; the evaluation's splits do)."""
     by_label: dict[str, dict[str, Any]] = {}
     for event in session.events:
         if event.kind == EVENT_TRIAL_START and isinstance(event.fields.get("levels"), Mapping):
@@ -430,6 +484,8 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
         if names != factors:
             raise DatasetError(f"{session.path}: variation {label!r}: factors {names}, others have {factors}")
         levels[label] = (str(lv[names[0]]), str(lv[names[1]]))
+    if factors is None and not require:
+        return ("variation", ""), {str(t.variation): (str(t.variation), "") for t in session.trials}
     if factors is None:
         raise DatasetError(
             f"{session.path}: no variation levels (trial.start 'levels', metadata 'variations', "
@@ -438,13 +494,19 @@ def _variation_levels(session: Any) -> tuple[tuple[str, str], dict[str, tuple[st
     return factors, levels
 
 
-def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
-    """The aligned dataset of one session (a daq.recording.Session, or anything with its attributes)."""
+def dataset_from_session(
+    session: Any, seed: int = 0, min_repetitions: int = MIN_REPETITIONS, require_levels: bool = True
+) -> PairTaskDataset:
+    """The aligned dataset of one session (a daq.recording.Session, or anything with its attributes).
+
+    The one road from a session to demonstrations (rhhi train, rhhi evaluate, rhhi demo, rhhi dataset,
+    the benchmarks). min_repetitions: a variation with fewer usable trials is excluded (the protocol's 4;
+    training takes 1); require_levels: refuse a session without variation levels (training does not)."""
     meta = session.metadata
     pair, persona, task = str(meta.get("pair", "")), str(meta.get("persona", "")), str(meta.get("task", ""))
     if not pair or not task:
         raise DatasetError(f"{session.path}: metadata pair/task: missing (expected the session's pair and task)")
-    factors, levels = _variation_levels(session)
+    factors, levels = _variation_levels(session, require_levels)
     notes: list[str] = []
     processed = process_session_trials(session, notes)
     by_var: dict[str, list[SegmentedTrial]] = {}
@@ -477,9 +539,9 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
         if label not in levels:
             excluded[label] = "no factor levels recorded for this variation"
             continue
-        if len(trials) < MIN_REPETITIONS:
+        if len(trials) < max(1, min_repetitions):
             why = "; ".join(dropped.get(label, [])) or "not recorded"
-            excluded[label] = f"{len(trials)} usable trial(s), the protocol needs {MIN_REPETITIONS} (dropped: {why})"
+            excluded[label] = f"{len(trials)} usable trial(s), the protocol needs {min_repetitions} (dropped: {why})"
             continue
         variations[label] = align_variation(trials, label, levels[label], seed, pair, task)
     return PairTaskDataset(
@@ -497,7 +559,9 @@ def dataset_from_session(session: Any, seed: int = 0) -> PairTaskDataset:
     )
 
 
-def dataset_from_file(path: str | Path, seed: int = 0) -> PairTaskDataset:
+def dataset_from_file(
+    path: str | Path, seed: int = 0, min_repetitions: int = MIN_REPETITIONS, require_levels: bool = True
+) -> PairTaskDataset:
     """Read a session file and build its dataset. The raw topics are read only when a calibration is attached."""
     from daq.recording import read_session
 
@@ -505,7 +569,7 @@ def dataset_from_file(path: str | Path, seed: int = 0) -> PairTaskDataset:
     raw_counted = any(topic.startswith("/rft/") for topic, n in session.message_counts.items() if n)
     if session.calibration_toml is not None and raw_counted:
         session = read_session(path, raw=True)
-    return dataset_from_session(session, seed)
+    return dataset_from_session(session, seed, min_repetitions, require_levels)
 
 
 def session_files(root: str | Path) -> list[Path]:
@@ -574,6 +638,7 @@ __all__ = [
     "dataset_from_file",
     "dataset_from_session",
     "filter_interaction",
+    "filter_true_torque",
     "process_session_trials",
     "session_files",
     "stable_seed",

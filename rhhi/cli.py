@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from rhhi import __version__
 
@@ -17,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibration.cli",
     "hw_sim.cli",
     "learners.cli",
+    "learners.export",
     "rhhi.demo",
 )
 
@@ -27,6 +29,10 @@ def _wiring(module: str) -> dict[str, object]:
         from rhhi.wiring import OnlinePrediction
 
         return {"daemon_extensions": (OnlinePrediction(),)}
+    if module == "hw_sim.cli":
+        from rhhi.wiring import CalibrationProcedures
+
+        return {"calibrator": CalibrationProcedures()}
     return {}
 
 
@@ -44,8 +50,18 @@ EXTRAS: dict[str, str] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit 2), not a usage block and then the line.
+
+    Sub-parsers are of the same class (argparse makes them of their parent's), so every subcommand's.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="rhhi",
         description=(
             "Robot-mediated human-human interaction: record a therapist guiding a patient "
@@ -71,7 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(func(args) or 0)
+        status = int(func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at the interpreter's exit
+        return status
     except user_errors as exc:
         print(f"rhhi: error: {exc}", file=sys.stderr)
         return 2
@@ -88,3 +106,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rhhi: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `rhhi model ... | head`: the reader left; no traceback for that
+        _silence_stdout()
+        print("rhhi: error: the output pipe was closed before the output ended", file=sys.stderr)
+        return 2
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush does not raise again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout without a file descriptor (captured in tests)
+        pass

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from daq import cli_values
 from daq.errors import ControlError, DaqError
 
 if TYPE_CHECKING:
@@ -18,7 +19,7 @@ if TYPE_CHECKING:
     from daq.config import LabConfig
     from daq.daemon import Daemon
 
-TASKS = ("cup", "spoon", "jug")
+TASKS = ("reach_cup", "spoon_transport", "jug_pour")  # the task names sessions record (session.start task=)
 
 
 class DaemonExtension(Protocol):
@@ -53,8 +54,10 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
             "session.start and session.stop) to one MCAP file. It is driven through its control socket\n"
             "(`rhhi daq ctl ...`; protocol in docs/daemon.md) and stops on SIGINT/SIGTERM or `shutdown`,\n"
             "closing an open session file cleanly.\n\n"
-            "With --simulate, the hw_sim devices play one pair's scripted session in this process\n"
-            "through the real transports (virtual CAN bus, pseudo-terminals, loopback UDP), the script\n"
+            "With --simulate, the hw_sim devices play one pair's scripted session in their own process\n"
+            "(CAN over python-can's udp_multicast in a private network namespace; where none can be made,\n"
+            "or with --in-process, in this process on a virtual CAN bus) through the real transports\n"
+            "(pseudo-terminals, loopback UDP), the script\n"
             "drives the daemon through its control socket (bias captures, trials, task-point marks),\n"
             "and the run ends with a recorded session you can open in Foxglove or read_session()."
         ),
@@ -65,7 +68,12 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
             "  rhhi daq ctl status"
         ),
     )
-    run.add_argument("--config", metavar="FILE", help="lab configuration TOML (default: the embedded simulated lab)")
+    run.add_argument(
+        "--config",
+        metavar="FILE",
+        help="lab configuration TOML, required unless --simulate (`rhhi config init` writes one; with "
+        "--simulate the default is the embedded simulated lab)",
+    )
     run.add_argument(
         "--calibration",
         metavar="FILE",
@@ -93,14 +101,14 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     sim.add_argument("--simulate", action="store_true", help="play a scripted session on simulated hardware")
     sim.add_argument(
         "--duration",
-        type=float,
+        type=cli_values.positive_seconds,
         metavar="S",
         help="cut the scripted session after S simulated seconds; only trials that finish inside are "
         "played (the first ends ~14.5 s in; default: the whole session, ~4 min)",
     )
     sim.add_argument(
         "--speed",
-        type=float,
+        type=cli_values.speed_factor,
         default=1.0,
         metavar="X",
         help="simulated seconds per real second (default 1). The simulators share this process, "
@@ -114,10 +122,24 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         help="the simulated RFT80s' output rate instead of the config's (10, 20, 50, 100, 200, 333, "
         "500 or 1000; the 100 Hz grid needs no more than 100)",
     )
-    sim.add_argument("--seed", type=int, default=0, metavar="N", help="cohort seed (default 0)")
-    sim.add_argument("--pair", type=int, default=1, metavar="N", help="therapist-patient pair, 1-based (default 1)")
-    sim.add_argument("--task", choices=TASKS, default="cup", help="the pair's task (default cup)")
+    sim.add_argument("--seed", type=cli_values.seed, default=0, metavar="N", help="cohort seed (default 0)")
+    sim.add_argument(
+        "--pair",
+        type=cli_values.integer(1, 10_000, "a 1-based pair number"),
+        default=1,
+        metavar="N",
+        help="therapist-patient pair, 1-based (default 1)",
+    )
+    sim.add_argument(
+        "--task", choices=TASKS, default="reach_cup", help="the pair's task, as sessions name it (default reach_cup)"
+    )
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the simulators in this process (one GIL with the daemon, on a python-can virtual bus, "
+        "on this host's network) instead of their own process in a private network namespace",
+    )
     run.set_defaults(func=functools.partial(_run, extensions=tuple(extensions)))
 
     ctl = actions.add_parser(
@@ -126,8 +148,8 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "Send one control command to the daemon's Unix socket and print the JSON reply.\n"
-            "Parameters are key=value; values are read as JSON when they parse (numbers, objects),\n"
-            "else as text. Exit status 2 on an error reply.\n\n"
+            'Parameters are key=value, typed by the command: text as typed (pair=3 is the pair "3"),\n'
+            "integers, numbers, or a JSON object (subject={...}). Exit status 2 on an error reply.\n\n"
             "commands: status, session.start pair= persona= task= [subject={...}] [notes=],\n"
             "  trial.start variation= repetition=, mark task_point=, trial.stop,\n"
             "  bias.capture [seconds=5] [variation=], session.stop, model.load path=, model.unload,\n"
@@ -146,33 +168,70 @@ def register(subparsers: argparse._SubParsersAction, extensions: Sequence[Daemon
     ctl.add_argument("params", nargs="*", metavar="key=value", help="its parameters")
     ctl.add_argument("--config", metavar="FILE", help="lab configuration TOML (for its control.socket_path)")
     ctl.add_argument("--socket", metavar="PATH", help="control socket path (overrides the config)")
-    ctl.add_argument("--timeout", type=float, default=30.0, metavar="S", help="reply timeout (default 30 s)")
+    ctl.add_argument(
+        "--timeout",
+        type=cli_values.number(0.0, 86_400.0, low_open=True, what="a number of seconds"),
+        default=30.0,
+        metavar="S",
+        help="reply timeout (default 30 s)",
+    )
     ctl.set_defaults(func=_ctl)
 
 
 # -------------------------------------------------------------------------------------------- ctl
 def parse_params(items: list[str], command: str | None = None) -> dict[str, Any]:
-    """key=value strings → request fields (JSON values where they parse, else strings).
+    """key=value strings → request fields, typed by the command's schema (daq.control.COMMANDS).
 
-    A field the protocol declares as text for `command` (daq.control.COMMANDS) stays the text as typed:
-    `pair=3` is the pair named "3", not the number 3.
+    A text field stays the text as typed (`pair=3` is the pair named "3"), an integer field must be an
+    integer, a number field a finite number, an object field a JSON object. Keys the command does not
+    have are refused here with the ones it has; for an unknown command values are read as JSON where they
+    parse (the daemon then names the commands it knows).
     """
+    import math
+
     from daq.control import COMMANDS
 
-    fields = COMMANDS.get(command or "", {})
+    fields = COMMANDS.get(command or "")
     params: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ControlError(f"parameter {item!r}: expected key=value")
-        if key in fields and fields[key][0] == (str,):
-            params[key] = text
+        if key in params:
+            raise ControlError(f"parameter {key!r}: given twice")
+        if fields is None:
+            try:
+                params[key] = json.loads(text)
+            except ValueError:
+                params[key] = text
             continue
-        try:
-            value = json.loads(text)
-        except ValueError:
-            value = text
-        params[key] = value
+        if key not in fields:
+            allowed = ", ".join(fields) or "none"
+            raise ControlError(f"{command}: unknown parameter {key!r}; expected {allowed}")
+        types = fields[key][0]
+        if types == (str,):
+            params[key] = text
+        elif types == (int,):
+            try:
+                params[key] = int(text, 10)
+            except ValueError:
+                raise ControlError(f"{command}: {key}: expected an integer, got {text!r}") from None
+        elif float in types:
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise ControlError(f"{command}: {key}: expected a finite number, got {text!r}")
+            params[key] = int(value) if value.is_integer() and "." not in text else value
+        else:  # an object: JSON
+            try:
+                value = json.loads(text)
+            except (ValueError, RecursionError):
+                value = None
+            if not isinstance(value, dict):
+                raise ControlError(f'{command}: {key}: expected a JSON object such as {{"height_m": 1.7}}')
+            params[key] = value
     return params
 
 
@@ -201,15 +260,15 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     from pathlib import Path
 
     from daq.calibration_file import load_calibration
-    from daq.config import load_config
+    from daq.config import load_lab_config
 
-    config = load_config(args.config)
-    if args.socket:
-        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if not args.simulate:
         for flag in ("duration", "sensor_rate"):
             if getattr(args, flag) is not None:
                 raise DaqError(f"--{flag.replace('_', '-')}: only with --simulate")
+    config = load_lab_config(args.config, args.simulate, "rhhi daq run")
+    if args.socket:
+        config = dataclasses.replace(config, control=dataclasses.replace(config.control, socket_path=Path(args.socket)))
     if args.sensor_rate is not None:
         from daq.devices.rft80_codec import OUTPUT_RATES_HZ
 
@@ -230,6 +289,11 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
     calibration_path = Path(args.calibration) if args.calibration else config.calibration.file
     calibration = load_calibration(calibration_path, missing_ok=not args.calibration)
     out_dir = Path(args.out) if args.out else config.recording.directory
+    if out_dir.exists() and not out_dir.is_dir():
+        raise DaqError(f"--out: {out_dir}: expected a directory for the session files, got a file")
+    from daq.control import check_socket_target
+
+    check_socket_target(config.control.socket_path)  # before any device is opened
 
     stop_reason: list[str] = []
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -247,7 +311,8 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         daemon.start()
         try:
             print(
-                f"rhhi daq: running; control socket {config.control.socket_path} (try `rhhi daq ctl status`); "
+                f"rhhi daq: running; control socket {daemon.control.path if daemon.control else ''} "
+                "(try `rhhi daq ctl status`); "
                 f"sessions go to {out_dir}/",
                 file=sys.stderr,
                 flush=True,
@@ -258,7 +323,7 @@ def _run(args: argparse.Namespace, extensions: Sequence[DaemonExtension] = ()) -
         if result and result.get("path"):
             _print_done(result)
         print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {config.processing.rate_hz:g} Hz")
-        return 0
+        return _exit_status(daemon, result, 0)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -277,8 +342,18 @@ def _run_simulated(
     from daq.hardware import load_provider
 
     lab_class = load_provider("lab")
-    lab = lab_class(config, speed=args.speed, seed=args.seed, pair=args.pair, task=args.task, duration_s=args.duration)
+    own = {"own_process": True} if own_process(args, lab_class) else {}
+    lab = lab_class(
+        config, speed=args.speed, seed=args.seed, pair=args.pair, task=args.task, duration_s=args.duration, **own
+    )
     sim_config = lab.start()
+    if own:
+        print(
+            f"rhhi daq: the simulated lab runs in its own process (CAN: {sim_config.can.interface} "
+            f"{sim_config.can.channel} in a private network namespace); the daemon alone in this one",
+            file=sys.stderr,
+            flush=True,
+        )
     result = None
     try:
         for sensor, (mass, com) in lab.cuff_gravity().items():
@@ -308,8 +383,20 @@ def _run_simulated(
         _print_done(result)
     print(f"acquisition: {daemon.diagnostics.ticks} ticks processed at {sim_config.processing.rate_hz:g} Hz")
     if stop_reason:
-        return 130 if stop_reason[0] == "SIGINT" else 143
-    return 0
+        return _exit_status(daemon, result, 130 if stop_reason[0] == "SIGINT" else 143)
+    return _exit_status(daemon, result, 0)
+
+
+def _exit_status(daemon: Daemon, result: dict[str, Any] | None, status: int) -> int:
+    """1 when data was lost (recording stopped early) or a thread of the daemon died, else `status`."""
+    failed = False
+    if result and result.get("recording_error"):
+        print(f"rhhi daq: error: the session was not fully recorded: {result['recording_error']}", file=sys.stderr)
+        failed = True
+    for death in daemon.faults:
+        print(f"rhhi daq: error: thread {death['thread']} died: {death['error']}", file=sys.stderr)
+        failed = True
+    return 1 if failed and status == 0 else status
 
 
 def _serve_live(daemon: Daemon, args: argparse.Namespace) -> None:
@@ -327,6 +414,33 @@ def _serve_live(daemon: Daemon, args: argparse.Namespace) -> None:
     print(
         f"rhhi daq: live on ws://{host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)", file=sys.stderr
     )
+
+
+def own_process(args: argparse.Namespace, provider: Any) -> bool:
+    """Whether the simulators go to their own process: the default where the provider can and a private network
+    namespace can be made for their CAN bus (daq.netns); otherwise says why and returns False (this process)."""
+    import inspect
+
+    from daq import netns
+
+    if getattr(args, "in_process", False):
+        return False
+    try:
+        supported = "own_process" in inspect.signature(provider).parameters
+    except (TypeError, ValueError):
+        supported = False
+    if not supported:
+        return False
+    why = netns.unavailable_reason()
+    if why is None:
+        return True
+    print(
+        f"rhhi: warning: the simulated lab runs in this process on a virtual CAN bus ({why}); "
+        "its threads share the daemon's GIL and CPU figures",
+        file=sys.stderr,
+        flush=True,
+    )
+    return False
 
 
 def _prepare(daemon: Daemon, args: argparse.Namespace, extensions: Sequence[DaemonExtension]) -> None:
@@ -410,8 +524,13 @@ def _print_done(result: dict[str, Any]) -> None:
     if counts:
         print("  " + ", ".join(f"{topic} {n}" for topic, n in sorted(counts.items())))
     if result.get("recording_error"):
+        import os
+
+        size = os.path.getsize(path) if os.path.exists(path) else 0
+        name = os.path.basename(path)[:-5]
         print(f"  recording stopped early: {result['recording_error']}")
-        print(f"  save what was written: rhhi recover {path} {path[:-5]}-recovered.mcap")
+        print(f"  saved: {size} bytes in {path} (the messages above; the rest of the session is lost)")
+        print(f"  recover it onto a disk with free space: rhhi recover {path} OTHER_DISK/{name}-recovered.mcap")
     print("open it in Foxglove: File > Open local file... (plot /interaction.tau, 3D panel on /tf)")
     print("read it back in Python:")
     print("  from daq.recording import read_session")

@@ -64,17 +64,25 @@ def test_parse_param() -> None:
 
 
 def test_demonstrations_from_sessions(sessions, demos) -> None:
+    from learners.dataset import dataset_from_file
+
     got, provenance = demonstrations_from_sessions(sessions, ["near", "mid"])
     expected = [d for d in demos if d.variation in ("near", "mid")]
     assert [(d.variation, d.repetition) for d in got] == [(d.variation, d.repetition) for d in expected]
-    for g, e in zip(got, expected, strict=True):
-        assert g.task_points.tolist() == e.task_points.tolist()
-        np.testing.assert_allclose(g.q, e.q, atol=1e-6)
-        np.testing.assert_allclose(g.tau, e.tau, atol=5.1e-5)  # recorded to 0.1 mN·m
-        np.testing.assert_allclose(g.t, e.t, atol=1e-9)
+    # the one road: exactly the demonstrations learners.dataset builds (processed, aligned, t in [0, 1])
+    built = [dataset_from_file(p, 0, min_repetitions=1, require_levels=False) for p in sessions]
+    for g in got:
+        ds = next(ds for ds in built if g.meta["session"] == ds.source)
+        want = ds.variations[g.variation].demo(g.repetition)
+        for name in ("t", "q", "qdot", "tau", "task_points"):
+            np.testing.assert_array_equal(getattr(g, name), getattr(want, name))
+        assert g.t[0] == 0.0 and g.t[-1] == 1.0
+        assert g.task_points.size == next(e for e in expected if e.repetition == g.repetition).task_points.size
     assert provenance["pair"] == "P01" and provenance["task"] == "cup"
     assert provenance["variations"] == ["near", "mid"]
     assert len(provenance["trials"]) == 4
+    # no raw streams in these files: the recorded /interaction, and the provenance says so
+    assert provenance["source"] == "interaction" and any("/interaction" in n for n in provenance["notes"])
 
 
 def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys) -> None:
@@ -112,7 +120,7 @@ def test_train_writes_a_loadable_model(ridge_plugin, sessions, tmp_path, capsys)
 
 def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_path, capsys) -> None:
     out = tmp_path / "tpgmm.npz"
-    code, _, err = run(
+    code, printed, err = run(
         [
             "train",
             "--learner",
@@ -125,12 +133,34 @@ def test_train_shows_progress_over_the_bic_search(clean_registry, sessions, tmp_
             str(out),
             "--param",
             "k_range=[1,3]",
+            "--param",
+            "k_cap=3",
         ],
         capsys,
     )
     assert code == 0, err
     assert "fitting tpgmm" in err and "3/3" in err and "BIC" in err
-    assert registry.load_model(out).name == "tpgmm"
+    model = registry.load_model(out)
+    assert model.name == "tpgmm"
+    selection = model.provenance["model_selection"]
+    assert selection["k"] == model.model.n_components and selection["k_cap"] == 3
+    assert f"K = {selection['k']} chosen by BIC over K = 1..3" in printed
+    # the flag is in the output whenever K is at the cap
+    assert ("WARNING" in printed) == bool(selection["k_at_cap"])
+
+
+def test_describe_selection_flags_a_k_at_the_cap() -> None:
+    from learners.cli import describe_selection
+
+    class Fake:
+        search_info = {"k": 30, "bic_curve": {1: 0.0, 30: -1.0}, "k_at_cap": True, "k_cap": 30, "bracketed": False}
+
+    assert "WARNING: K is at the search's cap (30)" in describe_selection(Fake())
+    Fake.search_info = {"k": 4, "bic_curve": {1: 0.0, 4: -1.0, 7: 0.0}, "k_at_cap": False, "bracketed": True}
+    assert describe_selection(Fake()) == "K = 4 chosen by BIC over K = 1..7"
+    Fake.search_info = {"k": 3}
+    assert describe_selection(Fake()) == "K = 3 (fixed)"
+    assert describe_selection(object()) == ""
 
 
 @pytest.mark.parametrize(
@@ -255,3 +285,40 @@ def test_cli_param_parser_accepts_or_rejects_cleanly(text: str) -> None:
         assert "--param" in str(exc) and "\n" not in str(exc)
     else:
         assert key.isidentifier() and text.partition("=")[0].strip() == key
+
+
+def test_learners_check_reports_a_check_that_raises_something_else_and_goes_on(make_plugin, capsys) -> None:
+    """Issue 15 item 11: a plugin raising e.g. KeyError (or calling sys.exit) inside a check is a FAIL line."""
+    source = """
+import sys
+import numpy as np
+from learners.base import Learner
+from learners.hookspecs import hookimpl
+
+class Broken(Learner):
+    name = "broken"
+    def __init__(self):
+        super().__init__()
+        self._w = None
+    @property
+    def is_fitted(self):
+        return self._w is not None
+    def fit(self, demos):
+        raise KeyError("no such column")
+    def reproduce(self, frames):
+        sys.exit(3)
+    def get_state(self):
+        return {"w": self._w}
+    def set_state(self, arrays):
+        self._w = arrays["w"]
+
+@hookimpl
+def rhhi_learners():
+    return [Broken]
+"""
+    make_plugin("broken", {"broken_plugin": source}, {"broken": "broken_plugin"})
+    code, out, err = run(["learners", "check", "broken"], capsys)
+    lines = out.strip().splitlines()
+    assert code == 1 and "Traceback" not in err
+    assert any(line.startswith("FAIL ") and "raised KeyError" in line for line in lines)
+    assert lines[-1].startswith("broken: ") and "conformance checks passed" in lines[-1]
