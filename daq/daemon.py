@@ -480,19 +480,6 @@ class Daemon:
             k += 1
         return path
 
-    def serve_live(self, host: str, port: int) -> Any:
-        """Serve the stream over the Foxglove WebSocket protocol (daq.recording.live); returns the server."""
-        from daq.recording.live import LiveServer
-
-        server = LiveServer(
-            host,
-            port,
-            wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
-            wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in self.config.sensors},
-        )
-        self.recorder.mirror = server
-        return server
-
     def _cmd_session_start(self, request: dict[str, Any]) -> dict[str, Any]:
         cfg = self.config
         subject = dict(request.get("subject") or {"height_m": cfg.subject.height_m, "mass_kg": cfg.subject.mass_kg})

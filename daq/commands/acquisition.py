@@ -403,11 +403,11 @@ def _serve_live(daemon: Daemon, args: argparse.Namespace) -> None:
     """--live [HOST:]PORT: the daemon's recorder mirrors every write to a Foxglove WebSocket server."""
     if not getattr(args, "live", None):
         return
-    from daq.recording.live import parse_address
+    from daq.recording.live import parse_address, serve
 
     host, port = parse_address(args.live)
     try:
-        server = daemon.serve_live(host, port)
+        server = serve(daemon, host, port)
     except BaseException:
         daemon.stop()
         raise

@@ -123,3 +123,17 @@ class LiveServer(SessionWriter):
                 channel.close()
         self._server.stop()
         time.sleep(0)  # let the server's threads see the stop
+
+
+def serve(daemon: Any, host: str, port: int) -> LiveServer:
+    """Serve a daq.daemon.Daemon's stream: its recorder mirrors every write to a new LiveServer (returned)."""
+    from daq import clock
+
+    server = LiveServer(
+        host,
+        port,
+        wall_minus_monotonic_ns=time.time_ns() - clock.monotonic_ns(),
+        wrench_dividers={s.name: (s.force_divider, s.torque_divider) for s in daemon.config.sensors},
+    )
+    daemon.recorder.mirror = server
+    return server
