@@ -52,6 +52,7 @@ def run(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("fox")
     cmd = [sys.executable, "-m", "rhhi", "daq", "run", "--simulate", "--duration", "20", "--sensor-rate", "100"]
     cmd += ["--no-progress", "--out", str(out), "--socket", str(out / "ctl.sock"), "--live", "127.0.0.1:0"]
+    cmd += ["--in-process"]  # the lab on a virtual bus in this process: what is tested here is the live view
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     live: dict = {}
     try:
