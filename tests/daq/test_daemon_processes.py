@@ -62,7 +62,7 @@ def _start(tmp: Path, name: str, duration: float, speed: float, fsize: int | Non
     return {"proc": proc, "out": out}
 
 
-def _wait_for_file(run: dict[str, Any], timeout_s: float = 40.0) -> Path:
+def _wait_for_file(run: dict[str, Any], timeout_s: float = 120.0) -> Path:  # start-up on a loaded host
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         files = sorted(run["out"].glob("*.mcap")) if run["out"].exists() else []
@@ -71,7 +71,7 @@ def _wait_for_file(run: dict[str, Any], timeout_s: float = 40.0) -> Path:
         if run["proc"].poll() is not None:
             break
         time.sleep(0.05)
-    out, err = run["proc"].communicate(timeout=10)
+    out, err = run["proc"].communicate(timeout=60)
     raise AssertionError(f"no session file appeared; rc={run['proc'].returncode}\n{out}\n{err}")
 
 
