@@ -256,7 +256,9 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Captu
     assert "cannot reach the daemon" in capsys.readouterr().err
     assert main(["daq", "run", "--duration", "5"]) == 2
     assert "only with --simulate" in capsys.readouterr().err
-    assert main(["daq", "run", "--simulate", "--speed", "0"]) == 2
+    with pytest.raises(SystemExit) as refused:  # refused by the parser itself (daq.cli_values)
+        main(["daq", "run", "--simulate", "--speed", "0"])
+    assert refused.value.code == 2 and "--speed: expected a speed factor" in capsys.readouterr().err
     assert main(["daq", "run", "--sensor-rate", "100"]) == 2
     assert "--sensor-rate: only with --simulate" in capsys.readouterr().err
     assert main(["daq", "run", "--simulate", "--sensor-rate", "123"]) == 2
