@@ -185,15 +185,23 @@ def test_same_seed_gives_the_same_cohort_bit_for_bit(session, pair, body, simula
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--pairs", "0"], "--pairs: expected a positive number"),
+        (["--pairs", "0"], "--pairs: expected a number of pairs in [1, 10000]"),
         (["--tasks", "P9"], "task: expected one of"),
-        (["--jobs", "0"], "--jobs: expected a positive"),
+        (["--jobs", "0"], "--jobs: expected a number of workers in [1, 64]"),
     ],
 )
 def test_bad_cli_input_is_one_line_and_status_2(tmp_path, capsys, argv, message):
-    assert main(["sim", "cohort", "--out", str(tmp_path), *argv]) == 2
+    assert _status(["sim", "cohort", "--out", str(tmp_path), *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+def _status(argv):
+    """main's status, or the parser's (a bad number is refused by argparse: SystemExit 2)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
 
 
 def test_out_must_be_a_directory(tmp_path, capsys):
@@ -306,7 +314,7 @@ def test_sim_run_serves_the_configured_lab(tmp_path):
 def test_sim_run_rejects_bad_input(tmp_path, capsys):
     assert main(["sim", "run", "--config", str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
-    assert main(["sim", "run", "--config", str(tmp_path / "x.toml"), "--speed", "0"]) == 2
+    assert _status(["sim", "run", "--config", str(tmp_path / "x.toml"), "--speed", "0"]) == 2  # the parser's
     assert "--speed" in capsys.readouterr().err
 
 

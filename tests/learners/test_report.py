@@ -179,7 +179,11 @@ def test_rhhi_evaluate_bad_input_is_one_line_and_status_2(tmp_path: Path, capsys
     sessions = tmp_path / "s"
     sessions.mkdir()
     (sessions / "x.mcap").write_bytes(b"")
-    assert main(["evaluate", str(sessions), "--out", str(tmp_path / "r"), *args]) == 2
+    try:
+        status = main(["evaluate", str(sessions), "--out", str(tmp_path / "r"), *args])
+    except SystemExit as exc:  # --workers 0: refused by the parser itself
+        status = exc.code
+    assert status == 2
     err = capsys.readouterr().err.strip()
     assert says in err and len(err.splitlines()) == 1
 
