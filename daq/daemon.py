@@ -21,12 +21,10 @@ speed, so an accelerated simulation tolerates the same real-time hiccups.
 from __future__ import annotations
 
 import functools
-import re
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -57,6 +55,7 @@ from daq.processing import Compensation
 from daq.recording.recorder import Recorder
 from daq.rotations import quat_to_matrix
 from daq.samples import N_JOINTS, SENSOR_NAMES, ImuSample, PoseSample, WrenchSample
+from daq.session_files import new_session_path, session_subject
 from daq.supervision import ThreadWatch
 from daq.sync import DeviceClock, GridResampler, StreamSpec, Tick
 
@@ -470,32 +469,17 @@ class Daemon:
                 self._processed.wait(min(remaining, 0.1))
         return True
 
-    def _session_path(self, pair: str, task: str) -> Path:
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{stamp}_pair{pair}_{task}")
-        path = self.out_dir / f"{safe}.mcap"
-        k = 2
-        while path.exists():
-            path = self.out_dir / f"{safe}-{k}.mcap"
-            k += 1
-        return path
-
     def _cmd_session_start(self, request: dict[str, Any]) -> dict[str, Any]:
         cfg = self.config
-        subject = dict(request.get("subject") or {"height_m": cfg.subject.height_m, "mass_kg": cfg.subject.mass_kg})
-        try:
-            height, mass = float(subject["height_m"]), float(subject["mass_kg"])
-        except (KeyError, TypeError, ValueError):
-            raise ControlError("session.start: subject: expected {height_m: number, mass_kg: number}") from None
-        if not (0.5 <= height <= 2.5 and 10 <= mass <= 300):
-            raise ControlError(f"session.start: subject: expected 0.5-2.5 m and 10-300 kg, got {height} m, {mass} kg")
+        subject = session_subject(request, cfg.subject.height_m, cfg.subject.mass_kg)
+        height, mass = subject["height_m"], subject["mass_kg"]
         if (height, mass) != self._subject:
             self._build_processing(height, mass)
         metadata = {
             "pair": request["pair"],
             "persona": request["persona"],
             "task": request["task"],
-            "subject": {**subject, "height_m": height, "mass_kg": mass},
+            "subject": subject,
             "notes": request.get("notes", ""),
             "lab": cfg.name,
             "config": cfg.source,
@@ -514,7 +498,7 @@ class Daemon:
                 "qdot_method": self.settings.qdot_method,
             },
         }
-        path = self._session_path(request["pair"], request["task"])
+        path = new_session_path(self.out_dir, request["pair"], request["task"])
         devices = {name: {k: str(v) for k, v in info.items()} for name, info in self.devices_info.items()}
         self.recorder.open(
             path,

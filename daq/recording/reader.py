@@ -57,7 +57,8 @@ class Session:
     imu[tracker]: {"t_ns", "quaternion" (M, 4), "packet_counter", "sample_time_fine"} (nan where absent);
     pose: {"t_ns", "sample_counter", "time_code_ms", "segment_ids" (S,), "positions" (M, S, 3),
     "quaternions" (M, S, 4), "joints" [(parent, child)], "joint_angles_deg" (M, J, 3)};
-    predictions[learner]: {"t_ns", "tau_hat" (M, 10), "flags" [M tuples of names]}; ground_truth: {"t_ns", "tau"} or None.
+    predictions[learner]: {"t_ns", "tau_hat" (M, 10), "flags" [M tuples of names]};
+    ground_truth: {"t_ns", "tau"} or None.
     """
 
     path: str
