@@ -527,7 +527,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--in-process",
         action="store_true",
         help="the simulated lab in this process (default: its own process, CAN in a private network "
-        f"namespace, at speed x{SIM_SPEED_OWN_PROCESS:g} instead of x{SIM_SPEED:g})",
+        f"namespace; default speed x{SIM_SPEED_OWN_PROCESS:g} there, x{SIM_SPEED:g} here)",
     )
     demo.set_defaults(func=_cmd_demo)
 

@@ -25,8 +25,9 @@ SEED = 0
 # needs no more than 100 Hz wrenches, and at 100 Hz the pair needs ~35 % of a core per × of speed.
 SIM_SENSOR_RATE_HZ = 100
 SIM_SPEED = 2.0
-# With the simulators in their own process (own_process) the daemon has its GIL and a core to itself.
-SIM_SPEED_OWN_PROCESS = 4.0
+# With the simulators in their own process (own_process) the daemon has its GIL to itself; ×4 did not keep
+# up at load 9-14 (4 of 24 trials usable), so the same ×2 until a quiet host shows more holds.
+SIM_SPEED_OWN_PROCESS = 2.0
 
 
 class TickCapture:
@@ -37,6 +38,9 @@ class TickCapture:
     def __init__(self) -> None:
         self.q: dict[int, Any] = {}
         self.qdot: dict[int, Any] = {}
+
+    def attach(self, recording: Any) -> None:
+        pass  # the daemon hands every consumer its recording (daq.consumers.Consumer.attach); unused here
 
     def on_raw(self, sample: Any) -> None:
         pass
