@@ -70,6 +70,9 @@ class LabDevices:
             sink=on_wrench,
             stale_timeout_s=0.1 * speed,
             restart_interval_s=0.5 * speed,
+            # udp_multicast is the simulated lab in another process (daq.netns): on a loaded host its
+            # simulators' thread answers late, where a sensor on a wire answers within a few ms
+            reply_timeout_s=2.0 if cfg.can.interface == "udp_multicast" else 0.2,
         )
         self.rft80.start()
         for s in cfg.sensors:
