@@ -338,6 +338,7 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
     seg_q, seg_p, joints = mvn_pose_arrays(body, q_mvn)
     latency_ns = 0 if session.measurement is None else int(round(session.measurement.mvn_latency_ms * 1e6))
     pose_ns = t_ns + latency_ns  # the host receives each MVN sample a latency after it was taken
+    pose_lag = int(np.ceil(latency_ns / (sc.DT_S * 1e9)))  # ticks
     ids = sorted(seg_q)
     joint_keys = sorted(joints)
     time_code_ms = np.rint(session.t_s * 1000).astype(np.int64).tolist()
@@ -363,7 +364,9 @@ def write_session(session: SimSession, path: str | Path, body: Any) -> Path:
             for s, name in enumerate(wr.SENSOR_NAMES):
                 writer.write_wrench_batch(name, t_ns[a:b], r.wrench[a:b, s], r.raw[a:b, s], r.overload[a:b, s])
                 writer.write_imu_batch(name, t_ns[a:b], quats[a:b, s], counter[a:b], fine[a:b])
-            for i in range(a, b):
+            # the MVN samples that arrive within this second (taken a latency earlier): a chunk spans one
+            # second of log time, as the daemon's
+            for i in range(max(0, a - pose_lag), n if b == n else b - pose_lag):
                 segments = {sid: (seg_p[sid][i], seg_q[sid][i]) for sid in ids}
                 writer.write_pose(
                     PoseSample(int(pose_ns[i]), i, time_code_ms[i], segments, {k: joints[k][i] for k in joint_keys})
