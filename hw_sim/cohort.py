@@ -339,6 +339,7 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
     seg_q, seg_p, joints = mvn_pose_arrays(body, q_mvn)
     latency_ns = 0 if session.measurement is None else int(round(session.measurement.mvn_latency_ms * 1e6))
     pose_ns = t_ns + latency_ns  # the host receives each MVN sample a latency after it was taken
+    pose_lag = int(np.ceil(latency_ns / (sc.DT_S * 1e9)))  # ticks
     ids = sorted(seg_q)
     joint_keys = sorted(joints)
     time_code_ms = np.rint(session.t_s * 1000).astype(np.int64)
@@ -369,12 +370,15 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
             for s, name in enumerate(wr.SENSOR_NAMES):
                 writer.write_wrench_batch(name, t_ns[a:b], r.wrench[a:b, s], r.raw[a:b, s], r.overload[a:b, s])
                 writer.write_imu_batch(name, t_ns[a:b], quats[a:b, s], counter[a:b], fine[a:b])
+            # the MVN samples that arrive within this second (taken a latency earlier): a chunk spans one
+            # second of log time, as the daemon's
+            lo, hi = max(0, a - pose_lag), (n if b == n else b - pose_lag)
             writer.write_pose_batch(
-                pose_ns[a:b],  # the host receives each MVN sample a latency after it was taken
-                np.arange(a, b),
-                time_code_ms[a:b],
-                {sid: (seg_p[sid][a:b], seg_q[sid][a:b]) for sid in ids},
-                {k: joints[k][a:b] for k in joint_keys},
+                pose_ns[lo:hi],
+                np.arange(lo, hi),
+                time_code_ms[lo:hi],
+                {sid: (seg_p[sid][lo:hi], seg_q[sid][lo:hi]) for sid in ids},
+                {k: joints[k][lo:hi] for k in joint_keys},
             )
             q_rec = session.q if session.online is None else session.online.q
             qdot_rec = session.qdot if session.online is None else session.online.qdot
