@@ -313,7 +313,10 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Captu
     assert "expected one of the RFT80's rates" in capsys.readouterr().err
     assert main(["daq", "ctl", "--socket", str(tmp_path / "none.sock"), "mark", "task_point"]) == 2
     assert "expected key=value" in capsys.readouterr().err
-    assert main(["daq", "run", "--model", str(tmp_path / "nope.npz"), "--socket", str(tmp_path / "s.sock")]) == 2
+    assert (
+        main(["daq", "run", "--simulate", "--model", str(tmp_path / "nope.npz"), "--socket", str(tmp_path / "s.sock")])
+        == 2
+    )
     assert "nope.npz" in capsys.readouterr().err  # checked before any device is opened
     with pytest.raises(SystemExit) as exit_:
         main(["daq", "run", "--help"])

@@ -25,8 +25,13 @@ def _maker():
     return module
 
 
+def added_since(key: str) -> bool:
+    """What read_session returns that it did not when old_encoding.npz was made (each prediction's flags)."""
+    return key.startswith("predictions.") and key.endswith(".flags")
+
+
 def _assert_same(actual: dict[str, np.ndarray], expected: dict[str, np.ndarray]) -> None:
-    assert sorted(actual) == sorted(expected)
+    assert sorted(actual) == sorted({*expected, *filter(added_since, actual)})  # the arrays before stay identical
     for key, value in expected.items():
         np.testing.assert_array_equal(actual[key], value, err_msg=key, strict=True)
 
@@ -54,7 +59,11 @@ def test_format_2_gives_the_arrays_format_1_gives_for_the_same_samples(tmp_path,
     maker.write(new)
     with np.load(DATA / "old_encoding.npz", allow_pickle=False) as npz:
         expected = dict(npz)
-    _assert_same(maker.arrays(new), expected)
+    got = maker.arrays(new)
+    _assert_same(got, expected)
+    old = maker.arrays(DATA / "old_encoding.mcap")
+    for key in filter(added_since, got):  # and what was added reads the same from both formats
+        np.testing.assert_array_equal(got[key], old[key], err_msg=key, strict=True)
     s = read_session(new)
     assert s.metadata_records["rhhi.time"]["format_version"] == "2"
     assert s.schemas["/rft/forearm/wrench"] == SCHEMA_NAMES["RftWrenchBlock"]

@@ -274,7 +274,7 @@ def test_learners_list_duplicate_names(make_plugin, capsys) -> None:
 def test_learners_check(ridge_plugin, capsys) -> None:
     code, out, _ = run(["learners", "check", "ridge", "--param", "alpha=0.01"], capsys)
     assert code == 0
-    assert out.strip().splitlines()[-1] == "ridge: 9/9 conformance checks passed"
+    assert out.strip().splitlines()[-1] == "ridge: 10/10 conformance checks passed"
 
 
 @given(text=st.text(max_size=40))

@@ -83,7 +83,8 @@ def arrays(path: Path) -> dict[str, np.ndarray]:
     out = {f"interaction.{k}": v for k, v in s.interaction.items()}
     for group, streams in (("wrench", s.wrench), ("imu", s.imu), ("predictions", s.predictions)):
         for name, d in streams.items():
-            out.update({f"{group}.{name}.{k}": v for k, v in d.items()})
+            for k, v in d.items():  # flag names (a tuple per tick) as one joined string per tick
+                out[f"{group}.{name}.{k}"] = np.array(["|".join(f) for f in v]) if k == "flags" else v
     assert s.pose is not None and s.ground_truth is not None
     out.update({f"pose.{k}": np.asarray(v) for k, v in s.pose.items()})
     out.update({f"ground_truth.{k}": v for k, v in s.ground_truth.items()})
