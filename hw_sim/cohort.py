@@ -356,7 +356,11 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
     with (
         atomic_output(path, force=force) as tmp,  # the writer opens the temporary file by its name
         SessionWriter(
-            tmp.name, session.metadata, wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS, wrench_dividers=dividers
+            tmp.name,
+            session.metadata,
+            wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS,
+            wrench_dividers=dividers,
+            real_time_chunks=False,  # chunks by log time only: the same seed gives the same bytes on any machine
         ) as writer,
     ):
         if session.calibration is not None:

@@ -142,6 +142,9 @@ class SessionWriter(BulkWrites):
     /xsens/mvn/pose as protobuf blocks, `daq.recording.binary`; the rest JSON) or
     "json" (format 1, JSON throughout, as files before format 2). imu_block,
     pose_block: tracker and MVN samples per message in format 2 (10: 100 ms).
+    real_time_chunks: also close a chunk after chunk_interval_s of real time (a live recorder's loss
+    bound); False for an off-line writer (hw_sim's cohort), whose file bytes then depend on its
+    content alone, not on how busy the machine was.
     zstd_level: the chunks' zstd level, 1-22 (bench/README.md: size and CPU per level).
     """
 
@@ -160,6 +163,7 @@ class SessionWriter(BulkWrites):
         zstd_level: int = 3,
         imu_block: int = 10,
         pose_block: int = 10,
+        real_time_chunks: bool = True,
     ) -> None:
         self.path = os.fspath(path)
         if encoding not in ENCODINGS:
@@ -182,6 +186,7 @@ class SessionWriter(BulkWrites):
             wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
         self.wall_minus_monotonic_ns = int(wall_minus_monotonic_ns)
         self._interval_ns = int(chunk_interval_s * 1e9)
+        self._real_time_chunks = bool(real_time_chunks)
         self._tf_min_step_ns = 0 if not tf_max_rate_hz else int(1e9 / tf_max_rate_hz)
         self._tf_due_ns: int | None = None
         self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
@@ -326,9 +331,8 @@ class SessionWriter(BulkWrites):
                     self._chunk_opened_real_ns = time.monotonic_ns()
                 else:
                     hi = self._chunk_max_ns
-                    if (
-                        max(hi, log_ns) - min(lo, log_ns) >= self._interval_ns
-                        or time.monotonic_ns() - self._chunk_opened_real_ns >= self._interval_ns
+                    if max(hi, log_ns) - min(lo, log_ns) >= self._interval_ns or (
+                        self._real_time_chunks and time.monotonic_ns() - self._chunk_opened_real_ns >= self._interval_ns
                     ):
                         self._writer.flush()
                         self._chunk_min_ns = self._chunk_max_ns = log_ns

@@ -523,3 +523,27 @@ def test_flush_if_due_closes_the_chunk_after_the_interval(tmp_path):
     recovered = recover(path, tmp_path / "fixed.mcap")
     assert recovered["messages"] == 2  # the event on /events and on /log
     w.close()
+
+
+def test_an_offline_writer_chunks_by_log_time_alone_so_a_slow_machine_writes_the_same_bytes(tmp_path, monkeypatch):
+    """hw_sim's cohort writer passes real_time_chunks=False: its files depend on their content, not the load."""
+    from daq.recording import writer as writer_module
+
+    n = 600  # 6 s at 100 Hz: six one-second chunks by log time
+    t = 10**9 + np.arange(n, dtype=np.int64) * 10_000_000
+    q = np.linspace(0, 1, n * 10).reshape(n, 10)
+    wrenches = np.zeros((n, 3, 6))
+
+    def write(path: Path, step_ns: int) -> bytes:
+        ticks = iter(range(10**12, 10**18, step_ns))  # the writer's clock, read a step later each time
+        monkeypatch.setattr(writer_module.time, "monotonic_ns", lambda: next(ticks))
+        with SessionWriter(path, {"pair": "1"}, wall_minus_monotonic_ns=0, real_time_chunks=False) as w:
+            for a in range(0, n, 50):
+                w.write_interaction_batch(
+                    t[a : a + 50], q[a : a + 50], q[a : a + 50], q[a : a + 50], wrenches[a : a + 50]
+                )
+        monkeypatch.undo()
+        return path.read_bytes()
+
+    # a quiet machine (1 µs between clock reads) and a busy one (0.7 s): the same bytes
+    assert write(tmp_path / "quiet.mcap", 1_000) == write(tmp_path / "busy.mcap", 700_000_000)
