@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from daq import cli_values
+from daq.output import atomic_output, check_output
 from learners.dataset import PairTaskDataset, dataset_from_file
 from learners.errors import DatasetError, LearnerError
 
@@ -47,7 +49,10 @@ def trials_of(ds: PairTaskDataset) -> list[dict[str, Any]]:
     return out
 
 
-def export_npz(ds: PairTaskDataset, path: str | Path) -> Path:
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # the first 8 bytes of every MCAP file (the MCAP specification)
+
+
+def export_npz(ds: PairTaskDataset, path: str | Path, force: bool = True) -> Path:
     """One session's demonstrations as .npz: per trial k ``trialKK_{t,q,qdot,tau,task_points[,tau_true]}``
     and ``trialKK_variation`` / ``trialKK_repetition``; ``pair``, ``persona``, ``task``, ``source``
     as strings; ``meta`` the JSON of everything else. Readable with ``allow_pickle=False``."""
@@ -87,14 +92,12 @@ def export_npz(ds: PairTaskDataset, path: str | Path) -> Path:
     }
     arrays["meta"] = np.array(json.dumps(meta))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_output(path, force=force) as fh:
         np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
-    tmp.replace(path)
     return path
 
 
-def export_csv(ds: PairTaskDataset, path: str | Path) -> Path:
+def export_csv(ds: PairTaskDataset, path: str | Path, force: bool = True) -> Path:
     """One row per aligned sample: pair, persona, task, source, variation, repetition, sample, t,
     task_point (its index at a task point, else empty), q0..q9, qdot0..qdot9, tau0..tau9[, tau_true0..9]."""
     path = Path(path)
@@ -102,8 +105,7 @@ def export_csv(ds: PairTaskDataset, path: str | Path) -> Path:
     header = ["pair", "persona", "task", "source", "variation", "repetition", "sample", "t", "task_point"]
     for name in ("q", "qdot", "tau") + (("tau_true",) if truth else ()):
         header += [f"{name}{j}" for j in range(10)]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+    with atomic_output(path, force=force, text=True) as fh:
         writer = csv.writer(fh)
         writer.writerow(header)
         for tr in trials_of(ds):
@@ -113,37 +115,57 @@ def export_csv(ds: PairTaskDataset, path: str | Path) -> Path:
             for j in range(values.shape[0]):
                 head = [ds.pair, ds.persona, ds.task, ds.chain, tr["variation"], tr["repetition"], j]
                 writer.writerow([*head, f"{tr['t'][j]:.6g}", tps.get(j, ""), *(f"{x:.6g}" for x in values[j])])
-    tmp.replace(path)
     return path
 
 
 def export_sessions(
-    sessions: Sequence[str | Path], out: str | Path, seed: int = 0, with_csv: bool = False, progress: bool = True
+    sessions: Sequence[str | Path],
+    out: str | Path,
+    seed: int = 0,
+    with_csv: bool = False,
+    progress: bool = True,
+    force: bool = False,
 ) -> list[Path]:
-    """Export every session file to `out` (<session stem>.npz [+ .csv]). Returns the paths written."""
+    """Export every session file to `out` (<session stem>.npz [+ .csv]). Returns the paths written.
+
+    Every input and output is checked before the first session is processed: a missing session, a
+    directory given as one, or an output that exists (without force) is refused in one line."""
     from tqdm import tqdm
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out: {out}: expected a directory, got a file")
-    written: list[Path] = []
-    for session in tqdm(list(sessions), desc="dataset", unit="session", disable=not progress, file=sys.stderr):
-        session = Path(session)
+    paths = [Path(s) for s in sessions]
+    for session in paths:
+        if session.is_dir():
+            raise DatasetError(f"{session}: is a directory; expected a session file (.mcap)")
         if not session.is_file():
             raise DatasetError(f"{session}: no such session file")
+        try:
+            with open(session, "rb") as fh:
+                magic = fh.read(len(MCAP_MAGIC))
+        except OSError as exc:
+            raise DatasetError(f"{session}: cannot read the session file: {exc.strerror or exc}") from None
+        if magic != MCAP_MAGIC:
+            raise DatasetError(f"{session}: not an MCAP file (it does not start with MCAP's magic bytes)")
+        if out.is_dir():
+            for suffix in (".npz", ".csv") if with_csv else (".npz",):
+                check_output(out / f"{session.stem}{suffix}", force=force)
+    written: list[Path] = []
+    for session in tqdm(paths, desc="dataset", unit="session", disable=not progress, file=sys.stderr):
         ds = dataset_from_file(session, seed)
-        written.append(export_npz(ds, out / f"{session.stem}.npz"))
+        written.append(export_npz(ds, out / f"{session.stem}.npz", force=force))
         if with_csv:
-            written.append(export_csv(ds, out / f"{session.stem}.csv"))
+            written.append(export_csv(ds, out / f"{session.stem}.csv", force=force))
         for note in ds.notes:
             print(f"{session.name}: {note}", file=sys.stderr)
     return written
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    if args.seed < 0:
-        raise LearnerError(f"--seed {args.seed}: expected a non-negative integer")
-    paths = export_sessions(args.sessions, args.out, seed=args.seed, with_csv=args.csv, progress=not args.no_progress)
+    paths = export_sessions(
+        args.sessions, args.out, seed=args.seed, with_csv=args.csv, progress=not args.no_progress, force=args.force
+    )
     print(f"wrote {len(paths)} file(s) to {args.out}")
     return 0
 
@@ -163,7 +185,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     parser.add_argument("--csv", action="store_true", help="also write one .csv per session")
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the DTW references, as rhhi evaluate's (default 0)"
+        "--seed", type=cli_values.seed, default=0, help="seed of the DTW references, as rhhi evaluate's (default 0)"
     )
+    parser.add_argument("--force", action="store_true", help="overwrite .npz/.csv files already in --out")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     parser.set_defaults(func=cmd_dataset)

@@ -109,6 +109,13 @@ def test_rhhi_dataset_exports_npz_and_csv_with_the_ground_truth(cohort, datasets
     assert header[-1] == "tau_true9"
     assert main(["dataset", str(out / "missing.mcap"), "--out", str(out)]) == 2
     assert "no such session file" in capsys.readouterr().err
+    # an export already there is not overwritten unless asked, and the refusal comes before any work
+    before = npz.stat().st_mtime_ns
+    assert main(["dataset", str(cohort["P2"]), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists; pass --force" in err and npz.stat().st_mtime_ns == before
+    assert main(["dataset", str(cohort["P2"]), "--out", str(out), "--no-progress", "--force"]) == 0
+    assert npz.stat().st_mtime_ns != before
 
 
 # The done-when of the one-road issue: processed measured τ within 10 % (relative RMS) of the processed
