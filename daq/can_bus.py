@@ -9,6 +9,7 @@ tool does; `resolved_bus` shows what that gives, for ``rhhi config show``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from daq.errors import DeviceError
@@ -64,9 +65,54 @@ def open_lab_bus(config: LabConfig, **extra: Any) -> can.BusABC:
 
     try:
         if config.can.from_python_can:
-            resolved_bus(config)  # a clear error when python-can's configuration names no bus
-            return can.Bus()
+            return _opened(resolved_bus(config), can.Bus)  # python-can resolves the bus itself
         kwargs = {**config.can.bus_kwargs(), **extra}
-        return can.Bus(ignore_config=True, **kwargs)
-    except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
+        return _opened(kwargs, lambda: can.Bus(ignore_config=True, **kwargs))
+    except (can.CanError, NotImplementedError, OSError, ValueError, TypeError, ImportError) as exc:
         raise DeviceError(f"{describe_bus(config)}: cannot open: {exc}") from exc
+
+
+def open_bus(**kwargs: Any) -> can.BusABC:
+    """A bus from python-can keywords alone (interface, channel, bitrate, ...), opened as the lab's is."""
+    import can
+
+    try:
+        return _opened(kwargs, lambda: can.Bus(ignore_config=True, **kwargs))
+    except (can.CanError, NotImplementedError, OSError, ValueError, TypeError, ImportError) as exc:
+        raise DeviceError(f"CAN bus {kwargs or '(no keywords)'}: cannot open: {exc}") from exc
+
+
+def _opened(kwargs: dict[str, Any], factory: Callable[[], can.BusABC]) -> can.BusABC:
+    """factory() inside the private network namespace that serves a udp_multicast channel (daq.netns), if one
+    does, else here; a udp_multicast socket then gets room for ~1 s of frames."""
+    from daq import netns
+
+    where = netns.lookup(str(kwargs.get("channel"))) if kwargs.get("interface") == "udp_multicast" else None
+    bus = factory() if where is None else netns.open_in(where, factory)
+    _enlarge_receive_buffer(bus)
+    return bus
+
+
+UDP_RECEIVE_BUFFER_BYTES = 8 << 20  # ~1 s of 3 × 1000 Hz RFT80 frames as datagrams (~1.2 kB each in the kernel)
+
+
+def _enlarge_receive_buffer(bus: Any) -> None:
+    """Give a udp_multicast bus's socket room for ~1 s of frames (the kernel default holds ~40 ms).
+
+    CAN over UDP drops datagrams, not frames in a controller's FIFO, when the reader is late: the daemon
+    starting its other devices or a loaded host kept it off the CPU long enough to lose ~570 samples per
+    sensor at the start of bench/daemon.py --split runs. Capped by net.core.rmem_max; root may exceed it.
+    """
+    import socket
+
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)  # python-can's udp_multicast internals
+    if not isinstance(sock, socket.socket):
+        return
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, UDP_RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:  # SO_RCVBUFFORCE needs CAP_NET_ADMIN; SO_RCVBUF is capped, never refused
+            continue

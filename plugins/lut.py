@@ -507,6 +507,10 @@ class Lut(Learner):
             self._set(samples, torques, float(rate[0]), scale if scale is not None else np.ones(2 * N_DOF))
         except DemonstrationError as exc:
             raise ModelFileError(f"{self.name}: {exc}") from exc
+        # A loaded model is for on-line use: compile the search now, in the daemon's model-loader thread.
+        # In reproduce() it ran at the first trial.start, on the event path, and held the control socket
+        # (status, the script's marks) for the 5-14 s numba takes on a busy host.
+        lut_kernels.warm_up()
 
 
 @hookimpl

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from daq.can_bus import open_bus
 from daq.devices import rft80, rft80_codec
 from daq.errors import CanFrameError, DaqError, DeviceError, DeviceTimeout
 
@@ -280,7 +281,7 @@ def test_bus_config_errors() -> None:
     with pytest.raises(DeviceError, match="distinct"):
         rft80.Rft80Bus(None, [SENSORS[0], SENSORS[0]])
     with pytest.raises(DaqError):
-        rft80.open_bus(interface="no-such-interface", channel="x")
+        open_bus(interface="no-such-interface", channel="x")
 
 
 def _vcan0_available() -> bool:
