@@ -39,7 +39,10 @@ from daq.processing import StreamingLowpass
 from daq.recording import read_session
 from tests.calibration.simlab import SENSORS, SimLab
 
-SPEED = 2.0
+# Real time, as tests/daq/test_daemon.py: simulators and daemon share one process and its GIL, and at 2x the
+# simulators were starved on a loaded host (MVN skipped samples, the grid fell behind, bias.capture found
+# no data and the trial was cut to nothing); at 1x it holds with both cores busy.
+SPEED = 1.0
 DURATION_S = 16.0
 _channels = itertools.count()
 
@@ -158,7 +161,8 @@ def probe_timing(daemon: Daemon, lab: Any, timing: dict[str, list[float]]) -> No
 
 
 def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
-    """Per-joint RMS of τ − truth over the trial (truth through the daemon's 10 Hz filter), and |truth| RMS."""
+    """Per-joint RMS of τ − truth over the trial's complete ticks (truth through the daemon's 10 Hz filter),
+    and |truth| RMS."""
     s = run["session"]
     (trial, *_) = s.trials
     truth = s.ground_truth
@@ -171,8 +175,13 @@ def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
         f"the trial holds {len(trial.t_ns)} ticks, {int(inside.sum())} of them in /interaction; events: "
         + ", ".join(f"{e.kind}@{(e.t_ns - t[0]) / 1e9:.2f}" for e in s.events)
     )
-    err = trial.tau - tau_true[inside]
-    return np.sqrt((err**2).mean(axis=0)), float(np.sqrt((tau_true[inside] ** 2).mean()))
+    # the ticks the daemon marks as having a stream missing hold that stream's last value: τ there is not
+    # claimed to be the truth (a starved host's in-process simulators skip samples), so they are left out,
+    # as long as most of the trial is complete
+    complete = inside & np.array([not m for m in s.interaction_missing])
+    assert complete.sum() >= 0.5 * inside.sum(), f"{int(complete.sum())} of {int(inside.sum())} trial ticks complete"
+    err = trial.tau[complete[inside]] - tau_true[complete]
+    return np.sqrt((err**2).mean(axis=0)), float(np.sqrt((tau_true[complete] ** 2).mean()))
 
 
 @pytest.fixture(scope="module")
@@ -213,7 +222,7 @@ def test_with_the_calibration_tau_is_the_ground_truth_and_without_it_is_not(runs
 def test_wrenches_and_poses_are_timed_by_when_they_were_sampled_not_by_when_they_were_read(
     runs: dict[str, Any],
 ) -> None:
-    """At SPEED 2 the readers fall behind at times (one GIL for simulators and daemon); the grid must not care.
+    """On a loaded host the readers fall behind at times (one GIL for simulators and daemon); the grid must not care.
 
     Before the fix (wrenches stamped on arrival, a free-slope MVN clock fit) the wrench delay had a median of
     84-934 ms in bad runs and MVN samples were stamped 0.3-0.65 s late. The RFT80 frames carry their sample
