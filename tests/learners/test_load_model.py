@@ -113,15 +113,15 @@ def test_unknown_stored_param(model_file: Path, tmp_path: Path) -> None:
     assert "unknown parameter(s) colour" in message
 
 
-def test_plugin_exception_in_set_state_becomes_model_file_error(make_plugin, tmp_path: Path) -> None:
-    source = '''
-import numpy as np
+def state_plugin_source(cls: str, set_state_body: str, imports: str = "") -> str:
+    """A learner plugin module whose fit stores three ones and whose set_state runs `set_state_body`."""
+    return f'''
+{imports}import numpy as np
 from learners.base import Learner
 from learners.hookspecs import hookimpl
 
-class Fragile(Learner):
-    """Indexes its state without checking it."""
-    name = "fragile"
+class {cls}(Learner):
+    name = "{cls.lower()}"
     def __init__(self):
         super().__init__()
         self._w = None
@@ -134,14 +134,18 @@ class Fragile(Learner):
     def reproduce(self, frames):
         raise NotImplementedError
     def get_state(self):
-        return {"w": self._w}
+        return {{"w": self._w}}
     def set_state(self, arrays):
-        self._w = arrays["w"][[0, 1, 2]]
+        {set_state_body}
 
 @hookimpl
 def rhhi_learners():
-    return [Fragile]
+    return [{cls}]
 '''
+
+
+def test_plugin_exception_in_set_state_becomes_model_file_error(make_plugin, tmp_path: Path) -> None:
+    source = state_plugin_source("Fragile", 'self._w = arrays["w"][[0, 1, 2]]  # indexes its state unchecked')
     make_plugin("fragile", {"fragile_plugin": source}, {"fragile": "fragile_plugin"})
     path = registry.create_learner("fragile").fit([]).save(tmp_path / "f.npz")
     meta, members = read_members(path)
@@ -299,34 +303,7 @@ def test_deep_nesting_and_huge_integers_in_the_metadata_are_one_line(tmp_path: P
 
 
 def test_a_plugin_raising_system_exit_in_set_state_is_a_model_file_error(make_plugin, tmp_path: Path) -> None:
-    source = """
-import sys
-import numpy as np
-from learners.base import Learner
-from learners.hookspecs import hookimpl
-
-class Quitter(Learner):
-    name = "quitter"
-    def __init__(self):
-        super().__init__()
-        self._w = None
-    @property
-    def is_fitted(self):
-        return self._w is not None
-    def fit(self, demos):
-        self._w = np.ones(3)
-        return self
-    def reproduce(self, frames):
-        raise NotImplementedError
-    def get_state(self):
-        return {"w": self._w}
-    def set_state(self, arrays):
-        sys.exit(4)
-
-@hookimpl
-def rhhi_learners():
-    return [Quitter]
-"""
+    source = state_plugin_source("Quitter", "sys.exit(4)", imports="import sys\n")
     make_plugin("quitter", {"quitter_plugin": source}, {"quitter": "quitter_plugin"})
     path = registry.create_learner("quitter").fit([]).save(tmp_path / "q.npz")
     assert "SystemExit" in load_error(path)
