@@ -350,6 +350,7 @@ def test_missing_devices_are_one_clear_error_or_with_allow_missing_warnings(tmp_
     try:
         status = daemon.handle({"cmd": "status"})
         assert len(status["missing_at_start"]) == 7 and status["state"] == "idle"
+        assert status["processed_ns"] is None and status["processing_lag_ms"] is None  # no tick yet
         assert len(daemon.warnings) == 7
         reply = daemon.handle({"cmd": "session.start", "pair": "1", "persona": "P1", "task": "reach_cup"})
         assert Path(reply["path"]).parent == tmp_path
