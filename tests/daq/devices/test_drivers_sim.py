@@ -96,7 +96,8 @@ def test_three_simulated_sensors_identity_config_and_faulty_streams(bus_pair) ->
     ]
     sim = sim_rft80.SimulatedRft80Bus.lab(dev, [ramp, ramp, ramp], clock=clock, faults=faults)
     got = []
-    with sim, rft80.Rft80Bus(host, LAB, sink=got.append, stale_timeout_s=1.0) as rb:
+    # stale only after 5 s of silence: this test is about faulty frames, and a loaded host can starve a thread
+    with sim, rft80.Rft80Bus(host, LAB, sink=got.append, stale_timeout_s=5.0) as rb:
         for i, name in enumerate(("clavicle", "upper_arm", "forearm")):
             d = rb[name]
             assert d.identity() == {"model": "RFT80-6A01", "serial": f"SIM{i + 1:05d}", "firmware": "v1.8.2"}
@@ -107,16 +108,19 @@ def test_three_simulated_sensors_identity_config_and_faulty_streams(bus_pair) ->
             assert d.read_filter_cutoff_hz() == 10.0
             d.set_filter(None)
         rb.start_streaming()
-        time.sleep(0.6)
+        # ~0.4 s of samples from each, however long a loaded host takes to produce them
+        assert wait_for(lambda: all(s.stats.samples > 400 for s in sim.sensors), timeout=60.0)
         rb.stop_streaming()
-        # every frame the simulator put on the bus has been through the driver
-        assert wait_for(lambda: rb.frames == sum(s.stats.frames_sent for s in sim.sensors))
+        # every frame the simulator put on the bus has been through the driver, once every simulator has
+        # seen the stop (a starved one streams on for a while, and the counts can match on the way)
+        assert wait_for(lambda: not any(s.streaming for s in sim.sensors), timeout=30.0)
+        assert wait_for(lambda: rb.frames == sum(s.stats.frames_sent for s in sim.sensors), timeout=30.0)
     counters = rb.counters()["sensors"]
     for name, f, s in zip(("clavicle", "upper_arm", "forearm"), faults, sim.sensors, strict=True):
         mine = [g for g in got if g.sensor == name]
         good = [g for g in mine if consistent(g.raw)]
         assert s.stats.samples > 300
-        assert len(good) == s.stats.clean_samples, name  # every good sample kept
+        assert len(good) == s.stats.clean_samples, (name, counters[name], s.stats)  # every good sample kept
         if s.stats.missed_ticks == 0:
             # the fault pattern replayed from the seed: exact while the simulator was never starved (a
             # starved one skips samples and their fault draws, and the replay cannot tell which)
@@ -135,20 +139,23 @@ def test_three_simulated_sensors_identity_config_and_faulty_streams(bus_pair) ->
 def test_silence_then_reboot_restarts_only_that_sensor(bus_pair) -> None:
     host, dev = bus_pair
     clock = SimClock()
-    faults = [None, Rft80Faults(silences=((0.3, 0.2),), reboot_after_silence=True), None]
+    # A 1.5 s silence against a 0.5 s stale timeout: a loaded host starves a reader thread for tens of
+    # milliseconds at times, which a shorter timeout would take for a silence of the healthy sensors.
+    faults = [None, Rft80Faults(silences=((1.0, 1.5),), reboot_after_silence=True), None]
     sim = sim_rft80.SimulatedRft80Bus.lab(dev, [ramp, ramp, ramp], clock=clock, faults=faults)
     got = []
-    with sim, rft80.Rft80Bus(host, LAB, sink=got.append, stale_timeout_s=0.05, restart_interval_s=0.05) as rb:
+    with sim, rft80.Rft80Bus(host, LAB, sink=got.append, stale_timeout_s=0.5, restart_interval_s=0.1) as rb:
         for name in ("clavicle", "upper_arm", "forearm"):
             rb[name].set_rate_hz(500)
         rb.start_streaming()
         silenced = rb["upper_arm"]
-        assert wait_for(lambda: silenced.stale, timeout=2.0)
+        assert wait_for(lambda: silenced.stale, timeout=20.0)
+        assert clock.now() >= 1.0 + 0.4, "stale before the silence: a starved reader, not the fault"
         n_during = {n: rb[n].received for n in ("clavicle", "forearm")}
-        assert wait_for(lambda: silenced.watch.recoveries == 1, timeout=2.0)
+        assert wait_for(lambda: silenced.watch.recoveries == 1, timeout=20.0)
         assert silenced.stream_restarts >= 1 and sim.sensors[1].stats.power_cycles == 1
         after = silenced.received
-        assert wait_for(lambda: silenced.received > after + 20)
+        assert wait_for(lambda: silenced.received > after + 20, timeout=20.0)
         assert not rb["clavicle"].stale and not rb["forearm"].stale
         assert all(rb[n].received > n_during[n] for n in n_during)
         assert rb["clavicle"].counters()["stale_events"] == 0
