@@ -600,7 +600,7 @@ class Daemon:
         return {"variation": variation, "bias": bias.tolist(), "residual": residual, "saved_to": saved}
 
     def status(self) -> dict[str, Any]:
-        st = self.state
+        st, processed = self.state, self._processed_ns
         if st.trial is not None:
             phase = "trial"
         elif st.session is not None:
@@ -616,25 +616,17 @@ class Daemon:
             "capturing_bias": self._capture is not None,
             "recording": self.recorder.counters(),
             "ticks": self.diagnostics.ticks,
-            **self._processing_position(),
+            # the last tick processed and its lag behind the clock: what a SIGKILL loses on top of the last chunk
+            "processed_ns": None if processed < 0 else processed,
+            "processing_lag_ms": None
+            if processed < 0
+            else round((clock.monotonic_ns() - processed) / 1e6 / self.speed, 1),
             "stale": stale_streams(self.device_counters()),
             "missing_at_start": list(self.missing),
             "prediction": None if self.predictor is None else self.predictor.status(),
             "faults": self.faults,
             "mvn_check": None if self.mvn_check is None else self.mvn_check.report(),
         }
-
-    def _processing_position(self) -> dict[str, Any]:
-        """How far processing has got: the grid time of the last tick handed to the recorder and to
-        prediction (monotonic ns; null before the first), and how far it runs behind the clock now.
-
-        A recorder killed with SIGKILL loses at most the last chunk (≤ 1 s) of what it was handed;
-        what it had not been handed yet is this lag on top (docs/recording.md)."""
-        processed = self._processed_ns
-        if processed < 0:
-            return {"processed_ns": None, "processing_lag_ms": None}
-        lag_ms = (clock.monotonic_ns() - processed) / 1e6 / self.speed
-        return {"processed_ns": processed, "processing_lag_ms": round(lag_ms, 1)}
 
     # ------------------------------------------------------------------------------------ lifecycle
     def request_stop(self) -> None:

@@ -491,10 +491,9 @@ class SimulatedRft80:
     def poll_timed(self, now: float, max_lag_s: float = float("inf")) -> list[tuple[float, Frame]]:
         """As `poll`, each frame with the simulated time its sample was taken."""
         with self._lock:
-            if self._silent(now):
-                if self._streaming and self._next_tick_t is not None and self._next_tick_t <= now:
-                    self._skip_ticks(int((now - self._next_tick_t) / self._tick_period) + 1)
-                return []
+            # In a silence too: a thread starved past the silence's start still owes the samples taken
+            # before it (they were skipped uncounted before); _stream_due skips the silence's own ticks.
+            self._silent(now)  # an ended silence applies its reboot first
             return self._stream_due(now, max_lag_s)
 
     def next_deadline(self) -> float | None:

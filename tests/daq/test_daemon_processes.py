@@ -144,7 +144,7 @@ def test_kill_9_then_recover_loses_at_most_the_last_second(runs: dict[str, dict[
     lost_s = (status["processed_ns"] - last_ns) / 1e9
     lag_s = status["processing_lag_ms"] / 1e3
     behind_wall_s = (run["killed_wall_ns"] - (last_ns + s.wall_minus_monotonic_ns)) / 1e9
-    detail = f"lost {lost_s:.3f} s of what was processed; processing lag {lag_s:.3f} s; {behind_wall_s:.3f} s behind the kill"
+    detail = f"lost {lost_s:.3f} s of what was processed; lag {lag_s:.3f} s; {behind_wall_s:.3f} s behind the kill"
     assert lost_s <= 1.25, detail
     assert lag_s >= 0 and behind_wall_s >= lost_s, detail
     print(detail)

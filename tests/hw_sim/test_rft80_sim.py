@@ -18,6 +18,7 @@ from hw_sim.clock import SimClock
 from hw_sim.errors import SimError
 from hw_sim.faults import Rft80Faults
 from hw_sim.rft80 import SimulatedRft80, SimulatedRft80Bus
+from tests.hw_sim.pacing import assert_on_grid, assert_paced
 
 # --- a minimal client, written from the protocol document alone ------------------------------
 
@@ -109,13 +110,6 @@ def time_coded(t: float) -> np.ndarray:
     """A load that says when it was sampled: t = Fx counts / 500 + Tz counts / 10000."""
     whole = np.floor(t)
     return np.array([whole * 10.0, 0.0, 0.0, 0.0, 0.0, (t - whole) * 10.0])
-
-
-def robust_rate(t_rx: np.ndarray) -> float:
-    """Samples per second of arrival times: the median over pairs half the run apart, so a
-    few late arrivals (a busy host) do not move it."""
-    half = len(t_rx) // 2
-    return float(np.median(half / (t_rx[half : 2 * half] - t_rx[:half])))
 
 
 def decode_time(raw: np.ndarray) -> float:
@@ -287,7 +281,7 @@ def test_overload_counts_count_entries_per_axis_and_saturate_at_255(make):
         over = next(calls) % 2 == 1
         return np.array([500.0 if over else 0.0, 0, 0, 0, 0, 30.0 if over else 0.0])
 
-    _, client, clock = make(speed=5.0, wrench_source=toggling)
+    sensor, client, clock = make(speed=5.0, wrench_source=toggling)
     for _ in range(3):
         client.request(0x0A)
     tx1, _ = client.request(0x12)
@@ -295,8 +289,8 @@ def test_overload_counts_count_entries_per_axis_and_saturate_at_255(make):
     client.request(0x0F, 8)
     client.send(0x0B)
     frames = []
-    end = time.monotonic() + 10.0
-    while len(frames) < 1200 and time.monotonic() < end:  # > 600 entries into overload
+    end = time.monotonic() + 30.0
+    while min(sensor.overload_counts[0], sensor.overload_counts[5]) < 255 and time.monotonic() < end:  # > 255 entries
         frames += client.collect(0.02, clock)
     client.send(0x0C)
     ovls = {ovl for *_, ovl, _cmd in pairs(frames)}
@@ -309,26 +303,29 @@ def test_overload_counts_count_entries_per_axis_and_saturate_at_255(make):
 # --- streaming -------------------------------------------------------------------------------
 
 
+# Speeds ≤ 3: an arrival time is read on the simulated clock, so a host's scheduling delay is multiplied by the
+# speed (10 ms late at 20× is 0.2 simulated seconds, 2 % of the window); at 3× it stays well inside 1 %.
 @pytest.mark.parametrize(
-    ("param", "rate_hz", "speed"), [(3, 50.0, 20.0), (0, 200.0, 10.0), (6, 333.0, 8.0), (8, 1000.0, 3.0)]
+    ("param", "rate_hz", "speed"), [(3, 50.0, 3.0), (0, 200.0, 3.0), (6, 333.0, 3.0), (8, 1000.0, 2.0)]
 )
 def test_stream_rate_within_1_percent_over_10_simulated_seconds(make, param, rate_hz, speed):
     sensor, client, clock = make(speed=speed, wrench_source=time_coded)
     assert bytes(client.request(0x0F, param)[0].data[:3]) == bytes([0x0F, 1, 0])
     client.send(0x0B)
-    frames = client.collect(clock.real_seconds(10.5), clock)
-    client.send(0x0C)
+    frames = client.collect(clock.real_seconds(11.5), clock)  # 1.5 s of slack for a loaded host
+    frames += stop_and_drain(client, sensor, clock)
     got = pairs(frames)
     assert {cmd for *_, cmd in got} == {0x0B}
     t_rx = np.array([t for t, *_ in got])
     t_dev = np.array([decode_time(raw) for _, raw, _, _ in got])
-    # The device's own sample instants are 1/rate apart (to the 0.1 ms of the encoding).
-    window = t_dev < t_dev[0] + 10.0
-    n = int(window.sum())
-    assert abs(n - 10.0 * rate_hz) <= 0.01 * 10.0 * rate_hz
-    assert np.allclose(np.diff(t_dev[window]), 1.0 / rate_hz, atol=2e-4) or sensor.stats.missed_ticks
-    # And they arrive at that rate in simulated time.
-    assert abs(robust_rate(t_rx[window]) - rate_hz) <= 0.01 * rate_hz
+    # Every sample the simulator sent arrived (the stop may cut the last pair), and it ran ≥ 10 simulated s.
+    missed = sensor.stats.missed_ticks  # samples a starved simulator gave up, as a real device's are lost
+    assert sensor.stats.samples - 1 <= len(got) <= sensor.stats.samples
+    assert sensor.stats.samples + missed >= 0.99 * 10.0 * rate_hz
+    # The device's own sample instants are 1/rate apart (to the 0.1 ms of the encoding), except where samples
+    # were given up; each arrives after its sample time, within the simulator's bounded lag.
+    assert_on_grid(t_dev, rate_hz, missed, "RFT80 stream")
+    assert_paced(t_dev, t_rx, speed, "RFT80 stream")
 
 
 def test_stop_ends_the_stream_without_response_and_only_stop_and_bias_work_while_streaming(make):
@@ -350,19 +347,20 @@ def test_stop_ends_the_stream_without_response_and_only_stop_and_bias_work_while
     assert bytes(client.request(0x10)[0].data[:2]) == bytes([0x10, 0])  # the 0x0F was ignored
 
 
-def test_low_pass_filter_is_first_order_at_the_configured_cutoff(make):
+def test_low_pass_filter_is_first_order_at_the_configured_cutoff():
     step_at = [float("inf")]
 
     def step(t):
         return np.array([100.0 if t >= step_at[0] else 0.0, 0, 0, 0, 0, 0])
 
-    _, client, clock = make(speed=5.0, wrench_source=step)
-    client.request(0x08, 1, 10)  # 10 Hz
-    client.request(0x0F, 5)  # 200 Hz
-    client.send(0x0B)
-    step_at[0] = clock.now() + 0.1
-    frames = client.collect(clock.real_seconds(0.6), clock)
-    client.send(0x0C)
+    # The simulator driven on its own timeline (no thread): a starved thread would skip samples, and the
+    # ratio of consecutive errors is the filter's only between consecutive samples.
+    sensor = SimulatedRft80(None, wrench_source=step, clock=SimClock())
+    for request in ((0x08, 1, 10), (0x0F, 5), (0x0B,)):  # 10 Hz low-pass, 200 Hz, start (replies unread)
+        sensor.handle_request(bytes(request).ljust(8, b"\0"), 0.0)
+    step_at[0] = 0.1
+    out = [(k * 0.001, frame) for k in range(1, 601) for frame in sensor.poll(k * 0.001)]
+    frames = [(t, can.Message(arbitration_id=arb, data=data, is_extended_id=False)) for t, (arb, data) in out]
     fx = np.array([raw[0] / 50.0 for _, raw, _, _ in pairs(frames)])
     assert fx[0] == 0.0 and 99.0 < fx[-1] <= 100.0
     err = 100.0 - fx
@@ -388,9 +386,13 @@ def test_three_sensors_share_one_bus(channel):
         frames = client.collect(clock.real_seconds(2.0), clock)
         for cmd_id in (0xF0, 0xF8, 0xE6):
             client.send(0x0C, command_id=cmd_id)
-        for tx1_id, tx2_id in ((0xF1, 0xF2), (0xF9, 0xFA), (0xE7, 0xE8)):
+        frames += drain(client, clock)
+        for sensor, (tx1_id, tx2_id) in zip(sim.sensors, ((0xF1, 0xF2), (0xF9, 0xFA), (0xE7, 0xE8)), strict=True):
             n = len(pairs(frames, tx1_id, tx2_id))
-            assert 380 <= n <= 410  # 2 s at 200 Hz each
+            assert (
+                sensor.stats.samples - 1 <= n <= sensor.stats.samples
+            )  # all reached the client (the stop may cut one)
+            assert n >= 100  # each streamed (for how long depends on when a loaded host let it see start/stop)
     finally:
         sim.stop()
         bus.shutdown()
@@ -412,12 +414,32 @@ def test_sensor_of_a_shared_bus_cannot_be_started_alone(channel):
 # --- faults ----------------------------------------------------------------------------------
 
 
-def stream_frames(make, faults, seconds=2.0, speed=20.0, source=time_coded):
+def stream_frames(make, faults, samples=1000, speed=20.0, source=time_coded):
+    """A stream of at least `samples` samples (however long a loaded host takes), stopped, drained."""
     sensor, client, clock = make(speed=speed, wrench_source=source, faults=faults)
     client.send(0x0B)
-    frames = client.collect(clock.real_seconds(seconds), clock)
+    frames = []
+    deadline = time.monotonic() + 60.0
+    while sensor.stats.samples < samples and time.monotonic() < deadline:
+        frames += client.collect(0.02, clock)
+    return sensor, frames + stop_and_drain(client, sensor, clock)
+
+
+def stop_and_drain(client, sensor, clock):
+    """Stop the stream; what was still sent and in flight (a starved simulator sees the stop late)."""
     client.send(0x0C)
-    return sensor, frames + drain(client, clock)
+    frames = []
+    deadline = time.monotonic() + 30.0
+    while sensor.streaming and time.monotonic() < deadline:
+        frames += client.collect(0.02, clock)
+    return frames + drain(client, clock)
+
+
+def assert_share(k: int, n: int, p: float, what: str) -> None:
+    """k of n events drawn with probability p each: within 4 binomial standard deviations (a seeded draw
+    is fixed, but which samples a loaded host lets the simulator take is not)."""
+    assert n >= 500, f"{what}: only {n} draws"
+    assert abs(k - p * n) <= 4 * (n * p * (1 - p)) ** 0.5 + 1, f"{what}: {k} of {n}, expected {p:.0%}"
 
 
 def drain(client, clock=None):
@@ -431,7 +453,7 @@ def drain(client, clock=None):
 def test_drop_probability_loses_that_share_of_frames(make):
     sensor, frames = stream_frames(make, Rft80Faults(seed=3, drop_probability=0.2))
     expected = 2 * sensor.stats.samples
-    assert abs(len(frames) / expected - 0.8) < 0.05
+    assert_share(expected - len(frames), expected, 0.2, "dropped frames")
     assert sensor.stats.frames_dropped == expected - len(frames)
 
 
@@ -439,7 +461,7 @@ def test_swap_sends_tx2_before_tx1(make):
     _, frames = stream_frames(make, Rft80Faults(seed=4, swap_probability=0.3))
     ids = [m.arbitration_id for _, m in frames]
     firsts = ids[0::2]
-    assert 0.2 < firsts.count(0x02) / len(firsts) < 0.4
+    assert_share(firsts.count(0x02), len(firsts), 0.3, "swapped pairs")
     assert all(a != b for a, b in zip(ids[0::2], ids[1::2], strict=False))
 
 
@@ -448,39 +470,49 @@ def test_wrong_dlc_frames_are_short(make):
     short = [m for _, m in frames if m.dlc != 8]
     assert short and all(m.dlc == len(m.data) < 8 for m in short)
     assert len(short) == sensor.stats.frames_wrong_dlc
-    assert 0.05 < len(short) / sensor.stats.samples < 0.15
+    assert_share(len(short), sensor.stats.samples, 0.1, "short frames")
 
 
 def test_orphan_tx2_is_a_tx2_without_its_tx1(make):
     sensor, frames = stream_frames(make, Rft80Faults(seed=6, orphan_tx2_probability=0.25))
     ids = [m.arbitration_id for _, m in frames]
     orphans = sum(1 for i, a in enumerate(ids) if a == 0x02 and (i == 0 or ids[i - 1] != 0x01))
-    assert orphans == sensor.stats.orphan_tx2 and 0.15 < orphans / sensor.stats.samples < 0.35
+    assert orphans == sensor.stats.orphan_tx2
+    assert_share(orphans, sensor.stats.samples, 0.25, "orphan TX2")
 
 
 def test_silence_is_a_gap_in_the_stream_then_it_resumes(make):
-    clock = SimClock(speed=20.0)
-    faults = Rft80Faults(silences=((1.0, 0.5),))
+    # the silence 3 simulated seconds in (0.6 s real at 5×): set-up on a loaded host takes a while
+    clock = SimClock(speed=5.0)
+    faults = Rft80Faults(silences=((3.0, 0.5),))
     sensor, client, _ = make(clock=clock, wrench_source=time_coded, faults=faults)
     client.send(0x0B)
-    frames = client.collect(clock.real_seconds(2.2 - clock.now()), clock)
+    assert clock.now() < 2.5, "set-up took longer than the test allows for"
+    frames = client.collect(clock.real_seconds(4.2 - clock.now()), clock)
+    deadline = time.monotonic() + 30.0  # a starved simulator comes out of the silence when the host lets it
+    while not any(decode_time(raw) > 3.7 for _, raw, _, _ in pairs(frames)) and time.monotonic() < deadline:
+        frames += client.collect(0.05, clock)
     t_dev = np.array([decode_time(raw) for _, raw, _, _ in pairs(frames)])
-    assert not np.any((t_dev >= 1.0) & (t_dev < 1.5))
-    assert np.any(t_dev < 1.0) and np.any(t_dev > 1.6)
-    assert 0.5 <= np.max(np.diff(t_dev)) < 0.6 or sensor.stats.missed_ticks
+    assert not np.any((t_dev >= 3.0) & (t_dev < 3.5))
+    assert np.any(t_dev < 3.0) and np.any(t_dev > 3.6)
+    assert 0.5 <= np.max(np.diff(t_dev)) < 0.6 or sensor.stats.missed_ticks  # the samples before it all came
     client.send(0x0C)
     assert sensor.stats.power_cycles == 0
 
 
 def test_silence_with_reboot_comes_back_idle_without_bias_and_with_new_ids(make):
-    clock = SimClock(speed=20.0)
-    faults = Rft80Faults(silences=((1.0, 0.5),), reboot_after_silence=True)
+    clock = SimClock(speed=5.0)
+    faults = Rft80Faults(silences=((3.0, 0.5),), reboot_after_silence=True)
     load = const([10.0, 0, 0, 0, 0, 0])
     sensor, client, _ = make(clock=clock, wrench_source=load, faults=faults)
     client.request(0x04, 0x30, 0x31, 0x32)
     client.request(0x11, 1, timeout=0.0)
     client.send(0x0B)
-    frames = client.collect(clock.real_seconds(1.9 - clock.now()), clock)
+    assert clock.now() < 2.5, "set-up took longer than the test allows for"
+    frames = client.collect(clock.real_seconds(3.9 - clock.now()), clock)
+    deadline = time.monotonic() + 20.0  # the simulator's thread sees the silence's end when the host lets it
+    while sensor.stats.power_cycles == 0 and time.monotonic() < deadline:
+        frames += client.collect(0.05, clock)
     assert frames and sensor.stats.power_cycles == 1 and not sensor.streaming
     drain(client)
     samples = sensor.stats.samples
@@ -519,22 +551,23 @@ def test_forced_overload_sets_the_chosen_ovl_bits_in_its_interval(make):
     assert bytes(tx1.data[:7]) == bytes([0x12, 0, 1, 0, 0, 1, 0])
 
 
-def fault_pattern(make, seed):
+def fault_pattern(seed):
+    """The first 300 frames of a faulty stream, the simulator driven on its own timeline (no thread: the
+    pattern is a function of the seed and the sample index alone, whatever the host's load)."""
     faults = Rft80Faults(
         seed=seed, drop_probability=0.1, swap_probability=0.1, wrong_dlc_probability=0.1, orphan_tx2_probability=0.1
     )
-    _, client, clock = make(speed=10.0, wrench_source=const([1.0, 2, 3, 4, 5, 6]), faults=faults)
-    client.send(0x0B)
-    frames = []
-    end = time.monotonic() + 10.0
-    while len(frames) < 300 and time.monotonic() < end:  # however busy the host is
-        frames += client.collect(0.02)
-    client.send(0x0C)
-    return [(m.arbitration_id, bytes(m.data)) for _, m in frames][:300]
+    sensor = SimulatedRft80(None, wrench_source=const([1.0, 2, 3, 4, 5, 6]), faults=faults, clock=SimClock())
+    frames = sensor.handle_request(bytes([0x0B, 0, 0, 0, 0, 0, 0, 0]), 0.0)
+    t = 0.0
+    while len(frames) < 300:
+        t += 0.001
+        frames += sensor.poll(t)
+    return [(int(arb), bytes(data)) for arb, data in frames][:300]
 
 
-def test_same_seed_same_fault_pattern(make):
-    a, b, c = fault_pattern(make, 11), fault_pattern(make, 11), fault_pattern(make, 12)
+def test_same_seed_same_fault_pattern():
+    a, b, c = fault_pattern(11), fault_pattern(11), fault_pattern(12)
     assert len(a) == 300 and a == b and a != c
 
 

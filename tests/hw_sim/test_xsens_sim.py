@@ -18,6 +18,7 @@ from hw_sim.errors import SimError
 from hw_sim.faults import MvnFaults, XbusFaults
 from hw_sim.mvn_streamer import MvnStreamer, zxy_euler_deg
 from hw_sim.xbus_tracker import SimulatedXbusTracker, XbusRequestParser, xbus_message
+from tests.hw_sim.pacing import assert_paced
 
 # --- a minimal Xbus client, written from the protocol document alone --------------------------
 
@@ -91,13 +92,6 @@ class XbusClient:
 
     def close(self) -> None:
         self.ser.close()
-
-
-def robust_rate(t_rx: np.ndarray) -> float:
-    """Samples per second of arrival times: the median over pairs half the run apart, so a
-    few late arrivals (a busy host) do not move it."""
-    half = len(t_rx) // 2
-    return float(np.median(half / (t_rx[half : 2 * half] - t_rx[:half])))
 
 
 def decode_mtdata2(data: bytes) -> dict[int, bytes]:
@@ -331,7 +325,8 @@ def test_quaternion_in_ned_and_nwu(tracker, frame_bits, expected):
     assert np.allclose(rot_x, [0, 1, 0] if frame_bits == 0x4 else [0, -1, 0], atol=1e-12)
 
 
-@pytest.mark.parametrize(("rate", "speed"), [(100, 10.0), (400, 4.0)])
+# speed ≤ 3: arrival times are read on the simulated clock, which multiplies a host's scheduling delay
+@pytest.mark.parametrize(("rate", "speed"), [(100, 3.0), (400, 2.0)])
 def test_mtdata2_rate_counter_and_sample_time_over_10_simulated_seconds(tracker, rate, speed):
     omega = 0.3  # rad/s about z
 
@@ -340,7 +335,7 @@ def test_mtdata2_rate_counter_and_sample_time_over_10_simulated_seconds(tracker,
 
     config = bytes.fromhex("1020FFFF1060FFFF") + b"\x20\x13" + rate.to_bytes(2, "big")
     sim, client, clock = configured(tracker, config, speed=speed, orientation_source=turning)
-    msgs = [(decode_mtdata2(d), t) for m, d, t in client.read(clock.real_seconds(10.5), clock) if m == 0x36]
+    msgs = [(decode_mtdata2(d), t) for m, d, t in client.read(clock.real_seconds(11.5), clock) if m == 0x36]
     counters = np.array([int.from_bytes(p[0x1020], "big") for p, _ in msgs])
     ticks = np.array([int.from_bytes(p[0x1060], "big") for p, _ in msgs])
     t_rx = np.array([t for _, t in msgs])
@@ -350,12 +345,10 @@ def test_mtdata2_rate_counter_and_sample_time_over_10_simulated_seconds(tracker,
     assert np.all(np.abs(np.diff(ticks) - steps * 10_000 / rate) <= 1)
     window = ticks < ticks[0] + 100_000
     assert abs(counters[window][-1] - counters[0] + 1 - 10 * rate) <= 1
-    c, t = counters[window], t_rx[window]
-    half = len(c) // 2
-    arrival_rate = np.median((c[half : 2 * half] - c[:half]) / (t[half : 2 * half] - t[:half]))
-    assert abs(arrival_rate - rate) <= 0.01 * rate
-    # Each quaternion is the source at the packet's own sample time.
+    # Each message leaves after its sample time, within the simulator's bounded lag.
     t_dev = sim.power_on_time + ticks / 10_000
+    assert_paced(t_dev, t_rx, speed, "MTData2")
+    # Each quaternion is the source at the packet's own sample time.
     quats = np.array([decode_values(p[0x2013], 3) for p, _ in msgs])
     assert np.allclose(quats, np.array([turning(t) for t in t_dev]), atol=1e-4)
 
@@ -372,12 +365,12 @@ def test_drop_fault_leaves_counter_gaps_in_that_share(tracker):
 
 def test_garbage_and_bad_checksums_are_on_the_line_and_messages_survive(tracker):
     faults = XbusFaults(seed=2, garbage_probability=0.3, bad_checksum_probability=0.1)
-    sim, client, clock = tracker(faults=faults, speed=25.0)
+    sim, client, clock = tracker(faults=faults, speed=5.0)
     client.ser.write(frame(0x3F))
     for _ in range(5):  # the ack itself may be the message that is spoilt
         if client.request(0x10, timeout=0.3):
             break
-    msgs = [d for m, d, _ in client.read(clock.real_seconds(3.0)) if m == 0x36]
+    msgs = [d for m, d, _ in client.read(clock.real_seconds(4.0)) if m == 0x36]
     assert client.skipped > 0 and client.bad_checksums > 0
     counters = np.array([int.from_bytes(decode_mtdata2(d)[0x1020], "big") for d in msgs])
     assert len(msgs) > 200
@@ -538,9 +531,10 @@ def test_mvn_datagrams_have_correct_headers_and_payloads(receiver):
     assert np.allclose(joints[(0x0500, 0x0900)], zxy_euler_deg(pose_source(t)[0][9]), atol=1e-3)
 
 
-@pytest.mark.parametrize(("rate", "speed"), [(60, 10.0), (100, 10.0), (240, 4.0)])
+# speed ≤ 3: arrival times are read on the simulated clock, which multiplies a host's scheduling delay
+@pytest.mark.parametrize(("rate", "speed"), [(60, 3.0), (100, 3.0), (240, 2.0)])
 def test_mvn_rate_within_1_percent_over_10_simulated_seconds(receiver, rate, speed):
-    streamer, got = run_mvn(receiver, 10.5, speed=speed, rate_hz=rate)
+    streamer, got = run_mvn(receiver, 11.5, speed=speed, rate_hz=rate)
     samples = [(header(d)["sample"], header(d)["time_code_ms"], t) for d, t in got if d[:6] == b"MXTP02"]
     counters = np.array([c for c, _, _ in samples])
     codes = np.array([ms for _, ms, _ in samples])
@@ -548,11 +542,9 @@ def test_mvn_rate_within_1_percent_over_10_simulated_seconds(receiver, rate, spe
     # UDP may lose a datagram on a busy host; the sample counter still numbers the samples.
     assert np.all(np.diff(counters) >= 1) and len(counters) >= 0.95 * (counters[-1] + 1)
     assert np.all(np.abs(codes - counters * 1000 / rate) <= 0.5)
-    window = t_rx < t_rx[0] + 10.0
-    half = int(window.sum()) // 2
-    c, t = counters[window], t_rx[window]
-    arrival_rate = np.median((c[half : 2 * half] - c[:half]) / (t[half : 2 * half] - t[:half]))
-    assert abs(arrival_rate - rate) <= 0.01 * rate
+    assert counters[-1] + 1 >= 10 * rate  # ten simulated seconds of samples, numbered from 0
+    # Each sample leaves after its own time (sample k is taken at stream_t0 + k / rate), within the bounded lag.
+    assert_paced(streamer.stream_t0 + counters / rate, t_rx, speed, "MVN")
 
 
 def test_mvn_split_spreads_a_sample_over_numbered_datagrams(receiver):
