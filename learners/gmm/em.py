@@ -9,8 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from learners.gmm import em_kernels
 from learners.gmm.data import ShiftedData
 from learners.gmm.gaussians import CHUNK_ROWS, LOG_2PI, TINY, GMMError, cholesky, logsumexp_rows
+
+# the compiled kernels (numba, the optional "fast" extra) when installed; set False to force the numpy path
+use_kernels = em_kernels.AVAILABLE
 
 
 class SecondMoments:
@@ -23,7 +27,8 @@ class SecondMoments:
         n, f = self.x.shape
         self.n, self.f = n, f
         self.iu = np.triu_indices(f)
-        self._outer: np.ndarray | None = None
+        self.t = self.iu[0].size
+        self._aug: np.ndarray | None = None
         self.offsets = d.offsets - self.center  # frame p: x − offsets'
         self.starts, self.lengths = d.starts, d.lengths
         self.n_seg = d.lengths.size
@@ -45,12 +50,25 @@ class SecondMoments:
         self.fused = sum(len(c[2]) for c in self.chunks) <= 4 * len(self.chunks)
 
     @property
-    def outer(self) -> np.ndarray:
-        """Second moments upper(x_i x_iᵀ) (N, F(F+1)/2), computed once per fit on first use."""
-        if self._outer is None:
+    def aug(self) -> np.ndarray:
+        """[upper(x_i x_iᵀ), x_i, 1] (N, T + F + 1) with T = F(F+1)/2, computed once per fit on first use.
+
+        One product with it gives a block's quadratic, linear and constant terms (E-step) and its
+        second and first moments (M statistics) at once."""
+        if self._aug is None:
+            n, f, t = self.n, self.f, self.t
             xt = np.ascontiguousarray(self.x.T)  # row gathers of the transpose are contiguous copies
-            self._outer = np.ascontiguousarray((xt[self.iu[0]] * xt[self.iu[1]]).T)
-        return self._outer
+            aug_t = np.empty((t + f + 1, n))
+            np.multiply(xt[self.iu[0]], xt[self.iu[1]], out=aug_t[:t])
+            aug_t[t : t + f] = xt
+            aug_t[t + f] = 1.0
+            self._aug = np.ascontiguousarray(aug_t.T)
+        return self._aug
+
+    @property
+    def outer(self) -> np.ndarray:
+        """Second moments upper(x_i x_iᵀ) (N, F(F+1)/2): a view of `aug`."""
+        return self.aug[:, : self.t]
 
     def unpack(self, flat: np.ndarray) -> np.ndarray:
         """(..., F(F+1)/2) upper triangles -> (..., F, F) symmetric."""
@@ -73,6 +91,14 @@ class SecondMoments:
 
 def _precisions(covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Precisions and log-determinants of covariances (..., F, F)."""
+    if use_kernels and em_kernels.load():
+        f = covs.shape[-1]
+        flat = np.ascontiguousarray(covs.reshape(-1, f, f))
+        prec = np.empty_like(flat)
+        logdet = np.empty(flat.shape[0])
+        if em_kernels.precisions(flat, prec, logdet) >= 0 or not np.all(np.isfinite(logdet)):
+            raise GMMError("EM: covariance is not positive definite; raise reg_covar")
+        return prec.reshape(covs.shape), logdet.reshape(covs.shape[:-2])
     chol = cholesky(covs, "EM")
     eye = np.broadcast_to(np.eye(covs.shape[-1]), covs.shape)
     inv = np.linalg.solve(chol, eye)
@@ -114,44 +140,53 @@ def _suff_stats(st: SecondMoments, h: np.ndarray) -> tuple[np.ndarray, ...]:
     if not st.fused:
         return (h.sum(axis=0), h.T @ st.x, h.T @ st.outer, st.segment_sums(h), st.segment_moments(h))
     acc = _Accumulator(st, h.shape[1])
-    outer = st.outer
+    aug = st.aug
     for a, b, pieces in st.chunks:
-        acc.add(h[a:b], st.x[a:b], outer[a:b], pieces)
+        ht = h[a:b].T
+        acc.add(ht, ht.sum(axis=1), aug[a:b], pieces)
     return acc.result()
 
 
 class _Accumulator:
     def __init__(self, st: SecondMoments, k: int) -> None:
+        self.t, self.f = st.t, st.f
         self.nk = np.zeros(k)
         self.sx = np.zeros((k, st.f))
-        self.so = np.zeros((k, st.iu[0].size))
+        self.so = np.zeros((k, st.t))
         self.nks = np.zeros((st.n_seg, k))
         self.g = np.zeros((st.n_seg, k, st.f))
 
-    def add(self, h: np.ndarray, x: np.ndarray, o: np.ndarray, pieces: list[tuple[int, int, int]]) -> None:
-        hs = h.sum(axis=0)
+    def add(self, h: np.ndarray, hs: np.ndarray, aug: np.ndarray, pieces: list[tuple[int, int, int]]) -> None:
+        """A block's responsibilities h (K, n) with row sums hs (K,), its rows of SecondMoments.aug."""
+        t, tf = self.t, self.t + self.f
         self.nk += hs
-        # a block of consecutive samples lies near few components (2-4 of 10 on trajectories): the others'
-        # responsibilities are exactly 0 here (flushed below 1e-300), so their products are skipped
-        active = np.flatnonzero(hs > 0.0)
-        if active.size < hs.size:
-            ha = h[:, active]
-            hx = np.zeros((hs.size, x.shape[1]))
-            hx[active] = ha.T @ x
-            self.sx[active] += hx[active]
-            self.so[active] += ha.T @ o
-        else:
-            hx = h.T @ x
-            self.sx += hx
-            self.so += h.T @ o
         if len(pieces) == 1:
+            # a block of consecutive samples lies near few components (2-4 of 10 on trajectories): the others'
+            # responsibilities are exactly 0 here (flushed below 1e-300), so their products are skipped
+            active = np.flatnonzero(hs > 0.0)
             s = pieces[0][0]
             self.nks[s] += hs
-            self.g[s] += hx
-        else:
-            for s, r0, r1 in pieces:
-                self.nks[s] += h[r0:r1].sum(axis=0)
-                self.g[s] += h[r0:r1].T @ x[r0:r1]
+            if active.size == hs.size:
+                r = h @ aug[:, :tf]  # (K, T + F): Σ h upper(xxᵀ), Σ h x
+                self.so += r[:, :t]
+                self.sx += r[:, t:]
+                self.g[s] += r[:, t:]
+            elif active.size:
+                r = h[active] @ aug[:, :tf]
+                self.so[active] += r[:, :t]
+                self.sx[active] += r[:, t:]
+                self.g[s, active] += r[:, t:]
+            return
+        for s, r0, r1 in pieces:
+            hp = h[:, r0:r1]
+            hps = hp.sum(axis=1)
+            active = np.flatnonzero(hps > 0.0)
+            self.nks[s] += hps
+            if active.size:
+                r = hp[active] @ aug[r0:r1, :tf]
+                self.so[active] += r[:, :t]
+                self.sx[active] += r[:, t:]
+                self.g[s, active] += r[:, t:]
 
     def result(self) -> tuple[np.ndarray, ...]:
         return self.nk, self.sx, self.so, self.nks, self.g
@@ -172,13 +207,16 @@ def m_step_from(
     second = st.unpack(so / nk[:, None])  # (K, F, F)
     scatter = second - m[:, :, None] * m[:, None, :]
     w = (nks / nk[None]).T  # (K, S)
-    bbar = np.einsum("ks,spf->kpf", w, st.offsets)  # (K, P, F)
+    k, p, f = w.shape[0], st.offsets.shape[1], st.f
+    bbar = (w @ st.offsets.reshape(st.n_seg, p * f)).reshape(k, p, f)  # (K, P, F)
     means = m[:, None, :] - bbar  # frame p coordinates: x − b
     if st.n_seg > 1:  # one segment: every frame is the same shift, no correction
         dev = g.transpose(1, 0, 2) - nks.T[:, :, None] * m[:, None, :]  # D_ks (K, S, F)
         c = st.offsets[None] - bbar[:, None]  # (K, S, P, F)
-        cross = np.einsum("ksf,kspg->kpfg", dev, c) / nk[:, None, None, None]
-        spread = np.einsum("kspf,kspg->kpfg", w[:, :, None, None] * c, c)
+        # cross_kp = Σ_s D_ks c_kspᵀ / n_k, spread_kp = Σ_s w_ks c_ksp c_kspᵀ: batched matrix products
+        ct = c.transpose(0, 2, 1, 3)  # (K, P, S, F)
+        cross = (np.swapaxes(dev, -1, -2)[:, None] @ ct) / nk[:, None, None, None]
+        spread = np.swapaxes(w[:, None, :, None] * ct, -1, -2) @ ct
         covs = scatter[:, None] - cross - np.swapaxes(cross, -1, -2) + spread
     else:
         covs = np.repeat(scatter[:, None], st.offsets.shape[1], axis=1)
@@ -190,39 +228,67 @@ def m_step_from(
     return priors, means, covs
 
 
+def _pass_weights(st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Per segment s the (K, T + F + 1) weights W_s with aug_i · W_sk = −2 log(π_k Π_p N(x_i − b_sp | μ_kp, Σ_kp)).
+
+    Σ_p (x − a_kp)ᵀ Λ_kp (x − a_kp) = xᵀ Λ_k x − 2 xᵀ η_ks + κ_ks with a_ksp = μ_kp + b_sp,
+    Λ_k = Σ_p Λ_kp, η_ks = Σ_p Λ_kp a_ksp, κ_ks = Σ_p a_ksp ᵀ Λ_kp a_ksp (the log constants folded in).
+    """
+    k, p, f = means.shape
+    t = st.t
+    prec, logdet = _precisions(covs)  # (K, P, F, F), (K, P)
+    const = np.log(np.maximum(priors, 1e-300)) - 0.5 * (p * f * LOG_2PI + logdet.sum(axis=1))  # (K,)
+    lam = prec.sum(axis=1)  # (K, F, F)
+    a = means[:, :, None, :] + st.offsets.transpose(1, 0, 2)[None]  # (K, P, S, F)
+    la = a @ prec  # (K, P, S, F): Λ_kp a_ksp (Λ symmetric)
+    w = np.empty((st.n_seg, k, t + f + 1))
+    w[:, :, :t] = (lam[:, st.iu[0], st.iu[1]] * st.tri_w)[None]
+    w[:, :, t : t + f] = -2.0 * la.sum(axis=1).transpose(1, 0, 2)
+    w[:, :, t + f] = np.einsum("kpsf,kpsf->sk", a, la) - 2.0 * const[None]
+    return w
+
+
+def _block_responsibilities(q: np.ndarray, hs: np.ndarray) -> float:
+    """The numpy path of em_kernels.responsibilities (same contract): q (K, n) in place, hs (K,) += row sums."""
+    q *= -0.5  # now log π_k + log Π_p N(...)
+    m = q.max(axis=0)
+    q -= m
+    np.maximum(q, em_kernels.CLIP, out=q)  # such entries are flushed below; the clip spares subnormal exp
+    np.exp(q, out=q)
+    norm = q.sum(axis=0)
+    total = float(np.log(norm).sum() + m.sum())
+    q /= norm
+    # responsibilities below 1e-300 would be subnormal numbers, which slow BLAS down tenfold
+    q[q < em_kernels.FLUSH] = 0.0
+    hs += q.sum(axis=1)
+    return total
+
+
 def em_pass(
     st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
 ) -> tuple[float, tuple[np.ndarray, ...]]:
-    """One fused E-step and M-statistics pass over cache-sized blocks: (mean log-likelihood, statistics)."""
-    k, p, f = means.shape
-    prec, logdet = _precisions(covs)
-    const = np.log(np.maximum(priors, 1e-300)) - 0.5 * (p * f * LOG_2PI + logdet.sum(axis=1))
-    lam = prec.sum(axis=1)
-    a = means[:, None, :, :] + st.offsets[None]
-    la = np.einsum("kpfg,kspg->kspf", prec, a)
-    eta2 = -2.0 * la.sum(axis=2).transpose(1, 2, 0)  # (S, F, K)
-    kappa = np.einsum("kspf,kspf->sk", a, la) - 2.0 * const[None]  # (S, K), folds the constants in
-    lamw = np.ascontiguousarray(lam[:, st.iu[0], st.iu[1]] * st.tri_w)  # (K, T)
+    """One fused E-step and M-statistics pass over cache-sized blocks: (mean log-likelihood, statistics).
+
+    Per block one product W_s · augᵀ (K, n) gives every −2 log-density (quadratic, linear and constant
+    terms), the softmax turns it into responsibilities in place, and one product h · aug (active
+    components only) gives the block's M statistics, the block read from cache."""
+    k = means.shape[0]
+    w = _pass_weights(st, priors, means, covs)
+    kernel = em_kernels.responsibilities if use_kernels and em_kernels.load() else _block_responsibilities
     acc = _Accumulator(st, k)
     total = 0.0
-    outer = st.outer  # read once per pass; each block is reused from cache by the M statistics
+    aug = st.aug
     for a0, b0, pieces in st.chunks:
-        x = st.x[a0:b0]
-        o = outer[a0:b0]
-        q = (lamw @ o.T).T  # (n, K); BLAS is faster with this operand order for K ≪ T
-        for s, r0, r1 in pieces:
-            q[r0:r1] += x[r0:r1] @ eta2[s]
-            q[r0:r1] += kappa[s]
-        q *= -0.5  # now log π_k + log Π_p N(...)
-        m = q.max(axis=1, keepdims=True)
-        q -= m
-        np.exp(q, out=q)
-        norm = q.sum(axis=1, keepdims=True)
-        total += float(np.log(norm).sum() + m.sum())
-        q /= norm
-        # responsibilities below 1e-300 would be subnormal numbers, which slow BLAS down tenfold
-        q[q < 1e-300] = 0.0
-        acc.add(q, x, o, pieces)
+        o = aug[a0:b0]
+        if len(pieces) == 1:
+            q = w[pieces[0][0]] @ o.T  # (K, n): BLAS is fast with this operand order for K ≪ T
+        else:
+            q = np.empty((k, b0 - a0))
+            for s, r0, r1 in pieces:
+                q[:, r0:r1] = w[s] @ o[r0:r1].T
+        hs = np.zeros(k)
+        total += kernel(q, hs)
+        acc.add(q, hs, o, pieces)
     return total / st.n, acc.result()
 
 

@@ -11,6 +11,7 @@ from hypothesis.extra import numpy as hnp
 from learners.errors import LearnerError
 from learners.gmm import GMM, GMR, TPGMM, GMMError, ShiftedData, fit_tpgmm, gaussians, product_of_gaussians, selection
 from learners.gmm import em as G
+from learners.gmm import em_kernels as K_
 
 
 def _random_spd(rng: np.random.Generator, f: int, scale: float = 1.0) -> np.ndarray:
@@ -355,3 +356,45 @@ def test_free_parameters_of_the_joint_tpgmm():
     want = -2.0 * m.score(d) * n + m.n_parameters * np.log(n)
     assert m.bic(d) == pytest.approx(want)
     assert selection.tpgmm_bic(m.score(d), n, m.n_parameters) == pytest.approx(want)
+
+
+def _two_paths(monkeypatch: pytest.MonkeyPatch, fn):  # type: ignore[no-untyped-def]
+    """fn() with the compiled EM kernels, then with the numpy path."""
+    monkeypatch.setattr(G, "use_kernels", True)
+    fast = fn()
+    monkeypatch.setattr(G, "use_kernels", False)
+    return fast, fn()
+
+
+@pytest.mark.skipif(not K_.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+def test_compiled_em_kernels_equal_the_numpy_path(monkeypatch):
+    rng = np.random.default_rng(12)
+    d = _frame_data(rng, n_seg=5)
+    d = ShiftedData(np.tile(d.data, (12, 1)), d.offsets, d.lengths * 12)
+    st_ = G.SecondMoments(d)
+    k = 4
+    priors = np.array([0.1, 0.2, 0.3, 0.4])
+    means = rng.normal(size=(k, d.n_frames, 4))
+    covs = np.stack([[_random_spd(rng, 4, scale=0.01) for _ in range(d.n_frames)] for _ in range(k)])
+    (p1, l1), (p2, l2) = _two_paths(monkeypatch, lambda: G._precisions(covs))
+    assert np.allclose(p1, p2, rtol=1e-10, atol=0) and np.allclose(l1, l2, rtol=0, atol=1e-10)
+    (ll1, s1), (ll2, s2) = _two_paths(monkeypatch, lambda: G.em_pass(st_, priors, means, covs))
+    assert ll1 == pytest.approx(ll2, rel=1e-12)
+    for a, b in zip(s1, s2, strict=True):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-12)
+    # the whole EM: same iterations, same likelihood, and each path reproducible with a seed
+    fits = _two_paths(monkeypatch, lambda: [fit_tpgmm(d, 3, random_state=5).fit_info for _ in range(2)])
+    (f1, f1b), (f2, f2b) = fits
+    assert f1 == f1b and f2 == f2b
+    assert f1["n_iter"] == f2["n_iter"]
+    assert f1["log_likelihood"] == pytest.approx(f2["log_likelihood"], rel=1e-10)
+
+
+@pytest.mark.skipif(not K_.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+def test_compiled_precisions_reject_what_is_not_positive_definite(monkeypatch):
+    monkeypatch.setattr(G, "use_kernels", True)
+    bad = np.stack([np.eye(3), np.diag([1.0, -1.0, 1.0])])
+    with pytest.raises(GMMError, match="positive definite"):
+        G._precisions(bad)
+    with pytest.raises(GMMError, match="positive definite"):
+        G._precisions(np.full((1, 3, 3), np.nan))

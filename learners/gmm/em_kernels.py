@@ -1,0 +1,219 @@
+"""Compiled kernels of the EM pass (numba, optional): the per-block softmax and the batched precisions.
+
+`AVAILABLE` says whether numba is installed (and RHHI_NO_NUMBA is not 1); without it learners.gmm.em keeps
+its numpy path, which computes the same numbers up to floating-point rounding (tests compare both). Compiled
+on first use and cached on disk next to this file (numba's cache). What they replace, per EM iteration:
+- `responsibilities`: ~10 numpy calls per 256-row block (scale, row max, shift, clip, exp, sum, log,
+  divide, flush, column sums), each a pass over the (K, n) block, by one pass that skips the exponential
+  where it would be flushed to zero anyway (most entries: a block lies near 2-4 of K components);
+- `precisions`: a batched LU solve against the identity per frame covariance (numpy has no batched
+  triangular inverse) by a Cholesky factor and its triangular inverse in one loop.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+# numba is the optional "fast" extra, imported on first use; RHHI_NO_NUMBA=1 forces the numpy path
+AVAILABLE = os.environ.get("RHHI_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+FLUSH = 1e-300  # responsibilities below this are set to 0 (subnormal numbers slow BLAS down tenfold)
+CLIP = -700.0  # exp(CLIP) / norm < FLUSH for every norm ≥ 1: such entries need no exponential
+responsibilities: Any = None  # the compiled kernels once load() ran
+sparse_pass: Any = None
+precisions: Any = None
+
+
+def load() -> bool:
+    """Compile (or load from numba's on-disk cache) the kernels; True when they are there."""
+    global responsibilities, precisions, sparse_pass
+    if responsibilities is None and AVAILABLE:
+        import numba
+
+        responsibilities = numba.njit(cache=True, nogil=True)(_responsibilities_kernel)
+        precisions = numba.njit(cache=True, nogil=True)(_precisions_kernel)
+        sparse_pass = numba.njit(cache=True, nogil=True, fastmath={"contract", "reassoc"})(_sparse_pass_kernel)
+    return responsibilities is not None
+
+
+def _responsibilities_kernel(q: np.ndarray, hs: np.ndarray) -> float:
+    """q (K, n): the block's Σ_p Mahalanobis terms with the log constants folded in (log p = −q/2).
+
+    In place: q becomes the responsibilities (columns sum to 1, entries below FLUSH set to 0); hs (K,)
+    gets their row sums added; returns Σ_i log Σ_k exp(−q_ki / 2), the block's log-likelihood.
+    """
+    k, n = q.shape
+    total = 0.0
+    for i in range(n):
+        m = -np.inf
+        for j in range(k):
+            v = -0.5 * q[j, i]
+            q[j, i] = v
+            if v > m:
+                m = v
+        s = 0.0
+        for j in range(k):
+            d = q[j, i] - m
+            if d < CLIP:
+                q[j, i] = 0.0
+            else:
+                e = math.exp(d)
+                q[j, i] = e
+                s += e
+        total += math.log(s) + m
+        for j in range(k):
+            v = q[j, i] / s
+            if v < FLUSH:
+                v = 0.0
+            q[j, i] = v
+            hs[j] += v
+    return total
+
+
+def _precisions_kernel(covs: np.ndarray, prec: np.ndarray, logdet: np.ndarray) -> int:
+    """For covs (M, F, F): prec[m] = covs[m]⁻¹ and logdet[m] = log det covs[m] through the Cholesky factor
+    L (covs = L Lᵀ, prec = L⁻ᵀ L⁻¹). Returns −1, or the index of the first matrix that is not positive
+    definite."""
+    nm, f, _ = covs.shape
+    lo = np.empty((f, f))
+    inv = np.empty((f, f))
+    for m in range(nm):
+        c = covs[m]
+        ld = 0.0
+        for j in range(f):
+            s = c[j, j]
+            for t in range(j):
+                s -= lo[j, t] * lo[j, t]
+            if not s > 0.0:
+                return m
+            d = math.sqrt(s)
+            lo[j, j] = d
+            ld += math.log(d)
+            for i in range(j + 1, f):
+                s = c[i, j]
+                for t in range(j):
+                    s -= lo[i, t] * lo[j, t]
+                lo[i, j] = s / d
+        logdet[m] = 2.0 * ld
+        # inv = L⁻¹ (lower triangular), column by column by forward substitution
+        for j in range(f):
+            for i in range(j):
+                inv[i, j] = 0.0
+            inv[j, j] = 1.0 / lo[j, j]
+            for i in range(j + 1, f):
+                s = 0.0
+                for t in range(j, i):
+                    s -= lo[i, t] * inv[t, j]
+                inv[i, j] = s / lo[i, i]
+        # prec = inv ᵀ inv, symmetric: prec[a, b] = Σ_{t ≥ max(a, b)} inv[t, a] inv[t, b]
+        p = prec[m]
+        for a in range(f):
+            for b in range(a + 1):
+                s = 0.0
+                for t in range(a, f):
+                    s += inv[t, a] * inv[t, b]
+                p[a, b] = s
+                p[b, a] = s
+    return -1
+
+
+def _sparse_pass_kernel(
+    aug: np.ndarray,
+    w: np.ndarray,
+    sb_lo: np.ndarray,
+    sb_seg: np.ndarray,
+    upper: np.ndarray,
+    anchor: np.ndarray,
+    so: np.ndarray,
+    nks: np.ndarray,
+    g: np.ndarray,
+) -> float:
+    """The fused E-step and M statistics over sub-blocks, computing only the log-densities that can matter.
+
+    aug (N, T'): SecondMoments.aug; w (S, K, T'): the pass weights (−2 log-density = aug_i · w_sk);
+    sub-block b holds rows sb_lo[b] .. sb_lo[b + 1] − 1 of segment sb_seg[b]; upper (nb, K): an upper
+    bound of log π_k N(x_i) over the sub-block's rows (with a margin for rounding); anchor (nb,): the
+    component with the largest log-density at the sub-block's centre.
+    Per row, the anchor's exact log-density L_i bounds the row's largest from below; component k is
+    computed only when upper[b, k] ≥ min_i L_i + CLIP, every other one has a responsibility below
+    exp(CLIP) and would be flushed to 0 (its term in the row's normaliser changes no digit). Adds
+    Σ h_ik [upper(x_i x_iᵀ), x_i] to so (K, T + F), Σ_{i∈s} h_ik to nks (S, K) and Σ_{i∈s} h_ik x_i to
+    g (S, K, F); returns the
+    log-likelihood Σ_i log Σ_k exp(−q_ik / 2).
+    """
+    nb = sb_seg.shape[0]
+    k_all = w.shape[1]
+    tp = w.shape[2]
+    tf = so.shape[1]
+    f = g.shape[2]
+    t0 = tf - f
+    total = 0.0
+    cand = np.empty(k_all, dtype=np.int64)
+    rows = sb_lo[nb] - sb_lo[0]
+    qa = np.empty(rows if rows < 4096 else 4096)
+    qv = np.empty(k_all)
+    for b in range(nb):
+        lo = sb_lo[b]
+        hi = sb_lo[b + 1]
+        s = sb_seg[b]
+        ka = anchor[b]
+        wa = w[s, ka]
+        # the anchor's exact log-density on every row: the lower bound of each row's largest
+        low = np.inf
+        for i in range(lo, hi):
+            acc = 0.0
+            xi = aug[i]
+            for t in range(tp):
+                acc += wa[t] * xi[t]
+            v = -0.5 * acc
+            qa[i - lo] = v
+            if v < low:
+                low = v
+        nc = 0
+        for k in range(k_all):
+            if k == ka or upper[b, k] >= low + CLIP:
+                cand[nc] = k
+                nc += 1
+        for i in range(lo, hi):
+            xi = aug[i]
+            m = -np.inf
+            for c in range(nc):
+                k = cand[c]
+                if k == ka:
+                    v = qa[i - lo]
+                else:
+                    wk = w[s, k]
+                    acc = 0.0
+                    for t in range(tp):
+                        acc += wk[t] * xi[t]
+                    v = -0.5 * acc
+                qv[c] = v
+                if v > m:
+                    m = v
+            z = 0.0
+            for c in range(nc):
+                d = qv[c] - m
+                if d < CLIP:
+                    qv[c] = 0.0
+                else:
+                    e = math.exp(d)
+                    qv[c] = e
+                    z += e
+            total += math.log(z) + m
+            for c in range(nc):
+                h = qv[c] / z
+                if h < FLUSH:
+                    continue
+                k = cand[c]
+                nks[s, k] += h
+                sk = so[k]
+                for t in range(tf):
+                    sk[t] += h * xi[t]
+                gk = g[s, k]
+                for t in range(f):
+                    gk[t] += h * xi[t0 + t]
+    return total
