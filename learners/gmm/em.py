@@ -15,6 +15,8 @@ from learners.gmm.gaussians import CHUNK_ROWS, LOG_2PI, TINY, GMMError, cholesky
 
 # the compiled kernels (numba, the optional "fast" extra) when installed; set False to force the numpy path
 use_kernels = em_kernels.AVAILABLE
+SUB_ROWS = 16  # rows per sub-block of the compiled pass's bounds
+BOUND_MARGIN = 30.0  # log-density units added to the bounds against rounding (and 1e-6 of their size)
 
 
 class SecondMoments:
@@ -29,6 +31,7 @@ class SecondMoments:
         self.iu = np.triu_indices(f)
         self.t = self.iu[0].size
         self._aug: np.ndarray | None = None
+        self._sub: tuple[np.ndarray, ...] | None = None
         self.offsets = d.offsets - self.center  # frame p: x − offsets'
         self.starts, self.lengths = d.starts, d.lengths
         self.n_seg = d.lengths.size
@@ -64,6 +67,25 @@ class SecondMoments:
             aug_t[t + f] = 1.0
             self._aug = np.ascontiguousarray(aug_t.T)
         return self._aug
+
+    @property
+    def subblocks(self) -> tuple[np.ndarray, ...]:
+        """Runs of SUB_ROWS consecutive rows of one segment, for the bounds of the compiled pass: first rows
+        (nb + 1,), segments (nb,), centres as aug rows (nb, T + F + 1), scatter upper(Σ (x − x̄)(x − x̄)ᵀ) (nb, T)."""
+        if self._sub is None:
+            lo = np.concatenate(
+                [np.arange(a, a + m, SUB_ROWS) for a, m in zip(self.starts, self.lengths, strict=True)] + [[self.n]]
+            ).astype(np.int64)
+            seg = np.repeat(np.arange(self.n_seg), [len(range(0, m, SUB_ROWS)) for m in self.lengths]).astype(np.int64)
+            counts = np.diff(lo).astype(np.float64)
+            centre = np.add.reduceat(self.x, lo[:-1], axis=0) / counts[:, None]
+            dev = self.x - np.repeat(centre, np.diff(lo), axis=0)
+            scatter = np.add.reduceat(dev[:, self.iu[0]] * dev[:, self.iu[1]], lo[:-1], axis=0)
+            caug = np.concatenate(
+                [centre[:, self.iu[0]] * centre[:, self.iu[1]], centre, np.ones((lo.size - 1, 1))], axis=1
+            )
+            self._sub = (lo, seg, np.ascontiguousarray(caug), np.ascontiguousarray(scatter))
+        return self._sub
 
     @property
     def outer(self) -> np.ndarray:
@@ -228,7 +250,9 @@ def m_step_from(
     return priors, means, covs
 
 
-def _pass_weights(st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+def _pass_weights(
+    st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per segment s the (K, T + F + 1) weights W_s with aug_i · W_sk = −2 log(π_k Π_p N(x_i − b_sp | μ_kp, Σ_kp)).
 
     Σ_p (x − a_kp)ᵀ Λ_kp (x − a_kp) = xᵀ Λ_k x − 2 xᵀ η_ks + κ_ks with a_ksp = μ_kp + b_sp,
@@ -245,7 +269,7 @@ def _pass_weights(st: SecondMoments, priors: np.ndarray, means: np.ndarray, covs
     w[:, :, :t] = (lam[:, st.iu[0], st.iu[1]] * st.tri_w)[None]
     w[:, :, t : t + f] = -2.0 * la.sum(axis=1).transpose(1, 0, 2)
     w[:, :, t + f] = np.einsum("kpsf,kpsf->sk", a, la) - 2.0 * const[None]
-    return w
+    return w, lam
 
 
 def _block_responsibilities(q: np.ndarray, hs: np.ndarray) -> float:
@@ -273,7 +297,9 @@ def em_pass(
     terms), the softmax turns it into responsibilities in place, and one product h · aug (active
     components only) gives the block's M statistics, the block read from cache."""
     k = means.shape[0]
-    w = _pass_weights(st, priors, means, covs)
+    w, lam = _pass_weights(st, priors, means, covs)
+    if use_kernels and em_kernels.load():
+        return _sparse_pass(st, w, lam)
     kernel = em_kernels.responsibilities if use_kernels and em_kernels.load() else _block_responsibilities
     acc = _Accumulator(st, k)
     total = 0.0
@@ -290,6 +316,44 @@ def em_pass(
         total += kernel(q, hs)
         acc.add(q, hs, o, pieces)
     return total / st.n, acc.result()
+
+
+def _sparse_bounds(st: SecondMoments, w: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sub-block b of SecondMoments.subblocks: an upper bound (nb, K) of log π_k Π_p N(x_i − b_sp | …) over
+    its rows (with a margin for rounding), and the component with the largest log-density at its centre (nb,).
+
+    With q_k(x) = aug(x) · w_sk = (x − c)ᵀ Λ_k (x − c) + q*_ks (c = Λ_k⁻¹ η_ks, q*_ks its minimum), the
+    triangle inequality in the Λ_k norm bounds ‖x_i − c‖ below by D − R over the sub-block, with D the
+    centre's distance and R² = tr(Λ_k Σ_i (x_i − x̄)(x_i − x̄)ᵀ) ≥ every row's squared distance to the centre.
+    """
+    lo, seg, caug, scatter = st.subblocks
+    k, t, f = w.shape[1], st.t, st.f
+    qc = np.empty((seg.size, k))
+    for s in range(st.n_seg):
+        rows = slice(int(np.searchsorted(seg, s)), int(np.searchsorted(seg, s, side="right")))
+        qc[rows] = caug[rows] @ w[s].T
+    r2 = scatter @ w[0, :, :t].T  # (nb, K): lam's upper triangle with the off-diagonal weights, as w's
+    et = -0.5 * w[:, :, t : t + f].transpose(1, 0, 2)  # η (K, S, F)
+    qmin = w[:, :, t + f] - ((et @ _precisions(lam)[0]) * et).sum(axis=2).T  # (S, K): κ − ηᵀ Λ⁻¹ η
+    qm = qmin[seg]
+    d = np.sqrt(np.maximum(qc - qm, 0.0))
+    r = np.sqrt(np.maximum(r2, 0.0))
+    upper = -0.5 * (np.maximum(d - r, 0.0) ** 2 + qm)
+    upper += BOUND_MARGIN + 1e-6 * (np.abs(qc) + np.abs(qm) + r2)
+    return upper, np.argmin(qc, axis=1).astype(np.int64)
+
+
+def _sparse_pass(st: SecondMoments, w: np.ndarray, lam: np.ndarray) -> tuple[float, tuple[np.ndarray, ...]]:
+    """em_pass through em_kernels.sparse_pass: per sub-block of SUB_ROWS rows, a component's log-density is
+    computed only where _sparse_bounds says it can reach exp(CLIP) of the row's largest (else it is flushed)."""
+    lo, seg = st.subblocks[:2]
+    k, t, f = w.shape[1], st.t, st.f
+    upper, anchor = _sparse_bounds(st, w, lam)
+    so = np.zeros((k, t + f))
+    nks = np.zeros((st.n_seg, k))
+    g = np.zeros((st.n_seg, k, f))
+    total = em_kernels.sparse_pass(st.aug, w, lo, seg, upper, anchor, so, nks, g)
+    return total / st.n, (nks.sum(axis=0), so[:, t:], np.ascontiguousarray(so[:, :t]), nks, g)
 
 
 def _kmeanspp_seeds(X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -35,7 +35,7 @@ def load() -> bool:
         import numba
 
         responsibilities = numba.njit(cache=True, nogil=True)(_responsibilities_kernel)
-        precisions = numba.njit(cache=True, nogil=True)(_precisions_kernel)
+        precisions = numba.njit(cache=True, nogil=True, fastmath={"contract", "reassoc"})(_precisions_kernel)
         sparse_pass = numba.njit(cache=True, nogil=True, fastmath={"contract", "reassoc"})(_sparse_pass_kernel)
     return responsibilities is not None
 
@@ -80,7 +80,7 @@ def _precisions_kernel(covs: np.ndarray, prec: np.ndarray, logdet: np.ndarray) -
     definite."""
     nm, f, _ = covs.shape
     lo = np.empty((f, f))
-    inv = np.empty((f, f))
+    it = np.zeros((f, f))
     for m in range(nm):
         c = covs[m]
         ld = 0.0
@@ -99,23 +99,21 @@ def _precisions_kernel(covs: np.ndarray, prec: np.ndarray, logdet: np.ndarray) -
                     s -= lo[i, t] * lo[j, t]
                 lo[i, j] = s / d
         logdet[m] = 2.0 * ld
-        # inv = L⁻¹ (lower triangular), column by column by forward substitution
+        # it = L⁻ᵀ (upper triangular; row j of it is column j of L⁻¹), by forward substitution
         for j in range(f):
-            for i in range(j):
-                inv[i, j] = 0.0
-            inv[j, j] = 1.0 / lo[j, j]
+            it[j, j] = 1.0 / lo[j, j]
             for i in range(j + 1, f):
                 s = 0.0
                 for t in range(j, i):
-                    s -= lo[i, t] * inv[t, j]
-                inv[i, j] = s / lo[i, i]
-        # prec = inv ᵀ inv, symmetric: prec[a, b] = Σ_{t ≥ max(a, b)} inv[t, a] inv[t, b]
+                    s -= lo[i, t] * it[j, t]
+                it[j, i] = s / lo[i, i]
+        # prec = L⁻ᵀ L⁻¹, symmetric: prec[a, b] = Σ_{t ≥ max(a, b)} L⁻¹[t, a] L⁻¹[t, b]
         p = prec[m]
         for a in range(f):
             for b in range(a + 1):
                 s = 0.0
                 for t in range(a, f):
-                    s += inv[t, a] * inv[t, b]
+                    s += it[a, t] * it[b, t]
                 p[a, b] = s
                 p[b, a] = s
     return -1

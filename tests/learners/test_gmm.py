@@ -398,3 +398,32 @@ def test_compiled_precisions_reject_what_is_not_positive_definite(monkeypatch):
         G._precisions(bad)
     with pytest.raises(GMMError, match="positive definite"):
         G._precisions(np.full((1, 3, 3), np.nan))
+
+
+@pytest.mark.skipif(not K_.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+def test_compiled_pass_bounds_hold_and_skip_far_components(monkeypatch):
+    # smooth low-noise trajectories (consecutive samples near few components), as the cohort's demonstrations
+    rng = np.random.default_rng(13)
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    f = 10
+    X = np.concatenate(
+        [np.sin(np.pi * t * np.arange(1, f + 1) + j) + 1e-3 * rng.normal(size=(400, f)) for j in range(4)]
+    )
+    d = ShiftedData(X, 0.1 * rng.normal(size=(4, 2, f)), np.full(4, 400))
+    model = fit_tpgmm(d, 8, init="time", max_iter=50, random_state=0)
+    priors, means, covs = model.priors, model.means, model.covariances
+    st_ = G.SecondMoments(d)
+    w, lam = G._pass_weights(st_, priors, means, covs)
+    upper, anchor = G._sparse_bounds(st_, w, lam)
+    logp = G.e_step_logprob(st_, priors, means, covs)
+    lo = st_.subblocks[0]
+    skipped = 0
+    for b in range(lo.size - 1):
+        block = logp[lo[b] : lo[b + 1]]
+        assert np.all(block <= upper[b][None]), "the bound is below an exact log-density"
+        skipped += int(np.sum(upper[b] < block[:, anchor[b]].min() + K_.CLIP))
+    assert skipped > 0.3 * upper.size  # the test exercises the skipping
+    (ll1, s1), (ll2, s2) = _two_paths(monkeypatch, lambda: G.em_pass(st_, priors, means, covs))
+    assert ll1 == pytest.approx(ll2, rel=1e-12)
+    for a, b in zip(s1, s2, strict=True):
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(b).max())
