@@ -7,10 +7,11 @@ baseline (the median time of one fit of each learner in this process, times the 
 what a serial run would take). Prints the ANOVA table at the end.
 
     .venv/bin/python bench/evaluate.py [--cohort DIR] [--out DIR] [--pairs 14] [--workers 2]
-        [--tpgmm-k 3] [--tpgmm-max-iter 30] [--tpgmm-tol 1e-3]
+        [--tpgmm-k 3] [--tpgmm-max-iter 30] [--tpgmm-tol 1e-3] [--defaults]
 
-TP-GMM runs with a fixed K (n_components) — its BIC search over K = 1..12 would multiply the fit
-time by ~12 and more; the bench says so in its output.
+TP-GMM runs with a fixed K (n_components) unless --defaults is given: then with the plugin's defaults
+(the paper's BIC on all samples, bracketing its minimum up to k_cap 30, EM tol 1e-4 / max_iter 300),
+which costs the sum of the fits over every K searched; the bench says which in its output.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tpgmm-k", type=int, default=3)
     ap.add_argument("--tpgmm-max-iter", type=int, default=30)
     ap.add_argument("--tpgmm-tol", type=float, default=1e-3)
+    ap.add_argument("--defaults", action="store_true", help="TP-GMM with the plugin's defaults (K by BIC)")
     ap.add_argument("--resume", action="store_true", help="keep the report directory (resume a run)")
     args = ap.parse_args(argv)
 
@@ -56,10 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     if out.exists() and not args.resume:
         shutil.rmtree(out)
-    params = {
-        "tpgmm": {"n_components": args.tpgmm_k, "max_iter": args.tpgmm_max_iter, "tol": args.tpgmm_tol},
-        "lut": {},
-    }
+    fixed = {"n_components": args.tpgmm_k, "max_iter": args.tpgmm_max_iter, "tol": args.tpgmm_tol}
+    params: dict[str, dict[str, object]] = {"tpgmm": {} if args.defaults else fixed, "lut": {}}
     wanted = [str(i) for i in range(1, args.pairs + 1)]
     result = run_evaluate(
         cohort, out, ("tpgmm", "lut"), params, seed=0, workers=args.workers, pairs=wanted, progress=True
@@ -89,9 +89,13 @@ def main(argv: list[str] | None = None) -> int:
         f"evaluate: {len(result['datasets'])} pair-tasks, {n_fits} fits, {len(result['results'])} trial "
         f"evaluations, --workers {args.workers}"
     )
-    print(
-        f"  tpgmm with fixed K = {args.tpgmm_k}, max_iter {args.tpgmm_max_iter}, tol {args.tpgmm_tol} (no BIC search)"
-    )
+    if args.defaults:
+        print("  tpgmm with the plugin's defaults (K by BIC on all samples, bracketing, k_cap 30)")
+    else:
+        print(
+            f"  tpgmm with fixed K = {args.tpgmm_k}, max_iter {args.tpgmm_max_iter}, tol {args.tpgmm_tol} "
+            "(no BIC search)"
+        )
     print(f"  datasets (read + process + DTW, cached): {t['datasets_s']:.0f} s")
     print(f"  fits: {t['fits_s']:.0f} s ({t['fits_s'] / max(n_fits, 1):.2f} s per fit wall)")
     print(f"  total (incl. statistics, figures): {t['total_s']:.0f} s = {t['total_s'] / 60:.1f} min")

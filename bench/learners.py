@@ -87,7 +87,12 @@ def heldout_rmse(model, held: list[Demonstration]) -> float:
 def bench_em(train: list[Demonstration], repeats: int) -> None:
     from sklearn.mixture import GaussianMixture
 
+    from learners.gmm import em_kernels
+
     X = np.concatenate([np.hstack([d.q, d.qdot, d.tau]) for d in train])
+    t0 = time.perf_counter()
+    compiled = em_kernels.load()  # numba compiles (or loads from its cache) here, outside the timing
+    print(f"\n(EM kernels: {'numba, loaded in %.1f s' % (time.perf_counter() - t0) if compiled else 'numpy path'})")
     print(f"\n[1] EM, K = 10, X {X.shape}, tol 1e-3, k-means++ init, {repeats} seeds")
     ours_t, ours_ll, sk_t, sk_ll, iters = [], [], [], [], []
     for seed in range(repeats):
