@@ -127,19 +127,26 @@ def bench_tpgmm_fit(
     data = demonstrations_as_frames(train)
     n, p = data.data.shape[0], data.n_frames
     print(f"\n[2] TP-GMM fit with BIC over K = 1..12 ({name}: {len(train)} trials, {n} samples, P = {p})")
+    from learners.gmm import em as em_module
+
     t_fast, learner = timed(lambda: TpGmm().fit(train), repeats)
     fast = learner.model
-    t_plain, plain = timed(lambda: TpGmm(search_step=1).fit(train).model, 1)
+    kernels = em_module.use_kernels
+    em_module.use_kernels = False  # the same fit on the numpy path: the in-process baseline of the kernels
+    try:
+        t_plain, plain = timed(lambda: TpGmm().fit(train).model, 1)
+    finally:
+        em_module.use_kernels = kernels
     e_fast, e_plain = heldout_rmse(fast, held), heldout_rmse(plain, held)
     print(
-        f"  tpgmm defaults (search on every 8th sample, refit ≤ 10 it.) median {t_fast:6.2f} s  "
-        f"K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m"
+        f"  tpgmm defaults (BIC on all samples, bracketing), EM kernels {'on' if kernels else 'off (numba missing)'}"
+        f" median {t_fast:6.2f} s  K = {fast.n_components:2d}  held-out RMSE {e_fast:.4f} N·m"
     )
     print(
-        f"  plain fit (search on all samples, search_step=1)           {t_plain:13.2f} s  "
+        f"  the same on the numpy path (no compiled EM kernels)  {t_plain:13.2f} s  "
         f"K = {plain.n_components:2d}  held-out RMSE {e_plain:.4f} N·m"
     )
-    print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio defaults/plain {e_fast / e_plain:.4f}")
+    print(f"  speed-up {t_plain / t_fast:.1f}x; held-out error ratio kernels/numpy {e_fast / e_plain:.4f}")
     if kmeans:
         t_km, (km, _) = timed(lambda: select_tpgmm(data, range(1, 13), tol=1e-4, init="kmeans++", random_state=0), 1)
         print(
