@@ -273,7 +273,8 @@ def _pass_weights(
 
 
 def _block_responsibilities(q: np.ndarray, hs: np.ndarray) -> float:
-    """The numpy path of em_kernels.responsibilities (same contract): q (K, n) in place, hs (K,) += row sums."""
+    """q (K, n): a block's −2 log-densities, in place to its responsibilities (columns sum to 1, entries
+    below FLUSH set to 0); hs (K,) gets their row sums added; returns the block's log-likelihood."""
     q *= -0.5  # now log π_k + log Π_p N(...)
     m = q.max(axis=0)
     q -= m
@@ -300,7 +301,6 @@ def em_pass(
     w, lam = _pass_weights(st, priors, means, covs)
     if use_kernels and em_kernels.load():
         return _sparse_pass(st, w, lam)
-    kernel = em_kernels.responsibilities if use_kernels and em_kernels.load() else _block_responsibilities
     acc = _Accumulator(st, k)
     total = 0.0
     aug = st.aug
@@ -313,7 +313,7 @@ def em_pass(
             for s, r0, r1 in pieces:
                 q[:, r0:r1] = w[s] @ o[r0:r1].T
         hs = np.zeros(k)
-        total += kernel(q, hs)
+        total += _block_responsibilities(q, hs)
         acc.add(q, hs, o, pieces)
     return total / st.n, acc.result()
 
@@ -340,6 +340,7 @@ def _sparse_bounds(st: SecondMoments, w: np.ndarray, lam: np.ndarray) -> tuple[n
     r = np.sqrt(np.maximum(r2, 0.0))
     upper = -0.5 * (np.maximum(d - r, 0.0) ** 2 + qm)
     upper += BOUND_MARGIN + 1e-6 * (np.abs(qc) + np.abs(qm) + r2)
+    upper[~np.isfinite(upper)] = np.inf  # no bound: computed exactly
     return upper, np.argmin(qc, axis=1).astype(np.int64)
 
 

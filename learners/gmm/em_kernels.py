@@ -1,11 +1,12 @@
-"""Compiled kernels of the EM pass (numba, optional): the per-block softmax and the batched precisions.
+"""Compiled kernels of the EM pass (numba, optional): the sparse fused E/M pass and the batched precisions.
 
 `AVAILABLE` says whether numba is installed (and RHHI_NO_NUMBA is not 1); without it learners.gmm.em keeps
 its numpy path, which computes the same numbers up to floating-point rounding (tests compare both). Compiled
 on first use and cached on disk next to this file (numba's cache). What they replace, per EM iteration:
-- `responsibilities`: ~10 numpy calls per 256-row block (scale, row max, shift, clip, exp, sum, log,
-  divide, flush, column sums), each a pass over the (K, n) block, by one pass that skips the exponential
-  where it would be flushed to zero anyway (most entries: a block lies near 2-4 of K components);
+- `sparse_pass`: the dense products of every sample with every component (E-step) and of the
+  responsibilities with the second moments (M statistics) by a pass over sub-blocks of consecutive rows
+  that computes only the log-densities a bound lets reach exp(CLIP) of the row's largest — those the
+  numpy path would flush to zero are skipped — and accumulates the statistics of the non-zero ones;
 - `precisions`: a batched LU solve against the identity per frame covariance (numpy has no batched
   triangular inverse) by a Cholesky factor and its triangular inverse in one loop.
 """
@@ -23,55 +24,19 @@ import numpy as np
 AVAILABLE = os.environ.get("RHHI_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
 FLUSH = 1e-300  # responsibilities below this are set to 0 (subnormal numbers slow BLAS down tenfold)
 CLIP = -700.0  # exp(CLIP) / norm < FLUSH for every norm ≥ 1: such entries need no exponential
-responsibilities: Any = None  # the compiled kernels once load() ran
-sparse_pass: Any = None
+sparse_pass: Any = None  # the compiled kernels once load() ran
 precisions: Any = None
 
 
 def load() -> bool:
     """Compile (or load from numba's on-disk cache) the kernels; True when they are there."""
-    global responsibilities, precisions, sparse_pass
-    if responsibilities is None and AVAILABLE:
+    global precisions, sparse_pass
+    if sparse_pass is None and AVAILABLE:
         import numba
 
-        responsibilities = numba.njit(cache=True, nogil=True)(_responsibilities_kernel)
         precisions = numba.njit(cache=True, nogil=True, fastmath={"contract", "reassoc"})(_precisions_kernel)
         sparse_pass = numba.njit(cache=True, nogil=True, fastmath={"contract", "reassoc"})(_sparse_pass_kernel)
-    return responsibilities is not None
-
-
-def _responsibilities_kernel(q: np.ndarray, hs: np.ndarray) -> float:
-    """q (K, n): the block's Σ_p Mahalanobis terms with the log constants folded in (log p = −q/2).
-
-    In place: q becomes the responsibilities (columns sum to 1, entries below FLUSH set to 0); hs (K,)
-    gets their row sums added; returns Σ_i log Σ_k exp(−q_ki / 2), the block's log-likelihood.
-    """
-    k, n = q.shape
-    total = 0.0
-    for i in range(n):
-        m = -np.inf
-        for j in range(k):
-            v = -0.5 * q[j, i]
-            q[j, i] = v
-            if v > m:
-                m = v
-        s = 0.0
-        for j in range(k):
-            d = q[j, i] - m
-            if d < CLIP:
-                q[j, i] = 0.0
-            else:
-                e = math.exp(d)
-                q[j, i] = e
-                s += e
-        total += math.log(s) + m
-        for j in range(k):
-            v = q[j, i] / s
-            if v < FLUSH:
-                v = 0.0
-            q[j, i] = v
-            hs[j] += v
-    return total
+    return sparse_pass is not None
 
 
 def _precisions_kernel(covs: np.ndarray, prec: np.ndarray, logdet: np.ndarray) -> int:
