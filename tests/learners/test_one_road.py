@@ -119,16 +119,26 @@ def test_rhhi_dataset_exports_npz_and_csv_with_the_ground_truth(cohort, datasets
 
 
 # The done-when of the one-road issue: processed measured τ within 10 % (relative RMS) of the processed
-# true τ on the arm's main joints, for every persona. P1's shoulder abduction misses it (≈ 14 %): its
-# torque is small (RMS ≈ 0.56 N·m) while the large flexion torque of P1's weight support leaks into it
-# through MVN's joint-angle errors (≈ 1° RMS) — a property of the chain, not a bug; see docs/simulation.md.
+# true τ on the arm's main joints, for every persona. P1's shoulder abduction misses it (14.1 %) on this pair:
+# its torque is small (RMS 0.56 N·m) next to P1's weight support in flexion (RMS 3.0 N·m), and an error of
+# MVN's shoulder-rotation angle turns the abduction axis, mixing flexion torque into abduction (this pair's
+# rotation error is 1.3° RMS, -1.0° of it constant: 0.023 rad × 3.0 N·m ≈ 0.07 N·m of the 0.079 N·m error).
+# MVN's angle errors are a property of the device (the model's 0.9° RMS is the low end of the "few degrees"
+# docs/protocols/xsens.md gives), not of the chain: without them the joint is at 6.4 % (test below).
+# The decomposition is in docs/simulation.md ("Where the error comes from").
 KNOWN_OVER = {("P1", "shoulder_abduction")}
 
 
 @pytest.mark.parametrize(
     "persona,joint",
     [
-        pytest.param(p, j, marks=pytest.mark.xfail(strict=True, reason="MVN angle errors; docs/simulation.md"))
+        pytest.param(
+            p,
+            j,
+            marks=pytest.mark.xfail(
+                strict=True, reason="MVN's shoulder-rotation angle error x P1's flexion torque; docs/simulation.md"
+            ),
+        )
         if (p, j) in KNOWN_OVER
         else (p, j)
         for p in ("P1", "P2", "P3")
@@ -139,6 +149,18 @@ def test_the_measurement_chain_is_within_10_percent_of_the_truth(datasets, perso
     row = next(r for r in chain_errors([datasets[persona]]) if r["joint"] == joint)
     assert row["rms_true_nm"] > 0.1
     assert row["relative"] <= 0.10, row
+
+
+def test_without_mvn_angle_errors_the_chain_meets_10_percent_on_p1(tmp_path):
+    """The xfail's reason, checked: the same P1 session with MVN's joint angles exact (every other device
+    error, the identified calibration, the filters and the alignment as in the cohort) is within 10 %."""
+    from rhhi.chain_budget import MVN_ANGLES, Case, budget
+
+    [(_, rows)] = list(budget("P1", 1, SEED, [Case("- MVN angle errors", MVN_ANGLES)], out=tmp_path))
+    by = {r["joint"]: r for r in rows}
+    for joint in CHAIN_JOINTS:
+        assert by[joint]["relative"] <= 0.10, by[joint]
+    assert by["shoulder_abduction"]["relative"] < 0.08  # 6.4 %: far from the 14.1 % with MVN's errors
 
 
 def test_ground_truth_columns_and_the_report_section(datasets, tmp_path):
