@@ -179,3 +179,11 @@ def test_ground_truth_columns_and_the_report_section(datasets, tmp_path):
     table = pd.read_csv(tmp_path / "chain_error.csv")
     assert list(table["joint"]) == list(JOINT_NAMES)
     assert write_ground_truth(tmp_path, [], pd.DataFrame(rows)) == ""  # no ground truth, no section
+
+
+def test_the_chain_budget_tool_refuses_a_bad_pair(capsys):
+    from rhhi.chain_budget import main as budget_main
+
+    with pytest.raises(SystemExit) as exc:
+        budget_main(["--pair", "0"])
+    assert exc.value.code == 2 and "--pair: expected a pair index >= 1" in capsys.readouterr().err
