@@ -105,14 +105,8 @@ def _enlarge_receive_buffer(bus: Any) -> None:
     """
     import socket
 
+    from daq.devices.base import enlarge_receive_buffer
+
     sock = getattr(getattr(bus, "_multicast", None), "_socket", None)  # python-can's udp_multicast internals
-    if not isinstance(sock, socket.socket):
-        return
-    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if option is None:
-            continue
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, option, UDP_RECEIVE_BUFFER_BYTES)
-            return
-        except OSError:  # SO_RCVBUFFORCE needs CAP_NET_ADMIN; SO_RCVBUF is capped, never refused
-            continue
+    if isinstance(sock, socket.socket):
+        enlarge_receive_buffer(sock, UDP_RECEIVE_BUFFER_BYTES)

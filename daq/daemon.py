@@ -396,7 +396,7 @@ class Daemon:
             self._next_diag_ns = tick.t_ns + 1_000_000_000
         elif tick.t_ns >= self._next_diag_ns:
             self._next_diag_ns += 1_000_000_000
-            self.emit_diagnostics()
+            self.emit_diagnostics(tick.t_ns)  # stamped by the grid: a second apart however late processing runs
 
     # ------------------------------------------------------------------------------------ diagnostics
     def device_counters(self) -> dict[str, Any]:
@@ -418,9 +418,11 @@ class Daemon:
         }
         return self.diagnostics.record(clock.monotonic_ns(), self.device_counters(), extra)
 
-    def emit_diagnostics(self) -> dict[str, Any]:
+    def emit_diagnostics(self, t_ns: int | None = None) -> dict[str, Any]:
+        """One /diagnostics record, logged at t_ns (the grid time of the tick that ends its second; default:
+        now); its rates are over the real time since the last record."""
         record = self.diagnostics_record()
-        self.consumers.diagnostics(clock.monotonic_ns(), record)
+        self.consumers.diagnostics(clock.monotonic_ns() if t_ns is None else t_ns, record)
         return record
 
     # ------------------------------------------------------------------------------------ control

@@ -216,7 +216,7 @@ class SimulatedLab:
         # Static-pose mode (hold_pose): per frame the held load (6,) and quaternion (4,), None = the scenario.
         # Swapped as one tuple, so a reader thread never sees a load and an orientation of different poses.
         self._held: tuple[np.ndarray, np.ndarray] | None = None
-        self._final_counts: dict[str, int] = {}
+        self._final_counts: dict[str, Any] = {}
         # Made last, so the clock reads ~0 once the lab exists (fault intervals are in clock time).
         self.clock = SimClock(speed=self.speed, real0_ns=real0_ns)
 
@@ -640,10 +640,28 @@ class SimulatedLab:
             "noise_sd": s.model.noise_sd,
         }
 
+    def _child_counts(self) -> dict[str, Any]:
+        return dict(self._ask("counts")) if self._child is not None else dict(self._final_counts)
+
+    def skipped_counts(self) -> dict[str, int]:
+        """Samples each in-process simulator gave up because the host starved it (a real device samples on):
+        rft/<sensor>, imu/<tracker>, mvn. The daemon sees them as lost samples."""
+        if self.own_process:
+            return dict(self._child_counts().get("skipped", {}))
+        out: dict[str, int] = {}
+        if self.rft80_bus is not None:
+            for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):
+                out[f"rft/{cfg_s.name}"] = sim.stats.missed_ticks
+        for name, sim in self.trackers.items():
+            out[f"imu/{name}"] = sim.packets_skipped
+        if self.mvn is not None:
+            out["mvn"] = self.mvn.samples_skipped
+        return out
+
     def sent_counts(self) -> dict[str, int]:
         """Samples each simulator has sent: rft/<sensor>, imu/<tracker>, mvn."""
         if self.own_process:
-            return dict(self._ask("counts")) if self._child is not None else dict(self._final_counts)
+            return {k: v for k, v in self._child_counts().items() if k != "skipped"}
         out: dict[str, int] = {}
         if self.rft80_bus is not None:
             for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):

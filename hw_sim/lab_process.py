@@ -5,7 +5,8 @@ TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mv
 parent clock's origin, can_group); out: {"netns", "channel", "ports", "mvn_host", "mvn_port"} once every
 simulator runs: CAN on udp_multicast in a private network namespace this process made for it (daq.netns; its
 path is "netns"), the trackers' ptys and MVN on the host. Then, in: "timeline T0"
-(the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per stream; "stop" → the
+(the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per stream (and
+"skipped"); "stop" → the
 final counts, and the process ends. End of input (the parent died) stops the simulators too. An error is
 answered {"error": "..."} and ends the process.
 """
@@ -70,10 +71,10 @@ def serve(stdin: TextIO, stdout: TextIO) -> int:
             if cmd == "timeline":
                 say({"t0": lab.start_timeline(float(arg))})
             elif cmd == "counts":
-                say(lab.sent_counts())
+                say({**lab.sent_counts(), "skipped": lab.skipped_counts()})
             elif cmd == "stop":
                 lab.stop()
-                say(lab.sent_counts())
+                say({**lab.sent_counts(), "skipped": lab.skipped_counts()})
                 return 0
             else:
                 say({"error": f"unknown request {line.strip()!r}"})

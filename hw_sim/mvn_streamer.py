@@ -190,6 +190,7 @@ class MvnStreamer(GuardedThreadMixin):
         self.start_time: float | None = None
         """Simulated time (s) of the first sample; time codes count from it."""
         self.samples_sent = 0
+        self.samples_skipped = 0  # given up by a starved streamer (a host that did not let it run)
         self.datagrams_sent = 0
         self.datagrams_dropped = 0
         self.datagrams_truncated = 0
@@ -322,6 +323,7 @@ class MvnStreamer(GuardedThreadMixin):
                 per_sample = len(self.message_types) * self.faults.split_into
                 self._rng.random((skipped * per_sample, 4))
                 k += skipped
+                self.samples_skipped += skipped
             while t0 + k * period <= now:
                 t = t0 + k * period
                 for datagram in self.datagrams(t, k, int(round(k * period * 1000))):

@@ -274,6 +274,7 @@ class SimulatedXbusTracker(GuardedThreadMixin):
             self.default_rate_hz,
         )
         self.packets_sent = 0
+        self.packets_skipped = 0  # given up by a starved tracker (a host that did not let it run)
         self.packets_dropped = 0
         self.tx_overflows = 0
         self.requests: list[XbusRequest] = []
@@ -500,6 +501,7 @@ class SimulatedXbusTracker(GuardedThreadMixin):
                         missed = int((now - self._next_t) / self._period)
                         self._next_t += missed * self._period
                         self._packet_counter += missed
+                        self.packets_skipped += missed
                         for _ in range(missed):  # keep faults a function of the counter
                             self.faults.decide(self._data_rng, True)
                     while self._next_t <= now:

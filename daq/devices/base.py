@@ -7,6 +7,7 @@ It may override `counters()` to add its own figures.
 
 from __future__ import annotations
 
+import socket
 import threading
 from collections import Counter
 from collections.abc import Callable
@@ -134,3 +135,17 @@ class Device:
             "recoveries": self.watch.recoveries,
             "last_error": self.errors[-1] if self.errors else None,
         }
+
+
+def enlarge_receive_buffer(sock: socket.socket, nbytes: int) -> None:
+    """Ask for an `nbytes` UDP receive buffer: a datagram stream loses datagrams, not samples in a device's
+    FIFO, while its reader waits for a core, and the kernel's default (~208 kB) holds well under a second
+    of a lab stream. SO_RCVBUFFORCE (root/CAP_NET_ADMIN) first; SO_RCVBUF is capped by net.core.rmem_max."""
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, nbytes)
+            return
+        except OSError:  # SO_RCVBUFFORCE refused without the capability; SO_RCVBUF is capped, never refused
+            continue
