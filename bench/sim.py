@@ -24,6 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RHHI = ROOT / ".venv" / "bin" / "rhhi"
+# a worktree without its own venv runs this tree's CLI with the interpreter running the bench
+RHHI_CMD = [str(RHHI)] if RHHI.exists() else [sys.executable, "-m", "rhhi"]
 
 
 def bench_cohort(pairs: int, jobs: list[int]) -> None:
@@ -55,7 +57,7 @@ def bench_cohort(pairs: int, jobs: list[int]) -> None:
     for j in jobs:
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [
-                str(RHHI),
+                *RHHI_CMD,
                 "sim",
                 "cohort",
                 "--pairs",
