@@ -232,7 +232,7 @@ class RecordingConfig:
     """Where session MCAP files go (relative paths: from the command's working directory)."""
 
     directory: Annotated[Path, Meta(description="a directory path")] = Path("recordings")
-    zstd_level: Annotated[int, Meta(ge=1, le=22, description="a zstd compression level (1-22)")] = 3
+    zstd_level: Annotated[int, Meta(ge=1, le=22, description="a zstd compression level (1-22)")] = 14
 
 
 @dataclass(frozen=True)

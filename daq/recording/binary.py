@@ -13,6 +13,13 @@ same double the JSON text parsed to. A value that is not finite (JSON null in
 format 1) is written as `MISSING` and reads back as NaN. Times are the block's
 first host monotonic ns plus per-sample offsets.
 
+Format 3 adds, per delta-coded field, a flag `<field>_second_order`: when set the
+field holds second differences (the first sample, the second minus the first, then
+x[k] - 2 x[k-1] + x[k-2]), which the encoder picks per block where they are shorter
+(smooth signals: MVN's segment quaternions and joint angles, a tracker in motion);
+noisy ones (RFT80 counts) stay first differences. Format 2 files have no such flags
+and read as before.
+
 No official Foxglove schema covers these messages (a block of F/T samples, a
 tracker's quaternions, an MVN pose); the 100 Hz topics and the low-rate ones stay
 JSON, where Foxglove's plots and any JSON tool read them as they are.
@@ -27,6 +34,7 @@ import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from daq.recording.schema import DECIMALS_DEG, DECIMALS_MVN_QUAT, DECIMALS_POSITION, DECIMALS_QUAT, DECIMALS_WRENCH
+from daq.recording.wire import decode_varints, walk
 from daq.samples import ImuSample, PoseSample, WrenchSample
 
 MISSING = -(1 << 63)  # int64 min: the value was not finite (NaN / inf)
@@ -35,7 +43,8 @@ _MISSING32 = -(1 << 31)  # the same in sint32 fields (time offsets, counters)
 _F = descriptor_pb2.FieldDescriptorProto
 # (name, number, type, repeated) per field; every message is proto3, package rhhi. "delta-coded": the
 # block's first sample as it is, then each sample minus the one before (per component; exact integers,
-# read back with a cumulative sum); "..._missing": the flat indices of values that were not finite.
+# read back with a cumulative sum), or second differences where "..._second_order" is set (format 3);
+# "..._missing": the flat indices of values that were not finite.
 _MESSAGES: dict[str, list[tuple[str, int, int, bool]]] = {
     "RftWrenchBlock": [
         ("mono_ns", 1, _F.TYPE_INT64, False),  # host monotonic ns of the first sample
@@ -46,6 +55,9 @@ _MESSAGES: dict[str, list[tuple[str, int, int, bool]]] = {
         ("bus_time_us", 6, _F.TYPE_SINT64, True),  # (n) CAN interface timestamps, µs, delta-coded
         ("bus_time_missing", 7, _F.TYPE_UINT32, True),  # samples without a CAN timestamp
         ("wrench_missing", 8, _F.TYPE_UINT32, True),
+        ("raw_second_order", 9, _F.TYPE_BOOL, False),  # format 3: `raw` holds second differences
+        ("wrench_second_order", 10, _F.TYPE_BOOL, False),
+        ("bus_time_second_order", 11, _F.TYPE_BOOL, False),
     ],
     "XsensImuBlock": [
         ("mono_ns", 1, _F.TYPE_INT64, False),
@@ -54,6 +66,7 @@ _MESSAGES: dict[str, list[tuple[str, int, int, bool]]] = {
         ("packet_counter", 4, _F.TYPE_SINT32, True),  # (n) uint16 PacketCounter, -1: none
         ("sample_time_fine", 5, _F.TYPE_SINT64, True),  # (n) 10 kHz ticks, -1: none
         ("quaternion_missing", 6, _F.TYPE_UINT32, True),
+        ("quaternion_second_order", 7, _F.TYPE_BOOL, False),
     ],
     "MvnPoseBlock": [
         ("mono_ns", 1, _F.TYPE_INT64, False),
@@ -69,6 +82,9 @@ _MESSAGES: dict[str, list[tuple[str, int, int, bool]]] = {
         ("position_missing", 11, _F.TYPE_UINT32, True),
         ("quaternion_missing", 12, _F.TYPE_UINT32, True),
         ("angles_missing", 13, _F.TYPE_UINT32, True),
+        ("position_second_order", 14, _F.TYPE_BOOL, False),
+        ("quaternion_second_order", 15, _F.TYPE_BOOL, False),
+        ("angles_second_order", 16, _F.TYPE_BOOL, False),
     ],
 }
 SCHEMA_NAMES = {name: f"rhhi.{name}" for name in _MESSAGES}
@@ -155,10 +171,22 @@ def dequantize(values: Any, decimals: int) -> np.ndarray:
     return out
 
 
-def _deltas(values: Any, n: int, decimals: int | None = None) -> tuple[list[int], list[int]]:
-    """Delta-code (n, w) values along the samples: (flat deltas, flat indices of non-finite values).
+def _varint_bytes(d: np.ndarray) -> int:
+    """How many bytes the zigzag varints of `d` (int64) take: what the choice of the order compares."""
+    z = ((d << 1) ^ (d >> 63)).view(np.uint64)
+    bits = np.frexp(z.astype(np.float64))[1]  # bit length (0 for 0); rounding up near 2^k costs at most one
+    return int(np.maximum(1, (bits + 6) // 7).sum())
 
-    decimals None: the values are integers already (counts)."""
+
+def _deltas(
+    values: Any, n: int, decimals: int | None = None, order: int | None = None
+) -> tuple[list[int], list[int], bool]:
+    """Delta-code (n, w) values along the samples: (flat differences, flat indices of non-finite values,
+    whether they are second differences).
+
+    decimals None: the values are integers already (counts). order 1 or 2: first or second differences;
+    None: whichever is shorter as varints. Differences wrap around in int64, as their cumulative sums do
+    when read back, so every value that fits int64 comes back exactly."""
     if decimals is None:
         q = np.asarray(values, dtype=np.int64).reshape(n, -1)
         missing: list[int] = []
@@ -168,13 +196,41 @@ def _deltas(values: Any, n: int, decimals: int | None = None) -> tuple[list[int]
         missing = np.flatnonzero(gone).tolist()
         flat[gone] = 0
         q = flat.reshape(n, -1)
-    d = np.diff(q, axis=0, prepend=np.zeros((1, q.shape[1]), dtype=np.int64))
-    return d.reshape(-1).tolist(), missing
+    with np.errstate(over="ignore"):
+        d = np.diff(q, axis=0, prepend=np.zeros((1, q.shape[1]), dtype=np.int64))
+        second = False
+        if n > 2 and order != 1:
+            d2 = d.copy()
+            d2[2:] = np.diff(d[1:], axis=0)
+            if order == 2 or _varint_bytes(d2[2:]) < _varint_bytes(d[2:]):
+                d, second = d2, True
+    return d.reshape(-1).tolist(), missing, second
 
 
-def _undelta(deltas: Any, n: int, decimals: int | None, missing: Any = ()) -> np.ndarray:
+def _first_differences(d: np.ndarray, lengths: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """(M, w) differences of blocks of `lengths` rows -> first differences, undoing the second ones of the
+    blocks where `second` is set (each row from the block's third on: the running sum from its second)."""
+    if not second.any():
+        return d
+    starts = np.concatenate(([0], np.cumsum(lengths, dtype=np.int64)[:-1]))
+    keep = lengths > 0
+    e = d.copy()
+    e[starts[keep]] = 0
+    with np.errstate(over="ignore"):
+        c = _segmented_cumsum(e, lengths)
+    rows = np.repeat(second, lengths)
+    out = np.where(rows[:, None], c, d)
+    first = starts[keep & second]
+    out[first] = d[first]
+    return out
+
+
+def _undelta(deltas: Any, n: int, decimals: int | None, missing: Any = (), second: bool = False) -> np.ndarray:
     """The inverse of `_deltas`: (n, w) integers (decimals None) or values (NaN at the missing indices)."""
-    q = np.cumsum(np.array(deltas, dtype=np.int64).reshape(n, -1), axis=0)
+    d = np.array(deltas, dtype=np.int64).reshape(n, -1)
+    d = _first_differences(d, np.array([n]), np.array([bool(second)]))
+    with np.errstate(over="ignore"):
+        q = np.cumsum(d, axis=0)
     if decimals is None:
         return q
     out = q / 10.0**decimals
@@ -198,24 +254,29 @@ def encode_wrench_arrays(
     wrench: np.ndarray | None,
     overload: np.ndarray,
     bus_time_s: np.ndarray | None,
+    order: int | None = None,
 ) -> bytes:
-    """A /rft block from arrays: host_ns (n,), raw (n, 6) counts or None, wrench (n, 6) or None, bus_time_s (n,)."""
+    """A /rft block from arrays: host_ns (n,), raw (n, 6) counts or None, wrench (n, 6) or None, bus_time_s (n,).
+
+    order: 1 or 2 forces first or second differences (tests); None picks the shorter per field."""
     m = _CLASSES[SCHEMA_WRENCH]()
     n = len(host_ns)
     _times_of(m, host_ns)
     if raw is not None:
-        m.raw.extend(_deltas(raw, n)[0])
+        deltas, _, m.raw_second_order = _deltas(raw, n, order=order)
+        m.raw.extend(deltas)
     if wrench is not None:
-        deltas, missing = _deltas(wrench, n, DECIMALS_WRENCH)
+        deltas, missing, m.wrench_second_order = _deltas(wrench, n, DECIMALS_WRENCH, order)
         m.wrench_e4.extend(deltas)
         m.wrench_missing.extend(missing)
     m.overload.extend(np.asarray(overload, dtype=np.int64).reshape(-1).tolist())
     if bus_time_s is None:
         m.bus_time_missing.extend(range(n))
     else:
-        deltas, missing = _deltas(bus_time_s, n, 6)
+        deltas, missing, second = _deltas(bus_time_s, n, 6, order)
         if len(missing) < n:
             m.bus_time_us.extend(deltas)
+            m.bus_time_second_order = second
         m.bus_time_missing.extend(missing)
     return m.SerializeToString()
 
@@ -246,12 +307,13 @@ def encode_imu_arrays(
     quaternion: np.ndarray,
     packet_counter: Sequence[int | None] | np.ndarray | None,
     sample_time_fine: Sequence[int | None] | np.ndarray | None,
+    order: int | None = None,
 ) -> bytes:
-    """A /xsens/imu block: host_ns (n,), quaternion (n, 4), counters (n,) (None: none)."""
+    """A /xsens/imu block: host_ns (n,), quaternion (n, 4), counters (n,) (None: none); order as for /rft."""
     m = _CLASSES[SCHEMA_IMU]()
     n = len(host_ns)
     _times_of(m, host_ns)
-    deltas, missing = _deltas(quaternion, n, DECIMALS_QUAT)
+    deltas, missing, m.quaternion_second_order = _deltas(quaternion, n, DECIMALS_QUAT, order)
     m.quaternion_e7.extend(deltas)
     m.quaternion_missing.extend(missing)
     m.packet_counter.extend(_none_as(packet_counter, n))
@@ -282,9 +344,10 @@ def encode_pose_arrays(
     quaternions: np.ndarray,
     joints: Sequence[tuple[int, int]],
     angles: np.ndarray,
+    order: int | None = None,
 ) -> bytes:
     """A /xsens/mvn/pose block: (n,) times and counters; positions (n, S, 3),
-    quaternions (n, S, 4), angles (n, J, 3)."""
+    quaternions (n, S, 4), angles (n, J, 3); order as for /rft."""
     m = _CLASSES[SCHEMA_POSE]()
     n = len(host_ns)
     _times_of(m, host_ns)
@@ -299,9 +362,10 @@ def encode_pose_arrays(
         ("angles", angles, DECIMALS_DEG, len(joints)),
     ):
         if count:
-            deltas, missing = _deltas(values, n, decimals)
+            deltas, missing, second = _deltas(values, n, decimals, order)
             getattr(m, f"{field}_e{decimals}").extend(deltas)
             getattr(m, f"{field}_missing").extend(missing)
+            setattr(m, f"{field}_second_order", second)
     return m.SerializeToString()
 
 
@@ -326,70 +390,6 @@ def encode_pose_samples(samples: Sequence[PoseSample]) -> bytes:
 # field over every block of the topic (a cumulative sum restarted at each block's first sample).
 
 
-def _varint(buf: bytes, pos: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        byte = buf[pos]
-        pos += 1
-        value |= (byte & 0x7F) << shift
-        if byte < 0x80:
-            return value, pos
-        shift += 7
-        if shift > 63:
-            raise ValueError("a varint longer than 10 bytes")
-
-
-def _walk(buf: bytes) -> dict[int, Any]:
-    """The top-level fields of one protobuf message: number -> [bytes] (length-delimited) or int (varint)."""
-    out: dict[int, Any] = {}
-    pos, end = 0, len(buf)
-    while pos < end:
-        tag = buf[pos]
-        pos += 1
-        if tag >= 0x80:  # field numbers from 16 on (none in these schemas, but valid protobuf)
-            tag, pos = _varint(buf, pos - 1)
-        kind = tag & 7
-        if kind == 2:
-            length = buf[pos]
-            pos += 1
-            if length >= 0x80:
-                length, pos = _varint(buf, pos - 1)
-            stop = pos + length
-            if stop > end:
-                raise ValueError("a field runs past the end of its message")
-            parts = out.get(tag >> 3)
-            if parts is None:
-                out[tag >> 3] = [buf[pos:stop]]
-            else:
-                parts.append(buf[pos:stop])
-            pos = stop
-        elif kind == 0:
-            out[tag >> 3], pos = _varint(buf, pos)
-        else:
-            raise ValueError(f"unexpected protobuf wire type {kind}")
-    return out
-
-
-def decode_varints(data: bytes, signed: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Every varint of concatenated packed fields at once: (values int64, the end flag of each byte)."""
-    b = np.frombuffer(data, dtype=np.uint8)
-    if b.size == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
-    ends = b < 0x80
-    if not ends[-1]:
-        raise ValueError("a packed field ends inside a varint")
-    starts = np.flatnonzero(np.concatenate(([True], ends[:-1])))
-    group = np.cumsum(np.concatenate(([0], ends[:-1].astype(np.int64))))
-    position = np.arange(b.size) - starts[group]
-    if position.max(initial=0) > 9:
-        raise ValueError("a varint longer than 10 bytes")
-    parts = (b & 0x7F).astype(np.uint64) << (7 * position).astype(np.uint64)
-    values = np.add.reduceat(parts, starts)
-    if signed:  # zigzag
-        return ((values >> np.uint64(1)) ^ (np.uint64(0) - (values & np.uint64(1)))).view(np.int64), ends
-    return values.view(np.int64), ends
-
-
 class _Blocks:
     """The packed fields of every block of one topic, gathered and decoded in one numpy pass each.
 
@@ -408,6 +408,13 @@ class _Blocks:
             f: "bus_time_missing" if f == "bus_time_us" else f"{f.rsplit('_e', 1)[0]}_missing" for f in fields
         }
         missing_numbers = {f: by_name[m].number for f, m in missing_of.items() if m in by_name}
+        # format 3: a flag per field and block, second differences (absent in format 2: first differences)
+        order_numbers = {
+            f: by_name[m.replace("_missing", "_second_order")].number
+            for f, m in missing_of.items()
+            if m.replace("_missing", "_second_order") in by_name
+        }
+        second: dict[str, list[bool]] = {f: [] for f in order_numbers}
         self.signed = {f: by_name[f].type in (_F.TYPE_SINT32, _F.TYPE_SINT64) for f in wanted}
         self.mono: list[int] = []
         chunks: dict[str, list[bytes]] = {f: [] for f in wanted}
@@ -415,7 +422,7 @@ class _Blocks:
         gone: dict[str, list[tuple[int, bytes]]] = {f: [] for f in missing_numbers}
         mono_number = by_name["mono_ns"].number
         for k, payload in enumerate(payloads):
-            message = _walk(payload)
+            message = walk(payload)
             self.mono.append(message.get(mono_number, 0))
             if layout_numbers:
                 self.layouts.append(tuple(b"".join(message.get(number, ())) for number in layout_numbers))
@@ -427,6 +434,12 @@ class _Blocks:
             for f, number in missing_numbers.items():
                 if number in message:
                     gone[f].append((k, b"".join(message[number])))
+            for f, number in order_numbers.items():
+                flag = message.get(number, 0)
+                if not isinstance(flag, int):
+                    raise ValueError(f"{f}: the second-order flag is not a varint")
+                second[f].append(flag != 0)
+        self.second = {f: np.array(flags, dtype=bool).reshape(-1) for f, flags in second.items()}
         self.values: dict[str, np.ndarray] = {}
         self.counts: dict[str, np.ndarray] = {}
         for f in wanted:
@@ -462,7 +475,11 @@ class _Blocks:
             raise ValueError(f"{field}: {q.size} values for {int(n.sum())} samples of {width}")
         q = q.reshape(-1, width)
         if delta:
-            q = _segmented_cumsum(q, n)
+            flags = self.second.get(field)
+            if flags is not None:
+                q = _first_differences(q, n, flags[keep])
+            with np.errstate(over="ignore"):
+                q = _segmented_cumsum(q, n)
         if decimals is None:
             return q
         out = q / 10.0**decimals
@@ -576,9 +593,16 @@ def _decode_pose_blocks_one_by_one(cls: Any, payloads: Sequence[bytes]) -> dict[
         ids = [int(i) for i in m.segment_ids]
         joints = list(zip((int(a) for a in m.joint_parent), (int(b) for b in m.joint_child), strict=True))
         empty = np.zeros((n, 0))
-        pos = _undelta(m.position_e3, n, DECIMALS_POSITION, m.position_missing) if ids else empty
-        quat = _undelta(m.quaternion_e5, n, DECIMALS_MVN_QUAT, m.quaternion_missing) if ids else empty
-        ang = _undelta(m.angles_e3, n, DECIMALS_DEG, m.angles_missing) if joints else empty
+        pos, quat, ang = (  # a format 2 file's own schema has no second-order flags
+            _undelta(getattr(m, f"{f}_e{d}"), n, d, getattr(m, f"{f}_missing"), getattr(m, f"{f}_second_order", False))
+            if width
+            else empty
+            for f, d, width in (
+                ("position", DECIMALS_POSITION, len(ids)),
+                ("quaternion", DECIMALS_MVN_QUAT, len(ids)),
+                ("angles", DECIMALS_DEG, len(joints)),
+            )
+        )
         times = m.mono_ns + np.cumsum(np.array(m.dt_ns, dtype=np.int64))
         blocks.append(
             (

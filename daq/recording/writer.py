@@ -66,7 +66,9 @@ from daq.recording.schema import (
 )
 from daq.samples import N_JOINTS, ImuSample, InteractionSample, PoseSample, WrenchSample
 
-ENCODINGS = ("protobuf", "json")  # format 2 (binary device topics) and format 1 (JSON throughout)
+# format 3 (binary device topics, first or second differences; format 2 had first only) and format 1
+# (JSON throughout)
+ENCODINGS = ("protobuf", "json")
 ZSTD_LEVELS = range(1, 23)
 
 
@@ -133,19 +135,20 @@ class SessionWriter(BulkWrites):
     samples with raw counts are written as counts only, the dividers go in the
     channel metadata and the reader divides. Saves ~180 MB/hour at full rate;
     without it both counts and N/N·m are written.
-    wrench_block: RFT80 samples per /rft message (default 50 in format 2, 10 in
-    format 1: one message per 50 or 10 ms at 1000 Hz). Per-message overhead
-    (record header, message index) dominated the file at one message per
+    wrench_block: RFT80 samples per /rft message (default 100 in format 3, 10 in
+    format 1: one message per 100 or 10 ms at 1000 Hz). Per-message overhead
+    (record header, message index: 47 bytes) dominated the file at one message per
     sample; 1 gives one sample per message. Buffered samples are written on
-    flush/close, so a kill loses ≤ 50 ms more.
-    encoding: "protobuf" (format 2: the device topics /rft, /xsens/imu and
+    flush/close, and flush_if_due flushes once a second, so a kill loses no more.
+    encoding: "protobuf" (format 3: the device topics /rft, /xsens/imu and
     /xsens/mvn/pose as protobuf blocks, `daq.recording.binary`; the rest JSON) or
     "json" (format 1, JSON throughout, as files before format 2). imu_block,
-    pose_block: tracker and MVN samples per message in format 2 (10: 100 ms).
+    pose_block: tracker and MVN samples per message in format 3 (50: 0.5 s at 100 Hz).
     real_time_chunks: also close a chunk after chunk_interval_s of real time (a live recorder's loss
     bound); False for an off-line writer (hw_sim's cohort), whose file bytes then depend on its
     content alone, not on how busy the machine was.
-    zstd_level: the chunks' zstd level, 1-22 (bench/README.md: size and CPU per level).
+    zstd_level: the chunks' zstd level, 1-22 (bench/README.md: size and CPU per level; 14 by default, where
+    zstd's optimal parser starts on chunks this size: ~10 % smaller than 3 for ~2.4 % of a core at full rate).
     """
 
     def __init__(
@@ -160,9 +163,9 @@ class SessionWriter(BulkWrites):
         wrench_dividers: Mapping[str, tuple[float, float]] | None = None,
         wrench_block: int | None = None,
         encoding: str = "protobuf",
-        zstd_level: int = 3,
-        imu_block: int = 10,
-        pose_block: int = 10,
+        zstd_level: int = 14,
+        imu_block: int = 50,
+        pose_block: int = 50,
         real_time_chunks: bool = True,
     ) -> None:
         self.path = os.fspath(path)
@@ -171,7 +174,7 @@ class SessionWriter(BulkWrites):
         if not isinstance(zstd_level, int) or zstd_level not in ZSTD_LEVELS:
             raise RecordingError(f"{self.path}: zstd_level: expected an integer 1-22, got {zstd_level!r}")
         self.encoding = encoding
-        self.format_version = "2" if encoding == "protobuf" else "1"
+        self.format_version = "3" if encoding == "protobuf" else "1"
         self._zstd_level = zstd_level
         for name, value in (("imu_block", imu_block), ("pose_block", pose_block)):
             if int(value) < 1:
@@ -191,7 +194,7 @@ class SessionWriter(BulkWrites):
         self._tf_due_ns: int | None = None
         self._dividers = {str(k): (float(v[0]), float(v[1])) for k, v in (wrench_dividers or {}).items()}
         if wrench_block is None:
-            wrench_block = 50 if encoding == "protobuf" else 10
+            wrench_block = 100 if encoding == "protobuf" else 10
         if int(wrench_block) < 1:
             raise RecordingError(f"{self.path}: wrench_block: expected ≥ 1 samples, got {wrench_block!r}")
         self._wrench_block = int(wrench_block)

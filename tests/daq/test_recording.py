@@ -374,11 +374,12 @@ def test_sigkill_then_recover_loses_at_most_the_last_second(tmp_path):
     assert report["chunks"] >= 2
     assert kept.tolist() == list(range(kept.size))  # every message up to the loss, in order
     assert last_ns - int(s.interaction["t_ns"][-1]) <= 1_000_000_000, (last_i, kept.size)
-    # RFT80 samples go out in blocks of 50 (format 2): up to 49 more were still in the writer's buffer, so
-    # the wrench stream may end that many samples (here ~5 ms apart) before the last second
+    # RFT80 samples go out in blocks of 100 (format 3; a recorder's flush_if_due also writes a partial block
+    # once a second, this bare writer does not): up to 99 more were still in the writer's buffer, so the
+    # wrench stream may end that many samples (here ~5 ms apart) before the last second
     wrench_t = s.wrench["forearm"]["t_ns"]
-    block_ns = 50 * int(np.median(np.diff(wrench_t)))
-    assert 0 <= kept.size - wrench_t.size < 50 and last_ns - int(wrench_t[-1]) <= 1_000_000_000 + block_ns
+    block_ns = 100 * int(np.median(np.diff(wrench_t)))
+    assert 0 <= kept.size - wrench_t.size < 100 and last_ns - int(wrench_t[-1]) <= 1_000_000_000 + block_ns
 
 
 def test_recover_cli(tmp_path, full_session, capsys):

@@ -65,7 +65,7 @@ def test_format_2_gives_the_arrays_format_1_gives_for_the_same_samples(tmp_path,
     for key in filter(added_since, got):  # and what was added reads the same from both formats
         np.testing.assert_array_equal(got[key], old[key], err_msg=key, strict=True)
     s = read_session(new)
-    assert s.metadata_records["rhhi.time"]["format_version"] == "2"
+    assert s.metadata_records["rhhi.time"]["format_version"] == "3"
     assert s.schemas["/rft/forearm/wrench"] == SCHEMA_NAMES["RftWrenchBlock"]
     assert s.schemas["/xsens/mvn/pose"] == SCHEMA_NAMES["MvnPoseBlock"]
     with open(new, "rb") as f:  # any MCAP reader: the schema is a FileDescriptorSet it can decode with
