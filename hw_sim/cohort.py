@@ -325,7 +325,7 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
     Written a second at a time, every topic of that second together, as the daemon's
     recorder sees it: each MCAP chunk holds one second of all topics.
     """
-    from daq.recording import SessionWriter, tf_from_poses
+    from daq.recording import SessionWriter, Transform
 
     path = Path(path)
     t_ns = session.t_ns
@@ -344,6 +344,8 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
     joint_keys = sorted(joints)
     time_code_ms = np.rint(session.t_s * 1000).astype(np.int64)
     tf_poses = body.segment_poses(q_mvn[::TF_EVERY])
+    # every /tf tick's quaternions in one conversion per frame (as tf_from_poses gives them, one by one)
+    tf_frames = [(seg, rp[1], matrix_to_quat(rp[0])) for seg, rp in tf_poses.items()]
     events = sorted(session.events, key=lambda e: e[0])
     next_event = 0
     block = DIAGNOSTICS_EVERY  # one second
@@ -361,6 +363,7 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
             wall_minus_monotonic_ns=WALL_MINUS_MONOTONIC_NS,
             wrench_dividers=dividers,
             real_time_chunks=False,  # chunks by log time only: the same seed gives the same bytes on any machine
+            zstd_level=3,  # an off-line writer of many files: zstd's fast level (the daemon's is smaller, slower)
         ) as writer,
     ):
         if session.calibration is not None:
@@ -392,8 +395,7 @@ def write_session(session: SimSession, path: str | Path, body: Any, force: bool 
             writer.write_ground_truth_batch(t_ns[a:b], session.tau_true[a:b])
             for i in range(a, b, TF_EVERY):  # blocks start at multiples of TF_EVERY
                 k = i // TF_EVERY
-                poses = {seg: (rp[0][k], rp[1][k]) for seg, rp in tf_poses.items()}
-                writer.write_tf(int(t_ns[i]), tf_from_poses(poses))
+                writer.write_tf(int(t_ns[i]), [Transform("world", seg, p[k], quat[k]) for seg, p, quat in tf_frames])
             writer.write_diagnostics(
                 int(t_ns[a]),
                 {

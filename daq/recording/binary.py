@@ -171,11 +171,9 @@ def dequantize(values: Any, decimals: int) -> np.ndarray:
     return out
 
 
-def _varint_bytes(d: np.ndarray) -> int:
-    """How many bytes the zigzag varints of `d` (int64) take: what the choice of the order compares."""
-    z = ((d << 1) ^ (d >> 63)).view(np.uint64)
-    bits = np.frexp(z.astype(np.float64))[1]  # bit length (0 for 0); rounding up near 2^k costs at most one
-    return int(np.maximum(1, (bits + 6) // 7).sum())
+def _size(d: np.ndarray) -> float:
+    """Σ log2(1 + |d|): the bits of the differences `d` (int64), what the choice of the order compares."""
+    return float(np.log2(np.abs(d.astype(np.float64)) + 1.0).sum())
 
 
 def _deltas(
@@ -185,8 +183,8 @@ def _deltas(
     whether they are second differences).
 
     decimals None: the values are integers already (counts). order 1 or 2: first or second differences;
-    None: whichever is shorter as varints. Differences wrap around in int64, as their cumulative sums do
-    when read back, so every value that fits int64 comes back exactly."""
+    None: whichever has fewer bits (about what zstd keeps of the varints). Differences wrap around in
+    int64, as their cumulative sums do when read back, so every value that fits int64 comes back exactly."""
     if decimals is None:
         q = np.asarray(values, dtype=np.int64).reshape(n, -1)
         missing: list[int] = []
@@ -202,7 +200,7 @@ def _deltas(
         if n > 2 and order != 1:
             d2 = d.copy()
             d2[2:] = np.diff(d[1:], axis=0)
-            if order == 2 or _varint_bytes(d2[2:]) < _varint_bytes(d[2:]):
+            if order == 2 or _size(d2[2:]) < _size(d[2:]):
                 d, second = d2, True
     return d.reshape(-1).tolist(), missing, second
 

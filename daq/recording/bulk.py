@@ -51,6 +51,16 @@ class BulkWrites:
     ) -> None:
         raise NotImplementedError
 
+    def _add_many(
+        self,
+        topic: str,
+        schema_name: str,
+        mono_ns: Sequence[int],
+        payloads: Sequence[bytes],
+        channel_meta: Mapping[str, str] | None = None,
+    ) -> None:
+        raise NotImplementedError
+
     def _emit_wrench_block(self, sensor: str) -> None:
         raise NotImplementedError
 
@@ -90,28 +100,33 @@ class BulkWrites:
                 f"{self.path}: /interaction batch: expected N={n} rows of q, qdot, tau (N, 10), "
                 f"wrenches (N, 3, 6): {exc}"
             ) from exc
-        for i, ti in enumerate(t.tolist()):
-            self._add(
-                TOPIC_INTERACTION,
-                "rhhi.Interaction",
-                ti,
-                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ()),
-            )
+        times = t.tolist()
+        self._add_many(
+            TOPIC_INTERACTION,
+            "rhhi.Interaction",
+            times,
+            [
+                encode_interaction_values(ti, values[i], missing[i] if missing is not None else ())
+                for i, ti in enumerate(times)
+            ],
+        )
 
     def write_ground_truth_batch(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
         """t_ns: (N,), tau: (N, 10) N·m."""
         t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         rows = _rows(self.path, TOPIC_GROUND_TRUTH, tau, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", ti, finish_payload(FMT_GROUND_TRUTH % (ti, *row)))
+        times = t.tolist()
+        payloads = [finish_payload(FMT_GROUND_TRUTH % (ti, *row)) for ti, row in zip(times, rows, strict=True)]
+        self._add_many(TOPIC_GROUND_TRUTH, "rhhi.GroundTruthTau", times, payloads)
 
     def write_prediction_batch(self, learner: str, t_ns: np.ndarray, tau_hat: np.ndarray) -> None:
         """t_ns: (N,), tau_hat: (N, 10) N·m."""
         t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         topic = PREDICTION_TOPIC.format(learner)
         rows = _rows(self.path, topic, tau_hat, t.shape[0], N_JOINTS)
-        for ti, row in zip(t.tolist(), rows, strict=True):
-            self._add(topic, "rhhi.Prediction", ti, finish_payload(FMT_PREDICTION % (ti, *row, "[]")))
+        times = t.tolist()
+        payloads = [finish_payload(FMT_PREDICTION % (ti, *row, "[]")) for ti, row in zip(times, rows, strict=True)]
+        self._add_many(topic, "rhhi.Prediction", times, payloads)
 
     def write_wrench_batch(
         self,
@@ -125,30 +140,35 @@ class BulkWrites:
         t = np.asarray(host_ns, dtype=np.int64).reshape(-1)
         n = t.shape[0]
         topic = WRENCH_TOPIC.format(sensor)
-        rows = _rows(self.path, topic, wrench, n, 6)
-        raws = []
-        if raw is not None:
-            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
-        ovl = [0] * n if overload is None else np.asarray(overload).astype(np.int64).reshape(n).tolist()
+        try:
+            wrench_values = np.asarray(wrench, dtype=np.float64).reshape(n, 6)
+        except ValueError as exc:
+            raise RecordingError(f"{self.path}: {topic} batch: expected ({n}, 6) values: {exc}") from exc
+        bits = np.zeros(n, dtype=np.int64) if overload is None else np.asarray(overload).astype(np.int64).reshape(n)
         decoded = self._dividers.get(sensor) is None or raw is None
         meta = divider_metadata(self._dividers.get(sensor))
         with self._lock:
             self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
         if self.encoding == "protobuf":
             counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
-            wrench_values = np.asarray(rows, dtype=np.float64).reshape(n, 6)
-            bits = np.asarray(ovl, dtype=np.int64)
-            for lo in range(0, n, self._wrench_block):
-                hi = min(n, lo + self._wrench_block)
-                payload = binary.encode_wrench_arrays(
-                    t[lo:hi],
-                    None if counts is None else counts[lo:hi],
-                    wrench_values[lo:hi] if decoded else None,
-                    bits[lo:hi],
+            starts = range(0, n, self._wrench_block)
+            payloads = [
+                binary.encode_wrench_arrays(
+                    t[lo : lo + self._wrench_block],
+                    None if counts is None else counts[lo : lo + self._wrench_block],
+                    wrench_values[lo : lo + self._wrench_block] if decoded else None,
+                    bits[lo : lo + self._wrench_block],
                     None,
                 )
-                self._add(topic, binary.SCHEMA_WRENCH, int(t[lo]), payload, meta)
+                for lo in starts
+            ]
+            self._add_many(topic, binary.SCHEMA_WRENCH, t[:: self._wrench_block].tolist(), payloads, meta)
             return
+        rows = wrench_values.tolist()
+        raws = []
+        if raw is not None:
+            raws = [",".join(map(str, r)) for r in np.asarray(raw).astype(np.int64).reshape(n, 6).tolist()]
+        ovl = bits.tolist()
         times = t.tolist()
         for lo in range(0, n, self._wrench_block):
             hi = min(n, lo + self._wrench_block)
@@ -181,6 +201,24 @@ class BulkWrites:
         n = t.shape[0]
         topic = IMU_TOPIC.format(tracker)
         rows = _rows(self.path, topic, quaternion, n, 4)
+        if self.encoding == "protobuf":
+            with self._lock:
+                self._emit_imu_block(tracker)
+            quats = np.asarray(rows, dtype=np.float64)
+            pcs = None if packet_counter is None else np.asarray(packet_counter).astype(np.int64).reshape(n)
+            stfs = None if sample_time_fine is None else np.asarray(sample_time_fine).astype(np.int64).reshape(n)
+            size = self._imu_block
+            payloads = [
+                binary.encode_imu_arrays(
+                    t[lo : lo + size],
+                    quats[lo : lo + size],
+                    None if pcs is None else pcs[lo : lo + size],
+                    None if stfs is None else stfs[lo : lo + size],
+                )
+                for lo in range(0, n, size)
+            ]
+            self._add_many(topic, binary.SCHEMA_IMU, t[::size].tolist(), payloads)
+            return
         pc = (
             ["null"] * n
             if packet_counter is None
@@ -191,17 +229,6 @@ class BulkWrites:
             if sample_time_fine is None
             else [str(v) for v in np.asarray(sample_time_fine).astype(np.int64).tolist()]
         )
-        if self.encoding == "protobuf":
-            with self._lock:
-                self._emit_imu_block(tracker)
-            quats = np.asarray(rows, dtype=np.float64)
-            pcs = [None if v == "null" else int(v) for v in pc]
-            stfs = [None if v == "null" else int(v) for v in stf]
-            for lo in range(0, n, self._imu_block):
-                hi = min(n, lo + self._imu_block)
-                payload = binary.encode_imu_arrays(t[lo:hi], quats[lo:hi], pcs[lo:hi], stfs[lo:hi])
-                self._add(topic, binary.SCHEMA_IMU, int(t[lo]), payload)
-            return
         for i, ti in enumerate(t.tolist()):
             self._add(topic, "rhhi.XsensImu", ti, finish_payload(FMT_IMU % (ti, *rows[i], pc[i], stf[i])))
 
@@ -239,19 +266,21 @@ class BulkWrites:
                 ) from exc
             with self._lock:
                 self._emit_pose_block()  # samples given one by one before this batch go first
-            for lo in range(0, n, self._pose_block):
-                hi = min(n, lo + self._pose_block)
-                payload = binary.encode_pose_arrays(
-                    t[lo:hi],
-                    counters[lo:hi],
-                    codes[lo:hi],
+            size = self._pose_block
+            payloads = [
+                binary.encode_pose_arrays(
+                    t[lo : lo + size],
+                    counters[lo : lo + size],
+                    codes[lo : lo + size],
                     ids,
-                    positions[lo:hi],
-                    quaternions[lo:hi],
+                    positions[lo : lo + size],
+                    quaternions[lo : lo + size],
                     joint_keys,
-                    angles[lo:hi],
+                    angles[lo : lo + size],
                 )
-                self._add(TOPIC_POSE, binary.SCHEMA_POSE, int(t[lo]), payload)
+                for lo in range(0, n, size)
+            ]
+            self._add_many(TOPIC_POSE, binary.SCHEMA_POSE, t[::size].tolist(), payloads)
             return
         seg = {
             int(k): (_rows(self.path, TOPIC_POSE, p, n, 3), _rows(self.path, TOPIC_POSE, q, n, 4))

@@ -175,7 +175,7 @@ def encode_pose(sample: PoseSample) -> bytes:
 
 def encode_interaction_values(t_ns: int, values: list[float], missing: Sequence[str]) -> bytes:
     """The /interaction payload of one tick from its 48 values (q, qdot, tau (10) each, then wrenches (3 * 6))."""
-    return finish_payload(_FMT_INTERACTION % (t_ns, *values, compact_json(list(missing))))
+    return finish_payload(_FMT_INTERACTION % (t_ns, *values, compact_json(list(missing)) if missing else "[]"))
 
 
 def encode_interaction(sample: InteractionSample) -> bytes:

@@ -14,7 +14,7 @@ needs it only with --live.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from daq.errors import DaqError, RecordingError
@@ -91,6 +91,17 @@ class LiveServer(SessionWriter):
                 self.message_counts[topic] = 0
             channel.log(payload, log_time=max(log_ns, 0))
             self.message_counts[topic] += 1
+
+    def _add_many(
+        self,
+        topic: str,
+        schema_name: str,
+        mono_ns: Sequence[int],
+        payloads: Sequence[bytes],
+        channel_meta: Mapping[str, str] | None = None,
+    ) -> None:
+        for mono, payload in zip(mono_ns, payloads, strict=True):
+            self._add(topic, schema_name, mono, payload, channel_meta)
 
     def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
         pass  # a live view has no metadata records; the session file keeps them

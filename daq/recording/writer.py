@@ -320,36 +320,53 @@ class SessionWriter(BulkWrites):
     def _add(
         self, topic: str, schema_name: str, mono_ns: int, payload: bytes, channel_meta: Mapping[str, str] | None = None
     ) -> None:
-        log_ns = int(mono_ns) + self.wall_minus_monotonic_ns
-        if log_ns < 0:
-            raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono_ns}")
+        self._add_many(topic, schema_name, (mono_ns,), (payload,), channel_meta)
+
+    def _add_many(
+        self,
+        topic: str,
+        schema_name: str,
+        mono_ns: Sequence[int],
+        payloads: Sequence[bytes],
+        channel_meta: Mapping[str, str] | None = None,
+    ) -> None:
+        """Messages of one topic in order (the batch writes hand a second of them at once): the lock, the
+        channel and the zstd level are taken once; chunks close between them as for single messages."""
+        offset = self.wall_minus_monotonic_ns
         with self._lock:
             self._check_open()
             _ZSTD.set_level(self._zstd_level)
             try:
                 channel_id = self._channel(topic, schema_name, channel_meta)
-                lo = self._chunk_min_ns
-                if lo is None:
-                    self._chunk_min_ns = self._chunk_max_ns = log_ns
-                    self._chunk_opened_real_ns = time.monotonic_ns()
-                else:
-                    hi = self._chunk_max_ns
-                    if max(hi, log_ns) - min(lo, log_ns) >= self._interval_ns or (
-                        self._real_time_chunks and time.monotonic_ns() - self._chunk_opened_real_ns >= self._interval_ns
-                    ):
-                        self._writer.flush()
+                sequence = self._sequence[channel_id]
+                add_message = self._writer.add_message
+                for mono, payload in zip(mono_ns, payloads, strict=True):
+                    log_ns = int(mono) + offset
+                    if log_ns < 0:
+                        raise RecordingError(f"{self.path}: {topic}: expected a monotonic time ≥ -offset, got {mono}")
+                    lo = self._chunk_min_ns
+                    if lo is None:
                         self._chunk_min_ns = self._chunk_max_ns = log_ns
                         self._chunk_opened_real_ns = time.monotonic_ns()
-                    elif log_ns < lo:
-                        self._chunk_min_ns = log_ns
-                    elif log_ns > hi:
-                        self._chunk_max_ns = log_ns
-                sequence = self._sequence[channel_id] + 1
-                self._sequence[channel_id] = sequence
-                self._writer.add_message(
-                    channel_id=channel_id, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
-                )
-                self.message_counts[topic] += 1
+                    else:
+                        hi = self._chunk_max_ns
+                        if max(hi, log_ns) - min(lo, log_ns) >= self._interval_ns or (
+                            self._real_time_chunks
+                            and time.monotonic_ns() - self._chunk_opened_real_ns >= self._interval_ns
+                        ):
+                            self._writer.flush()
+                            self._chunk_min_ns = self._chunk_max_ns = log_ns
+                            self._chunk_opened_real_ns = time.monotonic_ns()
+                        elif log_ns < lo:
+                            self._chunk_min_ns = log_ns
+                        elif log_ns > hi:
+                            self._chunk_max_ns = log_ns
+                    sequence += 1
+                    self._sequence[channel_id] = sequence
+                    add_message(
+                        channel_id=channel_id, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
+                    )
+                    self.message_counts[topic] += 1
             except OSError as exc:
                 self._fail(exc)
 
