@@ -14,6 +14,7 @@ bare python-can virtual-bus send/receive loop (the bus's own ceiling here).
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import subprocess
 import sys
@@ -38,15 +39,16 @@ def bench_cohort(pairs: int, jobs: list[int]) -> None:
     builds, writes = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for persona in ("P1", "P2", "P3"):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             session = co.build_session(pair, persona, body, calibrator=CalibrationProcedures())  # as the CLI
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             co.write_session(session, Path(tmp) / "one.mcap", body)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             builds.append(t1 - t0)
             writes.append(t2 - t1)
             print(
-                f"  in-process {persona}: {session.t_s.shape[0]} ticks, simulate {t1 - t0:.2f} s, write {t2 - t1:.2f} s"
+                f"  in-process {persona}: {session.t_s.shape[0]} ticks, simulate {t1 - t0:.2f} s "
+                f"(CPU {c1 - c0:.2f} s), write {t2 - t1:.2f} s (CPU {c2 - c1:.2f} s)"
             )
     per_build, per_write = statistics.mean(builds), statistics.mean(writes)
     print(
@@ -71,12 +73,16 @@ def bench_cohort(pairs: int, jobs: list[int]) -> None:
                 "--no-progress",
             ]
             t0 = time.perf_counter()
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
             wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
             size = sum(p.stat().st_size for p in Path(tmp).iterdir())
         print(
             f"rhhi sim cohort --pairs {pairs} --jobs {j}: {wall:.1f} s wall "
-            f"({wall / (3 * pairs):.2f} s per session, {size / 1e6:.0f} MB) — target < 60 s"
+            f"({wall / (3 * pairs):.2f} s per session, {size / 1e6:.0f} MB; CPU {cpu:.0f} s, "
+            f"{cpu / (3 * pairs):.2f} s per session) — target ≤ 90 s with --jobs 2"
         )
 
 
