@@ -7,10 +7,11 @@ writes them, /diagnostics at 1 Hz. Values are realistic (smooth motion plus
 sensor noise at the RFT80's resolution, int16 counts), so compression is not flattered.
 
 Baseline (in process): the same session written in format 1 (JSON throughout,
-zstd level 3: the encoding before format 2), against format 2 (protobuf device
-blocks) at each zstd level asked for; then read_session of both.
+zstd level 3: the encoding before format 2), against this tree's protobuf device
+blocks (format 3; format 2 in trees before it) at each zstd level asked for; then
+read_session of both.
 
-    .venv/bin/python bench/recording.py [--seconds 60] [--repeats 3] [--levels 3,9,19]
+    .venv/bin/python bench/recording.py [--seconds 60] [--repeats 3] [--levels 14,3,19]
 """
 
 from __future__ import annotations
@@ -138,7 +139,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated session length per repeat")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--levels", default="3,9,19", help="zstd levels of format 2 to measure (first: the default)")
+    parser.add_argument(
+        "--levels", default="14,3,19", help="zstd levels of the protobuf format to measure (first: read too)"
+    )
     parser.add_argument(
         "--decoded-wrench",
         action="store_true",
@@ -175,7 +178,8 @@ def main() -> None:
             new = os.path.join(tmp, f"format2_{level}.mcap")
             cpu_new, size_new, count_new = measure(new, "protobuf", level)
             line = (
-                f"format 2, zstd {level:>2}: {size_new * per_hour / 1e6:.0f} MB/hour ({size_new / size_old:.2f}x), "
+                f"protobuf (format 3), zstd {level:>2}: {size_new * per_hour / 1e6:.0f} MB/hour "
+                f"({size_new / size_old:.2f}x), "
                 f"write CPU {cpu_new / args.seconds * 100:.1f} % of one core ({cpu_new / cpu_old:.2f}x, "
                 f"{count_new} messages)"
             )
@@ -193,7 +197,7 @@ def main() -> None:
                     breakdown[kind] = os.path.getsize(part) * per_hour / 1e6
             print(line, flush=True)
         print(
-            f"format 2, zstd {levels[0]}, MB/hour by topic kind (each written alone): "
+            f"protobuf (format 3), zstd {levels[0]}, MB/hour by topic kind (each written alone): "
             + ", ".join(f"{k} {v:.0f}" for k, v in sorted(breakdown.items(), key=lambda kv: -kv[1]))
         )
 
