@@ -618,7 +618,6 @@ class Daemon:
             "capturing_bias": self._capture is not None,
             "recording": self.recorder.counters(),
             "ticks": self.diagnostics.ticks,
-            # the last tick processed and its lag behind the clock: what a SIGKILL loses on top of the last chunk
             "processed_ns": None if processed < 0 else processed,
             "processing_lag_ms": None
             if processed < 0

@@ -14,17 +14,13 @@ from typing import Any
 import numpy as np
 
 from daq import clock
-from daq.devices.base import Device, enlarge_receive_buffer
+from daq.devices.base import Device
 from daq.devices.mvn_codec import DEFAULT_PORT, TYPE_JOINT_ANGLES, TYPE_POSE_QUATERNION, MvnDatagram, parse_datagram
 from daq.errors import DeviceError, MvnFormatError
 from daq.samples import PoseSample
 
 COUNTER_MODULUS = 1 << 32  # the sample counter is a uint32
 REORDER_WINDOW = 64  # samples: a counter at most this far behind the newest is a late datagram, not a restart
-# ~2 s of MVN at 100 Hz (~1 s at 240 Hz) with its joint-angle datagrams, ~2.3 kB each in the kernel's
-# accounting: the default ~208 kB held under half a second, and a reader kept off the CPU that long lost
-# samples. Not more: the grid waits for a backlog at most 2 s (sync max_backlog_s), later samples are missing.
-MVN_RECEIVE_BUFFER_BYTES = 1 << 20
 MAX_FORWARD_JUMP = 1 << 20  # samples (over an hour at 240 Hz): further ahead is another stream, not a loss
 
 
@@ -227,7 +223,9 @@ class MvnReceiver(Device):
             self._running = False
             raise DeviceError(f"MVN receiver: cannot bind UDP {self.host}:{self.port}: {exc}") from exc
         sock.settimeout(0.05)
-        enlarge_receive_buffer(sock, MVN_RECEIVE_BUFFER_BYTES)
+        # The kernel's default receive buffer (~0.45 s of MVN at 100 Hz) on purpose: a deeper one (1-4 MB was
+        # tried) turns a receiver that cannot keep up into one that runs a steady ~2 s behind, so q was missing
+        # on every tick of a loaded host's session instead of on the ticks of the datagrams lost.
         self._sock = sock
         self._stop_event.clear()
         self._thread = threading.Thread(target=self._run, name=f"mvn-{self.name}", daemon=True)
