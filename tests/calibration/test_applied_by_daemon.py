@@ -100,6 +100,8 @@ def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
         cfg,
         sensors=tuple(dataclasses.replace(s, output_rate_hz=100) for s in cfg.sensors),  # light on a shared host
         control=dataclasses.replace(cfg.control, socket_path=tmp / "ctl.sock"),
+        # zstd 3, not the lab's 14: the recorder shares this process's GIL with the simulators here
+        recording=dataclasses.replace(cfg.recording, zstd_level=3),
     )
     on_sim_clock = drivers_use_daq_clock()
     speed = SPEED if on_sim_clock else 1.0

@@ -39,7 +39,8 @@ def lab_config(tmp_path: Path, sensor_rate_hz: int = SENSOR_RATE_HZ) -> Any:
         cfg,
         sensors=tuple(dataclasses.replace(s, output_rate_hz=sensor_rate_hz) for s in cfg.sensors),
         control=dataclasses.replace(cfg.control, socket_path=tmp_path / "ctl.sock"),
-        recording=dataclasses.replace(cfg.recording, directory=tmp_path / "sessions"),
+        # zstd 3, not the lab's 14: light on a shared host (the faulty session's simulators share this GIL)
+        recording=dataclasses.replace(cfg.recording, directory=tmp_path / "sessions", zstd_level=3),
         # the lab's 50 ms bounded wait is for a quiet lab PC; on a loaded test host a thread can be starved
         # longer than that, and a tick emitted early would be "missing" for the host's sake, not the daemon's
         processing=dataclasses.replace(cfg.processing, sync_max_wait_ms=SYNC_WAIT_MS),
