@@ -71,6 +71,11 @@ class ClockMapper:
     bins whose minima of (host − device) form the lower envelope; its slope
     (the drift) is clipped to ±``max_drift``, so a queueing episode can move
     the mapping by at most ``max_drift`` × the window's duration.
+
+    An RFT80 bus adds 3000 observations a second and refits 60 times: ``add`` only appends to two lists,
+    which a fit moves in one slice into numpy arrays of twice the window (the window is a contiguous
+    slice, moved back to the front when they fill), and the bins' minima are found in a few whole-array
+    passes. The deque-to-array copy and a loop over the bins were half of the bus reader's CPU.
     """
 
     def __init__(
@@ -81,12 +86,18 @@ class ClockMapper:
         if not 0.0 <= max_drift < 0.1:
             raise DaqError(f"ClockMapper: max_drift: expected 0 <= max_drift < 0.1, got {max_drift!r}")
         self._max_slope = max_drift * 1e9  # ns of host per s of device
-        self._device: deque[float] = deque(maxlen=window)  # s since the first device time
-        self._host: deque[float] = deque(maxlen=window)  # ns since the first host time
+        self._window = window
+        self._device = np.empty(2 * window)  # s since the first device time; the window is [_start, _end)
+        self._resid = np.empty(2 * window)  # host − device, ns since the first host time
+        self._start = self._end = 0
+        self._pending_device: list[float] = []  # added since the last fit
+        self._pending_resid: list[float] = []
+        self._added = 0  # observations moved into the arrays, ever
+        self._descent_at = -1  # the number of the last of them whose device time went back
         self._bins = bins
+        self._fractions = np.arange(bins + 1) / bins
         self._min_pairs = min_pairs
         self._refit_every = refit_every
-        self._since_fit = 0
         self._origin_device: float | None = None
         self._origin_host: int | None = None
         self.offset_ns = 0.0  # host_ns − origin_host at device − origin_device == 0
@@ -96,33 +107,66 @@ class ClockMapper:
         if self._origin_device is None or self._origin_host is None:  # both None or both set
             self._origin_device = float(device_s)
             self._origin_host = int(host_ns)
-        self._device.append(float(device_s) - self._origin_device)
-        self._host.append(float(int(host_ns) - self._origin_host))
-        self._since_fit += 1
-        n = len(self._device)
+        d = float(device_s) - self._origin_device
+        self._pending_device.append(d)
+        self._pending_resid.append(float(int(host_ns) - self._origin_host) - d * 1e9)
+        pending = len(self._pending_device)
+        n = min(self._end - self._start + pending, self._window)
         if n < self._min_pairs:
+            self._take_pending()
             # offset only: the smallest delay seen so far
-            self.offset_ns = min(h - d * 1e9 for d, h in zip(self._device, self._host, strict=True))
+            self.offset_ns = float(np.min(self._resid[self._start : self._end]))
             self.rate = 1.0
-        elif self._since_fit >= self._refit_every or n == self._min_pairs:
+        elif pending >= self._refit_every or n == self._min_pairs:
+            self._take_pending()
             self._fit()
 
+    def _take_pending(self) -> None:
+        """Move the pending observations into the window's arrays."""
+        new_d = np.asarray(self._pending_device)
+        new_r = np.asarray(self._pending_resid)
+        self._pending_device.clear()
+        self._pending_resid.clear()
+        if new_d.size > self._window:
+            new_d, new_r = new_d[-self._window :], new_r[-self._window :]
+        start, end = self._start, self._end
+        if end + new_d.size > self._device.size:  # full: the window moves back to the front
+            keep = min(end - start, self._window - new_d.size)
+            self._device[:keep] = self._device[end - keep : end]
+            self._resid[:keep] = self._resid[end - keep : end]
+            start, end = 0, keep
+        # where the device time went back (against the previous observation, then inside the batch)
+        if end > start and new_d[0] < self._device[end - 1]:
+            self._descent_at = self._added
+        back = np.flatnonzero(new_d[1:] < new_d[:-1])
+        if back.size:
+            self._descent_at = self._added + int(back[-1]) + 1
+        self._device[end : end + new_d.size] = new_d
+        self._resid[end : end + new_d.size] = new_r
+        end += new_d.size
+        self._added += new_d.size
+        self._start, self._end = max(start, end - self._window), end
+
     def _fit(self) -> None:
-        self._since_fit = 0
-        d = np.fromiter(self._device, dtype=np.float64)
-        h = np.fromiter(self._host, dtype=np.float64)
-        resid = h - d * 1e9
-        edges = np.linspace(d[0], d[-1], self._bins + 1)
-        idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, self._bins - 1)
-        xs, ys = [], []
-        for b in range(self._bins):
-            sel = np.flatnonzero(idx == b)
-            if sel.size:
-                k = sel[np.argmin(resid[sel])]
-                xs.append(d[k])
-                ys.append(resid[k])
-        if len(xs) >= 2 and xs[-1] - xs[0] > 0:
-            x, y = np.asarray(xs), np.asarray(ys)
+        d = self._device[self._start : self._end]
+        resid = self._resid[self._start : self._end]
+        n = d.size
+        edges = d[0] + (d[-1] - d[0]) * self._fractions
+        if self._descent_at <= self._added - n:  # device times in order: each bin is a slice
+            bounds = np.searchsorted(d, edges[:-1], side="left")
+            bounds[0] = 0
+            starts = bounds[np.append(bounds[1:] > bounds[:-1], bounds[-1] < n)]  # the non-empty bins
+            mins = np.minimum.reduceat(resid, starts)
+            counts = np.diff(np.append(starts, n))
+            # the first observation at its bin's minimum (np.argmin's choice)
+            hits = np.flatnonzero(resid == np.repeat(mins, counts))
+            ks = hits[np.searchsorted(hits, starts)]
+        else:  # a time went back inside the window: bin each observation
+            idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, self._bins - 1)
+            members = (np.flatnonzero(idx == b) for b in range(self._bins))
+            ks = np.array([sel[np.argmin(resid[sel])] for sel in members if sel.size])
+        if ks.size >= 2 and d[ks[-1]] - d[ks[0]] > 0:
+            x, y = d[ks], resid[ks]
             dx = x - x.mean()
             slope = float(dx @ (y - y.mean()) / (dx @ dx))  # least squares (np.polyfit's SVD costs 10x more)
             slope = float(np.clip(slope, -self._max_slope, self._max_slope))

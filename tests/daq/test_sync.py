@@ -40,6 +40,36 @@ def test_clock_mapper_follows_offset_and_drift_under_one_sided_jitter(drift_ppm)
     assert mapper.rate == pytest.approx(1 + drift_ppm * 1e-6, abs=5e-6)
 
 
+def _envelope_fit(device_s, host_ns, window=4000, bins=16, max_drift=2e-4):
+    """The lower-envelope line by its definition: each observation of the window binned, each bin's
+    first minimum of (host − device), a least-squares line through them, clipped, moved under all."""
+    d = np.asarray(device_s[-window:], dtype=float) - device_s[0]
+    resid = (np.asarray(host_ns[-window:], dtype=float) - host_ns[0]) - d * 1e9
+    edges = np.linspace(d[0], d[-1], bins + 1)
+    idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, bins - 1)
+    ks = [np.flatnonzero(idx == b)[np.argmin(resid[idx == b])] for b in range(bins) if np.any(idx == b)]
+    slope = np.clip(np.polyfit(d[ks], resid[ks], 1)[0], -max_drift * 1e9, max_drift * 1e9)
+    return 1.0 + slope / 1e9, np.min(resid - slope * d)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_clock_mappers_fit_is_the_lower_envelope_by_its_definition(seed):
+    # in order, and (odd seeds) with device times that step back now and then inside the window
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(100, 9000))
+    steps = 0.001 * (1 + 1e-4 * rng.standard_normal(n))
+    if seed % 2:
+        steps[rng.random(n) < 0.01] *= -2
+    device_s = 50.0 + np.cumsum(steps)
+    host_ns = ((device_s * (1 + 7e-5) + 3.0) * 1e9 + rng.exponential(3e5, n)).astype(np.int64)
+    mapper = ClockMapper(refit_every=1)  # a fit on every observation, so the last one is over the last window
+    for d, h in zip(device_s, host_ns, strict=True):
+        mapper.add(float(d), int(h))
+    rate, offset = _envelope_fit(device_s, host_ns)
+    assert mapper.rate == pytest.approx(rate, abs=1e-12)
+    assert mapper.offset_ns == pytest.approx(offset, abs=1e-3)
+
+
 def test_clock_mapper_needs_an_observation():
     with pytest.raises(DaqError, match="no observation"):
         ClockMapper().to_host_ns(0.0)
