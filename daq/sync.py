@@ -264,10 +264,16 @@ class _Stream:
     times: deque = field(default_factory=lambda: deque(maxlen=4096))
     values: deque = field(default_factory=lambda: deque(maxlen=4096))
     arrivals: deque = field(default_factory=lambda: deque(maxlen=4096))
+    in_hole: bool = False  # the last value_at fell inside a hole of the stream
 
-    def value_at(self, t_ns: int) -> np.ndarray | None:
-        """Interpolated value at t_ns, or the held last value past the end; None if no data at all."""
+    def value_at(self, t_ns: int, max_hole_ns: int | None = None) -> np.ndarray | None:
+        """Interpolated value at t_ns, or the held last value past the end; None if no data at all.
+
+        Inside a hole of the stream (samples more than max_hole_ns apart around t_ns) the value before
+        the hole is held and `self.in_hole` is set: the stream was quiet there, and a grid that reaches
+        it late (the samples after the hole already in) must not interpolate across it."""
         times = self.times
+        self.in_hole = False
         if not times:
             return None
         if t_ns <= times[0]:
@@ -283,6 +289,9 @@ class _Stream:
             else:
                 hi = mid
         t0, t1 = times[lo], times[hi]
+        if max_hole_ns is not None and t1 - t0 > max_hole_ns and t_ns > t0:
+            self.in_hole = True
+            return self.values[lo]
         u = (t_ns - t0) / (t1 - t0) if t1 > t0 else 0.0
         v0, v1 = self.values[lo], self.values[hi]
         if self.spec.kind == "quaternion":
@@ -315,7 +324,9 @@ class GridResampler:
     A tick waits for a stream that has not reached it yet for max_wait_s. It waits longer, up to
     max_backlog_s, while that stream is still delivering (a sample arrived within the last max_wait_s):
     a reader working through a backlog is late, not gone. Only a stream that has gone quiet for
-    max_wait_s is given up on, and the tick is emitted with that stream named in ``missing``.
+    max_wait_s is given up on, and the tick is emitted with that stream named in ``missing``. A tick
+    that falls in a hole of a stream (samples more than max_wait_s apart) names it in ``missing`` too,
+    however late the grid reaches it: its samples after the hole are not interpolated back across it.
     """
 
     def __init__(
@@ -391,6 +402,7 @@ class GridResampler:
         """The ticks ready at host time now_ns. Until hold_until_ns no stream is given up on (the caller
         was itself starved and the readers have not had their turn yet)."""
         ticks: list[Tick] = []
+        max_hole = max(self.max_wait_ns, self.period_ns)
         with self._lock:
             self._drain()
             while self._next_tick is not None:
@@ -401,11 +413,13 @@ class GridResampler:
                 values: dict[str, np.ndarray] = {}
                 missing = list(late)
                 for name, s in self._streams.items():
-                    v = s.value_at(t)
+                    v = s.value_at(t, max_hole)
                     if v is None:  # never seen: absent from values, named in missing
                         if name not in missing:
                             missing.append(name)
                         continue
+                    if s.in_hole and name not in missing:  # quiet longer than the bounded wait: as if given up on
+                        missing.append(name)
                     values[name] = v
                 arrival = max(
                     (s.arrival_for(t) for n, s in self._streams.items() if n not in late and s.times),

@@ -81,6 +81,27 @@ class LabFaults:
     xbus: Mapping[str, Any] = field(default_factory=dict)
     mvn: Any = None
 
+    def to_json(self) -> dict[str, Any]:
+        """The faults as JSON values, for the simulators' own process (from_json reads them back)."""
+        return {
+            "rft80": {name: dataclasses.asdict(f) for name, f in self.rft80.items() if f is not None},
+            "xbus": {name: dataclasses.asdict(f) for name, f in self.xbus.items() if f is not None},
+            "mvn": None if self.mvn is None else dataclasses.asdict(self.mvn),
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> LabFaults:
+        from hw_sim.faults import MvnFaults, Rft80Faults, XbusFaults
+
+        try:
+            return cls(
+                rft80={name: Rft80Faults(**f) for name, f in data.get("rft80", {}).items()},
+                xbus={name: XbusFaults(**f) for name, f in data.get("xbus", {}).items()},
+                mvn=None if data.get("mvn") is None else MvnFaults(**data["mvn"]),
+            )
+        except (TypeError, AttributeError) as exc:
+            raise SimError(f"LabFaults: not a fault description: {exc}") from None
+
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port on `host` that nothing is bound to right now."""
@@ -145,8 +166,6 @@ class SimulatedLab:
         real0_ns: int | None = None,
     ) -> None:
         if own_process:
-            if faults is not None:
-                raise SimError("SimulatedLab: own_process: faults are played in this process only")
             can_interface = "udp_multicast"
         self.own_process = bool(own_process)
         self.enter_netns = False  # hw_sim.lab_process sets it: CAN in a new private network namespace
@@ -185,7 +204,7 @@ class SimulatedLab:
             faults = LabFaults(**dict(faults))
         self.faults = faults
         self.duration_s = duration_s
-        if own_process:  # the clock first (faults, timed on it, stay in process), then the child: in parallel
+        if own_process:  # the child first: it builds its session while this process builds its own
             real0_ns = time.monotonic_ns() if real0_ns is None else real0_ns
             self._spawn_child(real0_ns)
         self.pair = sc.make_pair(self.seed, self.pair_index)
@@ -409,7 +428,13 @@ class SimulatedLab:
 
         # a group of its own: two labs of one host never hear each other, even in one namespace
         group = f"239.74.{int.from_bytes(os.urandom(1), 'big')}.{1 + int.from_bytes(os.urandom(1), 'big') % 254}"
-        spec = {**self._spec, "config": config_to_toml(self.config), "real0_ns": real0_ns, "can_group": group}
+        spec = {
+            **self._spec,
+            "config": config_to_toml(self.config),
+            "real0_ns": real0_ns,
+            "can_group": group,
+            "faults": self.faults.to_json(),  # timed on the clock both processes share (real0_ns, speed)
+        }
         if self.mvn_address is not None:
             spec["mvn_address"] = list(self.mvn_address)
         self._child = subprocess.Popen(

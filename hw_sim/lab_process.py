@@ -1,8 +1,8 @@
 """`python -m hw_sim.lab_process`: the simulated lab's simulators in their own process (SimulatedLab(own_process=True)).
 
 Protocol on stdin/stdout, one JSON line each way. First line in: the lab's parameters (the configuration as
-TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mvn_address, and real0_ns, the
-parent clock's origin, can_group); out: {"netns", "channel", "ports", "mvn_host", "mvn_port"} once every
+TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mvn_address, faults (LabFaults.to_json),
+and real0_ns, the parent clock's origin, can_group); out: {"netns", "channel", "ports", "mvn_host", "mvn_port"} once every
 simulator runs: CAN on udp_multicast in a private network namespace this process made for it (daq.netns; its
 path is "netns"), the trackers' ptys and MVN on the host. Then, in: "timeline T0"
 (the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per stream (and
@@ -23,7 +23,7 @@ from typing import Any, TextIO
 
 def serve(stdin: TextIO, stdout: TextIO) -> int:
     from daq.config import load_config
-    from hw_sim.lab import SimulatedLab
+    from hw_sim.lab import LabFaults, SimulatedLab
 
     def say(obj: Any) -> None:
         stdout.write(json.dumps(obj) + "\n")
@@ -53,6 +53,7 @@ def serve(stdin: TextIO, stdout: TextIO) -> int:
             subject=None if spec["subject"] is None else tuple(spec["subject"]),
             repeat=spec["repeat"],
             real0_ns=spec["real0_ns"],
+            faults=LabFaults.from_json(spec.get("faults") or {}),
         )
         lab.enter_netns = True
         lab.can_group = spec.get("can_group")

@@ -29,7 +29,7 @@ from calibration.acquire import LabStreams
 from calibration.gravity import default_poses
 from calibration.guided import Operator, identify_gravity
 from calibration.stillness import StillnessThresholds
-from daq import clock
+from daq import clock, netns
 from daq.calibration_file import NO_CALIBRATION, Calibration, load_calibration, save_calibration
 from daq.commands.acquisition import run_script
 from daq.config import load_config
@@ -94,7 +94,9 @@ def identified_calibration(path: Path) -> Calibration:
     return load_calibration(path)
 
 
-def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
+def run_session(tmp: Path, calibration: Calibration, own_process: bool = False) -> dict[str, Any]:
+    """A scripted session through the daemon; own_process: the simulators in their own process (no timing
+    probe there: the simulators' sample times stay in that process)."""
     cfg = load_config()
     cfg = dataclasses.replace(
         cfg,
@@ -105,7 +107,8 @@ def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
     )
     on_sim_clock = drivers_use_daq_clock()
     speed = SPEED if on_sim_clock else 1.0
-    lab = load_provider("lab")(cfg, speed=speed, pair=1, task="cup", duration_s=DURATION_S)
+    own = {"own_process": True} if own_process else {}
+    lab = load_provider("lab")(cfg, speed=speed, pair=1, task="cup", duration_s=DURATION_S, **own)
     sim_config = lab.start()
     if on_sim_clock:
         installed = clock.installed(lab.clock.monotonic_ns, lab.clock.sleep, lab.clock.speed)
@@ -121,7 +124,7 @@ def run_session(tmp: Path, calibration: Calibration) -> dict[str, Any]:
     try:
         with installed:
             daemon = Daemon(sim_config, calibration, tmp / "sessions", ground_truth=ground_truth, simulated=True)
-            if on_sim_clock:
+            if on_sim_clock and not own_process:
                 probe_timing(daemon, lab, timing)
             daemon.start()
             try:
@@ -190,13 +193,20 @@ def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("applied")
     cal = identified_calibration(tmp / "calibration.toml")
-    (tmp / "with").mkdir()
-    (tmp / "without").mkdir()
-    return {
+    # The τ comparison with the simulators in their own process where a private network namespace can carry
+    # their CAN bus: in this one they share the daemon's GIL, and with both cores busy q went missing in bursts
+    # (272 of 640 trial ticks complete). The timing probe needs the simulators' own sample times: its run is
+    # in this process.
+    own = netns.unavailable_reason() is None
+    for name in ("with", "without", "timed"):
+        (tmp / name).mkdir()
+    runs = {
         "calibration": cal,
-        "with": run_session(tmp / "with", cal),
-        "without": run_session(tmp / "without", NO_CALIBRATION),
+        "with": run_session(tmp / "with", cal, own_process=own),
+        "without": run_session(tmp / "without", NO_CALIBRATION, own_process=own),
     }
+    runs["timed"] = run_session(tmp / "timed", NO_CALIBRATION) if own else runs["without"]
+    return runs
 
 
 def test_the_identified_cuffs_are_the_simulated_labs(runs: dict[str, Any]) -> None:
@@ -233,7 +243,7 @@ def test_wrenches_and_poses_are_timed_by_when_they_were_sampled_not_by_when_they
     saw any datagram (on a host with both cores busy, its wake-up takes ~10 ms); what must not be there is a
     delay that grows and shrinks with the receive queue, hence the bound on the spread.
     """
-    for key in ("with", "without"):
+    for key in ("timed",):
         run = runs[key]
         if not run["on_sim_clock"]:
             pytest.skip("the drivers do not stamp with daq.clock: no simulated time base to compare with")

@@ -74,9 +74,8 @@ def run_session(
     if prediction is not None:
         cfg = dataclasses.replace(cfg, prediction=prediction)
     # The simulators in a process of their own where a private network namespace can carry their CAN bus:
-    # in this one they compete with the daemon for the GIL, and a loaded host then starves them both
-    # (faults are played in this process only).
-    own = {"own_process": True} if faults is None and netns.unavailable_reason() is None else {}
+    # in this one they compete with the daemon for the GIL, and a loaded host then starves them both.
+    own = {"own_process": True} if netns.unavailable_reason() is None else {}
     lab = lab_class(cfg, speed=speed, pair=1, task="cup", duration_s=duration_s, faults=faults, **own)
     sim_config = lab.start()
     try:

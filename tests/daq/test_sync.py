@@ -155,6 +155,21 @@ def test_after_a_stall_of_the_caller_no_stream_is_given_up_on_until_the_hold_end
     assert len(ticks) == 41 and all(tk.missing == ("b",) for tk in ticks if tk.t_ns <= 300_000_000)
 
 
+def test_a_hole_in_a_stream_is_missing_even_when_the_grid_reaches_it_after_the_samples_beyond_it():
+    """A sensor silent for 0.5 s whose samples after the silence are already in when a late grid gets there:
+    the ticks in the hole name it in missing (held value), as a grid on time would have; not interpolated."""
+    rs = GridResampler([StreamSpec("a"), StreamSpec("b")], rate_hz=100, max_wait_s=0.05)
+    for k in range(101):  # 1 s of both at 100 Hz, a silent from 0.3 s to 0.8 s
+        rs.push("b", k * 10_000_000, np.array([1.0]), arrival_ns=k * 10_000_000)
+        if not 300_000_000 < k * 10_000_000 < 800_000_000:
+            rs.push("a", k * 10_000_000, np.array([float(k)]), arrival_ns=k * 10_000_000)
+    ticks = [tk for tk in rs.poll(5_000_000_000) if tk.t_ns <= 1_000_000_000]  # 4 s late: every sample is in
+    holes = [tk.t_ns for tk in ticks if "a" in tk.missing]
+    assert holes == [10_000_000 * k for k in range(31, 80)]
+    assert all(float(tk.values["a"][0]) == 30.0 for tk in ticks if "a" in tk.missing)  # held, not interpolated
+    assert all(tk.missing == () for tk in ticks if tk.t_ns not in holes)
+
+
 def test_grid_resampler_counts_out_of_order_samples_and_rejects_unknown_streams():
     rs = GridResampler([StreamSpec("a")])
     rs.push("a", 10, np.array([0.0]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import socket
 
 import numpy as np
@@ -66,9 +68,22 @@ def test_the_child_s_can_bus_is_not_on_the_host_network() -> None:
     assert lab._child is None
 
 
-def test_faults_and_static_poses_stay_in_process() -> None:
-    with pytest.raises(SimError, match="own_process"):
-        SimulatedLab(load_config(), own_process=True, faults={"mvn": None})
+def test_faults_reach_the_simulators_process_as_json() -> None:
+    from hw_sim.faults import MvnFaults, Rft80Faults, XbusFaults
+    from hw_sim.lab import LabFaults
+
+    faults = LabFaults(
+        rft80={"forearm": Rft80Faults(seed=3, silences=((9.0, 2.0),), reboot_after_silence=True)},
+        xbus={"upper_arm": XbusFaults(vanishes=((12.0, 1.0),), drop_probability=0.25)},
+        mvn=MvnFaults(split_into=3),
+    )
+    assert LabFaults.from_json(json.loads(json.dumps(faults.to_json()))) == faults
+    assert LabFaults.from_json({}) == LabFaults()
+    with pytest.raises(SimError, match="not a fault description"):
+        LabFaults.from_json({"rft80": {"forearm": {"silence": []}}})
+
+
+def test_static_poses_stay_in_process() -> None:
     lab = SimulatedLab(load_config(), duration_s=5.0, own_process=True)
     try:
         with pytest.raises(SimError, match="in this process only"):
