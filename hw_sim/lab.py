@@ -35,7 +35,6 @@ import itertools
 import os
 import socket
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -205,8 +204,7 @@ class SimulatedLab:
         self.faults = faults
         self.duration_s = duration_s
         if own_process:  # the child first: it builds its session while this process builds its own
-            real0_ns = time.monotonic_ns() if real0_ns is None else real0_ns
-            self._spawn_child(real0_ns)
+            self._spawn_child()
         self.pair = sc.make_pair(self.seed, self.pair_index)
         if subject is not None:
             height_m, mass_kg = (float(v) for v in subject)
@@ -418,7 +416,7 @@ class SimulatedLab:
         )
 
     # -- the simulators in a child process (own_process) --------------------------------------------
-    def _spawn_child(self, real0_ns: int) -> None:
+    def _spawn_child(self) -> None:
         """Start the simulators' process now: it builds its session while this one builds its own."""
         import json
         import subprocess
@@ -431,9 +429,8 @@ class SimulatedLab:
         spec = {
             **self._spec,
             "config": config_to_toml(self.config),
-            "real0_ns": real0_ns,
             "can_group": group,
-            "faults": self.faults.to_json(),  # timed on the clock both processes share (real0_ns, speed)
+            "faults": self.faults.to_json(),  # timed on the clock both processes share (start sends its origin)
         }
         if self.mvn_address is not None:
             spec["mvn_address"] = list(self.mvn_address)
@@ -449,7 +446,7 @@ class SimulatedLab:
         from daq import netns
 
         try:
-            reply = self._ask(None)
+            reply = self._ask(f"start {self.clock.real0_ns}")  # one clock: this one, made once the lab was built
         except SimError:
             self._stop_child()
             raise

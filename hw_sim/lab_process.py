@@ -1,14 +1,14 @@
 """`python -m hw_sim.lab_process`: the simulated lab's simulators in their own process (SimulatedLab(own_process=True)).
 
 Protocol on stdin/stdout, one JSON line each way. First line in: the lab's parameters (the configuration as
-TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mvn_address, faults (LabFaults.to_json),
-and real0_ns, the parent clock's origin, can_group); out: {"netns", "channel", "ports", "mvn_host", "mvn_port"} once every
-simulator runs: CAN on udp_multicast in a private network namespace this process made for it (daq.netns; its
-path is "netns"), the trackers' ptys and MVN on the host. Then, in: "timeline T0"
-(the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per stream (and
-"skipped"); "stop" → the
-final counts, and the process ends. End of input (the parent died) stops the simulators too. An error is
-answered {"error": "..."} and ends the process.
+TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mvn_address, faults as
+LabFaults.to_json, and can_group); the process builds its session meanwhile the parent builds its own. Then
+"start REAL0" (REAL0: the parent clock's origin, time.monotonic_ns) → {"netns", "channel", "ports",
+"mvn_host", "mvn_port"} once every simulator runs: CAN on udp_multicast in a private network namespace this
+process made for it (daq.netns; its path is "netns"), the trackers' ptys and MVN on the host. Then, in:
+"timeline T0" (the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per
+stream (and "skipped"); "stop" → the final counts, and the process ends. End of input (the parent died)
+stops the simulators too. An error is answered {"error": "..."} and ends the process.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any, TextIO
 
 def serve(stdin: TextIO, stdout: TextIO) -> int:
     from daq.config import load_config
+    from hw_sim.clock import SimClock
     from hw_sim.lab import LabFaults, SimulatedLab
 
     def say(obj: Any) -> None:
@@ -52,11 +53,15 @@ def serve(stdin: TextIO, stdout: TextIO) -> int:
             mvn_rate_hz=spec["mvn_rate_hz"],
             subject=None if spec["subject"] is None else tuple(spec["subject"]),
             repeat=spec["repeat"],
-            real0_ns=spec["real0_ns"],
             faults=LabFaults.from_json(spec.get("faults") or {}),
         )
         lab.enter_netns = True
         lab.can_group = spec.get("can_group")
+        # the session is built; the parent's clock starts once its own is (faults are timed on it)
+        cmd, _, arg = stdin.readline().strip().partition(" ")
+        if cmd != "start":
+            return 0  # the parent gave up before starting (end of input)
+        lab.clock = SimClock(speed=lab.speed, real0_ns=int(arg))
         cfg = lab.start()
         say(
             {

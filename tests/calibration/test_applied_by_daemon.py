@@ -243,19 +243,19 @@ def test_wrenches_and_poses_are_timed_by_when_they_were_sampled_not_by_when_they
     saw any datagram (on a host with both cores busy, its wake-up takes ~10 ms); what must not be there is a
     delay that grows and shrinks with the receive queue, hence the bound on the spread.
     """
-    for key in ("timed",):
-        run = runs[key]
-        if not run["on_sim_clock"]:
-            pytest.skip("the drivers do not stamp with daq.clock: no simulated time base to compare with")
-        for kind, errors in run["timing"].items():
-            err = np.asarray(errors)
-            assert err.size > 100, f"{key}: too few {kind} samples probed ({err.size})"
-            median, p95 = float(np.median(np.abs(err))), float(np.percentile(np.abs(err), 95))
-            spread = float(np.percentile(err, 95) - np.percentile(err, 5))
-            print(
-                f"{key}: {kind} timing error median {median * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms, "
-                f"spread (p95 - p5) {spread * 1e3:.2f} ms, n {err.size}"
-            )
-            bound = 0.005 if kind == "wrench" else 0.050  # the bug: 84-934 ms, 0.3-0.65 s
-            assert median < bound, f"{key}: {kind} samples timed {median * 1e3:.1f} ms off (median)"
-            assert spread < 4 * bound, f"{key}: {kind} timing error spreads over {spread * 1e3:.1f} ms (p5-p95)"
+    key = "timed"
+    run = runs[key]
+    if not run["on_sim_clock"]:
+        pytest.skip("the drivers do not stamp with daq.clock: no simulated time base to compare with")
+    for kind, errors in run["timing"].items():
+        err = np.asarray(errors)
+        assert err.size > 100, f"{key}: too few {kind} samples probed ({err.size})"
+        median, p95 = float(np.median(np.abs(err))), float(np.percentile(np.abs(err), 95))
+        spread = float(np.percentile(err, 95) - np.percentile(err, 5))
+        print(
+            f"{key}: {kind} timing error median {median * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms, "
+            f"spread (p95 - p5) {spread * 1e3:.2f} ms, n {err.size}"
+        )
+        bound = 0.005 if kind == "wrench" else 0.050  # the bug: 84-934 ms, 0.3-0.65 s
+        assert median < bound, f"{key}: {kind} samples timed {median * 1e3:.1f} ms off (median)"
+        assert spread < 4 * bound, f"{key}: {kind} timing error spreads over {spread * 1e3:.1f} ms (p5-p95)"

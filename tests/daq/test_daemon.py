@@ -474,7 +474,9 @@ def faulty_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("faulty")
     # clock s: after start-up. In trial 1 (8-14.4 s into the timeline) the forearm sensor is silent 9-11 s
     # and comes back rebooted; the upper-arm tracker's port vanishes 12-13 s and comes back a fresh device.
-    t0 = 6.0
+    # Start-up (the simulators' process finishing its session, the daemon configuring its devices) takes
+    # ~2 s of the clock on a quiet host.
+    t0 = 10.0
     faults = LabFaults(
         rft80={"forearm": Rft80Faults(silences=((t0 + 9.0, 2.0),), reboot_after_silence=True)},
         xbus={"upper_arm": XbusFaults(vanishes=((t0 + 12.0, 1.0),))},
