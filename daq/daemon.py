@@ -8,10 +8,10 @@ to `_on_wrench` / `_on_imu` / `_on_pose`, which pass them to the consumers
 server's threads run `handle(request)`. Device clocks with a counter (Xbus
 SampleTimeFine, MVN time code) are mapped onto the host clock with a
 `DeviceClock`; the RFT80 has no counter, so the CAN frame's own timestamp
-(the interface's: kernel or adapter receive time, or a simulator's sample
-time) is mapped the same way. A sample is never timed by when a reader
-thread got round to it: a reader that falls behind would otherwise give a
-wrench the cuff orientation of a later moment.
+(the interface's receive time, in real seconds, or on python-can's virtual bus
+a simulator's sample time, in clock seconds) is mapped the same way. A sample
+is never timed by when a reader thread got round to it: a reader that falls
+behind would otherwise give a wrench the cuff orientation of a later moment.
 
 Timeouts that guard against a busy host (stale streams, the grid's bounded
 wait, tracker silence) are in clock time and scaled by the installed clock's
@@ -219,7 +219,8 @@ class Daemon:
         jump_ns = int(2e9 * self.speed)
         self._imu_clocks = {t.name: DeviceClock(jump_ns, 32, 10_000.0) for t in self.trackers if t is not None}
         self._mvn_clock = DeviceClock(jump_ns, 32, 1000.0)
-        self._wrench_clocks = {s.name: DeviceClock(jump_ns) for s in self.sensors}
+        per_s = 1.0 if cfg.can.interface == "virtual" else 1.0 / clock.speed()
+        self._wrench_clocks = {s.name: DeviceClock(jump_ns, None, per_s) for s in self.sensors}
         try:
             self._start_devices()
         except BaseException:

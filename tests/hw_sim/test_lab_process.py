@@ -42,6 +42,32 @@ def test_the_daemon_records_the_child_s_simulators_and_the_child_ends(tmp_path) 
     assert np.all(np.isfinite(truth))  # the parent's timeline is the child's: ground truth at every tick
 
 
+@pytest.mark.slow
+def test_at_twice_real_time_the_wrenches_are_timed_on_the_simulated_clock(tmp_path, monkeypatch) -> None:
+    """Over udp_multicast a frame carries the time the host received it, in real seconds; the daemon's clock
+    runs at the lab's speed. Mapped as clock seconds, every wrench fell behind by half the session's age,
+    and the demo's ×2 sessions had all three wrenches missing on every tick."""
+    from daq.daemon import Daemon
+    from rhhi.simulated_daemon import run_simulated_daemon
+
+    lags: list[float] = []
+    push = Daemon._push
+
+    def pushed(self: Daemon, stream: str, t_ns: int, value: object, arrival_ns: int) -> None:
+        if stream == "w/clavicle":
+            lags.append((arrival_ns - t_ns) / 1e9)
+        push(self, stream, t_ns, value, arrival_ns)
+
+    monkeypatch.setattr(Daemon, "_push", pushed)
+    reply, daemon, _ = run_simulated_daemon(tmp_path, 2.0, 12.0, progress=False, own_process=True)
+    assert len(lags) > 500
+    # mapped onto the clock, a wrench is stamped before its arrival by the transport's delay, not by seconds
+    median = float(np.median(lags))
+    assert 0.0 <= median < 0.2, f"wrenches mapped {median:.2f} s before their arrival (median)"
+    resets = read_session(reply["path"]).diagnostics[-1][1]["clock_resets"]
+    assert not any(resets.get(f"w/{s}", 0) for s in ("clavicle", "upper_arm", "forearm")), resets
+
+
 def test_the_child_s_can_bus_is_not_on_the_host_network() -> None:
     lab = SimulatedLab(load_config(), duration_s=5.0, own_process=True)
     try:
