@@ -8,7 +8,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from learners.gmm import gmr_kernels
 from learners.gmm.gaussians import NEGLIGIBLE_LOG_WEIGHT, GMMError, cholesky
+
+# the batch prediction through the compiled kernel (learners.gmm.gmr_kernels) when numba is there; tests and
+# bench/learners.py switch it off to compare with the numpy path
+use_kernels = gmr_kernels.AVAILABLE
 
 
 class Mixture(Protocol):
@@ -79,19 +84,55 @@ class GMR:
         self._q = np.empty(k)
         self._mean_w = self.whitened_mean.copy()
         self._chunk = 512  # rows per block (256–1024 measure alike; fewer blocks, fewer numpy calls)
+        self._kernel_operands: tuple[np.ndarray, ...] | None = None  # built on the first compiled predict
 
     def predict(self, X_in: Any) -> np.ndarray:
         """Conditional means for X_in (N, I) -> (N, O).
+
+        With numba (learners.gmm.gmr_kernels): per row, only the components that a
+        bound does not rule out (weight below e⁻⁸⁰ of the row's largest: they change
+        no digit of a float64 result). Otherwise, and for rows the kernel leaves
+        (far from every component), the numpy path. A row with NaN or inf in it
+        gives NaN.
+        """
+        X = np.asarray(X_in, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != self.n_in:
+            raise GMMError(f"GMR.predict: expected X_in (N, {self.n_in}), got {X.shape}")
+        if use_kernels and X.shape[0] and gmr_kernels.load():
+            return self._predict_compiled(X)
+        return self._predict_numpy(X)
+
+    def _predict_compiled(self, X: np.ndarray) -> np.ndarray:
+        """predict through gmr_kernels.predict_rows; the rows it leaves through the numpy path."""
+        if self._kernel_operands is None:
+            self._kernel_operands = gmr_kernels.operands(self.whiten, self.whitened_mean, self.regression)
+        rows, cols, wmean_t, spectral, stack = self._kernel_operands
+        X = np.ascontiguousarray(X)
+        out = np.empty((X.shape[0], self.n_out))
+        status = np.zeros(X.shape[0], dtype=np.int8)
+        left = gmr_kernels.predict_rows(
+            X, gmr_kernels.BLOCK, NEGLIGIBLE_LOG_WEIGHT, rows, cols, wmean_t, self.log_norm, spectral, stack,
+            self.offset, out, status,
+        )  # fmt: skip
+        if left:
+            idx = np.flatnonzero(status)
+            out[idx] = self._predict_numpy(X[idx])
+        return out
+
+    def _predict_numpy(self, X: np.ndarray) -> np.ndarray:
+        """predict without compiled code (the reference of the kernel's tests).
 
         Per block of rows: the whitened differences for all K components in one
         product, the log-sum-exp responsibilities, then the regression only for the
         components whose weight reaches e⁻⁸⁰ of the largest for some row of the
         block (the others change no digit of a float64 result).
         """
-        X = np.asarray(X_in, dtype=np.float64)
-        if X.ndim != 2 or X.shape[1] != self.n_in:
-            raise GMMError(f"GMR.predict: expected X_in (N, {self.n_in}), got {X.shape}")
         n, k, ni, no = X.shape[0], self.n_components, self.n_in, self.n_out
+        bad = ~np.isfinite(X).all(axis=1)
+        if np.any(bad):  # NaN or inf rows give NaN, without spoiling the other rows of their block
+            out = np.full((n, no), np.nan)
+            out[~bad] = self._predict_numpy(X[~bad])
+            return out
         out = np.empty((n, no))
         chunk = self._chunk
         xa = np.ones((min(n, chunk), ni + 1))
