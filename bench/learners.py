@@ -1,11 +1,14 @@
 """Benchmark of the learner numerics: EM against scikit-learn, the TP-GMM BIC fit, step latency, batch rate.
 
-Run:  .venv/bin/python bench/learners.py [--repeats 3] [--quick]
+Run:  .venv/bin/python bench/learners.py [--repeats 3] [--quick] [--baseline /tmp/base]
 
 Prints medians and ratios against in-process baselines (scikit-learn's
-GaussianMixture and NearestNeighbors) measured in the same run. BLAS runs on one
-thread unless OPENBLAS_NUM_THREADS is set: on a shared machine a second BLAS
-thread mostly waits for a busy core.
+GaussianMixture and NearestNeighbors, the numpy paths of the compiled kernels, and
+with --baseline the LUT step of another tree) measured in the same run. Step
+latencies are taken round-robin in chunks of 1000 calls per variant, so a change
+of load hits every variant alike. BLAS runs on one thread unless
+OPENBLAS_NUM_THREADS is set: on a shared machine a second BLAS thread mostly
+waits for a busy core.
 """
 
 from __future__ import annotations
@@ -160,46 +163,75 @@ def percentile_us(samples: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(samples) * 1e6, q))
 
 
-def bench_step(learner: TpGmm, train: list[Demonstration], held: list[Demonstration], n_calls: int) -> None:
+def baseline_lut(root: str) -> type:
+    """The Lut class of the tree at root (its plugins.lut and plugins.lut_kernels), imported beside this tree's."""
+    saved = {m: sys.modules.pop(m) for m in list(sys.modules) if m == "plugins" or m.startswith("plugins.")}
+    sys.path.insert(0, os.path.abspath(root))
+    try:
+        import plugins.lut as other
+
+        other.lut_kernels.load()
+        return other.Lut
+    finally:
+        sys.path.remove(os.path.abspath(root))
+        for m in [m for m in sys.modules if m == "plugins" or m.startswith("plugins.")]:
+            del sys.modules[m]
+        sys.modules.update(saved)
+
+
+def bench_step(
+    learner: TpGmm, train: list[Demonstration], held: list[Demonstration], n_calls: int, baseline: str | None = None
+) -> None:
     from scipy.spatial import cKDTree
     from sklearn.neighbors import NearestNeighbors
 
-    print(f"\n[3] step latency over {n_calls} calls (one sample, (10,) + (10,) -> (10,))")
+    print(f"\n[3] step latency over {n_calls} calls each (one sample, (10,) + (10,) -> (10,)), round-robin")
     demo = held[0]
     frames = TaskFrames.mean_of(held)
     rows = [(demo.q[i % demo.n_samples].copy(), demo.qdot[i % demo.n_samples].copy()) for i in range(n_calls)]
 
-    def lat(step) -> list[float]:
-        out = []
-        clock = time.perf_counter
-        for q, qd in rows:
-            t0 = clock()
-            step(q, qd)
-            out.append(clock() - t0)
-        return out
-
     tp = learner.reproduce(frames)
     lut_model = Lut().fit(train)
     lut = lut_model.reproduce(frames)
-    lut_numpy = lut_model.reproduce(frames)  # the same search without the compiled kernel (plugins.lut_kernels)
+    lut_search = lut_model.reproduce(frames)  # the compiled search alone, the step's numpy around it
+    lut_search._state = None
+    lut_numpy = lut_model.reproduce(frames)  # the same search without the compiled kernels (plugins.lut_kernels)
+    lut_numpy._state = None
     lut_numpy._index._kernel = None
     X = np.concatenate([np.hstack([d.q, d.qdot]) for d in train])
     nn = NearestNeighbors(n_neighbors=1).fit(X)
     tree = cKDTree(X)
-    results = {
-        "tpgmm step": lat(tp.step),
-        "lut step": lat(lut.step),
-        "lut step, numpy search": lat(lut_numpy.step),
-        "cKDTree.query alone": lat(lambda q, qd: tree.query(np.concatenate([q, qd]), k=1)),
-        "sklearn 1-NN (baseline)": lat(lambda q, qd: nn.kneighbors(np.concatenate([q, qd])[None])),
+    steps = {
+        "tpgmm step": tp.step,
+        "lut step": lut.step,
+        "lut step, search kernel only": lut_search.step,
+        "lut step, numpy search": lut_numpy.step,
     }
+    if baseline is not None:
+        steps[f"lut step, {baseline}"] = baseline_lut(baseline)().fit(train).reproduce(frames).step
+    steps["cKDTree.query alone"] = lambda q, qd: tree.query(np.concatenate([q, qd]), k=1)
+    steps["sklearn 1-NN (baseline)"] = lambda q, qd: nn.kneighbors(np.concatenate([q, qd])[None])
+    results: dict[str, list[float]] = {name: [] for name in steps}
+    clock = time.perf_counter
+    chunk = 1000
+    for a in range(0, n_calls, chunk):  # round-robin: every variant sees the same spells of load
+        for name, step in steps.items():
+            out = results[name]
+            for q, qd in rows[a : a + chunk]:
+                t0 = clock()
+                step(q, qd)
+                out.append(clock() - t0)
     base = percentile_us(results["sklearn 1-NN (baseline)"], 99)
+    lut50, lut99 = percentile_us(results["lut step"], 50), percentile_us(results["lut step"], 99)
     for name, xs in results.items():
         p50, p99 = percentile_us(xs, 50), percentile_us(xs, 99)
-        print(f"  {name:26s} median {p50:8.1f} us  p99 {p99:8.1f} us  (baseline p99 / p99 = {base / p99:.0f}x)")
+        print(
+            f"  {name:30s} median {p50:8.1f} us  p99 {p99:8.1f} us  (sklearn p99 / p99 = {base / p99:4.0f}x; "
+            f"/ lut step: median {p50 / lut50:4.2f}x, p99 {p99 / lut99:4.2f}x)"
+        )
     print(
-        f"  (K = {learner.model.n_components} for the TP-GMM; LUT compiled search: "
-        f"{'numba' if lut._index._kernel is not None else 'not available (numba missing)'})"
+        f"  (K = {learner.model.n_components} for the TP-GMM; LUT compiled step: "
+        f"{'numba' if lut._state is not None and lut._index._kernel is not None else 'not available (numba missing)'})"
     )
 
 
@@ -215,9 +247,34 @@ def bench_batch(learner: TpGmm, train: list[Demonstration], held: list[Demonstra
     hqd = np.concatenate([d.qdot for d in held])
     tree = cKDTree(np.hstack([q, qd]))
     print(f"\n[4] batch predict over the {q.shape[0]} training samples and the {hq.shape[0]} unseen-variation samples")
+    from learners.gmm import gmr as gmr_module
+    from learners.gmm import gmr_kernels
+
+    t0 = time.perf_counter()
+    compiled = gmr_module.use_kernels and gmr_kernels.load()
+    if compiled:
+        gmr_kernels.warm_up()  # numba compiles (or loads from its cache) here, outside the timing
+    print(f"  (GMR kernel: {'numba, loaded in %.1f s' % (time.perf_counter() - t0) if compiled else 'numpy path'})")
+    for name, (a, b) in (("training", (q, qd)), ("unseen", (hq, hqd))):
+        # the compiled GMR and its numpy path alternately, thread CPU time: the ratio holds under load
+        times: dict[bool, list[float]] = {True: [], False: []}
+        same = 0.0
+        for _ in range(repeats):
+            outs = {}
+            for kernels in (True, False):
+                gmr_module.use_kernels = kernels and bool(compiled)
+                t0 = time.thread_time()
+                outs[kernels] = tp.predict(a, b)
+                times[kernels].append(time.thread_time() - t0)
+            gmr_module.use_kernels = bool(compiled)
+            same = max(same, float(np.abs(outs[True] - outs[False]).max() / np.abs(outs[False]).max()))
+        n = a.shape[0]
+        fast, plain = statistics.median(times[True]), statistics.median(times[False])
+        print(
+            f"  tpgmm predict ({name:8s})    median {fast * 1e3:7.1f} ms CPU = {n / fast / 1e6:5.2f} million samples/s"
+            f"; numpy path {n / plain / 1e6:5.2f} M/s: {plain / fast:.2f}x (largest difference {same:.1e} relative)"
+        )
     for name, fn, n in (
-        ("tpgmm predict (training)", lambda: tp.predict(q, qd), q.shape[0]),
-        ("tpgmm predict (unseen)", lambda: tp.predict(hq, hqd), hq.shape[0]),
         ("lut predict (training)", lambda: lut.predict(q, qd), q.shape[0]),
         ("lut predict (unseen)", lambda: lut.predict(hq, hqd), hq.shape[0]),
         ("cKDTree.query (unseen)", lambda: tree.query(np.hstack([hq, hqd]), k=1), hq.shape[0]),
@@ -231,16 +288,29 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="repetitions (medians are reported)")
     ap.add_argument("--quick", action="store_true", help="skip the scikit-learn EM comparison")
     ap.add_argument("--kmeans", action="store_true", help="also time the k-means++-initialised BIC search")
+    ap.add_argument("--baseline", metavar="TREE", help="another tree whose LUT step [3] also times, in this process")
+    ap.add_argument("--only", choices=("step", "batch"), help="only [3] or [4] (after one default TP-GMM fit)")
     args = ap.parse_args()
+    if args.baseline is not None and not os.path.isfile(os.path.join(args.baseline, "plugins", "lut.py")):
+        print(f"learners.py: --baseline: no plugins/lut.py in {args.baseline}", file=sys.stderr)
+        raise SystemExit(2)
     print(
         f"load average before: {os.getloadavg()}  (2 cores shared with other work; BLAS threads: "
         f"{os.environ.get('OPENBLAS_NUM_THREADS')})"
     )
     train, held = paper_size_demos()
+    if args.only is not None:
+        learner = TpGmm().fit(train)
+        if args.only == "step":
+            bench_step(learner, train, held, 20000, args.baseline)
+        else:
+            bench_batch(learner, train, held, 10)
+        print(f"\nload average after: {os.getloadavg()}")
+        return
     if not args.quick:
         bench_em(train, args.repeats)
     learner = bench_tpgmm_fit("synthetic paper-size", train, held, args.repeats, kmeans=args.kmeans)
-    bench_step(learner, train, held, 20000)
+    bench_step(learner, train, held, 20000, args.baseline)
     bench_batch(learner, train, held, 10)
     sim = hw_sim_demos()
     if sim is not None:

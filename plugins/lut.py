@@ -66,11 +66,12 @@ def estimate_sample_rate(demos: Sequence[Demonstration]) -> float:
 
 
 _SHAPE = (N_DOF,)
+_F64 = np.dtype(np.float64)
 _BLOCK = 16  # stored samples per block of the on-line search (consecutive samples of one trajectory)
 _SLACK = 1e-10  # relative margin of the pruning bounds: rounding never prunes a possible nearest sample
 _FAR = 1e300  # squared norms beyond this may overflow: a scaled scan instead
 _QUERY_CHUNK = 128  # queries per block of the batch search
-_GROUP = 16  # blocks per group of the compiled on-line search (plugins.lut_kernels)
+_GROUP = 8  # blocks per group of the compiled on-line search (plugins.lut_kernels)
 
 
 def _filter_state_space(sos: np.ndarray) -> np.ndarray:
@@ -158,7 +159,8 @@ class NearestSample:
         self._bound_ext = np.asfortranarray(np.hstack([self._bound, radii[:, None], np.ones((nb, 1))]))
         self._norms = np.einsum("mf,mf->m", Xc, Xc)  # |p|² of every stored (centred) sample
         # the compiled search's operands (plugins.lut_kernels), None without numba
-        self._kernel = None
+        self._kernel: tuple[np.ndarray, ...] | None = None
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None  # the same in two arrays (the step kernel's)
         if lut_kernels.AVAILABLE:
             groups = np.arange(0, nb + _GROUP, _GROUP).clip(max=nb)
             groups = groups[np.r_[True, np.diff(groups) > 0]]
@@ -169,16 +171,22 @@ class NearestSample:
                     for g, (a, e) in enumerate(zip(groups[:-1], groups[1:], strict=True))
                 ]
             )
-            self._kernel = (
+            ng = groups.size - 1
+            centres_g = np.full((ng * _GROUP, f), np.inf)  # the blocks' centres by group, padded far away
+            centres_g[:nb] = centres
+            radii_g = np.zeros(ng * _GROUP)
+            radii_g[:nb] = radii
+            self._packed = lut_kernels.pack_index(
                 self._data,
-                np.ascontiguousarray(centres),
-                np.ascontiguousarray(radii),
+                centres_g.reshape(ng, _GROUP, f).transpose(0, 2, 1),
+                radii_g.reshape(ng, _GROUP),
                 groups.astype(np.intp),
-                g_centres,
+                g_centres.T,
                 g_radii * (1.0 + _SLACK) + 1e-300,
-                np.ascontiguousarray(padded.transpose(0, 2, 1)),
-                np.ascontiguousarray(self._slot_index),
+                padded.transpose(0, 2, 1),
+                self._slot_index,
             )
+            self._kernel = lut_kernels.unpack_index(*self._packed)  # views of the packed arrays
         self._d = np.empty(self.block)
         self._xa = np.empty(f + 3)
         self._xa[f] = 1.0
@@ -322,6 +330,16 @@ class LutReproducer(Reproducer):
         self._started = False
         self._hint = -1
         self._x = np.empty(2 * N_DOF)
+        # the compiled step (plugins.lut_kernels.step_kernel): its state holds the filter's v and w
+        self._state: np.ndarray | None = None
+        if index._packed is not None:
+            f, bs = 2 * N_DOF, index.block
+            self._state = np.zeros(3 * f + bs + 2 * n * N_DOF)
+            self._state[:f] = 1.0 if inv_scale is None else inv_scale
+            self._state[f : 2 * f] = index.center
+            o = 3 * f + bs
+            self._v = self._state[o : o + n * N_DOF].reshape(n, N_DOF)
+            self._w = self._state[o + n * N_DOF :].reshape(n, N_DOF)
 
     def predict(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         raw = self._lookup(q, qdot)
@@ -348,6 +366,32 @@ class LutReproducer(Reproducer):
         return sosfiltfilt(self._sos, raw, axis=0, padlen=pad)
 
     def step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        # one compiled call for the usual float64 (10,) arrays once the filter runs; the rest below
+        kernel = lut_kernels.step_kernel
+        if (
+            self._started
+            and kernel is not None
+            and self._state is not None
+            and type(q) is np.ndarray
+            and type(qdot) is np.ndarray
+            and q.shape == _SHAPE
+            and qdot.shape == _SHAPE
+            and q.dtype is _F64
+            and qdot.dtype is _F64
+            and q.flags.c_contiguous
+            and qdot.flags.c_contiguous
+        ):
+            packed = self._index._packed
+            assert packed is not None
+            y = np.empty(N_DOF)
+            i = kernel(q, qdot, self._hint, _SLACK, _FAR, packed[0], packed[1], self._torques, self._ss, self._state, y)
+            if i >= 0:
+                self._hint = i
+                return y
+        return self._step(q, qdot)
+
+    def _step(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """step without the compiled step kernel (the first step after reset, odd inputs, no numba)."""
         index = self._index
         xc = index._x
         # fast path for the usual float64 (10,) arrays; anything else goes through check_sample
@@ -375,7 +419,10 @@ class LutReproducer(Reproducer):
         w = self._w
         np.dot(self._ss, v, out=w)
         y = w[0].copy()
-        self._v, self._w = w, v
+        if self._state is not None:  # the compiled step reads v where it is in its state
+            v[...] = w
+        else:
+            self._v, self._w = w, v
         return y
 
     def reset(self) -> None:

@@ -198,3 +198,45 @@ def test_standard_scaling_searches_in_standardised_features(demos):
     assert np.allclose(loaded.reproduce(TaskFrames.from_demonstration(d)).predict(q, d.qdot), want, atol=1e-12)
     with pytest.raises(DemonstrationError, match="scaling"):
         Lut(scaling="minmax")
+
+
+@pytest.mark.skipif(not lut_kernels.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+@pytest.mark.parametrize("scaling", ["none", "standard"])
+def test_the_compiled_step_equals_the_numpy_step_on_any_input(demos, monkeypatch, scaling):
+    lut = Lut(scaling=scaling).fit(demos)
+    frames = TaskFrames.from_demonstration(demos[0])
+    fast, search_only, plain = (lut.reproduce(frames) for _ in range(3))
+    search_only._state = None  # the compiled search, the filter in numpy
+    plain._state = None
+    plain._index._kernel = None  # no compiled code at all
+    calls = []
+    kernel = lut_kernels.step_kernel
+    assert kernel is not None and fast._state is not None
+
+    def counted(*args):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return kernel(*args)
+
+    monkeypatch.setattr(lut_kernels, "step_kernel", counted)
+    rng = np.random.default_rng(8)
+    d = demos[2]
+    wide = np.hstack([d.q, d.qdot])  # q and q̇ as strided column views below
+    inputs = [(a + rng.normal(0, 0.02, 10), b) for a, b in zip(d.q, d.qdot, strict=True)]
+    inputs[10] = (wide[10, :10], wide[10, 10:])  # views (contiguous)
+    inputs[11] = (np.asfortranarray(np.vstack([d.q[11], d.q[11]])).T[:, 0], d.qdot[11])  # not contiguous
+    inputs[12] = (np.round(d.q[12] * 0).astype(np.int64), d.qdot[12])  # not float64
+    inputs[13] = (d.q[13] + 1e151, d.qdot[13])  # beyond the squared-distance range: the scaled scan
+    inputs[14] = (d.q[14].tolist(), d.qdot[14])  # not an array
+    for j, (a, b) in enumerate(inputs):
+        if j == 30:
+            for r in (fast, search_only, plain):
+                r.reset()
+        outs = [r.step(a, b) for r in (fast, search_only, plain)]
+        assert np.allclose(outs[0], outs[2], rtol=0, atol=1e-12) and np.allclose(outs[1], outs[2], rtol=0, atol=1e-12)
+    for r in (fast, search_only, plain):
+        with pytest.raises(DemonstrationError, match="nan|NaN|finite"):
+            r.step(np.full(10, np.nan), d.qdot[0])
+    # a refused sample leaves the filter as it was
+    outs = [r.step(d.q[40], d.qdot[40]) for r in (fast, search_only, plain)]
+    assert np.allclose(outs[0], outs[2], rtol=0, atol=1e-12) and np.allclose(outs[1], outs[2], rtol=0, atol=1e-12)
+    assert len(calls) > 0.8 * len(inputs)  # the compiled step did the usual samples
