@@ -23,6 +23,7 @@ _here = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 
 import argparse  # noqa: E402
+import resource  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
@@ -212,22 +213,31 @@ def bench_step(
     steps["cKDTree.query alone"] = lambda q, qd: tree.query(np.concatenate([q, qd]), k=1)
     steps["sklearn 1-NN (baseline)"] = lambda q, qd: nn.kneighbors(np.concatenate([q, qd])[None])
     results: dict[str, list[float]] = {name: [] for name in steps}
+    quiet: dict[str, list[float]] = {name: [] for name in steps}  # the calls without a context switch
     clock = time.perf_counter
+    usage = resource.getrusage
+    who = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
     chunk = 1000
     for a in range(0, n_calls, chunk):  # round-robin: every variant sees the same spells of load
         for name, step in steps.items():
-            out = results[name]
+            out, alone = results[name], quiet[name]
             for q, qd in rows[a : a + chunk]:
+                r0 = usage(who)
                 t0 = clock()
                 step(q, qd)
-                out.append(clock() - t0)
+                t = clock() - t0
+                r1 = usage(who)
+                out.append(t)
+                if r1.ru_nivcsw == r0.ru_nivcsw and r1.ru_nvcsw == r0.ru_nvcsw:
+                    alone.append(t)
     base = percentile_us(results["sklearn 1-NN (baseline)"], 99)
     lut50, lut99 = percentile_us(results["lut step"], 50), percentile_us(results["lut step"], 99)
     for name, xs in results.items():
         p50, p99 = percentile_us(xs, 50), percentile_us(xs, 99)
         print(
             f"  {name:30s} median {p50:8.1f} us  p99 {p99:8.1f} us  (sklearn p99 / p99 = {base / p99:4.0f}x; "
-            f"/ lut step: median {p50 / lut50:4.2f}x, p99 {p99 / lut99:4.2f}x)"
+            f"/ lut step: median {p50 / lut50:4.2f}x, p99 {p99 / lut99:4.2f}x; without a context switch "
+            f"({100 * (1 - len(quiet[name]) / len(xs)):.2f} % had one): p99 {percentile_us(quiet[name], 99):8.1f} us)"
         )
     print(
         f"  (K = {learner.model.n_components} for the TP-GMM; LUT compiled step: "
@@ -289,7 +299,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="skip the scikit-learn EM comparison")
     ap.add_argument("--kmeans", action="store_true", help="also time the k-means++-initialised BIC search")
     ap.add_argument("--baseline", metavar="TREE", help="another tree whose LUT step [3] also times, in this process")
-    ap.add_argument("--only", choices=("step", "batch"), help="only [3] or [4] (after one default TP-GMM fit)")
+    ap.add_argument("--only", choices=("step", "batch"), help="only [3] or [4] (after one TP-GMM fit)")
+    ap.add_argument("--n-components", type=int, help="with --only: the TP-GMM's K (default: by BIC, as tpgmm)")
     args = ap.parse_args()
     if args.baseline is not None and not os.path.isfile(os.path.join(args.baseline, "plugins", "lut.py")):
         print(f"learners.py: --baseline: no plugins/lut.py in {args.baseline}", file=sys.stderr)
@@ -300,7 +311,7 @@ def main() -> None:
     )
     train, held = paper_size_demos()
     if args.only is not None:
-        learner = TpGmm().fit(train)
+        learner = TpGmm(n_components=args.n_components).fit(train)
         if args.only == "step":
             bench_step(learner, train, held, 20000, args.baseline)
         else:
