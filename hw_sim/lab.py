@@ -446,7 +446,10 @@ class SimulatedLab:
         from daq import netns
 
         try:
-            reply = self._ask(f"start {self.clock.real0_ns}")  # one clock: this one, made once the lab was built
+            self._ask(None)  # {"ready"}: its session is built too
+            # the clock starts now, both sessions built, as in process once the lab is: faults are timed on it
+            self.clock = SimClock(speed=self.speed)
+            reply = self._ask(f"start {self.clock.real0_ns}")
         except SimError:
             self._stop_child()
             raise

@@ -2,13 +2,14 @@
 
 Protocol on stdin/stdout, one JSON line each way. First line in: the lab's parameters (the configuration as
 TOML text, speed, seed, pair, task, duration_s, mvn_rate_hz, subject, repeat, mvn_address, faults as
-LabFaults.to_json, and can_group); the process builds its session meanwhile the parent builds its own. Then
-"start REAL0" (REAL0: the parent clock's origin, time.monotonic_ns) → {"netns", "channel", "ports",
-"mvn_host", "mvn_port"} once every simulator runs: CAN on udp_multicast in a private network namespace this
-process made for it (daq.netns; its path is "netns"), the trackers' ptys and MVN on the host. Then, in:
-"timeline T0" (the clock time of the timeline's first sample) → {"t0"}; "counts" → the samples sent per
-stream (and "skipped"); "stop" → the final counts, and the process ends. End of input (the parent died)
-stops the simulators too. An error is answered {"error": "..."} and ends the process.
+LabFaults.to_json, and can_group); the process builds its session meanwhile the parent builds its own, and
+says {"ready"}. Then "start REAL0" (REAL0: the origin of the parent's clock, started once both are built)
+→ {"netns", "channel", "ports", "mvn_host", "mvn_port"} once every simulator runs: CAN on udp_multicast in
+a private network namespace this process made for it (daq.netns; its path is "netns"), the trackers' ptys
+and MVN on the host. Then, in: "timeline T0" (the clock time of the timeline's first sample) → {"t0"};
+"counts" → the samples sent per stream (and "skipped"); "stop" → the final counts, and the process ends.
+End of input (the parent died) stops the simulators too. An error is answered {"error": "..."} and ends
+the process.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def serve(stdin: TextIO, stdout: TextIO) -> int:
         )
         lab.enter_netns = True
         lab.can_group = spec.get("can_group")
-        # the session is built; the parent's clock starts once its own is (faults are timed on it)
+        say({"ready": True})  # the session is built; the parent's clock starts once its own is too
         cmd, _, arg = stdin.readline().strip().partition(" ")
         if cmd != "start":
             return 0  # the parent gave up before starting (end of input)
