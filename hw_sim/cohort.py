@@ -499,6 +499,11 @@ def write_cohort(
         else:
             from concurrent.futures import ProcessPoolExecutor
 
+            from hw_sim import patient_kernel
+
+            # numba's import and the closed loop's kernel (from its disk cache, else compiled) once here,
+            # not once per worker: the workers are forked from this process where the platform allows
+            patient_kernel.load()
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 for result in pool.map(_one, work):
                     paths.append(Path(result))

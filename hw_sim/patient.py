@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hw_sim import patient_kernel
 from hw_sim.design import N_JOINTS
 
 # Joint inertia (kg·m²) for a 70 kg, 1.70 m adult: the distal segments' masses (de Leva 1996
@@ -83,6 +84,7 @@ def simulate(
     push_gain: np.ndarray,
     push_width: float,
     dt: float,
+    compiled: bool | None = None,
 ) -> np.ndarray:
     """One pass of the closed loop: the arm's q (N, 10) under the therapist's torque, stepped at dt.
 
@@ -92,6 +94,9 @@ def simulate(
     less what the patient expects, and what the cuffs cannot apply of the fast terms (both vary
     slowly with the posture). Backward Euler on the linear part (the patient's and the therapist's
     stiffness and damping), so any joint inertia is stable at the 100 Hz grid.
+
+    compiled: step in hw_sim.patient_kernel's compiled loop (None: when numba is there; False: this
+    numpy loop, the reference the kernel is tested against).
     """
     n = q_int.shape[0]
     kk = adm.stiffness + stiffness
@@ -105,6 +110,26 @@ def simulate(
     k_near = int(np.argmin(((path - q_int[0]) ** 2).sum(1)))
     two_w2 = 2.0 * push_width**2
     base = slow - damping * qdot_int  # the parts that do not depend on the arm's deviation
+    kernel = patient_kernel.load() if compiled is None or compiled else None
+    if compiled and kernel is None:
+        raise RuntimeError("hw_sim.patient.simulate(compiled=True): numba is not installed")
+    if kernel is not None:
+        c = np.ascontiguousarray
+        f64 = np.float64
+        q_c = c(q_int, dtype=f64)
+        q_out = np.empty_like(q_c)
+        kernel(
+            q_c,
+            c(base, dtype=f64),
+            *(c(np.broadcast_to(np.asarray(v, dtype=f64), (N_JOINTS,))) for v in (stiffness, kk, inv_i, denom)),
+            c(path, dtype=f64),
+            c(push_postures, dtype=f64),
+            c(np.broadcast_to(np.asarray(push_gain, dtype=f64), (N_JOINTS,))),
+            float(two_w2),
+            float(dt),
+            q_out,
+        )
+        return q_out
     for i in range(n):
         q = q_int[i] + delta
         # the nearest path point moves slowly: search around the last one, the whole path at the window's edge
