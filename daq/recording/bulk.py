@@ -23,6 +23,10 @@ from daq.recording.encode import (
     vec_format,
 )
 from daq.recording.schema import (
+    DECIMALS_DEG,
+    DECIMALS_MVN_QUAT,
+    DECIMALS_POSITION,
+    DECIMALS_QUAT,
     DECIMALS_WRENCH,
     IMU_TOPIC,
     PREDICTION_TOPIC,
@@ -151,17 +155,7 @@ class BulkWrites:
             self._emit_wrench_block(sensor)  # samples given one by one before this batch go first
         if self.encoding == "protobuf":
             counts = None if raw is None else np.asarray(raw).astype(np.int64).reshape(n, 6)
-            starts = range(0, n, self._wrench_block)
-            payloads = [
-                binary.encode_wrench_arrays(
-                    t[lo : lo + self._wrench_block],
-                    None if counts is None else counts[lo : lo + self._wrench_block],
-                    wrench_values[lo : lo + self._wrench_block] if decoded else None,
-                    bits[lo : lo + self._wrench_block],
-                    None,
-                )
-                for lo in starts
-            ]
+            payloads = _wrench_blocks(t, counts, wrench_values if decoded else None, bits, self._wrench_block)
             self._add_many(topic, binary.SCHEMA_WRENCH, t[:: self._wrench_block].tolist(), payloads, meta)
             return
         rows = wrench_values.tolist()
@@ -208,15 +202,7 @@ class BulkWrites:
             pcs = None if packet_counter is None else np.asarray(packet_counter).astype(np.int64).reshape(n)
             stfs = None if sample_time_fine is None else np.asarray(sample_time_fine).astype(np.int64).reshape(n)
             size = self._imu_block
-            payloads = [
-                binary.encode_imu_arrays(
-                    t[lo : lo + size],
-                    quats[lo : lo + size],
-                    None if pcs is None else pcs[lo : lo + size],
-                    None if stfs is None else stfs[lo : lo + size],
-                )
-                for lo in range(0, n, size)
-            ]
+            payloads = _imu_blocks(t, quats, pcs, stfs, size)
             self._add_many(topic, binary.SCHEMA_IMU, t[::size].tolist(), payloads)
             return
         pc = (
@@ -267,19 +253,7 @@ class BulkWrites:
             with self._lock:
                 self._emit_pose_block()  # samples given one by one before this batch go first
             size = self._pose_block
-            payloads = [
-                binary.encode_pose_arrays(
-                    t[lo : lo + size],
-                    counters[lo : lo + size],
-                    codes[lo : lo + size],
-                    ids,
-                    positions[lo : lo + size],
-                    quaternions[lo : lo + size],
-                    joint_keys,
-                    angles[lo : lo + size],
-                )
-                for lo in range(0, n, size)
-            ]
+            payloads = _pose_blocks(t, counters, codes, ids, positions, quaternions, joint_keys, angles, size)
             self._add_many(TOPIC_POSE, binary.SCHEMA_POSE, t[::size].tolist(), payloads)
             return
         seg = {
@@ -304,3 +278,185 @@ def _rows(path: str, topic: str, values: np.ndarray, n: int, width: int) -> list
         return np.asarray(values, dtype=float).reshape(n, width).tolist()
     except ValueError as exc:
         raise RecordingError(f"{path}: {topic} batch: expected ({n}, {width}) values: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- whole blocks at once
+# binary.encode_*_arrays encode one block per call, ~20 numpy calls each on a few hundred values; the batch
+# writes delta-code all the full blocks of a batch in one pass here (the same integers, the same choice of
+# first or second differences per block and field) and only fill each block's protobuf message. The last,
+# shorter block of a batch goes through binary's encoder itself. tests/daq/recording/test_bulk_blocks.py
+# compares the bytes block by block.
+
+
+def _block_deltas(
+    values: np.ndarray, blocks: int, size: int, decimals: int | None
+) -> tuple[list[list[int]], list[list[int]], list[bool]]:
+    """binary._deltas of each of `blocks` consecutive blocks of `size` samples of values (blocks * size, w):
+    per block (flat differences, flat indices of non-finite values, whether second differences)."""
+    if decimals is None:
+        q = np.asarray(values, dtype=np.int64).reshape(blocks, size, -1)
+        gone = None
+    else:
+        flat = np.array(binary.quantize(values, decimals), dtype=np.int64)
+        gone = flat == binary.MISSING
+        flat[gone] = 0
+        q = flat.reshape(blocks, size, -1)
+    w = q.shape[2]
+    with np.errstate(over="ignore"):
+        d = np.diff(q, axis=1, prepend=np.zeros((blocks, 1, w), dtype=np.int64))
+        second = np.zeros(blocks, dtype=bool)
+        if size > 2:
+            d2 = d.copy()
+            d2[:, 2:] = np.diff(d[:, 1:], axis=1)
+            second = _bits(d2[:, 2:], blocks) < _bits(d[:, 2:], blocks)
+            d = np.where(second[:, None, None], d2, d)
+    rows = d.reshape(blocks, size * w).tolist()
+    if gone is None or not gone.any():
+        missing: list[list[int]] = [[] for _ in range(blocks)]
+    else:
+        by_block = gone.reshape(blocks, size * w)
+        missing = [np.flatnonzero(row).tolist() for row in by_block]
+    return rows, missing, second.tolist()
+
+
+def _bits(d: np.ndarray, blocks: int) -> np.ndarray:
+    """binary._size of each block's differences d (blocks, rows, w): each block's sum as numpy sums it alone."""
+    return np.log2(np.abs(d.astype(np.float64)) + 1.0).reshape(blocks, -1).sum(axis=1)
+
+
+def _block_times(t: np.ndarray, blocks: int, size: int) -> tuple[list[int], list[list[int]]]:
+    """Each full block's first time and its dt_ns (0, then each time minus the one before), as binary._times_of."""
+    tb = t[: blocks * size].reshape(blocks, size)
+    dt = np.diff(tb, axis=1, prepend=tb[:, :1])
+    return tb[:, 0].tolist(), dt.tolist()
+
+
+def _imu_blocks(
+    t: np.ndarray, quats: np.ndarray, pcs: np.ndarray | None, stfs: np.ndarray | None, size: int
+) -> list[bytes]:
+    """binary.encode_imu_arrays of each block of `size` samples (the last one shorter)."""
+    n = t.shape[0]
+    blocks = n // size
+    payloads: list[bytes] = []
+    if blocks:
+        cls = binary._CLASSES[binary.SCHEMA_IMU]
+        m_ns = blocks * size
+        first, dts = _block_times(t, blocks, size)
+        rows, missing, second = _block_deltas(quats[:m_ns], blocks, size, DECIMALS_QUAT)
+        pc = [-1] * m_ns if pcs is None else pcs[:m_ns].tolist()
+        st = [-1] * m_ns if stfs is None else stfs[:m_ns].tolist()
+        for k in range(blocks):
+            m = cls()
+            m.mono_ns = first[k]
+            m.dt_ns.extend(dts[k])
+            m.quaternion_e7.extend(rows[k])
+            m.quaternion_missing.extend(missing[k])
+            m.quaternion_second_order = second[k]
+            m.packet_counter.extend(pc[k * size : (k + 1) * size])
+            m.sample_time_fine.extend(st[k * size : (k + 1) * size])
+            payloads.append(m.SerializeToString())
+    lo = blocks * size
+    if lo < n:
+        payloads.append(
+            binary.encode_imu_arrays(
+                t[lo:], quats[lo:], None if pcs is None else pcs[lo:], None if stfs is None else stfs[lo:]
+            )
+        )
+    return payloads
+
+
+def _wrench_blocks(
+    t: np.ndarray, counts: np.ndarray | None, wrench: np.ndarray | None, bits: np.ndarray, size: int
+) -> list[bytes]:
+    """binary.encode_wrench_arrays(..., bus_time_s=None) of each block of `size` samples (the last one shorter)."""
+    n = t.shape[0]
+    blocks = n // size
+    payloads: list[bytes] = []
+    if blocks:
+        cls = binary._CLASSES[binary.SCHEMA_WRENCH]
+        m_ns = blocks * size
+        first, dts = _block_times(t, blocks, size)
+        raw = None if counts is None else _block_deltas(counts[:m_ns], blocks, size, None)
+        dec = None if wrench is None else _block_deltas(wrench[:m_ns], blocks, size, DECIMALS_WRENCH)
+        ovl = bits[:m_ns].tolist()
+        everyone = list(range(size))
+        for k in range(blocks):
+            m = cls()
+            m.mono_ns = first[k]
+            m.dt_ns.extend(dts[k])
+            if raw is not None:
+                m.raw.extend(raw[0][k])
+                m.raw_second_order = raw[2][k]
+            if dec is not None:
+                m.wrench_e4.extend(dec[0][k])
+                m.wrench_missing.extend(dec[1][k])
+                m.wrench_second_order = dec[2][k]
+            m.overload.extend(ovl[k * size : (k + 1) * size])
+            m.bus_time_missing.extend(everyone)
+            payloads.append(m.SerializeToString())
+    lo = blocks * size
+    if lo < n:
+        payloads.append(
+            binary.encode_wrench_arrays(
+                t[lo:],
+                None if counts is None else counts[lo:],
+                None if wrench is None else wrench[lo:],
+                bits[lo:],
+                None,
+            )
+        )
+    return payloads
+
+
+def _pose_blocks(
+    t: np.ndarray,
+    counters: list[int],
+    codes: list[int],
+    ids: list[int],
+    positions: np.ndarray,
+    quaternions: np.ndarray,
+    joint_keys: list[tuple[int, int]],
+    angles: np.ndarray,
+    size: int,
+) -> list[bytes]:
+    """binary.encode_pose_arrays of each block of `size` samples (the last one shorter)."""
+    n = t.shape[0]
+    blocks = n // size
+    payloads: list[bytes] = []
+    if blocks:
+        cls = binary._CLASSES[binary.SCHEMA_POSE]
+        m_ns = blocks * size
+        first, dts = _block_times(t, blocks, size)
+        fields = [
+            (name, _block_deltas(values[:m_ns], blocks, size, decimals), decimals)
+            for name, values, decimals, count in (
+                ("position", positions, DECIMALS_POSITION, len(ids)),
+                ("quaternion", quaternions, DECIMALS_MVN_QUAT, len(ids)),
+                ("angles", angles, DECIMALS_DEG, len(joint_keys)),
+            )
+            if count
+        ]
+        parents = [a for a, _ in joint_keys]
+        children = [b for _, b in joint_keys]
+        for k in range(blocks):
+            m = cls()
+            m.mono_ns = first[k]
+            m.dt_ns.extend(dts[k])
+            m.sample_counter.extend(counters[k * size : (k + 1) * size])
+            m.time_code_ms.extend(codes[k * size : (k + 1) * size])
+            m.segment_ids.extend(ids)
+            m.joint_parent.extend(parents)
+            m.joint_child.extend(children)
+            for name, (rows, missing, second), decimals in fields:
+                getattr(m, f"{name}_e{decimals}").extend(rows[k])
+                getattr(m, f"{name}_missing").extend(missing[k])
+                setattr(m, f"{name}_second_order", second[k])
+            payloads.append(m.SerializeToString())
+    lo = blocks * size
+    if lo < n:
+        payloads.append(
+            binary.encode_pose_arrays(
+                t[lo:], counters[lo:], codes[lo:], ids, positions[lo:], quaternions[lo:], joint_keys, angles[lo:]
+            )
+        )
+    return payloads

@@ -334,3 +334,56 @@ def test_the_same_seed_gives_the_same_file_bytes(written, simulated, body, tmp_p
     differing = sum(x != y for x, y in zip(a, b, strict=True))
     assert differing <= 40  # only the writer's start stamp (digits of a time) may differ
     assert _mask_writer_start_time(a) == _mask_writer_start_time(b)
+
+
+def test_the_whole_batch_block_encoders_write_the_reference_file(
+    written, session, simulated, body, tmp_path, monkeypatch
+):
+    """The batch writes' whole-batch block encoders (daq.recording.bulk) against binary's one call per block:
+    the same file (but for the writer's start stamp), read back to the same arrays."""
+    from daq.recording import binary, bulk
+
+    def per_block(encode, arrays, size):
+        n = arrays[0].shape[0]
+        return [encode(*(None if a is None else a[lo : lo + size] for a in arrays)) for lo in range(0, n, size)]
+
+    monkeypatch.setattr(
+        bulk, "_imu_blocks", lambda t, q, pc, st, size: per_block(binary.encode_imu_arrays, (t, q, pc, st), size)
+    )
+    monkeypatch.setattr(
+        bulk,
+        "_wrench_blocks",
+        lambda t, c, w, bits, size: per_block(lambda *a: binary.encode_wrench_arrays(*a, None), (t, c, w, bits), size),
+    )
+
+    def pose(t, counters, codes, ids, positions, quaternions, joints, angles, size):
+        return [
+            binary.encode_pose_arrays(
+                t[lo : lo + size],
+                counters[lo : lo + size],
+                codes[lo : lo + size],
+                ids,
+                positions[lo : lo + size],
+                quaternions[lo : lo + size],
+                joints,
+                angles[lo : lo + size],
+            )
+            for lo in range(0, t.shape[0], size)
+        ]
+
+    monkeypatch.setattr(bulk, "_pose_blocks", pose)
+    reference = co.write_session(simulated, tmp_path / "reference.mcap", body)
+    assert _mask_writer_start_time(reference.read_bytes()) == _mask_writer_start_time(written.read_bytes())
+    again = recording.read_session(reference)
+
+    def same(a, b, where):
+        if isinstance(a, dict):
+            assert sorted(a) == sorted(b), where
+            for k in a:
+                same(a[k], b[k], f"{where}.{k}")
+        else:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where)
+
+    for name in ("wrench", "imu", "pose", "interaction", "ground_truth"):
+        same(getattr(session, name), getattr(again, name), name)
+    assert session.message_counts == again.message_counts
