@@ -297,8 +297,7 @@ def _block_deltas(
         q = np.asarray(values, dtype=np.int64).reshape(blocks, size, -1)
         gone = None
     else:
-        flat = np.array(binary.quantize(values, decimals), dtype=np.int64)
-        gone = flat == binary.MISSING
+        flat, gone = _quantize(values, decimals)
         flat[gone] = 0
         q = flat.reshape(blocks, size, -1)
     w = q.shape[2]
@@ -317,6 +316,26 @@ def _block_deltas(
         by_block = gone.reshape(blocks, size * w)
         missing = [np.flatnonzero(row).tolist() for row in by_block]
     return rows, missing, second.tolist()
+
+
+def _quantize(values: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+    """binary.quantize as an int64 array (and where it is MISSING), without its list: the same integers."""
+    x = np.asarray(values, dtype=np.float64).reshape(-1)
+    scale = 10.0**decimals
+    with np.errstate(invalid="ignore", over="ignore"):
+        p = x * scale
+        n = np.rint(p)
+        half = np.abs(p - np.trunc(p)) == 0.5
+        if half.any():  # the exact product's side of the half, as binary.quantize decides it
+            xh, xl = binary._split(x[half])
+            sh, sl = binary._split(np.array(scale))
+            ph = p[half]
+            err = ((xh * sh - ph) + xh * sl + xl * sh) + xl * sl
+            n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
+    gone = ~(np.isfinite(n) & (np.abs(n) < 4.6e18))
+    out = np.where(gone, 0.0, n).astype(np.int64)
+    out[gone] = binary.MISSING
+    return out, gone
 
 
 def _bits(d: np.ndarray, blocks: int) -> np.ndarray:

@@ -97,3 +97,19 @@ def test_both_orders_occur_in_the_blocks_tested():
     q = np.concatenate([rng.normal(size=(50, 4)), _smooth(rng, 50, 4, 1.0)])
     _, _, second = bulk._block_deltas(q, 2, 50, 7)
     assert second == [False, True]
+
+
+def test_the_array_quantisation_is_binarys():
+    rng = np.random.default_rng(3)
+    x = np.concatenate(
+        [
+            rng.normal(0.0, 10.0, 5000),
+            np.arange(-2000, 2000) / 2000.0 + 0.00005,  # halves in decimal, not in binary
+            np.array([0.5, -0.5, 1.5, 2.5, 0.125, -0.375, 1e-9, -1e-9, 0.0, -0.0]),
+            np.array([np.nan, np.inf, -np.inf, 1e300, -1e300]),
+        ]
+    )
+    for decimals in (0, 3, 4, 5, 7):
+        got, gone = bulk._quantize(x, decimals)
+        assert got.tolist() == binary.quantize(x, decimals)
+        np.testing.assert_array_equal(gone, got == binary.MISSING)
