@@ -53,12 +53,28 @@ class BatchKinematics:
             block[3:, 3:] = R
             block[3:, :3] = np.cross(t, R.T).T  # [t]× R, column by column
         self.sensors_on_joint = [[k for k, js in enumerate(self.sensor_joint) if js == j] for j in range(N_JOINTS)]
+        self._last_chain: tuple[np.ndarray, tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]] | None = None
 
     def chain(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
         """Forward kinematics: q (N, 10) -> axes (N, 10, 3) world joint axes, origins (N, 10, 3) m,
         frames {j: (N, 3, 3)} for the joints that carry a segment, with frames[j][:, k] the world
         coordinates of joint j's local axis k
-        (that is, the transpose of world←joint j after its motion)."""
+        (that is, the transpose of world←joint j after its motion).
+
+        The last result is kept (read-only) and returned again for an equal q: the simulator asks
+        for gravity, segment poses and Jacobians of the same trajectory one after the other."""
+        q = np.asarray(q)
+        last = self._last_chain
+        if last is not None and last[0].shape == q.shape and np.array_equal(last[0], q):
+            return last[1]
+        axes, origins, frames = self._chain(q)
+        for a in (axes, origins, *frames.values()):
+            a.flags.writeable = False
+        result = (axes, origins, frames)
+        self._last_chain = (q.copy(), result)
+        return result
+
+    def _chain(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
         n = q.shape[0]
         c = np.cos(q)
         s = np.sin(q)
@@ -182,7 +198,7 @@ class BatchKinematics:
                 p = np.zeros((q.shape[0], 3))
             else:
                 E = frames[j]
-                R = np.swapaxes(E, -1, -2)
+                R = np.swapaxes(E, -1, -2).copy()  # the caller's own (frames are the chain's kept result)
                 p = origins[:, j] + np.einsum("k,nkd->nd", self.segment_offsets[name], E)
             out[name] = (R, p)
         return out

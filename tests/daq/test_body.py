@@ -633,3 +633,27 @@ def test_the_three_cuffs_span_all_ten_joint_torques():
         q = rng.uniform(body.lower_limits, body.upper_limits)
         stacked = body.jacobians(q).reshape(18, 10)
         assert np.linalg.matrix_rank(stacked, tol=1e-6) == 10
+
+
+def test_the_batch_chain_is_kept_for_an_equal_q_and_only_then():
+    """BatchKinematics keeps its last forward kinematics (the simulator asks for gravity, poses and Jacobians of
+    one trajectory in turn): an equal q gets it again, read-only; another q gets its own; results unchanged."""
+    from daq.body.kinematics import BatchKinematics
+
+    model = UpperBodyModel.from_anthropometrics(1.7, 65.0)
+    kin = model._batch
+    assert isinstance(kin, BatchKinematics)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-0.5, 0.5, (40, 10))
+    first = kin.chain(q)
+    assert kin.chain(q.copy()) is first
+    assert not first[0].flags.writeable
+    other = q.copy()
+    other[7, 3] += 1e-12
+    assert kin.chain(other) is not first
+    fresh = BatchKinematics(model.geometry, model.mounts)._chain(q)
+    np.testing.assert_array_equal(kin.chain(q)[1], fresh[1])
+    poses = model.segment_poses(q)
+    poses["forearm"][0][0, 0, 0] = 7.0  # the caller's own copy: the kept chain is not touched
+    np.testing.assert_array_equal(model.segment_poses(q)["forearm"][0][1:], poses["forearm"][0][1:])
+    assert model.segment_poses(q)["forearm"][0][0, 0, 0] != 7.0
