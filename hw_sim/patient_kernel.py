@@ -21,7 +21,7 @@ _kernel: Any = None
 
 
 def load() -> Any:
-    """The compiled kernel (compiled or loaded from numba's cache on first call); None without numba."""
+    """The compiled kernel, compiled (or loaded from numba's disk cache) by this first call; None without numba."""
     global _kernel, _sqdist_c, _push_c, _nearest_c
     if _kernel is None and AVAILABLE:
         import numba
@@ -31,8 +31,17 @@ def load() -> Any:
         _sqdist_c = jit(_sqdist)
         _push_c = jit(_push)
         _nearest_c = jit(_nearest)
-        _kernel = jit(_step_kernel)
+        kernel = jit(_step_kernel)
+        _warm_up(kernel)  # compiled (or read from the cache) now: a process forked after this has it
+        _kernel = kernel
     return _kernel
+
+
+def _warm_up(kernel: Any) -> None:
+    """One call on a two-sample trial, so that numba compiles (or loads) the kernel for float64 arrays."""
+    z = np.zeros((2, 10))
+    ones = np.ones(10)
+    kernel(z, z, ones, ones, ones, ones, z, z[:1], ones, 1.0, 0.01, np.empty((2, 10)))
 
 
 def _sqdist(a: np.ndarray, i: int, q: np.ndarray) -> float:
