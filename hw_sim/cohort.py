@@ -489,6 +489,11 @@ def write_cohort(
             for t in tasks:
                 check_output(out / session_filename(i, sc.task_spec(t)), flag="--force")
     work = [(seed, i, p, str(out), calibrator, force) for i in range(1, pairs + 1) for p in personas]
+    from hw_sim import patient_kernel
+
+    # numba's import and the closed loop's kernel (from its disk cache, else compiled) once here, before
+    # any session and before the workers are forked (where the platform forks): not once per worker
+    patient_kernel.load()
     bar = tqdm(total=len(work), desc="sim cohort", unit="session", disable=not progress)
     paths: list[Path] = []
     try:
@@ -499,11 +504,6 @@ def write_cohort(
         else:
             from concurrent.futures import ProcessPoolExecutor
 
-            from hw_sim import patient_kernel
-
-            # numba's import and the closed loop's kernel (from its disk cache, else compiled) once here,
-            # not once per worker: the workers are forked from this process where the platform allows
-            patient_kernel.load()
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 for result in pool.map(_one, work):
                     paths.append(Path(result))

@@ -95,8 +95,9 @@ def simulate(
     slowly with the posture). Backward Euler on the linear part (the patient's and the therapist's
     stiffness and damping), so any joint inertia is stable at the 100 Hz grid.
 
-    compiled: step in hw_sim.patient_kernel's compiled loop (None: when numba is there; False: this
-    numpy loop, the reference the kernel is tested against).
+    compiled: step in hw_sim.patient_kernel's compiled loop (None: when this process loaded it, as the
+    cohort writer does — a single session does not pay numba's import; False: this numpy loop, the
+    reference the kernel is tested against).
     """
     n = q_int.shape[0]
     kk = adm.stiffness + stiffness
@@ -110,7 +111,7 @@ def simulate(
     k_near = int(np.argmin(((path - q_int[0]) ** 2).sum(1)))
     two_w2 = 2.0 * push_width**2
     base = slow - damping * qdot_int  # the parts that do not depend on the arm's deviation
-    kernel = patient_kernel.load() if compiled is None or compiled else None
+    kernel = patient_kernel.loaded() if compiled is None else patient_kernel.load() if compiled else None
     if compiled and kernel is None:
         raise RuntimeError("hw_sim.patient.simulate(compiled=True): numba is not installed")
     if kernel is not None:

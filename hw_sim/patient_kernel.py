@@ -4,8 +4,10 @@
 path, the corrective pushes, the Euler step): numpy's per-call overhead is nearly all of its time. The
 kernel does the same arithmetic per sample in the same order (squared distances summed as numpy sums ten
 values, the first minimum wins), so its q equals the numpy loop's to rounding (tests/hw_sim/
-test_patient_kernel.py; the numpy loop stays the reference and the path without numba). Compiled on first
-use and cached on disk next to this file (numba's cache). RHHI_NO_NUMBA=1 forces the numpy path.
+test_patient_kernel.py; the numpy loop stays the reference and the path without numba). The cohort writer
+loads it (`load`: numba's import, then compiled or read from numba's disk cache next to this file) before it
+simulates 42 sessions; elsewhere simulate keeps the numpy loop unless something loaded the kernel.
+RHHI_NO_NUMBA=1 forces the numpy path.
 """
 
 from __future__ import annotations
@@ -34,6 +36,11 @@ def load() -> Any:
         kernel = jit(_step_kernel)
         _warm_up(kernel)  # compiled (or read from the cache) now: a process forked after this has it
         _kernel = kernel
+    return _kernel
+
+
+def loaded() -> Any:
+    """The kernel if this process loaded it already (`load`), else None: simulate's default."""
     return _kernel
 
 
