@@ -170,7 +170,8 @@ def test_requests_and_errors(buses) -> None:
         0x10: bytes([8]),
         0x12: bytes([0, 0, 7, 0, 0, 1]),
     }
-    with HandSensor(dev, SENSORS[0], answers) as hand, rft80.Rft80Bus(host, SENSORS[:1]) as rb:
+    # replies within 2 s, not the lab's 0.2: the hand sensor's thread may wait that long on a loaded host
+    with HandSensor(dev, SENSORS[0], answers) as hand, rft80.Rft80Bus(host, SENSORS[:1], reply_timeout_s=2.0) as rb:
         d = rb["clavicle"]
         assert d.identity() == {"model": "RFT80-6A01", "serial": "SN123", "firmware": "1.82"}
         assert d.read_ids() == ((0xF0, 0xF1, 0xF2), (0xF0, 0xF1, 0xF2))
