@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import signal
 
+from daq import kernels
 from daq.body.cuffs import cuff_gravity_wrenches
 from daq.errors import DaqError
 from daq.samples import N_JOINTS, SENSOR_NAMES, InteractionSample
@@ -47,14 +48,20 @@ class StreamingLowpass:
     """Causal Butterworth low-pass over a vector stream, with the filter state carried between calls.
 
     The first sample initialises the state to its steady state (no start-up
-    transient from zero). ``step(x)`` takes one sample of any fixed shape.
+    transient from zero). ``step(x)`` takes one sample of any fixed shape: one
+    call of the compiled biquad cascade once ``daq.kernels.load()`` ran (the
+    on-line processor runs it when built), else its numpy twin; both do the
+    operations of ``scipy.signal.sosfilt`` with ``zi``, whose per-call checks
+    cost far more than one sample's arithmetic. ``process`` filters blocks with
+    scipy.
     """
 
     def __init__(self, order: int, cutoff_hz: float, rate_hz: float) -> None:
-        self.sos = butter_sos(order, cutoff_hz, rate_hz)
+        self.sos = np.ascontiguousarray(butter_sos(order, cutoff_hz, rate_hz), dtype=np.float64)
         self._zi_unit = signal.sosfilt_zi(self.sos)  # (n_sections, 2)
-        self._zi: np.ndarray | None = None
+        self._zi: np.ndarray | None = None  # (n_sections, 2, channels), C-contiguous
         self._shape: tuple[int, ...] | None = None
+        self._coefficients = tuple((b0, b1, b2, a1, a2) for b0, b1, b2, _, a1, a2 in self.sos.tolist())
 
     def reset(self) -> None:
         self._zi = None
@@ -62,14 +69,17 @@ class StreamingLowpass:
 
     def step(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
-        flat = x.reshape(1, -1)
         if self._zi is None:
             self._shape = x.shape
-            self._zi = self._zi_unit[:, :, None] * flat[0][None, None, :]
+            self._zi = np.ascontiguousarray(self._zi_unit[:, :, None] * x.reshape(-1)[None, None, :])
         elif x.shape != self._shape:
             raise DaqError(f"low-pass: expected samples of shape {self._shape}, got {x.shape}")
-        y, self._zi = signal.sosfilt(self.sos, flat, axis=0, zi=self._zi)
-        return y[0].reshape(x.shape)
+        compiled = kernels.sos_step  # None until someone ran kernels.load(): never compiled here
+        if compiled is None:
+            return kernels.sos_step_numpy(self._coefficients, self._zi, x.reshape(-1)).reshape(x.shape)
+        y = np.empty(x.shape)
+        compiled(self.sos, self._zi, np.ascontiguousarray(x).reshape(-1), y.reshape(-1))
+        return y
 
     def process(self, x: np.ndarray) -> np.ndarray:
         """Filter a block (N, ...) in time order, continuing the carried state."""
@@ -80,7 +90,8 @@ class StreamingLowpass:
         if self._zi is None:
             self._shape = x.shape[1:]
             self._zi = self._zi_unit[:, :, None] * flat[0][None, None, :]
-        y, self._zi = signal.sosfilt(self.sos, flat, axis=0, zi=self._zi)
+        y, zi = signal.sosfilt(self.sos, flat, axis=0, zi=self._zi)
+        self._zi = np.ascontiguousarray(zi)
         return y.reshape(x.shape)
 
 
@@ -195,6 +206,7 @@ class OnlineProcessor:
         self.compensation = compensation or Compensation()
         s = self.settings
         self.dt = 1.0 / s.rate_hz
+        kernels.load()  # compiled (or loaded from numba's cache) now, at daemon start: not on the first tick
         self._q_lp = StreamingLowpass(s.filter_order, s.q_cutoff_hz, s.rate_hz)
         self._w_lp = StreamingLowpass(s.filter_order, s.wrench_cutoff_hz, s.rate_hz)
         self._qdot_lp = StreamingLowpass(s.filter_order, s.qdot_cutoff_hz, s.rate_hz)

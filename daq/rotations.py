@@ -6,9 +6,11 @@ quaternions scalar first, returned with w >= 0 (`matrix_to_quat`) or on the side
 (`quaternion_slerp`); Euler angles intrinsic (upper-case sequence, "ZXY" is Rz·Rx·Ry, the MVN and
 ISB order); radians.
 
-scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the figures). Two paths are
-closed-form numpy, each checked against scipy in tests/daq/test_rotations.py:
+scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the figures). Three paths avoid
+it, each checked against scipy in tests/daq/test_rotations.py:
 
+* `quat_to_matrix` of up to 256 quaternions once `daq.kernels` is loaded (compiled: the daemon converts
+  its trackers' three per tick; scipy's formula, to ~1e-16).
 * `quaternion_slerp` of one pair (the 100 Hz resampler interpolates each tracker once per tick:
   ~5 µs, ~200 µs through `Rotation`); arrays go through scipy.
 * `axis_rotation` / `euler_to_matrix` / `matrix_to_euler(R, "ZXY")`, which one MVN sample needs
@@ -27,6 +29,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from daq import kernels
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 _IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -47,6 +51,11 @@ def quat_to_matrix(quat: Any, normalise: bool = False) -> np.ndarray:
     """
     q = np.asarray(quat, dtype=np.float64)
     flat = q.reshape(-1, 4) if q.ndim != 2 else q
+    compiled = kernels.quat_to_matrix_small  # once daq.kernels is loaded: the daemon's three per tick
+    if compiled is not None and 0 < flat.shape[0] <= 256 and flat.shape[-1] == 4:
+        out = np.empty((flat.shape[0], 3, 3))
+        compiled(np.ascontiguousarray(flat), out)
+        return out.reshape(q.shape[:-1] + (3, 3))
     R = _rotation()
     try:
         out = R.from_quat(flat, scalar_first=True).as_matrix()

@@ -10,12 +10,14 @@ model-generated data; real MVN data with a clavicle axial rotation is projected)
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from daq import kernels
 from daq.body.checks import as_float_array, as_q
 from daq.body.joints import JOINT_GROUPS, group_sequence
 from daq.errors import BodyModelError
@@ -157,6 +159,59 @@ def _decompose(R: np.ndarray, sequence: str) -> np.ndarray:
     raise BodyModelError(f"axis sequence: expected ZXY, ZY or YX, got {sequence!r}")
 
 
+# The compiled single-sample paths (daq.kernels, once loaded) hard-code the groups' joints, segments and
+# axis sequences; they are used only while the tables here are the ones they were written for.
+_KERNEL_JOINTS = tuple(MVN_JOINTS[j] for names in MVN_GROUP_JOINTS.values() for j in names)
+_KERNEL_SEGMENTS = (1, 5, 8, 9, 10)
+_KERNEL_LAYOUT = (
+    tuple(JOINT_GROUPS.items())
+    == (("trunk", (0, 1, 2)), ("clavicle", (3, 4)), ("shoulder", (5, 6, 7)), ("elbow", (8, 9)))
+    and tuple(group_sequence(g) for g in JOINT_GROUPS) == ("ZXY", "YX", "ZXY", "ZY")
+    and tuple(MVN_GROUP_JOINTS) == tuple(JOINT_GROUPS)
+    and tuple(len(names) for names in MVN_GROUP_JOINTS.values()) == (4, 1, 1, 1)
+    and tuple(MVN_GROUP_SEGMENTS.values()) == ((1, 5), (5, 8), (8, 9), (9, 10))
+)
+
+
+@functools.lru_cache(maxsize=8)
+def _kernel_operands(table: tuple[MvnAngleMap, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The table as the joint-angle kernel's operands: signs per MVN joint row (7, 3), offsets (10,)."""
+    signs = _table_signs(table)
+    rows = [signs[group] for group, names in MVN_GROUP_JOINTS.items() for _ in names]
+    return np.ascontiguousarray(rows, dtype=np.float64), np.ascontiguousarray(_table_offsets(table), dtype=np.float64)
+
+
+def _single_sample(value: Any, size: int) -> bool:
+    return type(value) is np.ndarray and value.shape == (size,) and value.dtype.kind in "fiu"
+
+
+def _compiled_q_from_joints(joints: Mapping[tuple[int, int], Any], table: tuple[MvnAngleMap, ...]) -> np.ndarray | None:
+    """q of one sample through the compiled kernel; None where the numpy path must decide (or say what is wrong)."""
+    deg = np.empty((len(_KERNEL_JOINTS), 3))
+    for i, key in enumerate(_KERNEL_JOINTS):
+        value = joints.get(key)
+        if not _single_sample(value, 3):
+            return None
+        deg[i] = value
+    signs, offsets = _kernel_operands(table)
+    q = np.empty(N_JOINTS)
+    return q if kernels.q_from_joint_angles(deg, signs, offsets, q) else None
+
+
+def _compiled_q_from_segments(quats: Mapping[int, Any]) -> np.ndarray | None:
+    """q of one sample's segment quaternions through the compiled kernel; None as `_compiled_q_from_joints`."""
+    stacked = np.empty((len(_KERNEL_SEGMENTS), 4))
+    for i, seg_id in enumerate(_KERNEL_SEGMENTS):
+        value = quats.get(seg_id)
+        if isinstance(value, tuple) and len(value) == 2:  # PoseSample.segments: (position, quaternion)
+            value = value[1]
+        if not _single_sample(value, 4):
+            return None
+        stacked[i] = value
+    q = np.empty(N_JOINTS)
+    return q if kernels.q_from_segment_quats(stacked, _kernel_operands(MVN_TO_Q)[1], q) else None
+
+
 def q_from_mvn_joint_angles(
     joints: Mapping[tuple[int, int], Any], table: tuple[MvnAngleMap, ...] = MVN_TO_Q
 ) -> np.ndarray:
@@ -166,7 +221,14 @@ def q_from_mvn_joint_angles(
     needs jL5S1, jL4L3, jL1T12, jT9T8, jRightT4Shoulder, jRightShoulder, jRightElbow (others,
     e.g. ergonomic joints, are ignored). table: the signs and offsets (default MVN_TO_Q; a lab's
     measured one from `mvn_table`). Returns q (10,) or (N, 10) radians.
+
+    One sample goes through the compiled kernel once daq.kernels is loaded (equal to this numpy path to
+    ~1e-15 rad: tests/daq/test_kernels.py).
     """
+    if kernels.q_from_joint_angles is not None and _KERNEL_LAYOUT:
+        q = _compiled_q_from_joints(joints, table)
+        if q is not None:
+            return q
     mvn_signs, offsets = (_MVN_SIGNS, _Q_OFFSETS) if table is MVN_TO_Q else (_table_signs(table), _table_offsets(table))
     signed: list[np.ndarray] = []
     lead: tuple[int, ...] | None = None
@@ -253,8 +315,13 @@ def q_from_mvn_segments(quats: Mapping[int, Any]) -> np.ndarray:
 
     quats: {segment ID: (4,) or (N, 4) world←segment quaternion w-x-y-z} (or PoseSample.segments'
     (position, quaternion) tuples); needs Pelvis 1, T8 5, RightShoulder 8, RightUpperArm 9,
-    RightForeArm 10. Returns q (10,) or (N, 10) radians.
+    RightForeArm 10. Returns q (10,) or (N, 10) radians. One sample goes through the compiled kernel once
+    daq.kernels is loaded (as q_from_mvn_joint_angles).
     """
+    if kernels.q_from_segment_quats is not None and _KERNEL_LAYOUT:
+        q = _compiled_q_from_segments(quats)
+        if q is not None:
+            return q
     needed = sorted({seg for pair in MVN_GROUP_SEGMENTS.values() for seg in pair})
     checked: list[np.ndarray] = []
     lead: tuple[int, ...] | None = None

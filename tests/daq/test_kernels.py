@@ -1,0 +1,152 @@
+"""daq.kernels: the compiled single-sample paths of the daemon equal their references (scipy, the numpy paths)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import signal
+from scipy.spatial.transform import Rotation
+
+from daq import kernels
+from daq.body import mvn
+from daq.processing import StreamingLowpass, butter_sos
+from daq.rotations import quat_to_matrix
+
+compiled = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba (the 'fast' extra) is not installed")
+
+
+@pytest.fixture
+def no_kernels(monkeypatch):
+    """The numpy paths, as without numba (the module's compiled entries unset for the test)."""
+    for name in ("sos_step", "q_from_joint_angles", "q_from_segment_quats", "quat_to_matrix_small"):
+        monkeypatch.setattr(kernels, name, None)
+
+
+def _reference_sosfilt(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    flat = x.reshape(x.shape[0], -1)
+    zi = signal.sosfilt_zi(sos)[:, :, None] * flat[0][None, None, :]
+    y, _ = signal.sosfilt(sos, flat, axis=0, zi=zi)
+    return y.reshape(x.shape)
+
+
+def _stepped(lp: StreamingLowpass, x: np.ndarray) -> np.ndarray:
+    return np.stack([lp.step(row) for row in x])
+
+
+@pytest.mark.parametrize("use_compiled", [True, False])
+@pytest.mark.parametrize(
+    ("order", "cutoff", "shape"), [(4, 10.0, (3, 6)), (4, 1.5, (10,)), (2, 20.0, (1,)), (5, 3, (4,))]
+)
+def test_streaming_step_equals_sosfilt_with_zi(use_compiled, order, cutoff, shape, monkeypatch):
+    """Sample by sample, compiled or numpy twin: the numbers of scipy's sosfilt over the block, bit for bit."""
+    if use_compiled:
+        if not kernels.load():
+            pytest.skip("numba (the 'fast' extra) is not installed")
+    else:
+        monkeypatch.setattr(kernels, "sos_step", None)
+    rng = np.random.default_rng(order * 100 + len(shape))
+    x = rng.normal(0.0, 3.0, (400,) + shape) + rng.normal(0.0, 10.0, shape)
+    lp = StreamingLowpass(order, cutoff, 100.0)
+    np.testing.assert_array_equal(_stepped(lp, x), _reference_sosfilt(butter_sos(order, cutoff, 100.0), x))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=2, max_size=60),
+    st.floats(0.5, 45.0),
+    st.integers(1, 6),
+)
+def test_streaming_step_equals_sosfilt_property(values, cutoff, order):
+    kernels.load()
+    x = np.array(values).reshape(-1, 1) * np.array([1.0, -0.5])
+    lp = StreamingLowpass(order, cutoff, 100.0)
+    np.testing.assert_allclose(
+        _stepped(lp, x), _reference_sosfilt(butter_sos(order, cutoff, 100.0), x), rtol=1e-12, atol=1e-9
+    )
+
+
+def test_streaming_step_continues_a_block_and_vice_versa():
+    """step after process and process after step carry one state, as scipy over the whole stream."""
+    kernels.load()
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(300, 3, 6))
+    lp = StreamingLowpass(4, 10.0, 100.0)
+    out = np.concatenate([lp.process(x[:100]), _stepped(lp, x[100:200]), lp.process(x[200:])])
+    np.testing.assert_allclose(out, _reference_sosfilt(lp.sos, x), rtol=1e-13, atol=1e-12)
+
+
+def test_streaming_step_keeps_its_shape_check():
+    lp = StreamingLowpass(4, 10.0, 100.0)
+    lp.step(np.zeros((3, 6)))
+    with pytest.raises(Exception, match="expected samples of shape"):
+        lp.step(np.zeros(18))
+
+
+def _wrapped_difference(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(np.angle(np.exp(1j * (a - b)))).max())
+
+
+def _mvn_cases(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        q = rng.uniform(-1.4, 1.4, 10)
+        joints = {key: v + rng.normal(0.0, 5.0, 3) for key, v in mvn.mvn_joint_angles_from_q(q).items()}
+        segments = {
+            seg: (rng.normal(size=3), quat * rng.uniform(0.5, 2.0))
+            for seg, quat in mvn.mvn_segments_from_q(q, pelvis=rng.normal(size=4)).items()
+        }
+        table = mvn.mvn_table({5: -1.0, 8: -1.0}, {6: 0.3, 0: -0.1}) if i % 2 else mvn.MVN_TO_Q
+        yield joints, segments, table
+
+
+@compiled
+def test_q_from_mvn_compiled_equals_numpy(monkeypatch):
+    """One MVN sample: q from joint angles (default and a lab's table) and from segments, both paths."""
+    kernels.load()
+    cases = list(_mvn_cases(300, 7))
+    fast = [(mvn.q_from_mvn_joint_angles(j, t), mvn.q_from_mvn_segments(s)) for j, s, t in cases]
+    monkeypatch.setattr(kernels, "q_from_joint_angles", None)
+    monkeypatch.setattr(kernels, "q_from_segment_quats", None)
+    for (qj, qs), (j, s, t) in zip(fast, cases, strict=True):
+        assert _wrapped_difference(qj, mvn.q_from_mvn_joint_angles(j, t)) < 1e-12
+        assert _wrapped_difference(qs, mvn.q_from_mvn_segments(s)) < 1e-12
+
+
+@compiled
+def test_q_from_mvn_compiled_keeps_the_errors():
+    """What the compiled path cannot take goes to the numpy path, which says what is wrong."""
+    kernels.load()
+    joints, segments, _ = next(_mvn_cases(1, 8))
+    bad = dict(joints)
+    bad[mvn.MVN_JOINTS["jRightElbow"]] = np.array([np.nan, 0.0, 0.0])
+    with pytest.raises(Exception, match="finite"):
+        mvn.q_from_mvn_joint_angles(bad)
+    missing = {k: v for k, v in joints.items() if k != mvn.MVN_JOINTS["jL5S1"]}
+    with pytest.raises(Exception, match="jL5S1"):
+        mvn.q_from_mvn_joint_angles(missing)
+    zero = dict(segments)
+    zero[9] = (np.zeros(3), np.zeros(4))
+    with pytest.raises(Exception, match="unit quaternion"):
+        mvn.q_from_mvn_segments(zero)
+    batch = {k: np.stack([v, v]) for k, v in joints.items()}  # (N, 3): the numpy batch path
+    assert mvn.q_from_mvn_joint_angles(batch).shape == (2, 10)
+
+
+@compiled
+def test_quat_to_matrix_compiled_equals_scipy():
+    kernels.load()
+    rng = np.random.default_rng(5)
+    quats = rng.normal(size=(3, 4)) * rng.uniform(0.1, 10.0, (3, 1))
+    expected = Rotation.from_quat(quats, scalar_first=True).as_matrix()
+    np.testing.assert_allclose(quat_to_matrix(quats), expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(quat_to_matrix(quats[0]), expected[0], rtol=0, atol=1e-15)
+    with_zero = np.vstack([quats, np.zeros(4), [np.nan, 0, 0, 1]])
+    out = quat_to_matrix(with_zero)
+    assert np.isnan(out[3:]).all() and np.allclose(out[:3], expected, atol=1e-15)
+
+
+def test_quat_to_matrix_numpy_path(no_kernels):
+    quats = np.random.default_rng(6).normal(size=(3, 4))
+    np.testing.assert_allclose(quat_to_matrix(quats), Rotation.from_quat(quats, scalar_first=True).as_matrix())
