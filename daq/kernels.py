@@ -9,6 +9,8 @@ sample's q ~150 µs of small-array calls. The kernels here do each in one call:
 * `q_from_joint_angles`, `q_from_segment_quats`: one MVN sample to q (``daq.body.mvn`` calls them for a single
   sample; its numpy path stays the reference and the batch path).
 * `quat_to_matrix_small`: a few quaternions to rotation matrices (``daq.rotations.quat_to_matrix``).
+* `compensate`: one tick's cuff gravity, offsets and bias (``daq.processing.Compensation.compensate``).
+* `slerp_pair`: one pair of quaternions interpolated (``daq.rotations.quaternion_slerp``, the resampler's).
 
 `AVAILABLE` says whether numba is installed (the optional "fast" extra) and RHHI_NO_NUMBA is not 1; without it
 every caller keeps a numpy path. The kernels are compiled for fixed signatures (float64, C-contiguous), so a
@@ -33,6 +35,8 @@ sos_step: Any = None  # sos_step(sos (S, 6), z (S, 2, D), x (D,), y (D,)) -> Non
 q_from_joint_angles: Any = None  # (deg (7, 3), signs (7, 3), offsets (10,), q (10,)) -> bool (False: not finite)
 q_from_segment_quats: Any = None  # (quats (5, 4), offsets (10,), q (10,)) -> bool (False: not a unit quaternion)
 quat_to_matrix_small: Any = None  # (quats (N, 4), out (N, 3, 3)) -> None; NaN matrices for zero or NaN norms
+compensate: Any = None  # (w, offsets, bias (S, 6), R (S, 3, 3), masses (S,), coms (S, 3), gravity (3,), out (S, 6))
+slerp_pair: Any = None  # (q0 (4,), q1 (4,), u, out (4,)) -> None
 _lock = threading.Lock()
 _loaded = False
 
@@ -52,7 +56,7 @@ def sos_step_numpy(coefficients: tuple[tuple[float, ...], ...], z: np.ndarray, x
 
 def load() -> bool:
     """Compile the kernels (or load them from numba's cache) once; True when the compiled ones are in use."""
-    global sos_step, q_from_joint_angles, q_from_segment_quats, quat_to_matrix_small, _loaded
+    global sos_step, q_from_joint_angles, q_from_segment_quats, quat_to_matrix_small, compensate, slerp_pair, _loaded
     if not AVAILABLE:
         return False
     with _lock:
@@ -63,5 +67,7 @@ def load() -> bool:
             q_from_joint_angles = jit.q_from_joint_angles
             q_from_segment_quats = jit.q_from_segment_quats
             quat_to_matrix_small = jit.quat_to_matrix_small
+            compensate = jit.compensate
+            slerp_pair = jit.slerp_pair
             _loaded = True
     return True

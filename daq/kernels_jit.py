@@ -145,3 +145,65 @@ def q_from_segment_quats(quats: np.ndarray, offsets: np.ndarray, q: np.ndarray) 
     for j in range(10):
         q[j] += offsets[j]
     return True
+
+
+@numba.njit(
+    "void(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[::1], f8[:, ::1], f8[::1], f8[:, ::1])", cache=True
+)
+def compensate(
+    w: np.ndarray,
+    offsets: np.ndarray,
+    bias: np.ndarray,
+    r_world_sensor: np.ndarray,
+    masses: np.ndarray,
+    coms: np.ndarray,
+    gravity: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """daq.processing.Compensation.compensate of one tick: out (S, 6) = w − offsets − bias − cuff gravity
+    (F = m Rᵀg, T = c × F; none when every mass is 0, whatever R holds), the same operations in the same order."""
+    has_mass = False
+    for s in range(masses.shape[0]):
+        if masses[s] != 0.0:
+            has_mass = True
+    for s in range(w.shape[0]):
+        for k in range(6):
+            out[s, k] = w[s, k] - offsets[s, k] - bias[s, k]
+        if has_mass:
+            R = r_world_sensor[s]
+            m = masses[s]
+            f0 = m * (R[0, 0] * gravity[0] + R[1, 0] * gravity[1] + R[2, 0] * gravity[2])
+            f1 = m * (R[0, 1] * gravity[0] + R[1, 1] * gravity[1] + R[2, 1] * gravity[2])
+            f2 = m * (R[0, 2] * gravity[0] + R[1, 2] * gravity[1] + R[2, 2] * gravity[2])
+            c0, c1, c2 = coms[s, 0], coms[s, 1], coms[s, 2]
+            out[s, 0] -= f0
+            out[s, 1] -= f1
+            out[s, 2] -= f2
+            out[s, 3] -= c1 * f2 - c2 * f1
+            out[s, 4] -= c2 * f0 - c0 * f2
+            out[s, 5] -= c0 * f1 - c1 * f0
+
+
+@numba.njit("void(f8[:], f8[:], f8, f8[::1])", cache=True)
+def slerp_pair(q0: np.ndarray, q1: np.ndarray, u: float, out: np.ndarray) -> None:
+    """daq.rotations.quaternion_slerp of one pair (the closed form there, compiled)."""
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    sign = 1.0
+    if dot < 0.0:  # the shorter arc
+        sign = -1.0
+        dot = -dot
+    if dot > 0.9995:
+        norm = 0.0
+        for k in range(4):
+            out[k] = q0[k] + u * (sign * q1[k] - q0[k])
+            norm += out[k] * out[k]
+        norm = math.sqrt(norm)
+        for k in range(4):
+            out[k] /= norm
+        return
+    theta = math.acos(min(dot, 1.0))
+    s = math.sin(theta)
+    a = math.sin((1.0 - u) * theta) / s
+    b = math.sin(u * theta) / s
+    for k in range(4):
+        out[k] = a * q0[k] + b * (sign * q1[k])

@@ -25,6 +25,7 @@ from scipy import signal
 
 from daq import kernels
 from daq.body.cuffs import cuff_gravity_wrenches
+from daq.body.joints import GRAVITY
 from daq.errors import DaqError
 from daq.samples import N_JOINTS, SENSOR_NAMES, InteractionSample
 from daq.settings import ProcessingSettings
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
     from daq.calibration_file import Calibration
 
 N_SENSORS = len(SENSOR_NAMES)
+_GRAVITY = np.ascontiguousarray(GRAVITY, dtype=np.float64)  # cuff_gravity_wrenches' default, for the kernel
 
 
 def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
@@ -155,7 +157,32 @@ class Compensation:
         return np.zeros((N_SENSORS, 6))
 
     def compensate(self, wrenches: np.ndarray, r_world_sensor: np.ndarray | None, bias: np.ndarray) -> np.ndarray:
-        """wrenches (..., 3, 6) minus cuff gravity (if orientations are given), offsets and bias."""
+        """wrenches (..., 3, 6) minus cuff gravity (if orientations are given), offsets and bias.
+
+        One tick (float64 (3, 6) and (3, 3, 3)) is one call of the compiled kernel once daq.kernels is loaded:
+        the same operations in the same order as the numpy path below."""
+        compiled = kernels.compensate
+        if (
+            compiled is not None
+            and type(wrenches) is np.ndarray
+            and type(r_world_sensor) is np.ndarray
+            and type(bias) is np.ndarray
+            and wrenches.shape == bias.shape == self.offsets.shape == (N_SENSORS, 6)
+            and r_world_sensor.shape == (N_SENSORS, 3, 3)
+            and wrenches.dtype == r_world_sensor.dtype == bias.dtype == np.float64
+        ):
+            out = np.empty((N_SENSORS, 6))
+            compiled(
+                np.ascontiguousarray(wrenches),
+                np.ascontiguousarray(self.offsets, dtype=np.float64),
+                np.ascontiguousarray(bias),
+                np.ascontiguousarray(r_world_sensor),
+                np.ascontiguousarray(self.masses, dtype=np.float64).reshape(N_SENSORS),
+                np.ascontiguousarray(self.coms, dtype=np.float64).reshape(N_SENSORS, 3),
+                _GRAVITY,
+                out,
+            )
+            return out
         out = np.asarray(wrenches, dtype=np.float64) - self.offsets - bias
         if r_world_sensor is not None and np.any(self.masses):
             out = out - cuff_gravity_wrenches(r_world_sensor, self.masses, self.coms)

@@ -12,7 +12,7 @@ it, each checked against scipy in tests/daq/test_rotations.py:
 * `quat_to_matrix` of up to 256 quaternions once `daq.kernels` is loaded (compiled: the daemon converts
   its trackers' three per tick; scipy's formula, to ~1e-16).
 * `quaternion_slerp` of one pair (the 100 Hz resampler interpolates each tracker once per tick:
-  ~5 µs, ~200 µs through `Rotation`); arrays go through scipy.
+  ~5 µs, ~200 µs through `Rotation`; compiled once `daq.kernels` is loaded); arrays go through scipy.
 * `axis_rotation` / `euler_to_matrix` / `matrix_to_euler(R, "ZXY")`, which one MVN sample needs
   ~30 times: closed form is faster at every size (scipy's `from_euler` takes 1.3 µs a rotation
   in batches), and at gimbal lock scipy's `as_euler` warns and zeroes the third angle, where
@@ -145,6 +145,11 @@ def quaternion_slerp(q0: Any, q1: Any, u: Any) -> np.ndarray:
         u = float(u) if np.ndim(u) == 0 else np.asarray(u, dtype=np.float64)
     if q0.shape == q1.shape == (4,) and type(u) is float:
         # one pair, closed form: the resampler's call (three per tick), ~50 times cheaper than Rotation's
+        compiled = kernels.slerp_pair  # once daq.kernels is loaded: the same closed form, compiled
+        if compiled is not None and q0.dtype == q1.dtype == np.float64:
+            out = np.empty(4)
+            compiled(q0, q1, u, out)
+            return out
         dot = float(np.dot(q0, q1))
         if dot < 0.0:  # the shorter arc
             q1 = -q1

@@ -143,6 +143,11 @@ def quantize(values: Any, decimals: int) -> list[int]:
     half exactly, the product's rounding error (Dekker's exact product) says which
     way the exact value lies, so the integer is the one printf's decimal rounding gives.
     """
+    return _quantized(values, decimals).tolist()
+
+
+def _quantized(values: Any, decimals: int) -> np.ndarray:
+    """`quantize` as a flat int64 array."""
     x = np.asarray(values, dtype=np.float64).reshape(-1)
     scale = 10.0**decimals
     with np.errstate(invalid="ignore", over="ignore"):
@@ -157,10 +162,10 @@ def quantize(values: Any, decimals: int) -> list[int]:
             n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
     ok = np.isfinite(n) & (np.abs(n) < 4.6e18)  # 2^62: deltas of two stay inside int64
     if ok.all():
-        return n.astype(np.int64).tolist()
+        return n.astype(np.int64)
     out = np.full(x.shape, MISSING, dtype=np.int64)
     out[ok] = n[ok].astype(np.int64)
-    return out.tolist()
+    return out
 
 
 def dequantize(values: Any, decimals: int) -> np.ndarray:
@@ -189,17 +194,18 @@ def _deltas(
         q = np.asarray(values, dtype=np.int64).reshape(n, -1)
         missing: list[int] = []
     else:
-        flat = np.array(quantize(values, decimals), dtype=np.int64)
+        flat = _quantized(values, decimals)
         gone = flat == MISSING
-        missing = np.flatnonzero(gone).tolist()
+        missing = np.flatnonzero(gone).tolist() if gone.any() else []
         flat[gone] = 0
         q = flat.reshape(n, -1)
     with np.errstate(over="ignore"):
-        d = np.diff(q, axis=0, prepend=np.zeros((1, q.shape[1]), dtype=np.int64))
+        d = q.copy()  # the first sample as it is, then each minus the one before (np.diff, without its copies)
+        np.subtract(q[1:], q[:-1], out=d[1:])
         second = False
         if n > 2 and order != 1:
             d2 = d.copy()
-            d2[2:] = np.diff(d[1:], axis=0)
+            np.subtract(d[2:], d[1:-1], out=d2[2:])
             if order == 2 or _size(d2[2:]) < _size(d[2:]):
                 d, second = d2, True
     return d.reshape(-1).tolist(), missing, second

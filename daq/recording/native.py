@@ -148,19 +148,21 @@ def _relative(parent: tuple[np.ndarray, np.ndarray], child: tuple[np.ndarray, np
 
 def body_transforms(body: Any, q: np.ndarray) -> list[Transform]:
     """/tf of one posture: world → pelvis → trunk → shoulder (clavicle) → upper arm → forearm → hand, each
-    frame in the one before, and each cuff's sensor frame in its segment's (body: a daq.body.UpperBodyModel)."""
+    frame in the one before, and each cuff's sensor frame in its segment's (body: a daq.body.UpperBodyModel).
+    The rotations become quaternions in one call (per call is what scipy's conversion costs)."""
     segments = body.segment_poses(q)
     world = (np.eye(3), np.zeros(3))
     poses = {f"{name}_link": (R, p) for name, (R, p) in segments.items()}
-    out = []
+    frames: list[tuple[str, str, Any, Any]] = []
     parent_pose, parent = world, WORLD_FRAME
     for link in BODY_CHAIN:
         R, p = _relative(parent_pose, poses[link])
-        out.append(Transform(parent, link, p, matrix_to_quat(R)))
+        frames.append((parent, link, p, R))
         parent_pose, parent = poses[link], link
     R_s, p_s = body.sensor_poses(q)
     for k, name in enumerate(body.sensor_frames):
         link = f"{body.mounts[name].segment}_link"
         R, p = _relative(poses[link], (R_s[k], p_s[k]))
-        out.append(Transform(link, name, p, matrix_to_quat(R)))
-    return out
+        frames.append((link, name, p, R))
+    quats = matrix_to_quat(np.stack([R for *_, R in frames]))
+    return [Transform(parent, child, p, quat) for (parent, child, p, _), quat in zip(frames, quats, strict=True)]

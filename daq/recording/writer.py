@@ -116,6 +116,12 @@ _ZSTD = _LevelledZstd()
 mcap.writer.zstandard = _ZSTD  # type: ignore[assignment]
 
 
+def _same_keys(a: PoseSample, b: PoseSample) -> bool:
+    """The same segment and joint keys: the same `binary.pose_layout` without sorting them (MVN sends the same
+    set every sample)."""
+    return a.segments.keys() == b.segments.keys() and a.joints.keys() == b.joints.keys()
+
+
 class SessionWriter(BulkWrites):
     """Write one session to an MCAP file; thread-safe; a context manager.
 
@@ -431,7 +437,11 @@ class SessionWriter(BulkWrites):
         with self._lock:
             self._check_open()
             buffer = self._pose_buffer
-            if buffer and binary.pose_layout(buffer[0]) != binary.pose_layout(sample):
+            if (
+                buffer
+                and not _same_keys(buffer[0], sample)
+                and binary.pose_layout(buffer[0]) != binary.pose_layout(sample)
+            ):
                 self._emit_pose_block()
             self._pose_buffer.append(sample)
             if len(self._pose_buffer) >= self._pose_block:

@@ -150,3 +150,47 @@ def test_quat_to_matrix_compiled_equals_scipy():
 def test_quat_to_matrix_numpy_path(no_kernels):
     quats = np.random.default_rng(6).normal(size=(3, 4))
     np.testing.assert_allclose(quat_to_matrix(quats), Rotation.from_quat(quats, scalar_first=True).as_matrix())
+
+
+@compiled
+@pytest.mark.parametrize("masses", [(0.4, 0.3, 0.25), (0.0, 0.0, 0.0), (0.0, 0.5, 0.0)])
+def test_compensate_compiled_equals_numpy(masses, monkeypatch):
+    """One tick's cuff gravity, offsets and bias: the kernel's numbers are the numpy path's."""
+    from daq.processing import Compensation
+
+    kernels.load()
+    rng = np.random.default_rng(int(10 * sum(masses)))
+    comp = Compensation(
+        masses=np.array(masses),
+        coms=rng.normal(0, 0.05, (3, 3)),
+        offsets=rng.normal(0, 1, (3, 6)),
+        biases={"a": rng.normal(0, 1, (3, 6))},
+    )
+    cases = []
+    for _ in range(50):
+        R = quat_to_matrix(rng.normal(size=(3, 4)))
+        cases.append((rng.normal(0, 20, (3, 6)), R, comp.bias_for("a")))
+    cases.append((rng.normal(0, 20, (3, 6)), np.full((3, 3, 3), np.nan), comp.bias_for(None)))  # zero quaternions
+    fast = [comp.compensate(w, R, b) for w, R, b in cases]
+    monkeypatch.setattr(kernels, "compensate", None)
+    for got, (w, R, b) in zip(fast, cases, strict=True):
+        np.testing.assert_allclose(got, comp.compensate(w, R, b), rtol=1e-15, atol=1e-13)
+
+
+@compiled
+def test_slerp_pair_compiled_equals_numpy(monkeypatch):
+    from daq.rotations import quaternion_slerp
+
+    kernels.load()
+    rng = np.random.default_rng(9)
+    cases = []
+    for i in range(300):
+        q0 = rng.normal(size=4)
+        q0 /= np.linalg.norm(q0)
+        q1 = q0 + rng.normal(0, 0.01 if i % 3 == 0 else 1.0, 4)  # some pairs near each other (the lerp branch)
+        q1 /= np.linalg.norm(q1)
+        cases.append((q0, -q1 if i % 2 else q1, float(rng.uniform(0, 1))))
+    fast = [quaternion_slerp(*c) for c in cases]
+    monkeypatch.setattr(kernels, "slerp_pair", None)
+    for got, c in zip(fast, cases, strict=True):
+        np.testing.assert_allclose(got, quaternion_slerp(*c), rtol=0, atol=1e-15)
