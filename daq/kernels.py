@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import sys
 import threading
 from typing import Any
 
@@ -39,10 +40,11 @@ compensate: Any = None  # (w, offsets, bias (S, 6), R (S, 3, 3), masses (S,), co
 slerp_pair: Any = None  # (q0 (4,), q1 (4,), u, out (4,)) -> None
 _lock = threading.Lock()
 _loaded = False
+error: str | None = None  # why the compiled kernels could not be loaded, if they could not
 
 
 def sos_step_numpy(coefficients: tuple[tuple[float, ...], ...], z: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """`_sos_step` vectorised over the channels (the same operations per channel): coefficients per section
+    """`kernels_jit.sos_step` vectorised over the channels (the same operations per channel): coefficients per section
     (b0, b1, b2, a1, a2) as floats, z (S, 2, D) updated in place, x (D,) -> y (D,)."""
     x_cur = x
     for s, (b0, b1, b2, a1, a2) in enumerate(coefficients):
@@ -55,14 +57,22 @@ def sos_step_numpy(coefficients: tuple[tuple[float, ...], ...], z: np.ndarray, x
 
 
 def load() -> bool:
-    """Compile the kernels (or load them from numba's cache) once; True when the compiled ones are in use."""
-    global sos_step, q_from_joint_angles, q_from_segment_quats, quat_to_matrix_small, compensate, slerp_pair, _loaded
+    """Compile the kernels (or load them from numba's cache) once; True when the compiled ones are in use.
+
+    A numba that is installed but cannot compile them (a broken install) leaves the numpy paths in use, with
+    one line on stderr: acquisition does not depend on the extra."""
+    global sos_step, q_from_joint_angles, q_from_segment_quats, quat_to_matrix_small, compensate, slerp_pair
+    global _loaded, error
     if not AVAILABLE:
         return False
     with _lock:
-        if not _loaded:
-            from daq import kernels_jit as jit
-
+        if not _loaded and error is None:
+            try:
+                from daq import kernels_jit as jit
+            except Exception as exc:  # noqa: BLE001 - numba's import or compilation failing, whatever its error
+                error = f"{type(exc).__name__}: {exc}"
+                print(f"rhhi: warning: numba kernels unavailable, numpy path in use ({error})", file=sys.stderr)
+                return False
             sos_step = jit.sos_step
             q_from_joint_angles = jit.q_from_joint_angles
             q_from_segment_quats = jit.q_from_segment_quats
@@ -70,4 +80,4 @@ def load() -> bool:
             compensate = jit.compensate
             slerp_pair = jit.slerp_pair
             _loaded = True
-    return True
+    return _loaded

@@ -194,3 +194,52 @@ def test_slerp_pair_compiled_equals_numpy(monkeypatch):
     monkeypatch.setattr(kernels, "slerp_pair", None)
     for got, c in zip(fast, cases, strict=True):
         np.testing.assert_allclose(got, quaternion_slerp(*c), rtol=0, atol=1e-15)
+
+
+def _processor_run(seed: int, masses: tuple[float, float, float]) -> list:
+    from daq.body import UpperBodyModel
+    from daq.processing import Compensation, OnlineProcessor
+
+    rng = np.random.default_rng(seed)
+    comp = Compensation(masses=np.array(masses), coms=rng.normal(0, 0.05, (3, 3)), offsets=rng.normal(0, 1, (3, 6)))
+    proc = OnlineProcessor(UpperBodyModel.from_anthropometrics(1.75, 70.0), compensation=comp)
+    out = []
+    for i in range(200):
+        q = np.sin(0.05 * i + np.arange(10)) * 0.5 + rng.normal(0, 0.01, 10)
+        sample = proc.step(i * 10_000_000, q, rng.normal(0, 5, (3, 6)), quat_to_matrix(rng.normal(size=(3, 4))))
+        out.append(np.concatenate([sample.q, sample.qdot, sample.tau, sample.wrenches.reshape(-1)]))
+    return out
+
+
+@compiled
+def test_online_processor_compiled_equals_numpy(monkeypatch):
+    """The whole on-line chain, tick by tick: the same interaction samples with and without the kernels."""
+    kernels.load()
+    fast = _processor_run(11, (0.4, 0.3, 0.2))
+    for name in ("sos_step", "compensate", "quat_to_matrix_small"):
+        monkeypatch.setattr(kernels, name, None)
+    monkeypatch.setattr(kernels, "load", lambda: False)
+    reference = _processor_run(11, (0.4, 0.3, 0.2))
+    np.testing.assert_allclose(np.array(fast), np.array(reference), rtol=1e-12, atol=1e-12)
+
+
+def test_without_numba_the_numpy_paths_run(tmp_path):
+    """RHHI_NO_NUMBA=1 (as a lab PC without the 'fast' extra): nothing compiled, the chain runs."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np\n"
+        "from daq import kernels\n"
+        "from daq.body import UpperBodyModel\n"
+        "from daq.processing import OnlineProcessor\n"
+        "p = OnlineProcessor(UpperBodyModel.from_anthropometrics(1.7, 65.0))\n"
+        "s = p.step(0, np.full(10, 0.1), np.ones((3, 6)), np.stack([np.eye(3)] * 3))\n"
+        "assert not kernels.AVAILABLE and kernels.sos_step is None and np.isfinite(s.tau).all()\n"
+        "print('ok')\n"
+    )
+    env = {**os.environ, "RHHI_NO_NUMBA": "1"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"
