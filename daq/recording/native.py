@@ -148,8 +148,9 @@ def _relative(parent: tuple[np.ndarray, np.ndarray], child: tuple[np.ndarray, np
 
 def body_transforms(body: Any, q: np.ndarray) -> list[Transform]:
     """/tf of one posture: world → pelvis → trunk → shoulder (clavicle) → upper arm → forearm → hand, each
-    frame in the one before, and each cuff's sensor frame in its segment's (body: a daq.body.UpperBodyModel).
-    The rotations become quaternions in one call (per call is what scipy's conversion costs)."""
+    frame in the one before, and each cuff's sensor frame in its segment's (body: a daq.body.UpperBodyModel):
+    its mount (segment←sensor), which the forward kinematics through the world gave to ~1e-16. The rotations
+    become quaternions in one call (per call is what scipy's conversion costs)."""
     segments = body.segment_poses(q)
     world = (np.eye(3), np.zeros(3))
     poses = {f"{name}_link": (R, p) for name, (R, p) in segments.items()}
@@ -159,10 +160,8 @@ def body_transforms(body: Any, q: np.ndarray) -> list[Transform]:
         R, p = _relative(parent_pose, poses[link])
         frames.append((parent, link, p, R))
         parent_pose, parent = poses[link], link
-    R_s, p_s = body.sensor_poses(q)
-    for k, name in enumerate(body.sensor_frames):
-        link = f"{body.mounts[name].segment}_link"
-        R, p = _relative(poses[link], (R_s[k], p_s[k]))
-        frames.append((link, name, p, R))
+    for name in body.sensor_frames:  # a cuff's sensor frame in its segment's is its mount, whatever q is
+        mount = body.mounts[name]
+        frames.append((f"{mount.segment}_link", name, np.array(mount.translation, dtype=float), mount.rotation))
     quats = matrix_to_quat(np.stack([R for *_, R in frames]))
     return [Transform(parent, child, p, quat) for (parent, child, p, _), quat in zip(frames, quats, strict=True)]

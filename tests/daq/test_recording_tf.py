@@ -1,0 +1,38 @@
+"""daq.recording.native.body_transforms: /tf composes to the body model's own world poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from daq.body import UpperBodyModel
+from daq.body.cuffs import SensorMount
+from daq.recording.native import body_transforms
+from daq.rotations import axis_rotation, quat_to_matrix
+
+
+def _world_poses(transforms) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    world: dict[str, tuple[np.ndarray, np.ndarray]] = {"world": (np.eye(3), np.zeros(3))}
+    for tf in transforms:  # parents come before their children
+        R_parent, p_parent = world[tf.parent]
+        world[tf.child] = (R_parent @ quat_to_matrix(tf.rotation), p_parent + R_parent @ tf.translation)
+    return world
+
+
+@pytest.mark.parametrize("tilted", [False, True])
+def test_body_transforms_compose_to_the_sensor_and_segment_poses(tilted):
+    body = UpperBodyModel.from_anthropometrics(1.72, 68.0)
+    if tilted:  # a calibrated mount: rotated and moved on its segment
+        mount = SensorMount("forearm", np.array([0.01, -0.1, 0.03]), axis_rotation("Z", 0.7) @ axis_rotation("X", -0.3))
+        body = body.with_mounts({"forearm": mount})
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = rng.uniform(-1.5, 1.5, 10)
+        world = _world_poses(body_transforms(body, q))
+        R_s, p_s = body.sensor_poses(q)
+        for k, name in enumerate(body.sensor_frames):
+            np.testing.assert_allclose(world[name][0], R_s[k], atol=1e-12)
+            np.testing.assert_allclose(world[name][1], p_s[k], atol=1e-12)
+        for segment, (R, p) in body.segment_poses(q).items():
+            np.testing.assert_allclose(world[f"{segment}_link"][0], R, atol=1e-12)
+            np.testing.assert_allclose(world[f"{segment}_link"][1], p, atol=1e-12)
