@@ -11,6 +11,7 @@ Foxglove can show the URDF on the same frames.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -103,25 +104,27 @@ def event_text(kind: str, fields: Mapping[str, Any]) -> str:
     return " ".join(parts)
 
 
-def _rotation_taking_x_to(d: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w): the shortest rotation taking +x onto the unit vector d."""
-    x = np.array([1.0, 0.0, 0.0])
-    axis = np.cross(x, d)
-    s = float(np.linalg.norm(axis))
-    c = float(np.dot(x, d))
+def _rotation_taking_x_to(dx: float, dy: float, dz: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w): the shortest rotation taking +x onto the unit vector d, in floats (a cuff arrow at 5 Hz:
+    numpy's per-call cost was most of it). The axis is x × d term by term as np.cross writes it (signed zeros
+    and all)."""
+    ax, ay, az = 0.0 * dz - 0.0 * dy, 0.0 * dx - 1.0 * dz, 1.0 * dy - 0.0 * dx
+    s = math.sqrt(ax * ax + ay * ay + az * az)
+    c = dx
     if s < 1e-12:
         return (0.0, 0.0, 1.0, 0.0) if c < 0 else (0.0, 0.0, 0.0, 1.0)
-    half = np.arctan2(s, c) / 2
-    ax = axis / s * np.sin(half)
-    return float(ax[0]), float(ax[1]), float(ax[2]), float(np.cos(half))
+    half = math.atan2(s, c) / 2
+    sin_half = math.sin(half)
+    return ax / s * sin_half, ay / s * sin_half, az / s * sin_half, math.cos(half)
 
 
 def encode_cuff_arrows(wall_ns: int, wrenches: np.ndarray, frames: Iterable[str] = SENSOR_NAMES) -> bytes:
     """foxglove.SceneUpdate: each cuff's force (wrenches (3, 6), N in its sensor frame) as an arrow in that frame."""
     out = SceneUpdate()
-    for name, wrench in zip(frames, np.asarray(wrenches, dtype=float).reshape(-1, 6), strict=True):
-        force = wrench[:3]
-        magnitude = float(np.linalg.norm(force)) if np.all(np.isfinite(force)) else 0.0
+    for name, wrench in zip(frames, np.asarray(wrenches, dtype=float).reshape(-1, 6).tolist(), strict=True):
+        fx, fy, fz = wrench[:3]
+        finite = math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)
+        magnitude = math.sqrt(fx * fx + fy * fy + fz * fz) if finite else 0.0
         entity = out.entities.add(frame_id=name, id=f"cuff_force_{name}", frame_locked=True)
         _stamp(entity.timestamp, wall_ns)
         entity.metadata.add(key="force_N", value=f"{magnitude:.2f}")
@@ -132,7 +135,10 @@ def encode_cuff_arrows(wall_ns: int, wrenches: np.ndarray, frames: Iterable[str]
             head_length=min(0.02, length),
             head_diameter=0.02,
         )
-        qx, qy, qz, qw = _rotation_taking_x_to(force / magnitude) if magnitude > 0 else (0.0, 0.0, 0.0, 1.0)
+        if magnitude > 0:
+            qx, qy, qz, qw = _rotation_taking_x_to(fx / magnitude, fy / magnitude, fz / magnitude)
+        else:
+            qx, qy, qz, qw = 0.0, 0.0, 0.0, 1.0
         arrow.pose.orientation.x, arrow.pose.orientation.y = qx, qy
         arrow.pose.orientation.z, arrow.pose.orientation.w = qz, qw
         r, g, b = ARROW_COLOURS.get(name, (0.8, 0.8, 0.8))

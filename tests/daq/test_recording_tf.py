@@ -36,3 +36,30 @@ def test_body_transforms_compose_to_the_sensor_and_segment_poses(tilted):
         for segment, (R, p) in body.segment_poses(q).items():
             np.testing.assert_allclose(world[f"{segment}_link"][0], R, atol=1e-12)
             np.testing.assert_allclose(world[f"{segment}_link"][1], p, atol=1e-12)
+
+
+def test_cuff_arrows_point_along_the_force():
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from daq.recording.native import ARROW_M_PER_N, encode_cuff_arrows
+
+    rng = np.random.default_rng(5)
+    for i in range(200):
+        w = rng.normal(0, 20, (3, 6))
+        if i % 10 == 0:
+            w[1, :3] = (-abs(w[1, 0]), 0.0, 0.0)  # straight back along -x: half a turn
+        if i % 10 == 1:
+            w[2, :3] = np.nan  # not finite: no arrow
+        scene = SceneUpdate.FromString(encode_cuff_arrows(1_000, w))
+        for entity, wrench in zip(scene.entities, w, strict=True):
+            force = wrench[:3]
+            arrow = entity.arrows[0]
+            if not np.isfinite(force).all():
+                assert entity.metadata[0].value == "0.00" and arrow.shaft_length == 0.0
+                continue
+            o = arrow.pose.orientation
+            direction = quat_to_matrix([o.w, o.x, o.y, o.z]) @ [1.0, 0.0, 0.0]
+            np.testing.assert_allclose(direction, force / np.linalg.norm(force), atol=1e-6)  # float32 fields
+            assert entity.metadata[0].value == f"{np.linalg.norm(force):.2f}"
+            length = np.linalg.norm(force) * ARROW_M_PER_N
+            assert arrow.shaft_length == pytest.approx(max(length - 0.02, 0.0), rel=1e-6, abs=1e-7)
