@@ -6,11 +6,13 @@ quaternions scalar first, returned with w >= 0 (`matrix_to_quat`) or on the side
 (`quaternion_slerp`); Euler angles intrinsic (upper-case sequence, "ZXY" is Rz·Rx·Ry, the MVN and
 ISB order); radians.
 
-scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the figures). Two paths are
-closed-form numpy, each checked against scipy in tests/daq/test_rotations.py:
+scipy costs 15-30 µs per call whatever the size (bench/rotations.py has the figures). Three paths avoid
+it, each checked against scipy in tests/daq/test_rotations.py:
 
+* `quat_to_matrix` of up to 256 quaternions once `daq.kernels` is loaded (compiled: the daemon converts
+  its trackers' three per tick; scipy's formula, to ~1e-16).
 * `quaternion_slerp` of one pair (the 100 Hz resampler interpolates each tracker once per tick:
-  ~5 µs, ~200 µs through `Rotation`); arrays go through scipy.
+  ~5 µs, ~200 µs through `Rotation`; compiled once `daq.kernels` is loaded); arrays go through scipy.
 * `axis_rotation` / `euler_to_matrix` / `matrix_to_euler(R, "ZXY")`, which one MVN sample needs
   ~30 times: closed form is faster at every size (scipy's `from_euler` takes 1.3 µs a rotation
   in batches), and at gimbal lock scipy's `as_euler` warns and zeroes the third angle, where
@@ -27,6 +29,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from daq import kernels
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 _IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -47,6 +51,11 @@ def quat_to_matrix(quat: Any, normalise: bool = False) -> np.ndarray:
     """
     q = np.asarray(quat, dtype=np.float64)
     flat = q.reshape(-1, 4) if q.ndim != 2 else q
+    compiled = kernels.quat_to_matrix_small  # once daq.kernels is loaded: the daemon's three per tick
+    if compiled is not None and 0 < flat.shape[0] <= 256 and flat.shape[-1] == 4:
+        out = np.empty((flat.shape[0], 3, 3))
+        compiled(np.ascontiguousarray(flat), out)
+        return out.reshape(q.shape[:-1] + (3, 3))
     R = _rotation()
     try:
         out = R.from_quat(flat, scalar_first=True).as_matrix()
@@ -136,6 +145,11 @@ def quaternion_slerp(q0: Any, q1: Any, u: Any) -> np.ndarray:
         u = float(u) if np.ndim(u) == 0 else np.asarray(u, dtype=np.float64)
     if q0.shape == q1.shape == (4,) and type(u) is float:
         # one pair, closed form: the resampler's call (three per tick), ~50 times cheaper than Rotation's
+        compiled = kernels.slerp_pair  # once daq.kernels is loaded: the same closed form, compiled
+        if compiled is not None and q0.dtype == q1.dtype == np.float64:
+            out = np.empty(4)
+            compiled(q0, q1, u, out)
+            return out
         dot = float(np.dot(q0, q1))
         if dot < 0.0:  # the shorter arc
             q1 = -q1
