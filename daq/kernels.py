@@ -16,7 +16,7 @@ sample's q ~150 µs of small-array calls. The kernels here do each in one call:
 every caller keeps a numpy path. The kernels are compiled for fixed signatures (float64, C-contiguous), so a
 call with other types raises instead of compiling on the 100 Hz path; `load()` compiles them (or loads them
 from numba's on-disk cache next to this file) and `daq.processing.OnlineProcessor` calls it when it is built,
-i.e. at daemon start, not on the first tick. They keep the GIL (a kernel of a few µs that released it would
+i.e. at daemon start, not on the first tick, if WANTED. They keep the GIL (a kernel of a few µs that released it would
 wait for it again behind the bus reader).
 """
 
@@ -31,6 +31,10 @@ from typing import Any
 import numpy as np
 
 AVAILABLE = os.environ.get("RHHI_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+# The daemon compiles them only when asked (RHHI_DAQ_KERNELS=1): with numba in the daemon's process the
+# loaded `bench/daemon.py --split` runs lost RFT80 samples in 4 of 9 (0 of 9 without; bench/README.md,
+# "daemon CPU, session 5"), and that is not traced. Without them the numpy twins run.
+WANTED = os.environ.get("RHHI_DAQ_KERNELS") == "1"
 
 sos_step: Any = None  # sos_step(sos (S, 6), z (S, 2, D), x (D,), y (D,)) -> None, once load() ran
 q_from_joint_angles: Any = None  # (deg (7, 3), signs (7, 3), offsets (10,), q (10,)) -> bool (False: not finite)

@@ -233,7 +233,8 @@ class OnlineProcessor:
         self.compensation = compensation or Compensation()
         s = self.settings
         self.dt = 1.0 / s.rate_hz
-        kernels.load()  # compiled (or loaded from numba's cache) now, at daemon start: not on the first tick
+        if kernels.WANTED:  # compiled (or loaded from numba's cache) now, at daemon start: not on the first tick
+            kernels.load()
         self._q_lp = StreamingLowpass(s.filter_order, s.q_cutoff_hz, s.rate_hz)
         self._w_lp = StreamingLowpass(s.filter_order, s.wrench_cutoff_hz, s.rate_hz)
         self._qdot_lp = StreamingLowpass(s.filter_order, s.qdot_cutoff_hz, s.rate_hz)
