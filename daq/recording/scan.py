@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import zstandard
+from google.protobuf.message import DecodeError as ProtobufDecodeError
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -62,6 +63,7 @@ class _BoundedFile:
 # Everything a damaged file can make the mcap reader, zstandard or json raise.
 PARSE_ERRORS = (
     McapError,
+    ProtobufDecodeError,  # a damaged binary block (daq.recording.binary)
     struct.error,
     ValueError,  # includes UnicodeDecodeError, json.JSONDecodeError, CRCValidationError
     KeyError,

@@ -143,9 +143,11 @@ def test_interaction_at_100hz_without_missing_ticks(session: dict[str, Any]) -> 
     t = s.interaction["t_ns"]
     assert t.shape[0] > 1400  # ~15 s of session
     assert np.all(np.diff(t) == 10_000_000)
-    # every tick of the recorded session had every stream (the grid's wait never expired), but where an
-    # in-process simulator, starved by a loaded host, gave samples up (as a device does that nobody reads)
-    skipped = session["skipped"]
+    # every tick of the recorded session had every stream (the grid's wait never expired), but where a
+    # simulator, starved by a loaded host, gave samples up (as a device does that nobody reads), or MVN's UDP
+    # lost datagrams (counted): the grid does not interpolate across the hole, the tick names the stream
+    skipped = dict(session["skipped"])
+    skipped["mvn"] += s.diagnostics[-1][1]["drops"].get("mvn", {}).get("lost_samples", 0)
     missing = [m for m in s.interaction_missing if m]
     streams = {name for m in missing for name in m}
     assert all(skipped["mvn" if name == "q" else name.replace("w/", "rft/")] > 0 for name in streams), skipped
@@ -200,8 +202,12 @@ def tau_error_parts(session: dict[str, Any]) -> dict[str, np.ndarray]:
     lowpass = lambda x: StreamingLowpass(4, 10.0, 100.0).process(x)  # noqa: E731 - the daemon's filter
     truth = s.ground_truth
     tau_true = lowpass(np.array([np.interp(t, truth["t_ns"], truth["tau"][:, j]) for j in range(10)]).T)
-    inside = np.isin(t, trial.t_ns)
-    err = trial.tau - tau_true[inside]
+    # over the trial's complete ticks: one that names a stream missing holds its last value (a starved host's
+    # simulator skipped samples, or MVN's UDP lost some): its τ is not claimed to be the truth
+    complete = np.array([not m for m in s.interaction_missing])
+    inside = np.isin(t, trial.t_ns) & complete
+    assert inside.sum() >= 0.8 * trial.t_ns.size, f"{int(inside.sum())} of {trial.t_ns.size} trial ticks complete"
+    err = trial.tau[complete[np.isin(t, trial.t_ns)]] - tau_true[inside]
     captures = [e.fields for e in s.events if e.kind == "bias.capture" and e.t_ns < trial.t_ns[0]]
     assert captures, "the script's bias capture before the trial is recorded"
     capture = captures[-1]
@@ -611,6 +617,9 @@ def predicting_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
     model_path = learner.save(tmp / "lut.npz")
     # the session's variation is not one the model was trained on: frames without a variation apply to it
     frames = frames_to_json(task_frames_by_variation(demos)["A"])
+    # the LUT's compiled search is compiled (or read from numba's cache) on its first reproduce: here, not in
+    # the daemon's model.load, where a cold cache on a loaded host took longer than the trial
+    learner.reproduce(task_frames_by_variation(demos)["A"])
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as receiver:
         receiver.bind(("127.0.0.1", 0))
         receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)

@@ -225,6 +225,11 @@ def test_a_damaged_block_only_raises_recording_error(tmp_path_factory, schema, p
     _read_with(tmp_path_factory.mktemp("blk"), schema, [_VALID[schema], damaged])
 
 
+def test_a_pose_block_protobuf_cannot_parse_is_a_recording_error(tmp_path):
+    # hypothesis's find: after a valid block, b"\x00\x00" (field 0) made protobuf raise its DecodeError
+    _read_with(tmp_path, binary.SCHEMA_POSE, [_VALID[binary.SCHEMA_POSE], b"\x00\x00"])
+
+
 @settings(deadline=None, max_examples=100)
 @given(schema=st.sampled_from(sorted(_VALID)), data=st.binary(max_size=300))
 def test_arbitrary_block_bytes_only_raise_recording_error(tmp_path_factory, schema, data):
