@@ -136,7 +136,9 @@ def run_session(tmp: Path, calibration: Calibration, own_process: bool = False) 
     finally:
         lab.stop()
     session = read_session(Path((reply or final)["path"]))
-    return {"lab": lab, "session": session, "timing": timing, "on_sim_clock": on_sim_clock}
+    # what the daemon warned of (a refused bias.capture, gaps), for a failing run's message
+    warnings = list(daemon.warnings)
+    return {"lab": lab, "session": session, "timing": timing, "on_sim_clock": on_sim_clock, "warnings": warnings}
 
 
 def probe_timing(daemon: Daemon, lab: Any, timing: dict[str, list[float]]) -> None:
@@ -179,6 +181,8 @@ def tau_error_rms(run: dict[str, Any]) -> tuple[np.ndarray, float]:
     assert inside.sum() > 100, (
         f"the trial holds {len(trial.t_ns)} ticks, {int(inside.sum())} of them in /interaction; events: "
         + ", ".join(f"{e.kind}@{(e.t_ns - t[0]) / 1e9:.2f}" for e in s.events)
+        + "; the daemon warned: "
+        + " | ".join(run["warnings"][-12:])
     )
     # the ticks the daemon marks as having a stream missing hold that stream's last value: τ there is not
     # claimed to be the truth (a starved host's in-process simulators skip samples), so they are left out,
