@@ -97,7 +97,10 @@ def run_session(
                 if during is not None:
                     import threading
 
-                    thread = threading.Thread(target=lambda: runner_result.update(during(daemon, lab, sim_config)))
+                    # a daemon thread: one still waiting when the session is over must not hold pytest at its exit
+                    thread = threading.Thread(
+                        target=lambda: runner_result.update(during(daemon, lab, sim_config)), daemon=True
+                    )
                     thread.start()
                 reply = run_script(daemon, lab, sim_config.control.socket_path, progress=False, t0_s=t0_s)
                 if during is not None:
@@ -412,14 +415,20 @@ def test_ctl_parameters_are_parsed_or_rejected_with_a_control_error(items: list[
         assert all(json.dumps(params, default=str))
 
 
+def _wait_until(condition: Any, daemon: Daemon, lab: Any, timeout_s: float = 60.0) -> None:
+    """Until condition(), the daemon is stopping, or timeout_s of the clock (a session that never gets there)."""
+    deadline = lab.clock.now() + timeout_s
+    while not condition() and not daemon.stop_requested and lab.clock.now() < deadline:
+        lab.clock.sleep(0.05 * lab.speed)
+
+
 # -------------------------------------------------------------------------- faults in one session
 def _garbage_and_ctl(daemon: Daemon, lab: Any, cfg: Any) -> dict[str, Any]:
     """While the session runs: garbage on the control socket, then `rhhi daq ctl` itself."""
     from rhhi.cli import main
 
     path = str(cfg.control.socket_path)
-    while daemon.state.session is None and not daemon.stop_requested:
-        lab.clock.sleep(0.05 * lab.speed)
+    _wait_until(lambda: daemon.state.session is not None, daemon, lab)
     lab.clock.sleep(2.0 * lab.speed)
     replies = []
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
@@ -588,13 +597,11 @@ def _load_a_model_over_the_socket(receiver: socket.socket, model_path: Path, fra
             out["idle_datagrams"] = _fresh_datagrams(receiver, 5)
             out["enable_without_model"] = client.request("prediction.enable")
             out["load"] = client.request("model.load", path=str(model_path), frames=frames)
-            while daemon.state.trial is None and not daemon.stop_requested:
-                lab.clock.sleep(0.05 * lab.speed)
+            _wait_until(lambda: daemon.state.trial is not None, daemon, lab)
             lab.clock.sleep(1.0 * lab.speed)
             out["trial_datagrams"] = _fresh_datagrams(receiver, 50)
             out["status_in_trial"] = client.request("status")
-            while daemon.state.trial is not None and not daemon.stop_requested:
-                lab.clock.sleep(0.05 * lab.speed)
+            _wait_until(lambda: daemon.state.trial is None, daemon, lab)
             out["unload"] = client.request("model.unload")
             out["after_unload"] = _fresh_datagrams(receiver, 3)
         return out
