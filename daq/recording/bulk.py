@@ -319,23 +319,9 @@ def _block_deltas(
 
 
 def _quantize(values: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
-    """binary.quantize as an int64 array (and where it is MISSING), without its list: the same integers."""
-    x = np.asarray(values, dtype=np.float64).reshape(-1)
-    scale = 10.0**decimals
-    with np.errstate(invalid="ignore", over="ignore"):
-        p = x * scale
-        n = np.rint(p)
-        half = np.abs(p - np.trunc(p)) == 0.5
-        if half.any():  # the exact product's side of the half, as binary.quantize decides it
-            xh, xl = binary._split(x[half])
-            sh, sl = binary._split(np.array(scale))
-            ph = p[half]
-            err = ((xh * sh - ph) + xh * sl + xl * sh) + xl * sl
-            n[half] = np.where(err > 0, np.floor(ph) + 1, np.where(err < 0, np.floor(ph), n[half]))
-    gone = ~(np.isfinite(n) & (np.abs(n) < 4.6e18))
-    out = np.where(gone, 0.0, n).astype(np.int64)
-    out[gone] = binary.MISSING
-    return out, gone
+    """binary.quantize as an int64 array, and where it is MISSING (never a quantised value: |n| < 2^62)."""
+    out = binary._quantized(values, decimals)
+    return out, out == binary.MISSING
 
 
 def _bits(d: np.ndarray, blocks: int) -> np.ndarray:
