@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 def reference_paths():
     """Every fast path of the cohort switched back to the code it replaced, for the duration."""
     from daq.body.kinematics import BatchKinematics
-    from daq.recording import binary, bulk
+    from daq.recording import bulk
     from hw_sim import patient_kernel
 
     saved = (
@@ -39,32 +39,11 @@ def reference_paths():
         bulk._pose_blocks,
     )
 
-    def per_block(encode, arrays, size):
-        n = arrays[0].shape[0]
-        return [encode(*(None if a is None else a[lo : lo + size] for a in arrays)) for lo in range(0, n, size)]
-
-    def pose(t, counters, codes, ids, positions, quaternions, joints, angles, size):
-        return [
-            binary.encode_pose_arrays(
-                t[lo : lo + size],
-                counters[lo : lo + size],
-                codes[lo : lo + size],
-                ids,
-                positions[lo : lo + size],
-                quaternions[lo : lo + size],
-                joints,
-                angles[lo : lo + size],
-            )
-            for lo in range(0, t.shape[0], size)
-        ]
-
     patient_kernel.AVAILABLE, patient_kernel._kernel = False, None
     BatchKinematics.chain = BatchKinematics._chain  # type: ignore[method-assign]
-    bulk._imu_blocks = lambda t, q, pc, st, size: per_block(binary.encode_imu_arrays, (t, q, pc, st), size)
-    bulk._wrench_blocks = lambda t, c, w, bits, size: per_block(
-        lambda *a: binary.encode_wrench_arrays(*a, None), (t, c, w, bits), size
-    )
-    bulk._pose_blocks = pose
+    bulk._imu_blocks = bulk.imu_blocks_one_by_one
+    bulk._wrench_blocks = bulk.wrench_blocks_one_by_one
+    bulk._pose_blocks = bulk.pose_blocks_one_by_one
     try:
         yield
     finally:

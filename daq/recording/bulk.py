@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -334,6 +335,36 @@ def _block_times(t: np.ndarray, blocks: int, size: int) -> tuple[list[int], list
     tb = t[: blocks * size].reshape(blocks, size)
     dt = np.diff(tb, axis=1, prepend=tb[:, :1])
     return tb[:, 0].tolist(), dt.tolist()
+
+
+def _one_call_per_block(encode: Any, arrays: tuple[Any, ...], size: int) -> list[bytes]:
+    """encode() of each block of `size` rows of `arrays` (None stays None): what the block encoders below do in
+    whole-batch passes, and their reference (tests, bench/cohort_ab.py)."""
+    n = arrays[0].shape[0]
+    return [encode(*(None if a is None else a[lo : lo + size] for a in arrays)) for lo in range(0, n, size)]
+
+
+def imu_blocks_one_by_one(t: Any, quats: Any, pcs: Any, stfs: Any, size: int) -> list[bytes]:
+    """The reference of _imu_blocks: binary.encode_imu_arrays once per block."""
+    return _one_call_per_block(binary.encode_imu_arrays, (t, quats, pcs, stfs), size)
+
+
+def wrench_blocks_one_by_one(t: Any, counts: Any, wrench: Any, bits: Any, size: int) -> list[bytes]:
+    """The reference of _wrench_blocks: binary.encode_wrench_arrays(..., bus_time_s=None) once per block."""
+    return _one_call_per_block(
+        lambda tb, cb, wb, ob: binary.encode_wrench_arrays(tb, cb, wb, ob, None), (t, counts, wrench, bits), size
+    )
+
+
+def pose_blocks_one_by_one(
+    t: Any, counters: Any, codes: Any, ids: Any, positions: Any, quaternions: Any, joints: Any, angles: Any, size: int
+) -> list[bytes]:
+    """The reference of _pose_blocks: binary.encode_pose_arrays once per block (ids and joints shared)."""
+    return _one_call_per_block(
+        lambda tb, cb, kb, pb, qb, ab: binary.encode_pose_arrays(tb, cb, kb, ids, pb, qb, joints, ab),
+        (t, counters, codes, positions, quaternions, angles),
+        size,
+    )
 
 
 def _imu_blocks(

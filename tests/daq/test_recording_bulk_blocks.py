@@ -75,19 +75,7 @@ def test_pose_blocks_are_binarys(n, size):
     positions[n - 1, 3, 1] = np.nan
     for jts, ang in ((joints, angles), ([], np.zeros((n, 0, 3)))):
         got = bulk._pose_blocks(t, counters, codes, ids, positions, quaternions, jts, ang, size)
-        want = [
-            binary.encode_pose_arrays(
-                t[lo : lo + size],
-                counters[lo : lo + size],
-                codes[lo : lo + size],
-                ids,
-                positions[lo : lo + size],
-                quaternions[lo : lo + size],
-                jts,
-                ang[lo : lo + size],
-            )
-            for lo in range(0, n, size)
-        ]
+        want = bulk.pose_blocks_one_by_one(t, counters, codes, ids, positions, quaternions, jts, ang, size)
         assert got == want
 
 

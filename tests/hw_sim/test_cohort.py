@@ -341,37 +341,11 @@ def test_the_whole_batch_block_encoders_write_the_reference_file(
 ):
     """The batch writes' whole-batch block encoders (daq.recording.bulk) against binary's one call per block:
     the same file (but for the writer's start stamp), read back to the same arrays."""
-    from daq.recording import binary, bulk
+    from daq.recording import bulk
 
-    def per_block(encode, arrays, size):
-        n = arrays[0].shape[0]
-        return [encode(*(None if a is None else a[lo : lo + size] for a in arrays)) for lo in range(0, n, size)]
-
-    monkeypatch.setattr(
-        bulk, "_imu_blocks", lambda t, q, pc, st, size: per_block(binary.encode_imu_arrays, (t, q, pc, st), size)
-    )
-    monkeypatch.setattr(
-        bulk,
-        "_wrench_blocks",
-        lambda t, c, w, bits, size: per_block(lambda *a: binary.encode_wrench_arrays(*a, None), (t, c, w, bits), size),
-    )
-
-    def pose(t, counters, codes, ids, positions, quaternions, joints, angles, size):
-        return [
-            binary.encode_pose_arrays(
-                t[lo : lo + size],
-                counters[lo : lo + size],
-                codes[lo : lo + size],
-                ids,
-                positions[lo : lo + size],
-                quaternions[lo : lo + size],
-                joints,
-                angles[lo : lo + size],
-            )
-            for lo in range(0, t.shape[0], size)
-        ]
-
-    monkeypatch.setattr(bulk, "_pose_blocks", pose)
+    monkeypatch.setattr(bulk, "_imu_blocks", bulk.imu_blocks_one_by_one)
+    monkeypatch.setattr(bulk, "_wrench_blocks", bulk.wrench_blocks_one_by_one)
+    monkeypatch.setattr(bulk, "_pose_blocks", bulk.pose_blocks_one_by_one)
     reference = co.write_session(simulated, tmp_path / "reference.mcap", body)
     assert _mask_writer_start_time(reference.read_bytes()) == _mask_writer_start_time(written.read_bytes())
     again = recording.read_session(reference)
