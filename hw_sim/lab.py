@@ -668,31 +668,29 @@ class SimulatedLab:
     def _child_counts(self) -> dict[str, Any]:
         return dict(self._ask("counts")) if self._child is not None else dict(self._final_counts)
 
+    def _simulator_counts(self, rft: Any, imu: Any, mvn: Any) -> dict[str, int]:
+        """One counter of each in-process simulator, by stream: rft(stats), imu(tracker), mvn(streamer)."""
+        out: dict[str, int] = {}
+        if self.rft80_bus is not None:
+            for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):
+                out[f"rft/{cfg_s.name}"] = rft(sim.stats)
+        for name, tracker in self.trackers.items():
+            out[f"imu/{name}"] = imu(tracker)
+        if self.mvn is not None:
+            out["mvn"] = mvn(self.mvn)
+        return out
+
     def skipped_counts(self) -> dict[str, int]:
         """Samples each in-process simulator gave up because the host starved it (a real device samples on):
         rft/<sensor>, imu/<tracker>, mvn. The daemon sees them as lost samples."""
         if self.own_process:
             return dict(self._child_counts().get("skipped", {}))
-        out: dict[str, int] = {}
-        if self.rft80_bus is not None:
-            for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):
-                out[f"rft/{cfg_s.name}"] = sim.stats.missed_ticks
-        for name, sim in self.trackers.items():
-            out[f"imu/{name}"] = sim.packets_skipped
-        if self.mvn is not None:
-            out["mvn"] = self.mvn.samples_skipped
-        return out
+        return self._simulator_counts(
+            lambda st: st.missed_ticks, lambda tr: tr.packets_skipped, lambda m: m.samples_skipped
+        )
 
     def sent_counts(self) -> dict[str, int]:
         """Samples each simulator has sent: rft/<sensor>, imu/<tracker>, mvn."""
         if self.own_process:
             return {k: v for k, v in self._child_counts().items() if k != "skipped"}
-        out: dict[str, int] = {}
-        if self.rft80_bus is not None:
-            for cfg_s, sim in zip(self.config.sensors, self.rft80_bus.sensors, strict=True):
-                out[f"rft/{cfg_s.name}"] = sim.stats.samples
-        for name, sim in self.trackers.items():
-            out[f"imu/{name}"] = sim.packets_sent
-        if self.mvn is not None:
-            out["mvn"] = self.mvn.samples_sent
-        return out
+        return self._simulator_counts(lambda st: st.samples, lambda tr: tr.packets_sent, lambda m: m.samples_sent)
